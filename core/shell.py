@@ -39,6 +39,10 @@ class MeshArrays:
     loop_uv: np.ndarray  # (L, 2)
     loop_normal: np.ndarray  # (L, 3) object-space corner normals (smooth or flat as the mesh says)
     tri_loops: np.ndarray  # (T, 3) corner indices of each triangle
+    # The polygons the triangles come from (Blender's faces: quads stay quads for the curved model,
+    # core/patches.py); None when only triangles are known, which are then the faces.
+    face_loop_start: np.ndarray | None = None  # (F,) first corner of each polygon
+    face_loop_total: np.ndarray | None = None  # (F,) its number of corners
 
 
 @dataclass(frozen=True)

@@ -226,12 +226,20 @@ def mesh_arrays(mesh: bpy.types.Mesh, uv_map: str, material_index: int | None) -
     tri_loops = np.empty(n_t * 3, dtype=np.int64)
     mesh.loop_triangles.foreach_get("loops", tri_loops)
     tri_loops = tri_loops.reshape(-1, 3)
+    n_f = len(mesh.polygons)
+    face_start = np.empty(n_f, dtype=np.int64)
+    face_total = np.empty(n_f, dtype=np.int64)
+    mesh.polygons.foreach_get("loop_start", face_start)
+    mesh.polygons.foreach_get("loop_total", face_total)
     if material_index is not None and len(mesh.materials) > 1:
         mat_idx = np.empty(n_t, dtype=np.int64)
         mesh.loop_triangles.foreach_get("material_index", mat_idx)
         tri_loops = tri_loops[mat_idx == material_index]
+        face_mat = np.empty(n_f, dtype=np.int64)
+        mesh.polygons.foreach_get("material_index", face_mat)
+        face_start, face_total = face_start[face_mat == material_index], face_total[face_mat == material_index]
     return MeshArrays(positions.reshape(-1, 3), loop_vertex, uv.reshape(-1, 2), normals.reshape(-1, 3),
-                      tri_loops), ""
+                      tri_loops, face_start, face_total), ""
 
 
 @dataclass
