@@ -23,6 +23,7 @@ PASS_MARCH = "march"  # full resolution: search and shade
 PASS_INTERVAL = "interval"  # interval grid pass 1: one fragment per block
 PASS_RASTER = "raster"  # ground truth: a real (subdivided) mesh through the same shading
 PASS_IDS = "ids"  # evaluation: the map id of the shell each pixel's ray enters
+PASS_CURVED = "curved"  # full resolution on curved meshes: one polytope per face, traced in chords
 
 
 @dataclass(frozen=True)
@@ -39,9 +40,9 @@ class ShaderSpec:
     @property
     def key(self) -> str:
         parts = [self.pass_name]
-        if self.pass_name == PASS_MARCH:
+        if self.pass_name in (PASS_MARCH, PASS_CURVED):
             parts.append(self.method_id)
-            if self.interval:
+            if self.interval and self.pass_name == PASS_MARCH:
                 parts.append("interval")
         if self.pass_name == PASS_INTERVAL:
             parts.append(self.bounds)
@@ -50,7 +51,7 @@ class ShaderSpec:
         parts.append("full" if self.full_outputs else "lean")
         if self.albedo:
             parts.append("albedo")
-        if self.clip and self.pass_name == PASS_MARCH:
+        if self.clip and self.pass_name in (PASS_MARCH, PASS_CURVED):
             parts.append("clip")
         return "_".join(parts)
 
@@ -58,13 +59,13 @@ class ShaderSpec:
     def needs_pyramid(self) -> bool:
         if self.pass_name == PASS_INTERVAL:
             return self.bounds == "PYRAMID"
-        if self.pass_name == PASS_MARCH:
+        if self.pass_name in (PASS_MARCH, PASS_CURVED):
             return method_catalogue.MAP_MINMAX_PYRAMID in method_catalogue.method(self.method_id).maps
         return False
 
     @property
     def maps(self) -> tuple[str, ...]:
-        if self.pass_name != PASS_MARCH:
+        if self.pass_name not in (PASS_MARCH, PASS_CURVED):
             return (method_catalogue.MAP_MINMAX_PYRAMID,) if self.needs_pyramid else ()
         return method_catalogue.method(self.method_id).maps
 
@@ -104,6 +105,12 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
             out["PD_INTERVAL"] = ""
         if spec.clip:
             out["PD_CLIP"] = ""
+    if spec.pass_name == PASS_CURVED:
+        out["PD_SEARCH"] = search_function(spec.method_id)
+        if spec.method_id == "BUMP":
+            out["PD_BUMP_ONLY"] = ""
+        if spec.clip:
+            out["PD_CLIP"] = ""
     if spec.pass_name == PASS_INTERVAL:
         out["PD_BOUNDS_PYRAMID" if spec.bounds == "PYRAMID" else "PD_BOUNDS_NONE"] = ""
         if not spec.far_bound:
@@ -117,7 +124,8 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
     files = ["lib_common.glsl", "lib_height.glsl"]
     if spec.pass_name == PASS_RASTER:
         return files + ["lib_shading.glsl", "raster_frag.glsl"]
-    files.append("lib_shell.glsl")
+    if spec.pass_name != PASS_CURVED:
+        files.append("lib_shell.glsl")
     files.append("lib_patch.glsl")
     for map_name in spec.maps:
         files.extend(f for f in MAP_LIBRARIES[map_name] if f not in files)
@@ -130,6 +138,12 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
     # walked cell by cell exactly, whatever the method: they are few and the fast methods assume descent.
     if "lib_cells.glsl" not in files:
         files.insert(files.index("lib_search.glsl"), "lib_cells.glsl")
+    if spec.pass_name == PASS_CURVED:
+        # Chords that do not descend take the exact cell walk, whatever the method.
+        for method_id in ("CELLS", spec.method_id):
+            if method_file(method_id) not in files:
+                files.append(method_file(method_id))
+        return files + ["lib_shading.glsl", "lib_clip.glsl", "lib_curved.glsl", "curved_frag.glsl"]
     for method_id in ("CELLS", "BUMP", spec.method_id):  # exact walk for rays that do not descend; bump for the fade
         if method_file(method_id) not in files:
             files.append(method_file(method_id))
@@ -138,6 +152,8 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
 
 
 def vertex_file(spec: ShaderSpec) -> str:
+    if spec.pass_name == PASS_CURVED:
+        return "curved_vert.glsl"
     return "raster_vert.glsl" if spec.pass_name == PASS_RASTER else "displace_vert.glsl"
 
 

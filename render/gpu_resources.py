@@ -150,6 +150,23 @@ def shell_batch(shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key
     return batch
 
 
+def curved_batch(curved, key_: str, shader: gpu.types.GPUShader, shader_key: str) -> gpu.types.GPUBatch:
+    """The face polytopes of a CurvedShell (core/curved_shell.py) for one shader."""
+    active = frozenset(name for name, _type in shader.attrs_info_get())
+    key = (key_, shader_key, active)
+    batch = _batches.get(key)
+    if batch is None:
+        attributes = {"pos": curved.position, "face_id": curved.face_id}
+        batch = batch_for_shader(shader, "TRIS", {k: v for k, v in attributes.items() if k in active})
+        _batches[key] = batch
+    _used.add(("batch", key))
+    return batch
+
+
+def curved_key(curved) -> str:
+    return fingerprint(curved.position, curved.face_data, extra=repr(curved.d_range))
+
+
 def image_texture(key: str, pixels: np.ndarray) -> gpu.types.GPUTexture:
     tex = _textures.get(key)
     if tex is None:

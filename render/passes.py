@@ -16,9 +16,10 @@ import gpu
 import numpy as np
 
 from ..core import methods as method_catalogue
+from ..core.curved_shell import CurvedShell
 from ..core.heightfield import HeightField
 from ..core.shell import Shell
-from ..gpu_shaders.assemble import PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
+from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
 from . import gpu_resources, shaders
 
 WRAP_CODES = {"REPEAT": 0, "EXTEND": 1, "CLIP": 1}
@@ -38,6 +39,10 @@ class Surface:
     albedo: np.ndarray | None = None  # (H, W, 4) float32 base colour, row 0 at the bottom
     albedo_key: str = ""
     wrap_domain: bool = True  # the mesh ends where its UVs end (an open mesh): rays leaving the domain miss
+    # Blender's curved surface (core/curved_shell.py) when some face is not affine: then the march is
+    # drawn face by face from it, and the flat shell only serves culling and pass 1 is skipped.
+    curved: CurvedShell | None = None
+    curved_key: str = ""
 
 
 @dataclass(frozen=True)
@@ -202,6 +207,8 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
     frame = frame_uniforms(view)
     shader.bind()
     for surface in surfaces:
+        if surface.curved is not None:
+            continue  # no block bounds on curved faces yet: pass 2 searches their whole polytope
         res = _bind_maps(shader, spec, surface)
         ubo = _bind_common(shader, frame, settings, surface, ndc_scale, albedo=False,  # noqa: F841 (alive until drawn)
                            map_params=res.map_params)
@@ -223,6 +230,9 @@ def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSetting
         gpu.state.clip_distances_set(clip)
     try:
         for surface in surfaces:
+            if surface.curved is not None:
+                _draw_curved(surface, frame, settings, full_outputs=full_outputs, clip=bool(clip))
+                continue
             albedo = surface.albedo is not None
             spec = ShaderSpec(PASS_MARCH, method_id=settings.search_method, interval=intervals is not None,
                               full_outputs=full_outputs, albedo=albedo, clip=bool(clip))
@@ -242,6 +252,29 @@ def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSetting
             gpu.state.clip_distances_set(0)  # Blender draws unclipped unless it sets them itself
 
 
+def _draw_curved(surface: Surface, frame: _FrameUniforms, settings: MethodSettings, *, full_outputs: bool,
+                 clip: bool) -> None:
+    """One curved surface's face polytopes, each fragment tracing its face (gpu_shaders/curved_frag.glsl)."""
+    curved = surface.curved
+    albedo = surface.albedo is not None
+    spec = ShaderSpec(PASS_CURVED, method_id=settings.search_method, full_outputs=full_outputs, albedo=albedo,
+                      clip=clip)
+    shader = shaders.get(spec)
+    shader.bind()
+    res = _bind_maps(shader, spec, surface)
+    ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo,  # noqa: F841 (alive until drawn)
+                       map_params=res.map_params)
+    shader.uniform_float("u_disp_from_world", np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist())
+    shader.uniform_float("u_curved", (curved.d_range[0], curved.d_range[1], float(surface.shell.id_offset), 0.0))
+    shader.uniform_sampler("u_faces", gpu_resources.image_texture(surface.curved_key, curved.face_data))
+    if albedo:
+        shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
+    lo, hi = curved.bounds
+    near_reaches = bool(((frame.near_box[1] >= lo) & (frame.near_box[0] <= hi)).all())
+    gpu.state.face_culling_set("NONE" if near_reaches else "BACK")
+    gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key).draw(shader)
+
+
 def draw_ids_pass(surfaces: list[Surface], view: View, settings: MethodSettings) -> None:
     """The map id of the nearest shell face at each pixel (evaluation only)."""
     spec = ShaderSpec(PASS_IDS, full_outputs=True)
@@ -249,6 +282,8 @@ def draw_ids_pass(surfaces: list[Surface], view: View, settings: MethodSettings)
     frame = frame_uniforms(view)
     shader.bind()
     for surface in surfaces:
+        if surface.curved is not None:
+            continue  # curved faces have no texture-space maps to name; their ids come from the march
         ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo=False)  # noqa: F841
         _set_culling(surface, frame)
         gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)

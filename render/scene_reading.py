@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 
 from ..core import heightfield
+from ..core.curved_shell import curved_shell_for
 from ..core.shell import MeshArrays, build_shell
 from . import gpu_resources
 from .passes import Surface, View
@@ -309,6 +310,8 @@ def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_
                  src: HeightSource, *, lock_to_object_scale: bool = True, id_offset: int = 0) -> Surface:
     lo_hi = field_.displacement_range(src.midlevel, src.scale)
     shell = build_shell(arrays, matrix_world, lo_hi, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
+    curved = curved_shell_for(arrays, matrix_world, lo_hi, (field_.width, field_.height),
+                              lock_to_object_scale=lock_to_object_scale)
     albedo = None
     albedo_key = ""
     if src.albedo_image is not None:
@@ -318,7 +321,8 @@ def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_
     return Surface(
         name=name, shell=shell, field=field_, base_z=field_.z_of_displacement(0.0, src.midlevel, src.scale),
         shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
-        albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary,
+        albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary, curved=curved,
+        curved_key=gpu_resources.curved_key(curved) if curved is not None else "",
     )
 
 

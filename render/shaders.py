@@ -13,7 +13,7 @@ import gpu
 
 from ..core import methods as method_catalogue
 from ..gpu_shaders import assemble
-from ..gpu_shaders.assemble import PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
+from ..gpu_shaders.assemble import PASS_CURVED, PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
 
 # Colour attachments of each pass, in slot order (render/passes.py allocates them).
 MARCH_OUTPUTS_FULL = ("color", "surface", "position", "normal", "stats", "ray_dir")
@@ -117,6 +117,8 @@ def sampler_names(spec: ShaderSpec) -> list[tuple[str, str]]:
         samplers.extend(MAP_SAMPLERS[map_name])
     if spec.pass_name == PASS_MARCH and spec.interval:
         samplers.append(("FLOAT_2D", "u_intervals"))
+    if spec.pass_name == PASS_CURVED:
+        samplers.append(("FLOAT_2D", "u_faces"))
     if spec.albedo:
         samplers.append(("FLOAT_2D", "u_albedo"))
     return samplers
@@ -134,6 +136,14 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         iface.smooth("VEC3", "v_uvz")
         iface.smooth("VEC3", "v_world")
         iface.flat("FLOAT", "v_tri")
+    elif spec.pass_name == PASS_CURVED:
+        info.vertex_in(0, "VEC3", "pos")
+        info.vertex_in(1, "FLOAT", "face_id")
+        iface.flat("FLOAT", "v_face")
+        # Per surface: world -> displacement space, and (d at z = 0, d at z = 1, first id, 0).
+        info.push_constant("MAT4", "u_disp_from_world")
+        info.push_constant("VEC4", "u_curved")
+        info.define("u_d_range", "u_curved.xy")
     else:
         info.vertex_in(0, "VEC3", "pos")
         for slot, name in enumerate(("tex_row0", "tex_row1", "tex_row2", "world_row0", "world_row1", "world_row2")):
@@ -151,7 +161,7 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         info.sampler(slot, kind, name)
     for slot, name in enumerate(output_names(spec)):
         info.fragment_out(slot, "VEC4", f"out_{name}")
-    if spec.pass_name == PASS_MARCH:
+    if spec.pass_name in (PASS_MARCH, PASS_CURVED):
         info.depth_write("ANY")
     for name, value in {**PARAMS_DEFINES, **assemble.defines(spec)}.items():
         info.define(name, value)

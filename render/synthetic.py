@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import camera, heightfield, height_maps
+from ..core.curved_shell import curved_shell_for
 from ..core.shell import MeshArrays, build_shell, grid_mesh
 from . import gpu_resources
 from .passes import Surface, View
@@ -17,14 +18,19 @@ from .passes import Surface, View
 
 def surface(mesh: MeshArrays, field: heightfield.HeightField, *, midlevel: float = 0.5, scale: float = 0.1,
             matrix_world=None, name: str = "synthetic", lock_to_object_scale: bool = True,
-            id_offset: int = 0) -> Surface:
+            id_offset: int = 0, model: str = "FACETED") -> Surface:
+    """``model``: see core.curved_shell.curved_shell_for.  Synthetic scenes default to the per-triangle
+    (FACETED) model the search-accuracy tests are stated on; scene reading uses AUTO, Blender's surface."""
     matrix_world = np.eye(4) if matrix_world is None else np.asarray(matrix_world, dtype=np.float64)
-    shell = build_shell(mesh, matrix_world, field.displacement_range(midlevel, scale),
-                        lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
+    d_range = field.displacement_range(midlevel, scale)
+    shell = build_shell(mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
+    curved = curved_shell_for(mesh, matrix_world, d_range, (field.width, field.height),
+                              lock_to_object_scale=lock_to_object_scale, model=model)
     return Surface(
         name=name, shell=shell, field=field, base_z=field.z_of_displacement(0.0, midlevel, scale),
         shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field),
-        wrap_domain=shell.has_boundary,
+        wrap_domain=shell.has_boundary, curved=curved,
+        curved_key=gpu_resources.curved_key(curved) if curved is not None else "",
     )
 
 
@@ -39,12 +45,16 @@ def plane(height_map: str | np.ndarray = "rock_noise", size: int = 256, *, wrap:
 
 
 def bent(height_map: str | np.ndarray = "rock_noise", size: int = 256, *, wrap: str = "REPEAT",
-         scale: float = 0.05, bend: float = 0.35, segments: int = 16) -> Surface:
-    """A curved base mesh: a grid bent into a smooth trough (smooth corner normals)."""
+         scale: float = 0.05, bend: float = 0.35, segments: int = 16, model: str = "FACETED") -> Surface:
+    """A curved base mesh: a grid bent into a smooth trough (smooth corner normals).
+
+    Drawn with the per-triangle (FACETED) model by default: the canonical scenes
+    state the search's accuracy on it against the per-triangle reference; the
+    curved tests ask for model="AUTO"."""
     raw = height_maps.make(height_map, size) if isinstance(height_map, str) else np.asarray(height_map)
     field = heightfield.from_raw(raw, wrap, scale=scale)
     mesh = grid_mesh(segments, segments, height_fn=lambda x, y: bend * x * x)
-    return surface(mesh, field, scale=scale)
+    return surface(mesh, field, scale=scale, model=model)
 
 
 def orbit_view(elevation_deg: float, *, width: int = 320, height: int = 180, distance: float = 2.2,

@@ -42,6 +42,7 @@ import numpy as np
 
 from ..core import step_policy
 from ..core.heightfield import HeightField
+from ..core.curved_shell import curved_shell_for
 from ..core.shell import MeshArrays, build_shell
 from . import debug_views, gpu_resources, passes, scene_reading, shaders
 from .passes import MethodSettings, Surface, View
@@ -317,14 +318,20 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
         return
     shell = _build_shell(entry, pg)
     field_ = entry.height
+    curved = curved_shell_for(entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
+                              (field_.width, field_.height),
+                              lock_to_object_scale=entry.src.object_space and pg.lock_to_object_scale)
     entry.surface = Surface(
         name=entry.where, shell=shell, field=field_,
         base_z=field_.z_of_displacement(0.0, entry.src.midlevel, entry.src.scale),
         shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
-        albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary)
+        albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary, curved=curved,
+        curved_key=gpu_resources.curved_key(curved) if curved is not None else "")
     entry.settings = settings_from_material(mat, entry.surface)
     entry.debug_view = pg.debug_view
     lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
+    if curved is not None:  # face polytopes reach a little past the shell's cap
+        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
     corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                         for z in (lo[2], hi[2])])
     entry.corners = corners

@@ -1,0 +1,178 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What the GPU's curved tracer draws and reads: one bounding polytope per face (no Blender).
+
+A mesh whose faces are not all affine (core/patches.affine_faces) is drawn face
+by face: each face's conservative bounding polytope (core/patches.face_planes)
+is rasterised, and each fragment traces its pixel's ray only through that
+face's displaced volume (gpu_shaders/curved_frag.glsl), from the polytope's
+entry to its exit; the depth test then picks the nearest hit across faces and
+objects, so silhouettes and shell-to-shell occlusion come out right by
+construction.  The face data the fragment reads lives in one RGBA32F texture,
+FACE_TEXELS texels per face (layout below, mirrored by lib_curved.glsl).
+
+Inside a face the ray's trace in texture space (u, v, z) is a curve; it is
+followed as straight chords between exactly inverted points.  The number of
+chords per ray comes from the face's *chord constant*: the largest midpoint
+deviation of a chord from the true trace over the face, per squared length
+(measured here on chords through the face's volume), in units of the
+tolerances CHORD_TOLERANCE_Z (of the shell's thickness) and
+CHORD_TOLERANCE_TEXELS; a ray of length L then takes ceil(L sqrt(c)) chords,
+so every chord stays within tolerance where the measured constant holds.
+Affine faces have c = 0 and take one chord, which is exact there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import patches
+from .patches import QUAD, PatchMesh
+
+# Face texture layout: texels 0-3 corner position.xyz + uv.x, 4-7 corner normal.xyz + uv.y,
+# 8 (kind, chord constant sqrt(c), 0, 0), 9-14 planes (m.xyz, offset), 15 unused.
+FACE_TEXELS = 16
+FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
+# Chord tolerances: a depth error of 0.1% of the displacement range is well inside the preview's target
+# (p99 <= 1% against Cycles); a tenth of a texel in uv is below what bilinear filtering can show.
+CHORD_TOLERANCE_Z = 1e-3
+CHORD_TOLERANCE_TEXELS = 0.1
+MAX_CHORDS = 32  # GLSL loop bound; 32 chords keep a 12x6 sphere's worst face within tolerance
+# The constant is measured on chords, not bounded; it is doubled for what the sample chords miss.
+CHORD_SAFETY = 2.0
+
+
+@dataclass(frozen=True)
+class CurvedShell:
+    patches: PatchMesh
+    face_data: np.ndarray  # (rows, FACE_TEXELS * FACES_PER_ROW, 4) float32 texture, row 0 first
+    position: np.ndarray  # (n, 3) float32 world positions of the polytopes' triangles
+    face_id: np.ndarray  # (n,) float32 face index of each vertex (exact to 2^24)
+    disp_from_world: np.ndarray  # (4, 4) float64 world -> displacement space
+    d_range: tuple[float, float]  # displacement at z = 0 and z = 1
+    affine: np.ndarray  # (F,) bool: faces whose single chord is exact
+    chord_constant: np.ndarray  # (F,) sqrt(c) per unit length of displacement space
+    bounds: tuple[tuple[float, float, float], tuple[float, float, float]]  # world AABB
+
+    @property
+    def face_count(self) -> int:
+        return self.patches.face_count
+
+    def stats(self) -> dict:
+        return {"faces": self.face_count, "affine_faces": int(self.affine.sum()),
+                "curved_faces": int((~self.affine).sum()),
+                "max_chord_constant": float(self.chord_constant.max()) if self.face_count else 0.0}
+
+
+def _tex_point(mesh: PatchMesh, face, s, t, d, d_lo, d_hi, texels):
+    pt = patches.evaluate(mesh, face, s, t)
+    thickness = max(d_hi - d_lo, 1e-30)
+    return np.concatenate([pt.uv * texels / CHORD_TOLERANCE_TEXELS,
+                           ((d - d_lo) / thickness / CHORD_TOLERANCE_Z)[..., None]], axis=-1)
+
+
+def chord_constants(mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: float,
+                    texels: tuple[int, int], affine: np.ndarray) -> np.ndarray:
+    """sqrt of each face's largest chord-midpoint deviation per squared length (tolerance units)."""
+    F = mesh.face_count
+    out = np.zeros(F)
+    curved = np.nonzero(~affine)[0]
+    if curved.size == 0:
+        return out
+    hull = patches.hull_vertices(planes[curved], mesh.kind[curved])  # (C, 8, 3)
+    # Sample chords: every pair of hull corners, and the same pairs pulled halfway to the face centre
+    # (chords that stay inside the volume).
+    centre = np.nanmean(hull, axis=1, keepdims=True)
+    points = np.concatenate([hull, 0.5 * (hull + centre)], axis=1)  # (C, 16, 3)
+    i, j = np.triu_indices(points.shape[1], k=1)
+    a, b = points[:, i], points[:, j]  # (C, P, 3)
+    C, P = a.shape[0], a.shape[1]
+    face = np.repeat(curved, P)
+    tex = []
+    for x in (a, 0.5 * (a + b), b):
+        s, t, d, ok = patches.invert(mesh, face, x.reshape(-1, 3))
+        tx = _tex_point(mesh, face, s, t, d, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
+        tex.append(np.where(ok[:, None], tx, np.nan))
+    deviation = np.linalg.norm(0.5 * (tex[0] + tex[2]) - tex[1], axis=-1)
+    length2 = np.sum((b - a) ** 2, axis=-1).reshape(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per = np.where(length2 > 0, deviation / length2, 0.0).reshape(C, P)
+    out[curved] = np.sqrt(CHORD_SAFETY * np.nan_to_num(np.nanmax(np.where(np.isnan(per), -np.inf, per), axis=1),
+                                                       nan=0.0, neginf=0.0))
+    return out
+
+
+def _polytope_triangles(hull: np.ndarray, kind: np.ndarray) -> np.ndarray:
+    """(F, 12, 3) corner indices into each face's 8 hull vertices, two triangles per side."""
+    quad = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6],
+                     [0, 4, 5], [0, 5, 1], [1, 5, 6], [1, 6, 2], [2, 6, 7], [2, 7, 3], [3, 7, 4], [3, 4, 0]])
+    # A triangle's corner 3 repeats corner 2: its quad side 2-3 and the second cap halves degenerate.
+    return np.broadcast_to(quad, (kind.shape[0], 12, 3))
+
+
+def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[int, int]) -> CurvedShell:
+    """The polytopes, their face data and chord constants of one mesh's faces."""
+    F = mesh.face_count
+    if d_hi <= d_lo:
+        d_hi = d_lo + 1e-6 * max(1.0, float(np.abs(mesh.position).max()) if F else 1.0)
+    planes = patches.face_planes(mesh, d_lo, d_hi)
+    affine = patches.affine_faces(mesh)
+    chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine)
+    hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
+    M = mesh.to_world
+    hull_world = hull @ M[:3, :3].T + M[:3, 3]
+    tri_idx = _polytope_triangles(hull, mesh.kind)
+    tris = np.take_along_axis(hull_world[:, None, :, :], tri_idx[..., None], axis=2)  # (F, 12, 3, 3)
+    # Wind every triangle counter-clockwise seen from outside its polytope (gl_FrontFacing).
+    centre = np.nanmean(hull_world, axis=1)[:, None, :]
+    normal = np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0])
+    inward = np.sum(normal * (tris.mean(axis=2) - centre), axis=-1) < 0
+    tris[inward] = tris[inward][:, [0, 2, 1]]
+    area = np.linalg.norm(normal, axis=-1)
+    keep = (area > 0) & np.isfinite(tris).all(axis=(2, 3))
+    position = tris[keep].reshape(-1, 3).astype(np.float32)
+    face_id = np.repeat(np.broadcast_to(np.arange(F)[:, None], keep.shape)[keep], 3).astype(np.float32)
+
+    rows = max(-(-F // FACES_PER_ROW), 1)
+    data = np.zeros((rows * FACES_PER_ROW, FACE_TEXELS, 4), dtype=np.float64)
+    data[:F, 0:4, :3] = mesh.position
+    data[:F, 0:4, 3] = mesh.uv[..., 0]
+    data[:F, 4:8, :3] = mesh.normal
+    data[:F, 4:8, 3] = mesh.uv[..., 1]
+    data[:F, 8, 0] = mesh.kind
+    data[:F, 8, 1] = chord
+    data[:F, 9:15] = planes
+    face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
+    finite = hull_world[np.isfinite(hull_world).all(axis=-1)]
+    bounds = ((tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
+              if finite.size else ((0.0,) * 3, (0.0,) * 3))
+    return CurvedShell(patches=mesh, face_data=face_data, position=position, face_id=face_id,
+                       disp_from_world=np.linalg.inv(M), d_range=(float(d_lo), float(d_hi)), affine=affine,
+                       chord_constant=chord, bounds=bounds)
+
+
+def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[float, float],
+                     texels: tuple[int, int], *, lock_to_object_scale: bool = True,
+                     model: str = "AUTO") -> CurvedShell | None:
+    """The CurvedShell of a ``core.shell.MeshArrays`` where Blender's surface needs it, else None.
+
+    ``model``: AUTO (curved where some face is not affine: smooth shading on a
+    curved mesh, a bent or non-parallelogram quad), CURVED (always), FACETED
+    (never: every pixel marches over its triangle's plane, the classic model).
+    """
+    if model == "FACETED":
+        return None
+    mesh_patches = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
+    if model == "AUTO" and not needs_curved_model(mesh_patches):
+        return None
+    return build_curved_shell(mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels)
+
+
+def needs_curved_model(mesh: PatchMesh) -> bool:
+    """Whether any face's displaced surface differs from the per-triangle affine model."""
+    return bool(mesh.face_count) and not bool(patches.affine_faces(mesh).all())
+
+
+__all__ = ["CurvedShell", "FACE_TEXELS", "FACES_PER_ROW", "MAX_CHORDS", "QUAD", "build_curved_shell",
+           "chord_constants", "curved_shell_for", "needs_curved_model"]

@@ -1,0 +1,213 @@
+/* SPDX-License-Identifier: GPL-3.0-or-later */
+/* Blender's displaced surface over one face, the GPU twin of core/patches.py:
+ * S(s, t) = P(s, t) + n(s, t) d with barycentric triangles, bilinear quads and
+ * n the normalised interpolated corner normal, in displacement space (object
+ * space when locked to the object's scale).  The face data layout is
+ * core/curved_shell.py's (CURVED_FACE_TEXELS texels per face). */
+
+#define CURVED_FACE_TEXELS 16
+#define CURVED_FACES_PER_ROW 64
+#define PATCH_QUAD 4
+/* Newton steps per chord point: from the neighbouring point's (s, t, d) the
+ * iteration is quadratic, and 3 steps reach float32 round-off on every face
+ * the chord constant admits; the first point starts from the flat guess. */
+#define NEWTON_STEPS 3
+#define NEWTON_STEPS_FIRST 6
+/* A point belongs to a face if its (s, t) is inside the domain within this
+ * margin: neighbouring faces overlap by a hair instead of leaving a crack
+ * (their chords approximate the same ray slightly differently). */
+#define DOMAIN_MARGIN 1e-4
+
+struct FacePatch {
+  vec3 p[4];
+  vec3 n[4];
+  vec2 uv[4];
+  int kind;
+  float chord_constant; /* chords per unit of ray length: sqrt of the face's chord deviation constant */
+  vec4 planes[6];       /* conservative bounding planes (m, offset): m . x <= offset inside */
+};
+
+FacePatch load_face(int face)
+{
+  FacePatch f;
+  ivec2 base = ivec2((face % CURVED_FACES_PER_ROW) * CURVED_FACE_TEXELS, face / CURVED_FACES_PER_ROW);
+  for (int k = 0; k < 4; ++k) {
+    vec4 a = texelFetch(u_faces, base + ivec2(k, 0), 0);
+    vec4 b = texelFetch(u_faces, base + ivec2(4 + k, 0), 0);
+    f.p[k] = a.xyz;
+    f.n[k] = b.xyz;
+    f.uv[k] = vec2(a.w, b.w);
+  }
+  vec4 info = texelFetch(u_faces, base + ivec2(8, 0), 0);
+  f.kind = int(info.x + 0.5);
+  f.chord_constant = info.y;
+  for (int j = 0; j < 6; ++j) {
+    f.planes[j] = texelFetch(u_faces, base + ivec2(9 + j, 0), 0);
+  }
+  return f;
+}
+
+void patch_weights(int kind, vec2 st, out vec4 w, out vec4 ws, out vec4 wt)
+{
+  float s = st.x, t = st.y;
+  if (kind == PATCH_QUAD) {
+    w = vec4((1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t);
+    ws = vec4(t - 1.0, 1.0 - t, t, -t);
+    wt = vec4(s - 1.0, -s, s, 1.0 - s);
+  }
+  else {
+    w = vec4(1.0 - s - t, s, t, 0.0);
+    ws = vec4(-1.0, 1.0, 0.0, 0.0);
+    wt = vec4(-1.0, 0.0, 1.0, 0.0);
+  }
+}
+
+vec3 mix4(vec4 w, vec3 a[4])
+{
+  return w.x * a[0] + w.y * a[1] + w.z * a[2] + w.w * a[3];
+}
+
+vec2 mix4(vec4 w, vec2 a[4])
+{
+  return w.x * a[0] + w.y * a[1] + w.z * a[2] + w.w * a[3];
+}
+
+struct PatchPoint {
+  vec3 p, n, dp_s, dp_t, dn_s, dn_t;
+  vec2 uv, duv_s, duv_t;
+};
+
+PatchPoint patch_eval(FacePatch f, vec2 st)
+{
+  vec4 w, ws, wt;
+  patch_weights(f.kind, st, w, ws, wt);
+  PatchPoint q;
+  vec3 N = mix4(w, f.n);
+  float len = max(length(N), 1e-30);
+  q.n = N / len;
+  vec3 dN_s = mix4(ws, f.n), dN_t = mix4(wt, f.n);
+  q.dn_s = (dN_s - q.n * dot(q.n, dN_s)) / len;
+  q.dn_t = (dN_t - q.n * dot(q.n, dN_t)) / len;
+  q.p = mix4(w, f.p);
+  q.dp_s = mix4(ws, f.p);
+  q.dp_t = mix4(wt, f.p);
+  q.uv = mix4(w, f.uv);
+  q.duv_s = mix4(ws, f.uv);
+  q.duv_t = mix4(wt, f.uv);
+  return q;
+}
+
+/* (s, t, d) of x in the face's flat approximation (corner 0, two edges, mean normal). */
+vec3 patch_affine_guess(FacePatch f, vec3 x)
+{
+  bool quad = f.kind == PATCH_QUAD;
+  vec3 e_t = (quad ? f.p[3] : f.p[2]) - f.p[0];
+  vec3 nbar = normalize(f.n[0] + f.n[1] + f.n[2] + (quad ? f.n[3] : f.n[2]));
+  return inverse(mat3(f.p[1] - f.p[0], e_t, nbar)) * (x - f.p[0]);
+}
+
+/* Newton on S(s, t) + n(s, t) d = x, from and into `std`. */
+void patch_invert(FacePatch f, vec3 x, inout vec3 std, int steps)
+{
+  for (int i = 0; i < steps; ++i) {
+    PatchPoint q = patch_eval(f, std.xy);
+    vec3 r = x - (q.p + q.n * std.z);
+    mat3 J = mat3(q.dp_s + q.dn_s * std.z, q.dp_t + q.dn_t * std.z, q.n);
+    std += inverse(J) * r;
+  }
+}
+
+/* Texture space (u, v, z) of a face point (s, t, d). */
+vec3 patch_tex(FacePatch f, vec3 std)
+{
+  vec4 w, ws, wt;
+  patch_weights(f.kind, std.xy, w, ws, wt);
+  return vec3(mix4(w, f.uv), (std.z - u_d_range.x) / (u_d_range.y - u_d_range.x));
+}
+
+/* The ray's interval inside the face's bounding polytope (slab test). */
+bool face_interval(FacePatch f, vec3 o, vec3 d, out float t_in, out float t_out)
+{
+  t_in = -3.0e38;
+  t_out = 3.0e38;
+  for (int j = 0; j < 6; ++j) {
+    float num = f.planes[j].w - dot(f.planes[j].xyz, o);
+    float den = dot(f.planes[j].xyz, d);
+    if (den == 0.0) {
+      if (num < 0.0) {
+        return false;
+      }
+    }
+    else if (den < 0.0) {
+      t_in = max(t_in, num / den);
+    }
+    else {
+      t_out = min(t_out, num / den);
+    }
+  }
+  return t_in <= t_out;
+}
+
+/* Clip [lo, hi] of a chord parameter by g(a) = g0 + a (g1 - g0) >= 0. */
+void clip_linear(float g0, float g1, inout float lo, inout float hi)
+{
+  if (g0 >= 0.0 && g1 >= 0.0) {
+    return;
+  }
+  if (g0 < 0.0 && g1 < 0.0) {
+    hi = -1.0;
+    return;
+  }
+  float a = g0 / (g0 - g1);
+  if (g0 < 0.0) {
+    lo = max(lo, a);
+  }
+  else {
+    hi = min(hi, a);
+  }
+}
+
+/* The part [lo, hi] of the chord between face points a and b (their (s, t) and
+ * texture z) that lies in the face's domain and in 0 <= z <= 1; lo > hi if none. */
+vec2 chord_in_domain(int kind, vec2 sa, vec2 sb, float za, float zb)
+{
+  float lo = 0.0, hi = 1.0;
+  clip_linear(sa.x + DOMAIN_MARGIN, sb.x + DOMAIN_MARGIN, lo, hi);
+  clip_linear(sa.y + DOMAIN_MARGIN, sb.y + DOMAIN_MARGIN, lo, hi);
+  if (kind == PATCH_QUAD) {
+    clip_linear(1.0 + DOMAIN_MARGIN - sa.x, 1.0 + DOMAIN_MARGIN - sb.x, lo, hi);
+    clip_linear(1.0 + DOMAIN_MARGIN - sa.y, 1.0 + DOMAIN_MARGIN - sb.y, lo, hi);
+  }
+  else {
+    clip_linear(1.0 + DOMAIN_MARGIN - sa.x - sa.y, 1.0 + DOMAIN_MARGIN - sb.x - sb.y, lo, hi);
+  }
+  clip_linear(za, zb, lo, hi);
+  clip_linear(1.0 - za, 1.0 - zb, lo, hi);
+  return vec2(lo, hi);
+}
+
+/* Normal of the displaced surface at a face point, displacement space: the
+ * cross product of S's partial derivatives, the height's gradient included
+ * (so smooth meshes shade smooth and the relief shades as it is). */
+vec3 displaced_normal(FacePatch f, vec2 st, float z, vec2 height_grad)
+{
+  PatchPoint q = patch_eval(f, st);
+  float thickness = u_d_range.y - u_d_range.x;
+  float D = u_d_range.x + thickness * z;
+  vec3 S_s = q.dp_s + q.dn_s * D + q.n * (thickness * dot(height_grad, q.duv_s));
+  vec3 S_t = q.dp_t + q.dn_t * D + q.n * (thickness * dot(height_grad, q.duv_t));
+  vec3 nn = cross(S_s, S_t);
+  float len = length(nn);
+  nn = len > 0.0 ? nn / len : q.n;
+  return dot(nn, q.n) < 0.0 ? -nn : nn;
+}
+
+/* A displacement-space direction in texture space at a face point (the local
+ * inverse of (s, t, d) -> S, then (s, t) -> uv): for the shadow ray. */
+vec3 tex_direction(FacePatch f, vec3 std, vec3 v)
+{
+  PatchPoint q = patch_eval(f, std.xy);
+  mat3 J = mat3(q.dp_s + q.dn_s * std.z, q.dp_t + q.dn_t * std.z, q.n);
+  vec3 l = inverse(J) * v;
+  return vec3(l.x * q.duv_s + l.y * q.duv_t, l.z / (u_d_range.y - u_d_range.x));
+}

@@ -1,0 +1,152 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The curved march (Blender's displaced surface face by face) on real GPU renders.
+
+Judged against core/patches.py, the one definition of the surface: every hit
+must lie on S = P + n d with d from the height at its own uv, its normal must
+be that surface's normal, and on affine faces the curved march must agree with
+the exact flat march.  The exact comparison against the curved numpy
+reference and against Cycles lives in test_curved_accuracy.py and
+test_cycles_curved.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pixel_displacement.core import curved_shell, heightfield, height_maps, meshes, patches
+from pixel_displacement.core.heightfield import sample_bilinear
+from pixel_displacement.core.shell import grid_mesh
+from pixel_displacement.render import offscreen, synthetic
+from pixel_displacement.render.passes import MethodSettings
+
+pytestmark = pytest.mark.usefixtures("gpu_info")
+
+SCALE = 0.1
+EXACT = ("CELLS", "MAXMIP")
+
+
+def _field(name: str, size: int = 128, wrap: str = "REPEAT") -> heightfield.HeightField:
+    return heightfield.from_raw(height_maps.make(name, size), wrap, scale=SCALE)
+
+
+def _curved_scenes():
+    flip = np.diag([1.0, -1.0, 1.0, 1.0])  # a mirrored object (negative scale)
+    stretch = np.diag([1.3, 0.7, 1.0, 1.0])
+    return {
+        "sphere_32x16": (meshes.uv_sphere(32, 16), np.eye(4)),
+        "sphere_12x6": (meshes.uv_sphere(12, 6), np.eye(4)),
+        "torus": (meshes.torus(), np.eye(4)),
+        "sphere_stretched": (meshes.uv_sphere(16, 8), stretch),
+        "sphere_mirrored": (meshes.uv_sphere(16, 8), flip),
+    }
+
+
+SCENES = _curved_scenes()
+
+
+def _render(mesh, matrix, field, method: str, *, elevation: float = 25.0, model: str = "AUTO"):
+    surface = synthetic.surface(mesh, field, scale=SCALE, matrix_world=matrix, model=model)
+    view = synthetic.orbit_view(elevation, width=240, height=135, distance=3.6)
+    return surface, offscreen.render([surface], view, MethodSettings(method_id=method))
+
+
+def _hit_points(surface, result):
+    """(face, world position) of every hit pixel, in displacement space."""
+    curved = surface.curved
+    mask = result.mask
+    face = np.rint(result.ray_end[mask]).astype(np.int64)
+    world = result.position[mask].astype(np.float64)
+    x = world @ curved.disp_from_world[:3, :3].T + curved.disp_from_world[:3, 3]
+    return face, x
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("method", EXACT)
+def test_every_hit_lies_on_blenders_displaced_surface(name, method):
+    """Invert each hit into its face: (s, t) must lie in the face's domain and the displacement must be
+    the height at that point's uv.  Bound: the chords' tolerance (curved_shell.CHORD_TOLERANCE_Z, 0.1% of
+    the range) with the measured-constant safety, float32 positions (~1e-6 of the object) and the
+    hit position: 0.2% of the displacement range on 99.5% of hits, 0.5% on all (measured on llvmpipe:
+    p99.5 4.5e-4 to 6.3e-4, max 1.5e-3)."""
+    mesh, matrix = SCENES[name]
+    field = _field("smooth_noise")
+    surface, result = _render(mesh, matrix, field, method)
+    assert surface.curved is not None and surface.curved.stats()["curved_faces"] > 0
+    assert result.mask.mean() > 0.05, "the object should fill part of the frame"
+    face, x = _hit_points(surface, result)
+    s, t, d, ok = patches.invert(surface.curved.patches, face, x)
+    assert ok.mean() > 0.999
+    kind = surface.curved.patches.kind[face]
+    assert patches.inside_domain(kind, s, t, eps=2e-3).mean() > 0.999
+    uv = patches.evaluate(surface.curved.patches, face, s, t).uv
+    d_lo, d_hi = surface.curved.d_range
+    h = sample_bilinear(field, uv[:, 0], uv[:, 1])
+    expected = d_lo + (d_hi - d_lo) * h
+    error = np.abs(d - expected) / (d_hi - d_lo)
+    print(f"{name} {method}: hits {face.size}, displacement error p50 {np.median(error):.2e} "
+          f"p99.5 {np.quantile(error, 0.995):.2e} max {error.max():.2e}")
+    assert np.quantile(error, 0.995) <= 0.002
+    assert error.max() <= 0.005
+
+
+@pytest.mark.parametrize("method", EXACT)
+def test_curved_march_is_the_flat_march_on_affine_faces(method):
+    """A flat plane drawn through the curved march (model CURVED: one chord per ray, affine Newton) gives
+    the flat march's hits: same coverage to the silhouette pixel, uv within 1e-3 texel on 99.9%."""
+    plane = synthetic.plane("bricks", 128)
+    field = plane.field
+    view = synthetic.orbit_view(35.0, width=200, height=120)
+    flat = offscreen.render([plane], view, MethodSettings(method_id=method))
+    curved_surface = synthetic.surface(grid_mesh(1, 1), field, scale=SCALE, model="CURVED")
+    assert curved_surface.curved is not None and curved_surface.curved.stats()["affine_faces"] == 2
+    curved = offscreen.render([curved_surface], view, MethodSettings(method_id=method))
+    both = flat.mask & curved.mask
+    mismatch = (flat.mask ^ curved.mask).sum() / max(flat.mask.sum(), 1)
+    assert mismatch <= 0.002, f"coverage differs on {mismatch:.3%} of the plane's pixels"
+    du = np.abs(flat.uv[both] - curved.uv[both]) * np.array([field.width, field.height])
+    err = du.max(axis=1)
+    print(f"{method}: uv difference p99.9 {np.quantile(err, 0.999):.2e} texel, max {err.max():.2e}")
+    assert np.quantile(err, 0.999) <= 1e-3
+    depth = np.abs(flat.view_depth[both] - curved.view_depth[both])
+    assert np.quantile(depth, 0.999) <= 1e-4
+
+
+def test_smooth_sphere_shades_with_the_displaced_surface_normal():
+    """With a constant height the displaced surface is P + n d: its normal (core/patches) must be the
+    shading normal at every hit, within 1 degree on 99% (float32 and the chord's hit position)."""
+    raw = np.full((32, 32), 0.75)
+    raw[0, 0] = 0.0  # a range, so the shell has a thickness; the constant 0.75 covers all but one cell
+    field = heightfield.from_raw(raw, "REPEAT", scale=SCALE)
+    surface, result = _render(meshes.uv_sphere(12, 6), np.eye(4), field, "CELLS", elevation=10.0)
+    face, x = _hit_points(surface, result)
+    s, t, d, ok = patches.invert(surface.curved.patches, face, x)
+    pt = patches.evaluate(surface.curved.patches, face, s, t)
+    S_s = pt.dP[0] + pt.dn[0] * d[:, None]
+    S_t = pt.dP[1] + pt.dn[1] * d[:, None]
+    n = np.cross(S_s, S_t)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.where(np.sum(n * pt.normal, axis=1, keepdims=True) < 0, -n, n)
+    shaded = result.normal[result.mask].astype(np.float64)
+    shaded /= np.linalg.norm(shaded, axis=1, keepdims=True)
+    flat_cell = sample_bilinear(field, pt.uv[:, 0], pt.uv[:, 1]) < 0.7499  # next to the one odd texel
+    angle = np.degrees(np.arccos(np.clip(np.sum(n * shaded, axis=1), -1, 1)))[~flat_cell]
+    print(f"normal angle p99 {np.quantile(angle, 0.99):.3f} deg, max {angle.max():.3f}")
+    assert np.quantile(angle, 0.99) <= 1.0
+
+
+def test_a_curved_surface_reports_its_faces():
+    """What the scene needs: a flat-shaded, planar mesh keeps the affine path (no CurvedShell); a smooth
+    sphere is curved face by face, with more chords where its faces bend more."""
+    field = _field("smooth_noise", 64)
+    flat = synthetic.surface(meshes.capped_cylinder(8, height=0.5), field, scale=SCALE, model="AUTO")
+    assert flat.curved is None
+    coarse = curved_shell.curved_shell_for(meshes.uv_sphere(12, 6), np.eye(4), (-0.05, 0.05), (64, 64))
+    fine = curved_shell.curved_shell_for(meshes.uv_sphere(48, 24), np.eye(4), (-0.05, 0.05), (64, 64))
+    assert coarse.stats()["curved_faces"] == coarse.face_count
+    # Chords for a ray across one face: the coarse sphere's faces bend more.
+    def chords(shell):
+        size = np.linalg.norm(shell.patches.position.max(axis=1) - shell.patches.position.min(axis=1), axis=1)
+        return np.median(np.ceil(size * shell.chord_constant))
+
+    assert chords(coarse) > chords(fine) >= 1
