@@ -36,6 +36,9 @@ class ShaderSpec:
     albedo: bool = False
     far_bound: bool = True  # interval pass 1: compute z_far (exact inner walks do not need it)
     clip: bool = False  # march pass of a view with a clipping region: shell vertices write gl_ClipDistance
+    # Curved march where the near plane may be inside a face polytope: back faces start rays there, so the
+    # hit can lie in front of the fragment and the conservative-depth promise (GREATER) does not hold.
+    near_inside: bool = False
 
     @property
     def key(self) -> str:
@@ -53,6 +56,8 @@ class ShaderSpec:
             parts.append("albedo")
         if self.clip and self.pass_name in (PASS_MARCH, PASS_CURVED):
             parts.append("clip")
+        if self.near_inside and self.pass_name == PASS_CURVED:
+            parts.append("inside")
         return "_".join(parts)
 
     @property

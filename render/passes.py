@@ -257,8 +257,10 @@ def _draw_curved(surface: Surface, frame: _FrameUniforms, settings: MethodSettin
     """One curved surface's face polytopes, each fragment tracing its face (gpu_shaders/curved_frag.glsl)."""
     curved = surface.curved
     albedo = surface.albedo is not None
+    lo, hi = curved.bounds
+    near_inside = bool(((frame.near_box[1] >= lo) & (frame.near_box[0] <= hi)).all())
     spec = ShaderSpec(PASS_CURVED, method_id=settings.search_method, full_outputs=full_outputs, albedo=albedo,
-                      clip=clip)
+                      clip=clip, near_inside=near_inside)
     shader = shaders.get(spec)
     shader.bind()
     res = _bind_maps(shader, spec, surface)
@@ -269,9 +271,7 @@ def _draw_curved(surface: Surface, frame: _FrameUniforms, settings: MethodSettin
     shader.uniform_sampler("u_faces", gpu_resources.image_texture(surface.curved_key, curved.face_data))
     if albedo:
         shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
-    lo, hi = curved.bounds
-    near_reaches = bool(((frame.near_box[1] >= lo) & (frame.near_box[0] <= hi)).all())
-    gpu.state.face_culling_set("NONE" if near_reaches else "BACK")
+    gpu.state.face_culling_set("NONE" if near_inside else "BACK")
     gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key).draw(shader)
 
 

@@ -161,8 +161,12 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         info.sampler(slot, kind, name)
     for slot, name in enumerate(output_names(spec)):
         info.fragment_out(slot, "VEC4", f"out_{name}")
-    if spec.pass_name in (PASS_MARCH, PASS_CURVED):
+    if spec.pass_name == PASS_MARCH:
         info.depth_write("ANY")
+    if spec.pass_name == PASS_CURVED:
+        # A hit lies behind its polytope's front face: with that promise the depth test can run before the
+        # fragment is shaded (hidden faces cost no trace). Not when back faces start rays.
+        info.depth_write("ANY" if spec.near_inside else "GREATER")
     for name, value in {**PARAMS_DEFINES, **assemble.defines(spec)}.items():
         info.define(name, value)
     info.vertex_source(assemble.vertex_source(spec))

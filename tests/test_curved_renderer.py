@@ -20,7 +20,7 @@ from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.render import offscreen, synthetic
 from pixel_displacement.render.passes import MethodSettings
 
-pytestmark = pytest.mark.usefixtures("gpu_info")
+pytestmark = [pytest.mark.usefixtures("gpu_info"), pytest.mark.compat]
 
 SCALE = 0.1
 EXACT = ("CELLS", "MAXMIP")
@@ -150,3 +150,25 @@ def test_a_curved_surface_reports_its_faces():
         return np.median(np.ceil(size * shell.chord_constant))
 
     assert chords(coarse) > chords(fine) >= 1
+
+
+def test_camera_inside_a_curved_shell_sees_the_surface_from_its_polytopes_back_faces():
+    """A camera 0.045 above a smooth sphere (inside its shell, thickness 0.1): rays start inside face
+    polytopes, whose back faces start them (no conservative depth there); the hits still lie on the surface."""
+    from pixel_displacement.core import camera
+    from pixel_displacement.render.passes import View
+
+    raw = np.full((32, 32), 0.5)
+    raw[0, 0] = 0.0
+    field = heightfield.from_raw(raw, "REPEAT", scale=SCALE)  # the surface at d = 0: the camera is above it
+    surface = synthetic.surface(meshes.uv_sphere(32, 16), field, scale=SCALE, model="AUTO")
+    eye = np.array([1.045, 0.0, 0.0])
+    view = View(camera.look_at(eye, (0.9, 0.6, 0.0), up=(0.0, 0.0, 1.0)),
+                camera.perspective(70.0, 16 / 9, 0.001, 100.0), 160, 90)
+    result = offscreen.render([surface], view, MethodSettings(method_id="CELLS"))
+    assert result.mask.mean() > 0.2, "the sphere's surface should fill much of the view"
+    face, x = _hit_points(surface, result)
+    s, t, d, ok = patches.invert(surface.curved.patches, face, x)
+    error = np.abs(d - 0.0) / (surface.curved.d_range[1] - surface.curved.d_range[0])
+    far_from_odd_texel = sample_bilinear(field, *patches.evaluate(surface.curved.patches, face, s, t).uv.T) > 0.4999
+    assert np.quantile(error[far_from_odd_texel], 0.995) <= 0.002
