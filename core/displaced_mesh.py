@@ -155,7 +155,7 @@ def build(mesh: MeshArrays, matrix_world: np.ndarray, field_: HeightField, displ
     T = tl.shape[0]
     faces = (pattern[None, :, :] + (np.arange(T) * k)[:, None, None]).reshape(-1, 3)
     if np.linalg.det(M3) < 0:
-        faces = faces[:, [0, 2, 1]]  # keep the outside facing the camera under mirroring
+        faces = np.ascontiguousarray(faces[:, [0, 2, 1]])  # keep the outside facing the camera under mirroring
     normals = _smooth_normals(world, faces)
     return DisplacedMesh(
         position=world.astype(np.float32), normal=normals.astype(np.float32),

@@ -1,0 +1,310 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The displaced surface against Cycles itself, on curved meshes (issue 12's proof).
+
+Every scene is a mesh of ``core.meshes`` built in bpy (quads, triangles and an
+n-gon; low-poly and dense; closed and open; smooth and flat shaded; a
+non-uniform and a negative object scale) plus a flat plane as the control,
+with a smooth 128^2 height image through Image Texture -> Displacement
+(Object space) -> Material Output.  Cycles renders it with true displacement
+(Displacement Only, Subdivision Surface modifier Simple with adaptive
+subdivision at 0.5 px, CPU, 1 sample, box filter 0.01 px, transparent film)
+and its Depth (planar Z), Normal and UV passes are read from the multi-part
+EXR with OpenImageIO.  The same camera renders the project's buffers; the
+figures are ``core.cycles_compare.compare``.
+
+The ground truth's bounds are issue 12's targets: coverage mismatch <= 0.5 %
+of the covered pixels and depth error p95 <= 0.2 %, p99 <= 1 % of the
+displacement range on every scene.  The GPU preview is held to the same
+targets on the scenes listed in CURVED_PREVIEW_SCENES (filled as the curved
+tracer lands); its figures are printed for every scene listed.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+import OpenImageIO as oiio
+import pytest
+from mathutils import Vector
+
+from pixel_displacement.core import cycles_compare, height_maps, meshes
+from pixel_displacement.core.shell import MeshArrays
+from pixel_displacement.render import ground_truth, offscreen, scene_reading
+from pixel_displacement.render.passes import MethodSettings
+
+WIDTH, HEIGHT = 480, 270
+IMAGE_SIZE = 128
+MIDLEVEL = 0.5
+ADAPTIVE_PIXEL_SIZE = 0.5
+
+# Issue 12's targets.
+MAX_COVERAGE_MISMATCH = 0.005
+MAX_DEPTH_P95 = 0.002
+MAX_DEPTH_P99 = 0.01
+
+# The scenes the GPU preview is held to: the flat control today (the affine model is exact there); the lead
+# adds the curved scenes when the curved tracer lands.
+CURVED_PREVIEW_SCENES: list[str] = ["plane"]
+
+
+def _plane() -> MeshArrays:
+    """One quad, 2 x 2, UV [0, 1]^2 (the control: flat, so every model of the surface agrees)."""
+    pos = np.array([(-1.0, -1.0, 0.0), (1.0, -1.0, 0.0), (1.0, 1.0, 0.0), (-1.0, 1.0, 0.0)])
+    lv = np.arange(4)
+    uv = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+    return MeshArrays(pos, lv, uv, np.tile([0.0, 0.0, 1.0], (4, 1)), np.array([[0, 1, 2], [0, 2, 3]]),
+                      np.array([0]), np.array([4]))
+
+
+# name: (mesh factory, smooth, object scale, displacement Scale, camera elevation, azimuth in degrees)
+SCENES = {
+    "plane": (_plane, False, (1.0, 1.0, 1.0), 0.15, 40.0, -60.0),
+    "sphere_32x16": (lambda: meshes.uv_sphere(32, 16), True, (1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
+    "sphere_12x6": (lambda: meshes.uv_sphere(12, 6), True, (1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
+    "torus": (lambda: meshes.torus(24, 12), True, (1.0, 1.0, 1.0), 0.06, 45.0, 30.0),
+    "cylinder_ngon_flat": (lambda: meshes.capped_cylinder(8, smooth=False), False, (1.0, 1.0, 1.0), 0.1, 40.0,
+                           20.0),
+    "sphere_nonuniform": (lambda: meshes.uv_sphere(32, 16), True, (1.5, 1.0, 0.7), 0.1, 25.0, 35.0),
+    "sphere_negative": (lambda: meshes.uv_sphere(32, 16), True, (-1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
+}
+
+
+# ---- Building a scene in bpy ---------------------------------------------------------------------------
+
+
+def _height_image() -> bpy.types.Image:
+    h = height_maps.smooth_noise(IMAGE_SIZE, seed=3)
+    img = bpy.data.images.new("pd_height", IMAGE_SIZE, IMAGE_SIZE, float_buffer=True, alpha=False)
+    img.colorspace_settings.name = "Non-Color"
+    px = np.ones((IMAGE_SIZE, IMAGE_SIZE, 4), np.float32)
+    px[..., :3] = h[..., None]
+    img.pixels.foreach_set(px.ravel())
+    img.update()
+    img.pack()  # Cycles reads packed pixels exactly as they are
+    return img
+
+
+def _material(image: bpy.types.Image, scale: float) -> bpy.types.Material:
+    mat = bpy.data.materials.new("pd_displaced")
+    mat.use_nodes = True
+    mat.displacement_method = "DISPLACEMENT"
+    tree = mat.node_tree
+    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.image, tex.interpolation, tex.extension = image, "Linear", "REPEAT"
+    disp = tree.nodes.new("ShaderNodeDisplacement")
+    disp.space = "OBJECT"
+    disp.inputs["Midlevel"].default_value = MIDLEVEL
+    disp.inputs["Scale"].default_value = scale
+    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
+    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
+    mat.pixel_displacement.enabled = True
+    return mat
+
+
+def _object(mesh: MeshArrays, smooth: bool, scale, mat) -> bpy.types.Object:
+    verts, faces, _uvs = meshes.to_pydata(mesh)
+    me = bpy.data.meshes.new("pd_mesh")
+    me.from_pydata(verts, [], faces)
+    layer = me.uv_layers.new(name="UVMap")
+    layer.data.foreach_set("uv", np.asarray(mesh.loop_uv, np.float32).ravel())
+    if smooth:
+        me.shade_smooth()
+    else:
+        me.shade_flat()
+    me.materials.append(mat)
+    me.validate()
+    obj = bpy.data.objects.new("pd_object", me)
+    obj.scale = scale
+    bpy.context.scene.collection.objects.link(obj)
+    mod = obj.modifiers.new("pd_subdivision", "SUBSURF")
+    mod.subdivision_type = "SIMPLE"
+    mod.use_adaptive_subdivision = True
+    mod.adaptive_space = "PIXEL"
+    mod.adaptive_pixel_size = ADAPTIVE_PIXEL_SIZE
+    # Not in the viewport's evaluation: scene reading sees the base mesh, Cycles subdivides at render.
+    mod.show_viewport = False
+    return obj
+
+
+def _camera(obj: bpy.types.Object, elevation: float, azimuth: float) -> bpy.types.Object:
+    cam_data = bpy.data.cameras.new("pd_camera")
+    cam_data.lens, cam_data.sensor_fit, cam_data.sensor_width = 50.0, "HORIZONTAL", 36.0
+    cam_data.clip_start, cam_data.clip_end = 0.05, 100.0
+    cam = bpy.data.objects.new("pd_camera", cam_data)
+    bpy.context.scene.collection.objects.link(cam)
+    corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    centre = sum(corners, Vector()) / 8.0
+    # Bounding sphere of the vertices plus the largest displacement (scale <= 0.15) and a margin.
+    radius = max((obj.matrix_world @ v.co - centre).length for v in obj.data.vertices) * 1.05 + 0.2
+    fov_y = 2.0 * math.atan(math.tan(0.5 * 2.0 * math.atan(18.0 / 50.0)) * HEIGHT / WIDTH)
+    distance = radius / math.sin(0.5 * fov_y) * 1.02
+    e, a = math.radians(elevation), math.radians(azimuth)
+    direction = Vector((math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)))
+    cam.location = centre + direction * distance
+    cam.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
+    bpy.context.scene.camera = cam
+    return cam
+
+
+def _cycles_settings(scene: bpy.types.Scene) -> None:
+    r = scene.render
+    r.engine = "CYCLES"
+    r.resolution_x, r.resolution_y, r.resolution_percentage = WIDTH, HEIGHT, 100
+    r.film_transparent = True
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = 1
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.pixel_filter_type = "BOX"
+    c.filter_width = 0.01
+    r.threads_mode, r.threads = "FIXED", 2
+    vl = scene.view_layers[0]
+    vl.use_pass_z = vl.use_pass_normal = vl.use_pass_uv = vl.use_pass_position = True
+    ims = r.image_settings
+    ims.media_type = "MULTI_LAYER_IMAGE"
+    ims.file_format = "OPEN_EXR_MULTILAYER"
+    ims.color_depth = "32"
+    ims.exr_codec = "ZIP"
+
+
+def read_exr_passes(path: Path) -> dict[str, np.ndarray]:
+    """Every channel of every subimage (part) of a multi-layer EXR, by its full name, rows top-down."""
+    inp = oiio.ImageInput.open(str(path))
+    assert inp is not None, oiio.geterror()
+    channels: dict[str, np.ndarray] = {}
+    try:
+        sub = 0
+        while inp.seek_subimage(sub, 0):
+            spec = inp.spec()
+            pixels = inp.read_image(sub, 0, 0, spec.nchannels, oiio.FLOAT)
+            assert pixels is not None, inp.geterror()
+            pixels = np.asarray(pixels).reshape(spec.height, spec.width, spec.nchannels)
+            for k, name in enumerate(spec.channelnames):
+                channels[name] = pixels[..., k]
+            sub += 1
+    finally:
+        inp.close()
+    return channels
+
+
+def _pass(channels: dict, layer: str, names: str) -> np.ndarray:
+    """Channels ``<layer>.<X>`` (any view-layer prefix) stacked, rows flipped to bottom-up (the GPU's order)."""
+    out = []
+    for ch in names:
+        key = next((k for k in channels if k.endswith(f"{layer}.{ch}")), None)
+        assert key is not None, f"no {layer}.{ch} in {sorted(channels)}"
+        out.append(channels[key][::-1])
+    return np.stack(out, axis=-1)
+
+
+def cycles_buffers(scene: bpy.types.Scene) -> tuple[cycles_compare.PixelBuffers, dict, float]:
+    with tempfile.TemporaryDirectory(prefix="pd_cycles_curved_") as tmp:
+        scene.render.filepath = str(Path(tmp) / "frame")
+        start = time.perf_counter()
+        bpy.ops.render.render(write_still=True)
+        seconds = time.perf_counter() - start
+        written = sorted(Path(tmp).glob("*.exr"))
+        assert written, "Cycles wrote no EXR"
+        ch = read_exr_passes(written[0])
+    z = _pass(ch, "Depth", "Z")[..., 0]
+    alpha = _pass(ch, "Combined", "A")[..., 0]
+    mask = (alpha > 0.5) & (z < 1e9)
+    buffers = cycles_compare.PixelBuffers(mask=mask, depth=z, normal=_pass(ch, "Normal", "XYZ"),
+                                          uv=_pass(ch, "UV", "UV"))
+    return buffers, {"position": _pass(ch, "Position", "XYZ")}, seconds
+
+
+def _ours(result: offscreen.RenderResult, eye: np.ndarray) -> cycles_compare.PixelBuffers:
+    """A RenderResult as PixelBuffers, normals turned towards the camera (Cycles' Normal pass faces the viewer)."""
+    n = np.asarray(result.normal, np.float64)
+    towards = np.sum(n * (eye - np.asarray(result.position, np.float64)), axis=-1) < 0
+    n = np.where(towards[..., None], -n, n)
+    return cycles_compare.PixelBuffers(mask=result.mask, depth=result.view_depth, normal=n, uv=result.uv)
+
+
+class Scene:
+    """One built scene: Cycles' buffers, the surfaces read from it, the view and the displacement range."""
+
+    def __init__(self, name: str):
+        factory, smooth, scale, disp_scale, elevation, azimuth = SCENES[name]
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        scene = bpy.context.scene
+        _cycles_settings(scene)
+        image = _height_image()
+        mat = _material(image, disp_scale)
+        self.obj = _object(factory(), smooth, scale, mat)
+        cam = _camera(self.obj, elevation, azimuth)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        self.depsgraph = depsgraph
+        read = scene_reading.read_surfaces(depsgraph, [self.obj])
+        assert read.surfaces and not read.errors(), read.messages()
+        self.surfaces = read.surfaces
+        self.view = scene_reading.camera_view(depsgraph, cam, WIDTH, HEIGHT)
+        self.eye = np.array(cam.matrix_world.translation)
+        field_ = self.surfaces[0].field
+        d_lo, d_hi = field_.displacement_range(MIDLEVEL, disp_scale)
+        # World units: the object's smallest axis scale (displacement is in object space), the strict choice.
+        self.displacement_range = (d_hi - d_lo) * float(np.linalg.svd(np.array(self.obj.matrix_world)[:3, :3],
+                                                                       compute_uv=False).min())
+        self.image_size = (field_.width, field_.height)
+        self.cycles, self.cycles_extra, self.cycles_seconds = cycles_buffers(scene)
+        assert self.cycles.mask.sum() > 2000, "the camera should frame the object"
+
+    def compare(self, result: offscreen.RenderResult) -> dict:
+        return cycles_compare.compare(_ours(result, self.eye), self.cycles, displacement_range=self.displacement_range,
+                                      image_size=self.image_size)
+
+
+_CACHE: dict[str, Scene] = {}
+
+
+@pytest.fixture(scope="module")
+def built(addon, gpu_info):
+    def get(name: str) -> Scene:
+        if name not in _CACHE:
+            _CACHE[name] = Scene(name)
+        return _CACHE[name]
+    yield get
+    _CACHE.clear()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def _ground_truth(sc: Scene) -> offscreen.RenderResult:
+    sources = ground_truth.ground_truth_sources(sc.depsgraph, sc.surfaces, [sc.obj])
+    gt = ground_truth.build_ground_truth(sources, sc.view)
+    return ground_truth.render_ground_truth(gt, sc.view)
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_ground_truth_mesh_agrees_with_cycles(built, name):
+    """The subdivided ground truth is Cycles' surface: coverage, depth and uv on every scene.
+
+    Depth is |view depth - Cycles Z| over the displacement range on pixels both cover, UV in texels.
+    """
+    sc = built(name)
+    start = time.perf_counter()
+    fig = sc.compare(_ground_truth(sc))
+    print(f"\n[ground truth vs Cycles] {cycles_compare.format_row(name, fig)} "
+          f"(Cycles {sc.cycles_seconds:.1f} s, ground truth {time.perf_counter() - start:.1f} s)")
+    assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
+    assert fig["depth"]["p95"] <= MAX_DEPTH_P95, fig
+    assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
+
+
+@pytest.mark.parametrize("name", CURVED_PREVIEW_SCENES)
+def test_gpu_preview_agrees_with_cycles(built, name):
+    """The default method (offscreen.render, MethodSettings()) against Cycles, with the same targets."""
+    sc = built(name)
+    result = offscreen.render(sc.surfaces, sc.view, MethodSettings())
+    fig = sc.compare(result)
+    print(f"\n[GPU preview vs Cycles] {cycles_compare.format_row(name, fig)}")
+    assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
+    assert fig["depth"]["p95"] <= MAX_DEPTH_P95, fig
+    assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
