@@ -1,26 +1,35 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The ground-truth geometry: each base triangle subdivided regularly and displaced (no Blender).
+"""The ground-truth geometry: every face diced as its patch and displaced (no Blender).
 
-This is what a Subdivision Surface modifier (Simple) followed by a Displace
-modifier (image texture, UV coordinates, Normal direction, Local space)
-produces, built directly in numpy:
+This is what Cycles renders for a Subdivision Surface modifier (Simple) and
+true displacement, and what ``core/patches.py`` defines, built in numpy:
 
-* every base triangle is resampled as a regular grid of ``level`` segments per
-  edge (``level**2`` micro-triangles), positions, UVs and corner normals
-  interpolated barycentrically (Simple subdivision does not move vertices);
-* each vertex moves along its interpolated, renormalised normal by
-  ``(raw(u, v) - midlevel) * scale`` with ``raw`` the height image sampled
-  bilinearly at the vertex's UV, texel centres at (i + 0.5) / W, as
-  ``core.heightfield.sample_bilinear`` does (the Displace modifier samples
-  image textures the same way with interpolation on: tests/test_bake_ground_truth.py
-  checks it against the modifier);
+* every face is diced as **its own patch** (``patches.patch_mesh``): a
+  triangle as a barycentric grid of ``level`` segments per edge
+  (``level**2`` micro-triangles), a quad as an ``level`` x ``level`` grid over
+  its bilinear (s, t) square (never two triangles), an n-gon as the n quads
+  around its centroid that patches.py splits it into, each diced at
+  ``level / 2`` so that their outer edges (half an edge of the n-gon each)
+  have the same vertices as the neighbouring face's full edge (no cracks);
+  ``level`` is even when a surface has n-gons;
+* positions, UVs and corner normals are interpolated as the patch
+  interpolates them (``patches.evaluate``: the normal is normalised after
+  interpolation, as Cycles' LinearQuadPatch::eval does), in displacement
+  space (object space when locked to the object's scale);
+* each vertex moves along that unit normal by ``(raw(u, v) - midlevel) *
+  scale`` with ``raw`` the height image sampled bilinearly at the vertex's
+  UV, texel centres at (i + 0.5) / W, as ``core.heightfield.sample_bilinear``
+  does; then the patch mesh's ``to_world`` takes it to world space;
 * the shading normal is the area-weighted average of the micro-faces around
-  a vertex (smooth shading), shared across base-triangle seams.
+  a vertex (smooth shading), shared across patch seams.
 
-Building it here rather than through the modifiers keeps the user's data out
-of it entirely (no temporary objects), is several times faster, and gives
-exactly the sampler the per-pixel methods use.  A single level per surface
-keeps neighbouring triangles' edges identical, so the mesh has no cracks.
+Cells of a quad grid are split along the (i, j)-(i+1, j+1) diagonal, as
+Cycles' QuadDice::add_grid splits them.  A single level per surface keeps
+neighbouring faces' shared edges identical (positions and normals along an
+edge depend on its two corners only), so the mesh has no cracks.  Building
+it here rather than through the modifiers keeps the user's data out of it
+entirely (no temporary objects) and gives exactly the sampler the per-pixel
+methods use.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import patches
 from .heightfield import HeightField, sample_bilinear
 from .shell import MeshArrays
 
@@ -44,7 +54,7 @@ class DisplacedMesh:
     position: np.ndarray  # (V, 3) float32 world
     normal: np.ndarray  # (V, 3) float32 world shading normal
     uvz: np.ndarray  # (V, 3) float32: u, v and texture-space height z in [0, 1]
-    tri_id: np.ndarray  # (V,) float32 global id of the base triangle (the shell's ids)
+    tri_id: np.ndarray  # (V,) float32 global id of the shell triangle each vertex lies in (-1: none)
     indices: np.ndarray  # (F, 3) int32
     level: int
 
@@ -54,60 +64,98 @@ class DisplacedMesh:
 
 
 def _grid_pattern(level: int):
-    """Barycentric weights of a regular triangle grid and its micro-triangles (shared by every base triangle)."""
+    """(s, t) of a regular triangle grid and its micro-triangles (shared by every triangle patch).
+
+    Barycentric weights are (1 - s - t, s, t) on corners 0, 1, 2; micro-triangles keep the corners' winding.
+    """
     n = level
     ij = [(i, j) for j in range(n + 1) for i in range(n + 1 - j)]
     index = {p: k for k, p in enumerate(ij)}
-    ij_arr = np.array(ij, dtype=np.float64)
-    w1, w2 = ij_arr[:, 0] / n, ij_arr[:, 1] / n
-    weights = np.stack([1.0 - w1 - w2, w1, w2], axis=1)
+    st = np.array(ij, dtype=np.float64) / n
     tris = []
     for j in range(n):
         for i in range(n - j):
             tris.append((index[(i, j)], index[(i + 1, j)], index[(i, j + 1)]))
             if i + j < n - 1:
                 tris.append((index[(i + 1, j)], index[(i + 1, j + 1)], index[(i, j + 1)]))
-    return weights, np.array(tris, dtype=np.int64)
+    return st, np.array(tris, dtype=np.int64)
 
 
-def texel_edge_lengths(mesh: MeshArrays, field_: HeightField, tris: np.ndarray | None = None) -> np.ndarray:
-    """Longest UV edge of each triangle, in height texels."""
-    tl = np.asarray(mesh.tri_loops, dtype=np.int64)
-    if tris is not None:
-        tl = tl[tris]
-    uv = np.asarray(mesh.loop_uv, dtype=np.float64)[tl] * np.array([field_.width, field_.height])
-    edges = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 1], uv[:, 0] - uv[:, 2]], axis=1)
-    return np.linalg.norm(edges, axis=2).max(axis=1) if tl.size else np.zeros(0)
+def _quad_pattern(level: int):
+    """(s, t) of an n x n grid over the unit square and its micro-triangles, each cell split along its
+    (i, j)-(i+1, j+1) diagonal (Cycles' QuadDice::add_grid); corners 0..3 at (0,0), (1,0), (1,1), (0,1)."""
+    n = level
+    j, i = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    st = np.stack([i.ravel(), j.ravel()], axis=1).astype(np.float64) / n
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)  # [j, i]
+    v00, v10, v11, v01 = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
+    tris = np.concatenate([np.stack([v00, v10, v11], -1).reshape(-1, 3),
+                           np.stack([v00, v11, v01], -1).reshape(-1, 3)])
+    return st, tris
 
 
-def visible_triangles(mesh: MeshArrays, matrix_world: np.ndarray, view_projection: np.ndarray,
-                      displacement_range: tuple[float, float]) -> np.ndarray:
-    """Indices of triangles whose displaced prism may be in the view frustum (conservative)."""
-    M = np.asarray(matrix_world, dtype=np.float64)
-    tl = np.asarray(mesh.tri_loops, dtype=np.int64)
-    p = np.asarray(mesh.positions, dtype=np.float64)[np.asarray(mesh.loop_vertex)[tl]]  # (T, 3, 3)
-    n = np.asarray(mesh.loop_normal, dtype=np.float64)[tl]
-    n = n / np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-30)
+def ngon_parts(pm: patches.PatchMesh) -> np.ndarray:
+    """(F,) True for the quads an n-gon was split into (several patches share its source face)."""
+    if pm.face_count == 0:
+        return np.zeros(0, dtype=bool)
+    _, inverse, counts = np.unique(pm.source_face, return_inverse=True, return_counts=True)
+    return counts[inverse.reshape(-1)] > 1
+
+
+def patch_levels(pm: patches.PatchMesh, level: int) -> np.ndarray:
+    """(F,) segments per edge of each patch: ``level``, half of it on the quads of an n-gon."""
+    parts = ngon_parts(pm)
+    return np.where(parts, max(int(level) // 2, 1), max(int(level), 1))
+
+
+def texel_edge_lengths(pm: patches.PatchMesh, field_: HeightField, faces: np.ndarray | None = None) -> np.ndarray:
+    """Longest UV edge (a quad's split diagonal included) of each patch in height texels, counted double on an
+    n-gon's quads (they are diced at half the level)."""
+    sel = np.arange(pm.face_count) if faces is None else np.asarray(faces, dtype=np.int64)
+    if sel.size == 0:
+        return np.zeros(0)
+    uv = pm.uv[sel] * np.array([field_.width, field_.height])
+    edges = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 1], uv[:, 3] - uv[:, 2], uv[:, 0] - uv[:, 3],
+                      uv[:, 2] - uv[:, 0]], axis=1)
+    longest = np.linalg.norm(edges, axis=2).max(axis=1)
+    return np.where(ngon_parts(pm)[sel], 2.0 * longest, longest)
+
+
+def visible_patches(pm: patches.PatchMesh, view_projection: np.ndarray,
+                    displacement_range: tuple[float, float]) -> np.ndarray:
+    """Indices of patches whose displaced volume may be in the view frustum (conservative: the bounding
+    polytope of ``patches.face_planes``; a patch whose polytope cannot be built is kept)."""
+    if pm.face_count == 0:
+        return np.zeros(0, dtype=np.int64)
     lo, hi = displacement_range
-    corners = np.concatenate([p + n * lo, p + n * hi], axis=1)  # (T, 6, 3) object space
-    world = corners @ M[:3, :3].T + M[:3, 3]
+    hull = patches.hull_vertices(patches.face_planes(pm, lo, hi), pm.kind)  # (F, 8, 3) displacement space
+    M = np.asarray(pm.to_world, dtype=np.float64)
+    world = hull @ M[:3, :3].T + M[:3, 3]
     clip = np.concatenate([world, np.ones(world.shape[:2] + (1,))], axis=2) @ np.asarray(view_projection).T
     w = clip[..., 3]
-    outside = np.zeros(tl.shape[0], dtype=bool)
+    outside = np.zeros(pm.face_count, dtype=bool)
     for axis in range(3):
         outside |= (clip[..., axis] > w).all(axis=1) | (clip[..., axis] < -w).all(axis=1)
+    outside &= np.isfinite(world).all(axis=(1, 2))
     return np.nonzero(~outside)[0]
 
 
-def choose_level(texel_edges: np.ndarray, *, texels_per_segment: float = 1.0, max_level: int = 512) -> int:
-    """Segments per base edge so that micro-triangle edges are about `texels_per_segment` texels."""
+def choose_level(texel_edges: np.ndarray, *, texels_per_segment: float = 1.0, max_level: int = 512,
+                 even: bool = False) -> int:
+    """Segments per base edge so that micro-triangle edges are about `texels_per_segment` texels
+    (rounded up to even when asked: surfaces with n-gons)."""
     if texel_edges.size == 0:
-        return 1
-    return int(np.clip(np.ceil(float(texel_edges.max()) / texels_per_segment), 1, max_level))
+        return 2 if even else 1
+    level = int(np.clip(np.ceil(float(texel_edges.max()) / texels_per_segment), 1, max_level))
+    return level + (level % 2) if even else level
 
 
-def triangle_count(base_triangles: int, level: int) -> int:
-    return int(base_triangles) * int(level) ** 2
+def triangle_count(pm: patches.PatchMesh, faces: np.ndarray, level: int) -> int:
+    """Micro-triangles of the given patches at ``level``: n^2 per triangle, 2 n^2 per quad."""
+    faces = np.asarray(faces, dtype=np.int64)
+    n = patch_levels(pm, level)[faces].astype(np.int64)
+    per = np.where(pm.kind[faces] == patches.QUAD, 2 * n * n, n * n)
+    return int(per.sum())
 
 
 def check_budget(triangles: int, max_triangles: int) -> None:
@@ -119,48 +167,111 @@ def check_budget(triangles: int, max_triangles: int) -> None:
             "with --max-triangles (the operator's Max Triangles)")
 
 
+def _patch_ids(pm: patches.PatchMesh, mesh: MeshArrays, kept_triangles: np.ndarray | None,
+               faces: np.ndarray, st: np.ndarray) -> np.ndarray:
+    """(len(faces), V) id of the loop triangle (its index among ``kept_triangles``, the shell's) each diced vertex
+    lies in; -1 where its face has no kept triangle.  A quad's vertex gets the loop triangle on its side of the
+    quad's split diagonal; an n-gon's vertices its first kept loop triangle."""
+    tl = np.asarray(mesh.tri_loops, dtype=np.int64).reshape(-1, 3)
+    T = tl.shape[0]
+    kept_id = np.full(T, -1, dtype=np.int64)
+    kept = np.arange(T) if kept_triangles is None else np.asarray(kept_triangles, dtype=np.int64)
+    kept_id[kept] = np.arange(kept.shape[0])
+    polygons = mesh.face_loop_start is not None and mesh.face_loop_total is not None
+    if polygons:
+        start = np.asarray(mesh.face_loop_start, dtype=np.int64)
+        order = np.argsort(start, kind="stable")
+        pos = np.searchsorted(start[order], tl[:, 0], side="right") - 1
+        face_of_tri = order[np.clip(pos, 0, None)]
+        F = start.shape[0]
+    else:
+        start = np.arange(T) * 3  # patches_from_triangles' consecutive loops
+        face_of_tri = np.arange(T)
+        F = T
+    valid = np.nonzero(kept_id >= 0)[0]
+    first = np.full(F, T, dtype=np.int64)
+    last = np.full(F, -1, dtype=np.int64)
+    np.minimum.at(first, face_of_tri[valid], valid)
+    np.maximum.at(last, face_of_tri[valid], valid)
+    src = pm.source_face[faces]
+    f_first, f_last = first[src], last[src]
+    has = f_last >= 0
+    id_first = np.where(has, kept_id[np.where(has, f_first, 0)], -1)
+    id_last = np.where(has, kept_id[np.where(has, f_last, 0)], -1)
+    ids = np.repeat(id_first[:, None], st.shape[0], axis=1)
+    # A quad split into two kept loop triangles: the first one's missing corner m says its side of the diagonal.
+    quad = (pm.kind[faces] == patches.QUAD) & ~ngon_parts(pm)[faces] & has & (f_first != f_last) & polygons
+    if quad.any():
+        rows = np.nonzero(quad)[0]
+        slots = tl[f_first[rows]] - start[src[rows]][:, None]  # corner slots 0..3 of the first loop triangle
+        missing = 6 - slots.sum(axis=1)
+        s, t = st[None, :, 0], st[None, :, 1]
+        m = missing[:, None]
+        inside = np.where(m == 3, t <= s, np.where(m == 1, t >= s, np.where(m == 0, s + t >= 1, s + t <= 1)))
+        ids[rows] = np.where(inside, id_first[rows, None], id_last[rows, None])
+    return ids
+
+
+def kept_patches(pm: patches.PatchMesh, mesh: MeshArrays, kept_triangles: np.ndarray | None) -> np.ndarray:
+    """(F,) True for patches whose face has a triangle the shell kept (the shell drops faces with no area
+    or no UV area; the ground truth draws what the shell draws)."""
+    if pm.face_count == 0:
+        return np.zeros(0, dtype=bool)
+    return _patch_ids(pm, mesh, kept_triangles, np.arange(pm.face_count), np.array([[1 / 3, 1 / 3]]))[:, 0] >= 0
+
+
 def build(mesh: MeshArrays, matrix_world: np.ndarray, field_: HeightField, displacement_range: tuple[float, float],
-          level: int, *, tris: np.ndarray | None = None, tri_ids: np.ndarray | None = None,
-          lock_to_object_scale: bool = True) -> DisplacedMesh:
-    """Subdivide triangles `tris` (default all) `level` times per edge and displace them.
+          level: int, *, faces: np.ndarray | None = None, kept_triangles: np.ndarray | None = None,
+          id_offset: int = 0, lock_to_object_scale: bool = True, pm: patches.PatchMesh | None = None) -> DisplacedMesh:
+    """Dice patches `faces` (default all) of the mesh at `level` segments per edge and displace them.
 
     ``displacement_range`` is (d_lo, d_hi) of the field (HeightField.displacement_range), so a
     vertex at texture height z moves by d_lo + z (d_hi - d_lo) = (raw - midlevel) * scale.
-    ``tri_ids`` gives each triangle's id (default its index), written to every vertex.
+    ``kept_triangles`` are the shell's triangles (indices into ``mesh.tri_loops``): each vertex carries the id
+    (``id_offset`` + index among them) of the one it lies in.
     """
-    M = np.asarray(matrix_world, dtype=np.float64)
-    M3 = M[:3, :3]
-    tl = np.asarray(mesh.tri_loops, dtype=np.int64)
-    sel = np.arange(tl.shape[0]) if tris is None else np.asarray(tris, dtype=np.int64)
-    tl = tl[sel]
-    ids = sel if tri_ids is None else np.asarray(tri_ids)
-    weights, pattern = _grid_pattern(max(int(level), 1))
-    k = weights.shape[0]
-    p = np.asarray(mesh.positions, dtype=np.float64)[np.asarray(mesh.loop_vertex)[tl]]  # (T, 3, 3)
-    uv = np.asarray(mesh.loop_uv, dtype=np.float64)[tl]
-    cn = np.asarray(mesh.loop_normal, dtype=np.float64)[tl]
-    pos = np.einsum("kc,tcx->tkx", weights, p).reshape(-1, 3)
-    uvs = np.einsum("kc,tcx->tkx", weights, uv).reshape(-1, 2)
-    nor = np.einsum("kc,tcx->tkx", weights, cn).reshape(-1, 3)
-    nor /= np.maximum(np.linalg.norm(nor, axis=1, keepdims=True), 1e-30)
-    z = sample_bilinear(field_, uvs[:, 0], uvs[:, 1])
+    if pm is None:
+        pm = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
+    sel = np.arange(pm.face_count) if faces is None else np.asarray(faces, dtype=np.int64)
+    levels = patch_levels(pm, level)[sel]
     d_lo, d_hi = displacement_range
-    disp = d_lo + z * (d_hi - d_lo)
-    if lock_to_object_scale:
-        world = (pos + nor * disp[:, None]) @ M3.T + M[:3, 3]
-    else:
-        nw = nor @ np.linalg.inv(M3)  # normals transform with the inverse transpose
-        nw /= np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-30)
-        world = pos @ M3.T + M[:3, 3] + nw * disp[:, None]
-    T = tl.shape[0]
-    faces = (pattern[None, :, :] + (np.arange(T) * k)[:, None, None]).reshape(-1, 3)
-    if np.linalg.det(M3) < 0:
-        faces = np.ascontiguousarray(faces[:, [0, 2, 1]])  # keep the outside facing the camera under mirroring
-    normals = _smooth_normals(world, faces)
+    M = np.asarray(pm.to_world, dtype=np.float64)
+    parts = []  # (world, uv, z, ids, faces) per (kind, level) group
+    base = 0
+    for kind in (patches.TRIANGLE, patches.QUAD):
+        for n in np.unique(levels):
+            group = sel[(pm.kind[sel] == kind) & (levels == n)]
+            if group.size == 0:
+                continue
+            st, pattern = (_grid_pattern if kind == patches.TRIANGLE else _quad_pattern)(int(n))
+            k = st.shape[0]
+            face = np.repeat(group, k)
+            s = np.tile(st[:, 0], group.size)
+            t = np.tile(st[:, 1], group.size)
+            pt = patches.evaluate(pm, face, s, t)
+            z = sample_bilinear(field_, pt.uv[:, 0], pt.uv[:, 1])
+            disp = d_lo + z * (d_hi - d_lo)
+            world = (pt.position + pt.normal * disp[:, None]) @ M[:3, :3].T + M[:3, 3]
+            ids = _patch_ids(pm, mesh, kept_triangles, group, st).reshape(-1)
+            tris = (pattern[None, :, :] + (base + np.arange(group.size) * k)[:, None, None]).reshape(-1, 3)
+            parts.append((world, pt.uv, z, ids, tris))
+            base += group.size * k
+    if not parts:
+        empty = np.zeros((0, 3), np.float32)
+        return DisplacedMesh(empty, empty, empty, np.zeros(0, np.float32), np.zeros((0, 3), np.int32), int(level))
+    world = np.concatenate([p[0] for p in parts])
+    uvs = np.concatenate([p[1] for p in parts])
+    z = np.concatenate([p[2] for p in parts])
+    ids = np.concatenate([p[3] for p in parts])
+    faces_ = np.concatenate([p[4] for p in parts])
+    if np.linalg.det(M[:3, :3]) < 0:
+        faces_ = np.ascontiguousarray(faces_[:, [0, 2, 1]])  # keep the outside facing the camera under mirroring
+    normals = _smooth_normals(world, faces_)
     return DisplacedMesh(
         position=world.astype(np.float32), normal=normals.astype(np.float32),
         uvz=np.concatenate([uvs, z[:, None]], axis=1).astype(np.float32),
-        tri_id=np.repeat(ids, k).astype(np.float32), indices=faces.astype(np.int32), level=int(level),
+        tri_id=np.where(ids >= 0, ids + id_offset, -1).astype(np.float32), indices=faces_.astype(np.int32),
+        level=int(level),
     )
 
 

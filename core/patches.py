@@ -29,6 +29,7 @@ locked to the object's scale (Blender's Object space), world space otherwise;
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -118,13 +119,18 @@ def patches_from_polygons(positions: np.ndarray, loop_vertex: np.ndarray, loop_u
             # n quads around the centroid: (corner i, midpoint i->i+1, centroid, midpoint i-1->i).
             nxt = (np.arange(n_corners) + 1) % n_corners
             prv = (np.arange(n_corners) - 1) % n_corners
-            for values, out, unit in ((p, P, False), (nn, N, True), (uv, UV, False)):
+            for values, out in ((p, P), (nn, N), (uv, UV)):
                 centre = values.mean(axis=1, keepdims=True)
                 mid_next = 0.5 * (values + values[:, nxt])
                 mid_prev = 0.5 * (values + values[:, prv])
                 quad = np.stack([values, mid_next, np.broadcast_to(centre, values.shape), mid_prev], axis=2)
                 quad = quad.reshape(-1, 4, values.shape[-1])  # (k * n, 4, c), corner-major per face
-                out.append(_unit(quad) if unit else quad)
+                # Not renormalised: Cycles (5.2, subd/interpolation.cpp) gives the n-gon's edge midpoints and
+                # centre the plain averages of the corners' vertex normals and normalises only the value it
+                # interpolates at each diced vertex (which evaluate() does).  Renormalising them here put the
+                # flat n-gon cap of tests/test_cycles_curved.py 1.9 % of the displacement range off (p95);
+                # unnormalised 0.05 %.  |N_k| <= 1 keeps face_planes' bound: N in the hull of the corners.
+                out.append(quad)
             kinds.append(np.full(sel.size * n_corners, QUAD))
             src.append(np.repeat(ids[sel], n_corners))
     if not kinds:
@@ -155,7 +161,16 @@ def patches_from_triangles(positions, loop_vertex, loop_uv, loop_normal, tri_loo
 
 
 def patch_mesh(mesh, matrix_world: np.ndarray, *, lock_to_object_scale: bool = True) -> PatchMesh:
-    """Patches of a ``core.shell.MeshArrays``: its polygons when known, else its triangles."""
+    """Patches of a ``core.shell.MeshArrays``: its polygons when known, else its triangles.
+
+    The corner normals are the mesh's *vertex* normals when it has them: Cycles 5.2 subdivides the
+    vertex-normal attribute and displaces along it whatever the faces' shading (measured: a flat-shaded
+    cylinder's cap and sides match Cycles within 0.05 % of the displacement range (p95) this way and are
+    15 % off with the flat corner normals; tests/test_cycles_curved.py).  Smooth faces without sharp edges or
+    custom normals have corner normals equal to their vertex normals, so nothing changes for them.
+    """
+    if mesh.vertex_normal is not None:
+        mesh = dataclasses.replace(mesh, loop_normal=np.asarray(mesh.vertex_normal)[np.asarray(mesh.loop_vertex)])
     if mesh.face_loop_start is not None and mesh.face_loop_total is not None:
         return patches_from_polygons(mesh.positions, mesh.loop_vertex, mesh.loop_uv, mesh.loop_normal,
                                      mesh.face_loop_start, mesh.face_loop_total, matrix_world,

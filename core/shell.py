@@ -43,6 +43,9 @@ class MeshArrays:
     # core/patches.py); None when only triangles are known, which are then the faces.
     face_loop_start: np.ndarray | None = None  # (F,) first corner of each polygon
     face_loop_total: np.ndarray | None = None  # (F,) its number of corners
+    # Blender's vertex normals (smooth, whatever the faces' shading): what Cycles' subdivision displaces along
+    # (core/patches.py, tests/test_cycles_curved.py); None when unknown (the corner normals are used).
+    vertex_normal: np.ndarray | None = None  # (V, 3) object space
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,11 @@
     gt = build_ground_truth(sources, view, max_triangles=6_000_000)
     result = render_ground_truth(gt, view)                        # offscreen.RenderResult
 
-The geometry is built in numpy (core/displaced_mesh.py says why and how it
-matches Blender's Subdivision Surface + Displace modifiers); no datablock is
-created, so nothing can be left behind.  The subdivision level follows the
-height image's texel density over the triangles the camera can see.
+The geometry is built in numpy: every face diced as its patch, Cycles' own
+surface for Simple subdivision + true displacement (core/displaced_mesh.py
+and core/patches.py say how); no datablock is created, so nothing can be left
+behind.  The dicing level follows the height image's texel density over the
+faces the camera can see.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core import displaced_mesh
+from ..core import displaced_mesh, patches
 from ..core.shell import MeshArrays
 from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
 from . import gpu_resources, offscreen, passes, shaders
@@ -57,7 +58,8 @@ class GroundTruth:
 def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
                        max_triangles: int = DEFAULT_MAX_TRIANGLES, texels_per_segment: float = 1.0,
                        max_level: int = DEFAULT_MAX_LEVEL, level: int | None = None) -> GroundTruth:
-    """Subdivide what the camera sees to about one height texel per micro-triangle edge.
+    """Dice every face the camera may see as its patch (core/patches.py) to about one height texel per
+    micro-triangle edge.
 
     Raises displaced_mesh.TooManyTriangles (before allocating anything) when the mesh would
     exceed `max_triangles`.  `level` forces a level (tests).
@@ -67,24 +69,25 @@ def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
     vp = view.view_projection
     for src in sources:
         shell = src.surface.shell
-        kept = np.asarray(shell.tri_source)  # the shell's triangles, in the shell's id order
-        kept_mesh = MeshArrays(src.mesh.positions, src.mesh.loop_vertex, src.mesh.loop_uv, src.mesh.loop_normal,
-                               np.asarray(src.mesh.tri_loops)[kept])
-        vis = displaced_mesh.visible_triangles(kept_mesh, src.matrix_world, vp, src.displacement_range)
+        kept = np.asarray(shell.tri_source)  # the shell's triangles (into tri_loops), in the shell's id order
+        pm = patches.patch_mesh(src.mesh, src.matrix_world, lock_to_object_scale=src.lock_to_object_scale)
+        vis = displaced_mesh.visible_patches(pm, vp, src.displacement_range)
+        vis = vis[displaced_mesh.kept_patches(pm, src.mesh, kept)[vis]]
         lvl = level if level is not None else displaced_mesh.choose_level(
-            displaced_mesh.texel_edge_lengths(kept_mesh, src.surface.field, vis),
-            texels_per_segment=texels_per_segment, max_level=max_level)
-        plan.append((src, kept_mesh, vis, lvl))
-    total = sum(displaced_mesh.triangle_count(vis.shape[0], lvl) for _, _, vis, lvl in plan)
+            displaced_mesh.texel_edge_lengths(pm, src.surface.field, vis),
+            texels_per_segment=texels_per_segment, max_level=max_level,
+            even=bool(displaced_mesh.ngon_parts(pm).any()))
+        plan.append((src, pm, kept, vis, lvl))
+    total = sum(displaced_mesh.triangle_count(pm, vis, lvl) for _, pm, _, vis, lvl in plan)
     displaced_mesh.check_budget(total, max_triangles)
     meshes = []
     gt = GroundTruth(meshes=meshes, triangles=0, build_seconds=0.0)
-    for src, kept_mesh, vis, lvl in plan:
+    for src, pm, kept, vis, lvl in plan:
         if vis.size == 0:
             continue
-        mesh = displaced_mesh.build(kept_mesh, src.matrix_world, src.surface.field, src.displacement_range, lvl,
-                                    tris=vis, tri_ids=vis + src.surface.shell.id_offset,
-                                    lock_to_object_scale=src.lock_to_object_scale)
+        mesh = displaced_mesh.build(src.mesh, src.matrix_world, src.surface.field, src.displacement_range, lvl,
+                                    faces=vis, kept_triangles=kept, id_offset=src.surface.shell.id_offset,
+                                    lock_to_object_scale=src.lock_to_object_scale, pm=pm)
         meshes.append((src.surface, mesh))
         gt.levels[src.surface.name] = lvl
         gt.visible_base_triangles[src.surface.name] = int(vis.shape[0])

@@ -223,6 +223,11 @@ def mesh_arrays(mesh: bpy.types.Mesh, uv_map: str, material_index: int | None) -
     else:  # pragma: no cover - Blender < 4.1
         mesh.calc_normals_split()
         mesh.loops.foreach_get("normal", normals)
+    vertex_normals = np.empty(n_v * 3, dtype=np.float64)
+    if hasattr(mesh, "vertex_normals"):
+        mesh.vertex_normals.foreach_get("vector", vertex_normals)
+    else:  # pragma: no cover - Blender < 3.5
+        mesh.vertices.foreach_get("normal", vertex_normals)
     tri_loops = np.empty(n_t * 3, dtype=np.int64)
     mesh.loop_triangles.foreach_get("loops", tri_loops)
     tri_loops = tri_loops.reshape(-1, 3)
@@ -239,7 +244,7 @@ def mesh_arrays(mesh: bpy.types.Mesh, uv_map: str, material_index: int | None) -
         mesh.polygons.foreach_get("material_index", face_mat)
         face_start, face_total = face_start[face_mat == material_index], face_total[face_mat == material_index]
     return MeshArrays(positions.reshape(-1, 3), loop_vertex, uv.reshape(-1, 2), normals.reshape(-1, 3),
-                      tri_loops, face_start, face_total), ""
+                      tri_loops, face_start, face_total, vertex_normals.reshape(-1, 3)), ""
 
 
 @dataclass

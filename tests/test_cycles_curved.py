@@ -276,9 +276,16 @@ def built(addon, gpu_info):
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
+# Half a texel per micro-edge.  At the bake's default (one texel) the ground truth's own linear interpolation of
+# the bilinear height cells costs p95 0.1-0.2 % of the range (the plane control: 0.104 %), the size of the
+# target itself; at half a texel it is a quarter of that (the error is second order in the segment length),
+# so what remains measures the surface's definition, not its tessellation.
+TEXELS_PER_SEGMENT = 0.5
+
+
 def _ground_truth(sc: Scene) -> offscreen.RenderResult:
     sources = ground_truth.ground_truth_sources(sc.depsgraph, sc.surfaces, [sc.obj])
-    gt = ground_truth.build_ground_truth(sources, sc.view)
+    gt = ground_truth.build_ground_truth(sources, sc.view, texels_per_segment=TEXELS_PER_SEGMENT)
     return ground_truth.render_ground_truth(gt, sc.view)
 
 
