@@ -21,6 +21,7 @@ tracer lands); its figures are printed for every scene listed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 import time
@@ -242,10 +243,11 @@ class Scene:
         self.obj = _object(factory(), smooth, scale, mat)
         cam = _camera(self.obj, elevation, azimuth)
         depsgraph = bpy.context.evaluated_depsgraph_get()
-        self.depsgraph = depsgraph
         read = scene_reading.read_surfaces(depsgraph, [self.obj])
         assert read.surfaces and not read.errors(), read.messages()
         self.surfaces = read.surfaces
+        # Read now: the next scene's factory reset removes this one's objects.
+        self.sources = ground_truth.ground_truth_sources(depsgraph, self.surfaces, [self.obj])
         self.view = scene_reading.camera_view(depsgraph, cam, WIDTH, HEIGHT)
         self.eye = np.array(cam.matrix_world.translation)
         field_ = self.surfaces[0].field
@@ -283,8 +285,10 @@ def built(addon, gpu_info):
 TEXELS_PER_SEGMENT = 0.5
 
 
-def _ground_truth(sc: Scene) -> offscreen.RenderResult:
-    sources = ground_truth.ground_truth_sources(sc.depsgraph, sc.surfaces, [sc.obj])
+def _ground_truth(sc: Scene, change_mesh=None) -> offscreen.RenderResult:
+    sources = sc.sources
+    if change_mesh is not None:
+        sources = [dataclasses.replace(s, mesh=change_mesh(s.mesh)) for s in sources]
     gt = ground_truth.build_ground_truth(sources, sc.view, texels_per_segment=TEXELS_PER_SEGMENT)
     return ground_truth.render_ground_truth(gt, sc.view)
 
@@ -303,6 +307,25 @@ def test_ground_truth_mesh_agrees_with_cycles(built, name):
     assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
     assert fig["depth"]["p95"] <= MAX_DEPTH_P95, fig
     assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
+
+
+# Other definitions of the surface, each on the scene that tells it from Cycles': the bounds above can fail.
+WRONG_DEFINITIONS = {
+    # Quads as two triangles (the polygons forgotten: the mesh's loop triangles are the faces).
+    "quads triangulated": ("sphere_12x6", lambda m: dataclasses.replace(m, face_loop_start=None,
+                                                                        face_loop_total=None)),
+    # Flat faces displaced along their face normal (the corner normals), not the vertex normals.
+    "flat corner normals": ("cylinder_ngon_flat", lambda m: dataclasses.replace(m, vertex_normal=None)),
+}
+
+
+@pytest.mark.parametrize("definition", list(WRONG_DEFINITIONS))
+def test_the_comparison_tells_other_definitions_apart(built, definition):
+    name, change = WRONG_DEFINITIONS[definition]
+    sc = built(name)
+    fig = sc.compare(_ground_truth(sc, change))
+    print(f"\n[{definition} vs Cycles] {cycles_compare.format_row(name, fig)}")
+    assert fig["depth"]["p95"] > 5 * MAX_DEPTH_P95, fig
 
 
 @pytest.mark.parametrize("name", CURVED_PREVIEW_SCENES)
