@@ -1,0 +1,532 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The exact reference on curved surfaces: first hits of rays with Blender's displaced surface.
+
+The surface is ``core/patches.py``'s, face by face: S(s, t) = P + n (d_lo + (d_hi - d_lo) h(uv)).
+Each face has its own texture space (u, v, z), z = (d - d_lo) / (d_hi - d_lo), reached from a
+displacement-space point by ``patches.invert``.  A straight ray is a *curve* in that space; this
+module follows it with chords and runs the exact bilinear cell walk (``reference.first_hit``) on
+each chord.
+
+Semantics (the GPU curved tracer follows the same rules):
+
+* candidate (ray, face) pairs: the ray's slab interval [t_in, t_out] against the face's
+  conservative bounding planes (``patches.face_planes``), clamped to t >= t_min;
+* a face's *domain* is (s, t) in the face's parameter domain, widened by
+  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1;
+* the face's hit is the first ray point in its domain with z <= h(uv), unless the ray's first
+  point in the domain is already under the surface (the ray came in through an interior wall
+  below the surface, where a nearer face holds its hit, or through the shell floor / an open
+  boundary under the sheet): then the face gives no hit, as the affine renderer does
+  (``core/rays.reference_hits``);
+* the ray's hit is the nearest face hit.
+
+Accuracy.  The curve is cut at its exact crossings of every domain boundary (each found on the
+true curve by regula falsi, ~1e-12 in the constraint), so where a face's trace starts and ends
+is exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced
+by chords, bisected until the exactly inverted midpoint of the curve lies within
+``UV_TOLERANCE_TEXELS`` (1e-4 texel) in uv and ``Z_TOLERANCE`` (1e-6) in z of the chord's
+midpoint.  For a curve whose deviation from the chord is quadratic (any smooth curve, once the
+chord is short) the midpoint deviation is the chord's largest deviation, so the hit returned is
+the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of the true curve.
+Where the surface is crossed transversally the hit therefore moves by that much divided by the
+sine of the crossing angle in texture space; tangential (grazing) hits can move further, as
+for any finite-precision reference.
+
+Pure numpy; no bpy, no gpu.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field as dc_field
+from typing import Sequence
+
+import numpy as np
+
+from . import camera, patches, pyramids, reference
+from .heightfield import HeightField, sample_bilinear
+from .patches import PatchMesh, QUAD
+
+UV_TOLERANCE_TEXELS = 1e-4  # largest chord midpoint deviation in uv, texels of the height image
+Z_TOLERANCE = 1e-6  # ... and in z (fractions of the shell's thickness)
+INITIAL_INTERVALS = 4  # uniform pieces of each slab interval before adaptive bisection
+MAX_DEPTH = 22  # bisection levels per initial piece: 2^-22 of a face, far below any tolerance above
+WARM_NEWTON = 4  # Newton steps from a warm start (quadratic convergence: 1e-3 -> 1e-24)
+CROSSING_ITERATIONS = 8  # Illinois steps per domain crossing: near-linear constraints, ~1e-13 after 5
+# Far enough outside a constraint (in s, t or z units) that an interval whose three samples all
+# lie beyond it cannot dip into the domain: the curve moves less than this off its chord within
+# one face long before the chords are accurate.
+FAR_OUTSIDE = 0.25
+# The floor z >= 0 is widened a little so that a descending chord reaches z = 0 itself, where the
+# cell walk counts it as a hit even on texels with h = 0 exactly (the crossing node is only within
+# ~1e-12 of z = 0, possibly above it).
+Z_FLOOR_EPS = 1e-7
+# A face's trace that begins at the top of the shell (z = 1 to round-off) never counts as starting
+# under the surface, even where h = 1: the top is above or on the sheet (rays.reference_hits' rule).
+Z_TOP_EPS = 1e-9
+# Domain-crossing nodes are within ~1e-12 of their boundary; endpoint tests allow this much.
+CROSS_TOL = 1e-9
+# Chords need the tolerances above only where the curve may come near the surface.  A chord whose
+# curve provably stays above (or below) the height field over its uv box (min/max pyramid,
+# core/pyramids.query_minmax) cannot hold a crossing: it is kept as it is.  "Provably": the curve
+# is taken to stay within CLEAR_SAFETY times the midpoint deviation (plus the pads) of the chord,
+# which holds once the deviation is quadratic in the chord's length; the test is only applied to
+# chords already that close (CLEAR_MAX_UV / CLEAR_MAX_Z).
+CLEAR_SAFETY = 2.0
+CLEAR_PAD_TEXELS = 1e-3
+CLEAR_PAD_Z = 1e-4
+CLEAR_MAX_UV = 0.5  # texels
+CLEAR_MAX_Z = 0.05
+MIN_THICKNESS = 1e-6  # of the mesh's size, as core/shell.build_shell: a flat image still has a shell
+PAIR_CHUNK = 20000  # (ray, face) pairs processed at a time: bounds memory
+RAY_CHUNK = 2048  # rays per AABB cull block
+
+_S, _T, _D, _U, _V, _Z, _OK = range(7)
+
+
+@dataclass(frozen=True)
+class CurvedHits:
+    hit: np.ndarray  # (N,) bool
+    t: np.ndarray  # (N,) world ray parameter (nan where missed)
+    face: np.ndarray  # (N,) int64 patch index into the PatchMesh (-1 where missed)
+    st: np.ndarray  # (N, 2) patch parameters (s, t) of the hit
+    uv: np.ndarray  # (N, 2) (unwrapped) uv of the hit
+    z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit)
+    position: np.ndarray  # (N, 3) world position (the ray's point at t)
+    normal: np.ndarray  # (N, 3) world unit shading normal of the displaced surface, outward
+    stats: dict = dc_field(default_factory=dict)  # pairs, chords, unresolved chords
+
+
+def _thickness(mesh: PatchMesh, d_lo: float, d_hi: float) -> float:
+    size = float(np.abs(mesh.position).max()) if mesh.position.size else 1.0
+    return max(float(d_hi) - float(d_lo), MIN_THICKNESS * max(1.0, size))
+
+
+def _uv_of(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    w, _, _ = patches.weights(mesh.kind[face], s, t)
+    return np.einsum("nk,nkc->nc", w, mesh.uv[face])
+
+
+def _states(mesh: PatchMesh, d_lo: float, thickness: float, face: np.ndarray, x: np.ndarray,
+            guess: np.ndarray | None = None) -> np.ndarray:
+    """(M, 7) [s, t, d, u, v, z, converged] of displacement-space points x on their faces."""
+    if guess is None:
+        s, t, d, ok = patches.invert(mesh, face, x)
+    else:
+        s, t, d, ok = patches.invert(mesh, face, x, iterations=WARM_NEWTON,
+                                     guess=(guess[:, _S], guess[:, _T], guess[:, _D]))
+        bad = np.nonzero(~ok)[0]
+        if bad.size:
+            # A poor warm start (a chord far outside a bent face): retry from the affine guess.
+            s2, t2, d2, ok2 = patches.invert(mesh, face[bad], x[bad])
+            s[bad], t[bad], d[bad], ok[bad] = s2, t2, d2, ok2
+    uv = _uv_of(mesh, face, s, t)
+    z = (d - d_lo) / thickness
+    out = np.column_stack([s, t, d, uv[:, 0], uv[:, 1], z, ok.astype(np.float64)])
+    return out
+
+
+def _constraints(kind: np.ndarray, st: np.ndarray) -> np.ndarray:
+    """(M, 6) domain constraints, all >= 0 inside: s, t, the far edge(s), z >= 0, z <= 1.
+    A point whose inversion did not converge is outside (-1 everywhere)."""
+    eps = patches.DOMAIN_EPSILON
+    s, t, z = st[:, _S], st[:, _T], st[:, _Z]
+    quad = kind == QUAD
+    c = np.empty((st.shape[0], 6))
+    c[:, 0] = s + eps
+    c[:, 1] = t + eps
+    c[:, 2] = np.where(quad, 1.0 + eps - s, 1.0 + eps - s - t)
+    c[:, 3] = np.where(quad, 1.0 + eps - t, 1.0)  # a triangle has three edges
+    c[:, 4] = z + Z_FLOOR_EPS
+    c[:, 5] = 1.0 - z
+    ok = st[:, _OK] > 0.5
+    c[~ok] = -1.0
+    c[~np.isfinite(c)] = -1.0
+    return c
+
+
+def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.ndarray,
+                     t_min: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(ray, face, t_in, t_out) of every pair whose slab interval is non-empty past t_min, culled
+    first by each face's AABB of its bounding polytope (patches.hull_vertices)."""
+    F = mesh.face_count
+    hull = patches.hull_vertices(planes, mesh.kind)
+    with np.errstate(invalid="ignore"):
+        lo, hi = np.nanmin(hull, axis=1), np.nanmax(hull, axis=1)
+    unbounded = ~(np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1))
+    lo[unbounded], hi[unbounded] = -np.inf, np.inf
+    # Widen by round-off of the vertices' solve, relative to the polytope's size.
+    pad = 1e-9 * (1.0 + np.where(unbounded[:, None], 0.0, np.abs(hi - lo) + np.abs(lo)))
+    lo, hi = lo - pad, hi + pad
+    rays, faces = [], []
+    for start in range(0, o.shape[0], RAY_CHUNK):
+        oc, dc = o[start:start + RAY_CHUNK], d[start:start + RAY_CHUNK]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / dc  # (R, 3), inf for axis-parallel rays
+            ta = (lo[None] - oc[:, None]) * inv[:, None]
+            tb = (hi[None] - oc[:, None]) * inv[:, None]
+        tlo, thi = np.minimum(ta, tb), np.maximum(ta, tb)
+        # Axis-parallel: inside the slab -> (-inf, inf), outside -> empty.
+        par = dc[:, None, :] == 0
+        inside = (oc[:, None] >= lo[None]) & (oc[:, None] <= hi[None])
+        tlo = np.where(par, np.where(inside, -np.inf, np.inf), tlo)
+        thi = np.where(par, np.where(inside, np.inf, -np.inf), thi)
+        tlo = np.where(np.isnan(tlo), -np.inf, tlo)
+        thi = np.where(np.isnan(thi), np.inf, thi)
+        enter = np.maximum(tlo.max(axis=2), t_min[start:start + RAY_CHUNK, None])
+        leave = thi.min(axis=2)
+        r, f = np.nonzero(enter <= leave)
+        rays.append(r + start)
+        faces.append(f)
+    ray = np.concatenate(rays) if rays else np.zeros(0, dtype=np.int64)
+    face = np.concatenate(faces) if faces else np.zeros(0, dtype=np.int64)
+    t_in, t_out = patches.ray_interval(planes[face], o[ray], d[ray])
+    t_in = np.maximum(t_in, t_min[ray])
+    keep = (t_in <= t_out) & np.isfinite(t_in) & np.isfinite(t_out)
+    return ray[keep], face[keep].astype(np.int64), t_in[keep], t_out[keep]
+
+
+def _point(o: np.ndarray, d: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    return o + tau[:, None] * d
+
+
+def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_lo: float, thickness: float,
+            o: np.ndarray, d: np.ndarray, face: np.ndarray, t0: np.ndarray, t1: np.ndarray, uv_tol: float,
+            z_tol: float):
+    """Chords of each pair's texture-space curve over [t0, t1] (pairs given by their rays' o, d).
+
+    Returns (pair, tau_a, tau_b, state_a, state_b, above, unresolved): chords accurate to the
+    tolerances or clear of the surface (``above``: provably above it, so no hit), as yet uncut at
+    domain boundaries, possibly outside the domain."""
+    P = face.shape[0]
+    scale_uv = np.array([field.width, field.height], dtype=np.float64)
+    # Initial nodes, each warm-started from the previous one along the ray.
+    K = INITIAL_INTERVALS
+    taus = t0[:, None] + (t1 - t0)[:, None] * (np.arange(K + 1) / K)[None, :]
+    nodes = []
+    prev = None
+    for k in range(K + 1):
+        st = _states(mesh, d_lo, thickness, face, _point(o, d, taus[:, k]), prev)
+        nodes.append(st)
+        prev = np.where((st[:, _OK] > 0.5)[:, None], st, prev) if prev is not None else st
+    pair = np.repeat(np.arange(P), K)
+    ta = taus[:, :-1].reshape(-1)
+    tb = taus[:, 1:].reshape(-1)
+    node_arr = np.stack(nodes, axis=1)  # (P, K+1, 7)
+    sa = node_arr[:, :-1].reshape(-1, 7)
+    sb = node_arr[:, 1:].reshape(-1, 7)
+
+    out = ([], [], [], [], [], [])
+    unresolved = 0
+    W, H = field.width, field.height
+    for depth in range(MAX_DEPTH + 1):
+        if pair.size == 0:
+            break
+        tm = 0.5 * (ta + tb)
+        fm = face[pair]
+        guess = 0.5 * (sa + sb)
+        sm = _states(mesh, d_lo, thickness, fm, _point(o[pair], d[pair], tm), guess)
+        kind = mesh.kind[fm]
+        ca, cm, cb = _constraints(kind, sa), _constraints(kind, sm), _constraints(kind, sb)
+        all_ok = (sa[:, _OK] > 0.5) & (sm[:, _OK] > 0.5) & (sb[:, _OK] > 0.5)
+        err_uv = np.linalg.norm((sm[:, _U:_V + 1] - guess[:, _U:_V + 1]) * scale_uv, axis=1)
+        err_z = np.abs(sm[:, _Z] - guess[:, _Z])
+        fine = all_ok & (err_uv <= uv_tol) & (err_z <= z_tol)
+        out_same = ((ca < 0) & (cm < 0) & (cb < 0))
+        far = (out_same & ((ca < -FAR_OUTSIDE) & (cm < -FAR_OUTSIDE) & (cb < -FAR_OUTSIDE))).any(axis=1)
+        not_ok = ~((sa[:, _OK] > 0.5) | (sm[:, _OK] > 0.5) | (sb[:, _OK] > 0.5))
+        drop = far | (fine & out_same.any(axis=1)) | not_ok
+        # Clear of the surface over the chord's uv box?
+        near = all_ok & ~fine & ~drop & (err_uv <= CLEAR_MAX_UV) & (err_z <= CLEAR_MAX_Z)
+        above = np.zeros(pair.size, dtype=bool)
+        below = np.zeros(pair.size, dtype=bool)
+        if near.any():
+            q = np.nonzero(near)[0]
+            trio = np.stack([sa[q], sm[q], sb[q]], axis=1)  # (q, 3, 7)
+            pad_uv = CLEAR_SAFETY * err_uv[q] + CLEAR_PAD_TEXELS
+            pad_z = CLEAR_SAFETY * err_z[q] + CLEAR_PAD_Z
+            h_lo, h_hi = pyramids.query_minmax(pyr, trio[:, :, _U].min(axis=1) - pad_uv / W,
+                                               trio[:, :, _V].min(axis=1) - pad_uv / H,
+                                               trio[:, :, _U].max(axis=1) + pad_uv / W,
+                                               trio[:, :, _V].max(axis=1) + pad_uv / H)
+            above[q] = trio[:, :, _Z].min(axis=1) - pad_z > h_hi
+            below[q] = trio[:, :, _Z].max(axis=1) + pad_z < h_lo
+        last = depth == MAX_DEPTH
+        done = ~drop & (fine | last | above | below)
+        if last:
+            unresolved += int((~drop & ~fine & ~above & ~below).sum())
+        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], above[done])):
+            lst.append(val)
+        split = ~drop & ~done
+        pair = np.concatenate([pair[split], pair[split]])
+        ta, tb = np.concatenate([ta[split], tm[split]]), np.concatenate([tm[split], tb[split]])
+        sa, sb = np.concatenate([sa[split], sm[split]]), np.concatenate([sm[split], sb[split]])
+    return (*(np.concatenate(x) for x in out), unresolved)
+
+
+def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndarray, d: np.ndarray,
+                      face: np.ndarray, pair: np.ndarray, ta: np.ndarray, tb: np.ndarray, sa: np.ndarray,
+                      sb: np.ndarray, flag: np.ndarray):
+    """Split chords at their exact domain crossings and keep the pieces inside the domain (each
+    piece keeps its chord's ``flag``)."""
+    M = pair.shape[0]
+    kind = mesh.kind[face[pair]]
+    ca, cb = _constraints(kind, sa), _constraints(kind, sb)
+    cross_r, cross_k = np.nonzero((ca >= 0) != (cb >= 0))
+    node_tau = np.full((M, 8), np.nan)
+    node_st = np.zeros((M, 8, 7))
+    node_tau[:, 0], node_st[:, 0] = ta, sa
+    node_tau[:, 7], node_st[:, 7] = tb, sb
+    if cross_r.size:
+        # Regula falsi (Illinois) on the exact constraint along the true curve.
+        fr = face[pair[cross_r]]
+        kr = mesh.kind[fr]
+        lo_t, hi_t = ta[cross_r].copy(), tb[cross_r].copy()
+        lo_s, hi_s = sa[cross_r].copy(), sb[cross_r].copy()
+        flo = ca[cross_r, cross_k].copy()
+        fhi = cb[cross_r, cross_k].copy()
+        oo, dd = o[pair[cross_r]], d[pair[cross_r]]
+        side = np.zeros(cross_r.size, dtype=np.int8)
+        rows = np.arange(cross_r.size)
+        for _ in range(CROSSING_ITERATIONS):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                w = flo / (flo - fhi)
+            w = np.where(np.isfinite(w) & (w > 0) & (w < 1), w, 0.5)
+            tc = lo_t + w * (hi_t - lo_t)
+            guess = lo_s + w[:, None] * (hi_s - lo_s)
+            sc = _states(mesh, d_lo, thickness, fr, _point(oo, dd, tc), guess)
+            fc = _constraints(kr, sc)[rows, cross_k]
+            same_lo = (fc >= 0) == (flo >= 0)
+            # Illinois: halve the value kept twice in a row, so both ends converge.
+            fhi = np.where(same_lo & (side == 1), 0.5 * fhi, fhi)
+            flo = np.where(~same_lo & (side == -1), 0.5 * flo, flo)
+            lo_t = np.where(same_lo, tc, lo_t)
+            flo = np.where(same_lo, fc, flo)
+            lo_s = np.where(same_lo[:, None], sc, lo_s)
+            hi_t = np.where(same_lo, hi_t, tc)
+            fhi = np.where(same_lo, fhi, fc)
+            hi_s = np.where(same_lo[:, None], hi_s, sc)
+            side = np.where(same_lo, 1, -1).astype(np.int8)
+        # The node is the bracket end on the inside of the constraint.
+        inside_lo = flo >= 0
+        node_t = np.where(inside_lo, lo_t, hi_t)
+        node_s = np.where(inside_lo[:, None], lo_s, hi_s)
+        node_tau[cross_r, 1 + cross_k] = node_t
+        node_st[cross_r, 1 + cross_k] = node_s
+    order = np.argsort(np.where(np.isnan(node_tau), np.inf, node_tau), axis=1, kind="stable")
+    node_tau = np.take_along_axis(node_tau, order, axis=1)
+    node_st = np.take_along_axis(node_st, order[..., None], axis=1)
+    valid = ~np.isnan(node_tau)
+    count = valid.sum(axis=1)
+    # Pieces between consecutive valid nodes (valid nodes are first after the sort).
+    j = np.arange(7)[None, :]
+    piece = j < (count[:, None] - 1)
+    r, jj = np.nonzero(piece)
+    pa_t, pb_t = node_tau[r, jj], node_tau[r, jj + 1]
+    pa_s, pb_s = node_st[r, jj], node_st[r, jj + 1]
+    k2 = mesh.kind[face[pair[r]]]
+    inside = ((_constraints(k2, pa_s) >= -CROSS_TOL).all(axis=1)
+              & (_constraints(k2, pb_s) >= -CROSS_TOL).all(axis=1) & (pb_t >= pa_t))
+    return pair[r][inside], pa_t[inside], pb_t[inside], pa_s[inside], pb_s[inside], flag[r][inside]
+
+
+def _height_and_gradient(field: HeightField, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear h and (dh/du, dh/dv) at uv, with the field's wrap (one side at cell boundaries)."""
+    h = field.normalized.astype(np.float64)
+    rows, cols = h.shape
+    x, y = u * cols - 0.5, v * rows - 0.5
+    i0, j0 = np.floor(x), np.floor(y)
+    fx, fy = x - i0, y - j0
+    i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
+    i1, j1 = i0 + 1, j0 + 1
+    if field.wrap == "REPEAT":
+        i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
+    else:
+        i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
+        j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
+    h00, h10, h01, h11 = h[j0, i0], h[j0, i1], h[j1, i0], h[j1, i1]
+    value = h00 * (1 - fx) * (1 - fy) + h10 * fx * (1 - fy) + h01 * (1 - fx) * fy + h11 * fx * fy
+    dx = (h10 - h00) * (1 - fy) + (h11 - h01) * fy
+    dy = (h01 - h00) * (1 - fx) + (h11 - h10) * fx
+    return value, np.column_stack([dx * cols, dy * rows])
+
+
+def surface_normal(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, face: np.ndarray,
+                   s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """World unit normal of the displaced surface S = P + n d(h(uv)) at (s, t): cross(dS/ds, dS/dt)
+    with the height gradient term, oriented like cross(dP/ds, dP/dt) . n (the face's outside)."""
+    face = np.asarray(face, dtype=np.int64)
+    thickness = _thickness(mesh, d_lo, d_hi)
+    pt = patches.evaluate(mesh, face, s, t)
+    h, grad = _height_and_gradient(field, pt.uv[:, 0], pt.uv[:, 1])
+    disp = d_lo + thickness * h
+    tangents = []
+    for k in range(2):
+        dd = thickness * np.sum(grad * pt.duv[k], axis=1)  # d(displacement)/d(s or t)
+        tangents.append(pt.dP[k] + pt.dn[k] * disp[:, None] + pt.normal * dd[:, None])
+    n = np.cross(tangents[0], tangents[1])
+    outside = np.sign(np.sum(np.cross(pt.dP[0], pt.dP[1]) * pt.normal, axis=1))
+    n = n * np.where(outside == 0, 1.0, outside)[:, None]
+    # Normals are covectors: world normal = inverse transpose of the linear part, which keeps the
+    # outside outside under mirroring (negative scale) too.
+    lin_inv = np.linalg.inv(np.asarray(mesh.to_world, dtype=np.float64)[:3, :3])
+    n = n @ lin_inv
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, origin_world: np.ndarray,
+               direction_world: np.ndarray, *, t_min: float | np.ndarray | None = None,
+               uv_tolerance: float = UV_TOLERANCE_TEXELS, z_tolerance: float = Z_TOLERANCE) -> CurvedHits:
+    """First hits of world rays with the mesh's displaced surface (semantics: the module docstring).
+
+    ``d_lo``, ``d_hi``: the displacement at z = 0 and z = 1 (``HeightField.displacement_range``).
+    ``direction_world`` need not be unit; ``t`` is in its units, and since rays are moved into
+    displacement space by the inverse of the affine ``mesh.to_world``, the same t there.
+    ``t_min`` (default 0): no hit before it.
+    """
+    o_w = np.atleast_2d(np.asarray(origin_world, dtype=np.float64)).reshape(-1, 3)
+    d_w = np.atleast_2d(np.asarray(direction_world, dtype=np.float64)).reshape(-1, 3)
+    o_w, d_w = (np.array(a) for a in np.broadcast_arrays(o_w, d_w))
+    N = o_w.shape[0]
+    tmin = np.broadcast_to(np.asarray(0.0 if t_min is None else t_min, dtype=np.float64), (N,)).copy()
+    M = np.asarray(mesh.to_world, dtype=np.float64)
+    Minv = np.linalg.inv(M)
+    o = o_w @ Minv[:3, :3].T + Minv[:3, 3]
+    d = d_w @ Minv[:3, :3].T
+    thickness = _thickness(mesh, d_lo, d_hi)
+    planes = patches.face_planes(mesh, d_lo, d_lo + thickness)
+    pyr = pyramids.build_minmax_pyramid(field)
+
+    best_t = np.full(N, np.inf)
+    best_face = np.full(N, -1, dtype=np.int64)
+    best_uvz = np.full((N, 3), np.nan)
+    best_guess = np.zeros((N, 7))
+    stats = {"pairs": 0, "chords": 0, "pieces": 0, "unresolved": 0}
+    if mesh.face_count and N:
+        ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
+        stats["pairs"] = int(ray.size)
+        for start in range(0, ray.size, PAIR_CHUNK):
+            sl = slice(start, start + PAIR_CHUNK)
+            r, f = ray[sl], face[sl]
+            oo, dd = o[r], d[r]
+            pair, ta, tb, sa, sb, above, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
+                                                              t0[sl], t1[sl], uv_tolerance, z_tolerance)
+            stats["chords"] += int(pair.size)
+            stats["unresolved"] += unresolved
+            pair, ta, tb, sa, sb, above = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,
+                                                            sb, above)
+            stats["pieces"] += int(pair.size)
+            if pair.size == 0:
+                continue
+            # The first piece of each pair: does the face's trace begin under the surface?
+            order = np.lexsort((ta, pair))
+            pair, ta, tb, sa, sb, above = pair[order], ta[order], tb[order], sa[order], sb[order], above[order]
+            first = np.ones(pair.size, dtype=bool)
+            first[1:] = pair[1:] != pair[:-1]
+            h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
+            starts_under = first & (sa[:, _Z] < 1.0 - Z_TOP_EPS) & (sa[:, _Z] < h0)
+            under_pair = np.zeros(f.size, dtype=bool)
+            under_pair[pair[starts_under]] = True
+            # Pieces provably above the surface cannot hit: no need to walk them.
+            live = ~under_pair[pair] & ~above
+            pair, ta, tb, sa, sb = pair[live], ta[live], tb[live], sa[live], sb[live]
+            if pair.size == 0:
+                continue
+            oc = sa[:, _U:_Z + 1]
+            dc = sb[:, _U:_Z + 1] - oc
+            hits = reference.first_hit(field, oc, dc, 1.0)
+            hit = hits.hit
+            frac = np.where(hit, hits.t, np.inf)
+            tau = np.where(hit, ta + np.clip(frac, 0.0, 1.0) * (tb - ta), np.inf)
+            # Nearest hit per ray among this chunk's pieces, then against earlier chunks.
+            rr = r[pair]
+            sel = np.nonzero(hit)[0]
+            if sel.size == 0:
+                continue
+            sel = sel[np.lexsort((tau[sel], rr[sel]))]
+            keep = np.ones(sel.size, dtype=bool)
+            keep[1:] = rr[sel][1:] != rr[sel][:-1]
+            sel = sel[keep]
+            rays_hit = rr[sel]
+            better = tau[sel] < best_t[rays_hit]
+            sel, rays_hit = sel[better], rays_hit[better]
+            best_t[rays_hit] = tau[sel]
+            best_face[rays_hit] = f[pair[sel]]
+            best_uvz[rays_hit, 0:2] = hits.uv[sel]
+            best_uvz[rays_hit, 2] = hits.z[sel]
+            w = np.clip(frac[sel], 0.0, 1.0)[:, None]
+            best_guess[rays_hit] = sa[sel] + w * (sb[sel] - sa[sel])
+
+    hit = np.isfinite(best_t)
+    idx = np.nonzero(hit)[0]
+    st = np.full((N, 2), np.nan)
+    normal = np.full((N, 3), np.nan)
+    position = np.full((N, 3), np.nan)
+    if idx.size:
+        x = _point(o[idx], d[idx], best_t[idx])
+        exact = _states(mesh, d_lo, thickness, best_face[idx], x, best_guess[idx])
+        st[idx] = exact[:, _S:_T + 1]
+        normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
+        position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
+    return CurvedHits(hit=hit, t=np.where(hit, best_t, np.nan), face=best_face, st=st,
+                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan), z=np.where(hit, best_uvz[:, 2], np.nan),
+                      position=position, normal=normal, stats=stats)
+
+
+# ---- Whole views --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CurvedSurface:
+    """One drawn surface: its patches, height field and displacement range (z = 0 and z = 1)."""
+
+    mesh: PatchMesh
+    field: HeightField
+    d_lo: float
+    d_hi: float
+
+
+@dataclass(frozen=True)
+class CurvedView:
+    mask: np.ndarray  # (H, W) bool
+    uv: np.ndarray  # (H, W, 2)
+    z: np.ndarray  # (H, W)
+    depth: np.ndarray  # (H, W) view-space depth (distance along the view axis, -z_view), nan where missed
+    face: np.ndarray  # (H, W) int64 patch index in its surface's PatchMesh, -1 where missed
+    surface_index: np.ndarray  # (H, W) int64, -1 where missed
+    position: np.ndarray  # (H, W, 3) world
+    normal: np.ndarray  # (H, W, 3) world unit shading normal
+    t: np.ndarray  # (H, W) ray parameter of camera.pixel_rays' rays
+
+
+def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matrix: np.ndarray,
+                   projection: np.ndarray, width: int, height: int) -> CurvedView:
+    """The exact curved reference for every pixel of a camera view (rays: ``camera.pixel_rays``,
+    from the near plane), nearest hit across the surfaces."""
+    if isinstance(surfaces, CurvedSurface):
+        surfaces = [surfaces]
+    V = np.asarray(view_matrix, dtype=np.float64)
+    origin, direction = camera.pixel_rays(V, np.asarray(projection, dtype=np.float64), width, height)
+    origin, direction = origin.reshape(-1, 3), direction.reshape(-1, 3)
+    n = origin.shape[0]
+    t = np.full(n, np.inf)
+    uv = np.full((n, 2), np.nan)
+    z = np.full(n, np.nan)
+    face = np.full(n, -1, dtype=np.int64)
+    which = np.full(n, -1, dtype=np.int64)
+    position = np.full((n, 3), np.nan)
+    normal = np.full((n, 3), np.nan)
+    for index, surf in enumerate(surfaces):
+        h = first_hits(surf.mesh, surf.field, surf.d_lo, surf.d_hi, origin, direction)
+        better = h.hit & (h.t < t)
+        t[better] = h.t[better]
+        uv[better], z[better], face[better] = h.uv[better], h.z[better], h.face[better]
+        position[better], normal[better] = h.position[better], h.normal[better]
+        which[better] = index
+    mask = np.isfinite(t)
+    view_pos = position @ V[:3, :3].T + V[:3, 3]
+    depth = np.where(mask, -view_pos[:, 2], np.nan)
+    shape = (height, width)
+    return CurvedView(mask=mask.reshape(shape), uv=uv.reshape(shape + (2,)), z=z.reshape(shape),
+                      depth=depth.reshape(shape), face=face.reshape(shape), surface_index=which.reshape(shape),
+                      position=position.reshape(shape + (3,)), normal=normal.reshape(shape + (3,)),
+                      t=np.where(mask, t, np.nan).reshape(shape))
