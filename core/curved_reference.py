@@ -285,12 +285,14 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         flo = ca[cross_r, cross_k].copy()
         fhi = cb[cross_r, cross_k].copy()
         oo, dd = o[pair[cross_r]], d[pair[cross_r]]
+        true_lo, true_hi = flo.copy(), fhi.copy()  # unhalved values, to pick the better end
         side = np.zeros(cross_r.size, dtype=np.int8)
         rows = np.arange(cross_r.size)
         for _ in range(CROSSING_ITERATIONS):
             with np.errstate(divide="ignore", invalid="ignore"):
                 w = flo / (flo - fhi)
-            w = np.where(np.isfinite(w) & (w > 0) & (w < 1), w, 0.5)
+            # Clipped, not reset: w rounds to exactly 0 or 1 once one end has converged.
+            w = np.where(np.isfinite(w), np.clip(w, 0.0, 1.0), 0.5)
             tc = lo_t + w * (hi_t - lo_t)
             guess = lo_s + w[:, None] * (hi_s - lo_s)
             sc = _states(mesh, d_lo, thickness, fr, _point(oo, dd, tc), guess)
@@ -301,15 +303,18 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
             flo = np.where(~same_lo & (side == -1), 0.5 * flo, flo)
             lo_t = np.where(same_lo, tc, lo_t)
             flo = np.where(same_lo, fc, flo)
+            true_lo = np.where(same_lo, fc, true_lo)
             lo_s = np.where(same_lo[:, None], sc, lo_s)
             hi_t = np.where(same_lo, hi_t, tc)
             fhi = np.where(same_lo, fhi, fc)
+            true_hi = np.where(same_lo, true_hi, fc)
             hi_s = np.where(same_lo[:, None], hi_s, sc)
             side = np.where(same_lo, 1, -1).astype(np.int8)
-        # The node is the bracket end on the inside of the constraint.
-        inside_lo = flo >= 0
-        node_t = np.where(inside_lo, lo_t, hi_t)
-        node_s = np.where(inside_lo[:, None], lo_s, hi_s)
+        # The node is the bracket end nearer the boundary (within ~1e-13 of it: pieces are then
+        # classified with CROSS_TOL).
+        use_lo = np.abs(true_lo) <= np.abs(true_hi)
+        node_t = np.where(use_lo, lo_t, hi_t)
+        node_s = np.where(use_lo[:, None], lo_s, hi_s)
         node_tau[cross_r, 1 + cross_k] = node_t
         node_st[cross_r, 1 + cross_k] = node_s
     order = np.argsort(np.where(np.isnan(node_tau), np.inf, node_tau), axis=1, kind="stable")
