@@ -31,12 +31,13 @@ from . import patches
 from .patches import QUAD, PatchMesh
 
 # Face texture layout: texels 0-3 corner position.xyz + uv.x, 4-7 corner normal.xyz + uv.y,
-# 8 (kind, chord constant sqrt(c), 0, 0), 9-14 planes (m.xyz, offset), 15 unused.
+# 8 (kind, chord constant sqrt(c), open-edge bits, 0), 9-14 planes (m.xyz, offset), 15 unused.
+# Bit k of the open-edge bits: edge k (corner k to k + 1) has no neighbouring face (the mesh ends there).
 FACE_TEXELS = 16
 FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
-# Chord tolerances: a depth error of 0.1% of the displacement range is well inside the preview's target
+# Chord tolerances: a depth error of 0.05% of the displacement range is well inside the preview's target
 # (p99 <= 1% against Cycles); a tenth of a texel in uv is below what bilinear filtering can show.
-CHORD_TOLERANCE_Z = 1e-3
+CHORD_TOLERANCE_Z = 5e-4
 CHORD_TOLERANCE_TEXELS = 0.1
 MAX_CHORDS = 32  # GLSL loop bound; 32 chords keep a 12x6 sphere's worst face within tolerance
 # The constant is measured on chords, not bounded; it is doubled for what the sample chords miss.
@@ -103,6 +104,53 @@ def chord_constants(mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: floa
     return out
 
 
+def open_edges(mesh: PatchMesh) -> np.ndarray:
+    """(F,) bits of each face's edges that no other face shares (by position, to 1e-9 of the mesh size).
+
+    An n-gon's patches split its edges at their midpoints, so an edge also counts as shared when one of
+    its halves is another face's half edge or whole edge (a quad beside an n-gon)."""
+    F = mesh.face_count
+    if F == 0:
+        return np.zeros(0, dtype=np.int64)
+    n = np.where(mesh.kind == QUAD, 4, 3)
+    scale = max(float(np.abs(mesh.position).max()), 1e-30)
+    step = 1e-9 * scale
+    rows = np.arange(F)
+    full_keys, half_keys, second_keys, owners, bits = [], [], [], [], []
+    for k in range(4):
+        valid = k < n
+        a = mesh.position[rows, k][valid]
+        b = mesh.position[rows, (k + 1) % n][valid]
+        full_keys.append(_edge_key(a, b, step))
+        half_keys.append(_edge_key(a, 0.5 * (a + b), step))
+        second_keys.append(_edge_key(0.5 * (a + b), b, step))
+        owners.append(rows[valid])
+        bits.append(np.full(int(valid.sum()), 1 << k))
+    full, half, second = np.concatenate(full_keys), np.concatenate(half_keys), np.concatenate(second_keys)
+    owner, bit = np.concatenate(owners), np.concatenate(bits)
+    # Owners of every key: whole edges and both halves alike.
+    seen: dict[bytes, set] = {}
+    for keys in (full, half, second):
+        for key, who in zip(map(bytes, keys), owner.tolist()):
+            seen.setdefault(key, set()).add(who)
+    open_ = np.array([all(len(seen[k]) < 2 for k in ks)
+                      for ks in zip(map(bytes, full), map(bytes, half), map(bytes, second))])
+    out = np.zeros(F, dtype=np.int64)
+    np.bitwise_or.at(out, owner[open_], bit[open_])
+    return out
+
+
+def _edge_key(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    qa, qb = np.rint(a / step).astype(np.int64), np.rint(b / step).astype(np.int64)
+    less = _lex_less(qa, qb)[:, None]
+    return np.concatenate([np.where(less, qa, qb), np.where(less, qb, qa)], axis=1)
+
+
+def _lex_less(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise lexicographic a < b of integer (N, 3) arrays."""
+    return (a[:, 0] < b[:, 0]) | ((a[:, 0] == b[:, 0]) & ((a[:, 1] < b[:, 1]) | ((a[:, 1] == b[:, 1]) & (a[:, 2] < b[:, 2]))))
+
+
 def _polytope_triangles(hull: np.ndarray, kind: np.ndarray) -> np.ndarray:
     """(F, 12, 3) corner indices into each face's 8 hull vertices, two triangles per side."""
     quad = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6],
@@ -142,6 +190,7 @@ def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[
     data[:F, 4:8, 3] = mesh.uv[..., 1]
     data[:F, 8, 0] = mesh.kind
     data[:F, 8, 1] = chord
+    data[:F, 8, 2] = open_edges(mesh)
     data[:F, 9:15] = planes
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     finite = hull_world[np.isfinite(hull_world).all(axis=-1)]

@@ -47,32 +47,44 @@ void main()
     vec3 std_b = std_a;
     patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
     vec3 tex_b = patch_tex(f, std_b);
-    vec2 part = chord_in_domain(f.kind, std_a.xy, std_b.xy, tex_a.z, tex_b.z);
+    int entry;
+    vec2 part = chord_in_domain(f.kind, std_a.xy, std_b.xy, tex_a.z, tex_b.z, entry);
     if (part.x <= part.y) {
       vec3 p0 = mix(tex_a, tex_b, part.x);
       vec3 e = mix(tex_a, tex_b, part.y) - p0;
       /* A repeating image is searched from the tile the chord starts in. */
       vec2 tile = u_wrap == WRAP_REPEAT ? floor(p0.xy) : vec2(0.0);
       vec3 o_s = vec3(p0.xy - tile, p0.z);
+      bool wall_hit = false;
       if (!entered) {
         entered = true;
-        /* Entering this face under the surface: through an inner wall (a
-         * nearer face holds the hit) or the floor (a miss, as on the flat march). */
+        /* Entering this face under its surface: from the floor or past an open
+         * edge it is a miss (under the sheet, as on the flat march).  Through an
+         * edge shared with a neighbour the two surfaces meet there, up to a UV
+         * seam's step in height (which Cycles stitches across) and the chords'
+         * tolerance: the ray meets the surface at its entry. */
 #ifdef PD_BUMP_ONLY
-        if (o_s.z < u_base_z) {
-          discard;
-        }
+        bool under = o_s.z < u_base_z;
 #else
-        if (above_surface(o_s, st) < 0.0) {
-          discard;
-        }
+        bool under = above_surface(o_s, st) < 0.0;
 #endif
+        if (under) {
+          bool inner_edge = entry >= 0 && entry < 4 && (f.open_edges & (1 << entry)) == 0;
+          if (!inner_edge) {
+            discard;
+          }
+          wall_hit = true;
+        }
       }
       bool h = false;
       float frac = 0.0;
       /* The chord ends on the shell floor when it was clipped there: under the surface. */
       bool floor_end = part.y < 1.0 && abs(mix(tex_a.z, tex_b.z, part.y)) < 1e-6;
-      if (e.z < -DESCENT_SLOPE * length(e.xy)) {
+      if (wall_hit) {
+        h = true;
+        frac = 0.0;
+      }
+      else if (e.z < -DESCENT_SLOPE * length(e.xy)) {
         float drop = -e.z;
 #ifdef PD_BUMP_ONLY
         h = p0.z >= u_base_z && p0.z - drop <= u_base_z;

@@ -24,6 +24,7 @@ struct FacePatch {
   vec2 uv[4];
   int kind;
   float chord_constant; /* chords per unit of ray length: sqrt of the face's chord deviation constant */
+  int open_edges;       /* bit k: edge k has no neighbouring face */
   vec4 planes[6];       /* conservative bounding planes (m, offset): m . x <= offset inside */
 };
 
@@ -41,6 +42,7 @@ FacePatch load_face(int face)
   vec4 info = texelFetch(u_faces, base + ivec2(8, 0), 0);
   f.kind = int(info.x + 0.5);
   f.chord_constant = info.y;
+  f.open_edges = int(info.z + 0.5);
   for (int j = 0; j < 6; ++j) {
     f.planes[j] = texelFetch(u_faces, base + ivec2(9 + j, 0), 0);
   }
@@ -148,8 +150,9 @@ bool face_interval(FacePatch f, vec3 o, vec3 d, out float t_in, out float t_out)
   return t_in <= t_out;
 }
 
-/* Clip [lo, hi] of a chord parameter by g(a) = g0 + a (g1 - g0) >= 0. */
-void clip_linear(float g0, float g1, inout float lo, inout float hi)
+/* Clip [lo, hi] of a chord parameter by g(a) = g0 + a (g1 - g0) >= 0;
+ * `entry` becomes `side` where this constraint is the one the chord enters by. */
+void clip_linear(float g0, float g1, int side, inout float lo, inout float hi, inout int entry)
 {
   if (g0 >= 0.0 && g1 >= 0.0) {
     return;
@@ -160,29 +163,42 @@ void clip_linear(float g0, float g1, inout float lo, inout float hi)
   }
   float a = g0 / (g0 - g1);
   if (g0 < 0.0) {
-    lo = max(lo, a);
+    if (a > lo) {
+      lo = a;
+      entry = side;
+    }
   }
   else {
     hi = min(hi, a);
   }
 }
 
+/* Where a chord enters the face's volume: ENTRY_START (it starts inside),
+ * an edge 0-3 (edge k runs from corner k to k + 1), the floor or the cap. */
+#define ENTRY_START -1
+#define ENTRY_FLOOR 4
+#define ENTRY_CAP 5
+
 /* The part [lo, hi] of the chord between face points a and b (their (s, t) and
- * texture z) that lies in the face's domain and in 0 <= z <= 1; lo > hi if none. */
-vec2 chord_in_domain(int kind, vec2 sa, vec2 sb, float za, float zb)
+ * texture z) that lies in the face's domain and in 0 <= z <= 1; lo > hi if none.
+ * `entry`: the side it enters by. */
+vec2 chord_in_domain(int kind, vec2 sa, vec2 sb, float za, float zb, out int entry)
 {
   float lo = 0.0, hi = 1.0;
-  clip_linear(sa.x + DOMAIN_MARGIN, sb.x + DOMAIN_MARGIN, lo, hi);
-  clip_linear(sa.y + DOMAIN_MARGIN, sb.y + DOMAIN_MARGIN, lo, hi);
+  entry = ENTRY_START;
   if (kind == PATCH_QUAD) {
-    clip_linear(1.0 + DOMAIN_MARGIN - sa.x, 1.0 + DOMAIN_MARGIN - sb.x, lo, hi);
-    clip_linear(1.0 + DOMAIN_MARGIN - sa.y, 1.0 + DOMAIN_MARGIN - sb.y, lo, hi);
+    clip_linear(sa.y + DOMAIN_MARGIN, sb.y + DOMAIN_MARGIN, 0, lo, hi, entry);             /* t = 0 */
+    clip_linear(1.0 + DOMAIN_MARGIN - sa.x, 1.0 + DOMAIN_MARGIN - sb.x, 1, lo, hi, entry); /* s = 1 */
+    clip_linear(1.0 + DOMAIN_MARGIN - sa.y, 1.0 + DOMAIN_MARGIN - sb.y, 2, lo, hi, entry); /* t = 1 */
+    clip_linear(sa.x + DOMAIN_MARGIN, sb.x + DOMAIN_MARGIN, 3, lo, hi, entry);             /* s = 0 */
   }
   else {
-    clip_linear(1.0 + DOMAIN_MARGIN - sa.x - sa.y, 1.0 + DOMAIN_MARGIN - sb.x - sb.y, lo, hi);
+    clip_linear(sa.y + DOMAIN_MARGIN, sb.y + DOMAIN_MARGIN, 0, lo, hi, entry); /* corners 0-1 */
+    clip_linear(1.0 + DOMAIN_MARGIN - sa.x - sa.y, 1.0 + DOMAIN_MARGIN - sb.x - sb.y, 1, lo, hi, entry);
+    clip_linear(sa.x + DOMAIN_MARGIN, sb.x + DOMAIN_MARGIN, 2, lo, hi, entry); /* corners 2-0 */
   }
-  clip_linear(za, zb, lo, hi);
-  clip_linear(1.0 - za, 1.0 - zb, lo, hi);
+  clip_linear(za, zb, ENTRY_FLOOR, lo, hi, entry);
+  clip_linear(1.0 - za, 1.0 - zb, ENTRY_CAP, lo, hi, entry);
   return vec2(lo, hi);
 }
 

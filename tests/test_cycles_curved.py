@@ -50,7 +50,6 @@ MAX_DEPTH_P99 = 0.01
 
 # The scenes the GPU preview is held to: the flat control today (the affine model is exact there); the lead
 # adds the curved scenes when the curved tracer lands.
-CURVED_PREVIEW_SCENES: list[str] = ["plane"]
 
 
 def _plane() -> MeshArrays:
@@ -73,6 +72,7 @@ SCENES = {
     "sphere_nonuniform": (lambda: meshes.uv_sphere(32, 16), True, (1.5, 1.0, 0.7), 0.1, 25.0, 35.0),
     "sphere_negative": (lambda: meshes.uv_sphere(32, 16), True, (-1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
 }
+CURVED_PREVIEW_SCENES: list[str] = list(SCENES)
 
 
 # ---- Building a scene in bpy ---------------------------------------------------------------------------
