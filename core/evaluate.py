@@ -50,15 +50,19 @@ class TracedRays:
 
 def reference_view(surfaces: list[SurfaceMaps], view_matrix, projection, width: int, height: int,
                    map_ids: np.ndarray, *, flip_u: bool = False, flip_v: bool = False,
-                   traced: TracedRays | None = None) -> ReferenceView:
+                   traced: TracedRays | None = None,
+                   camera_rays: tuple[np.ndarray, np.ndarray] | None = None) -> ReferenceView:
     """Exact first hits of every pixel whose `map_ids` entry names a triangle map (-1: none).
 
     With `traced`, pixels the method hit are traced along the very rays the
     shader searched (so the comparison measures the search alone, not the
     float32 ray set-up, which the renderer tests bound separately); the other
-    pixels along rays rebuilt in float64 from the camera.
+    pixels along rays rebuilt in float64 from the camera, or along `camera_rays`
+    (world origins and directions, (H, W, 3) each) when given.
     """
-    origin, direction = camera.pixel_rays(np.asarray(view_matrix), np.asarray(projection), width, height)
+    if camera_rays is None:
+        camera_rays = camera.pixel_rays(np.asarray(view_matrix), np.asarray(projection), width, height)
+    origin, direction = (np.asarray(a, dtype=np.float64) for a in camera_rays)
     origin, direction = origin.reshape(-1, 3), direction.reshape(-1, 3)
     ids = np.asarray(map_ids).reshape(-1)
     mask = np.zeros(ids.shape, dtype=bool)

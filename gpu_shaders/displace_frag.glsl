@@ -10,8 +10,9 @@ void main()
   vec3 ow, dw;
   camera_ray(gl_FragCoord.xy, ow, dw);
   vec3 o_tex = affine_point(v_tex0, v_tex1, v_tex2, ow);
+  vec3 d_tex = affine_vector(v_tex0, v_tex1, v_tex2, dw);
   TexRay r;
-  if (redundant_floor_fragment(o_tex) || !make_tex_ray(o_tex, affine_vector(v_tex0, v_tex1, v_tex2, dw), r)) {
+  if (redundant_floor_fragment(near_point(o_tex, d_tex)) || !make_tex_ray(o_tex, d_tex, r)) {
     discard;
   }
   /* A ray that starts under the surface anywhere but the shell top came in

@@ -83,13 +83,14 @@ void main()
       out_block_stats = vec4(st.fetches, st.iterations, 0.0, 0.0);
       return;
     }
-    dd /= -dd.z;
-    /* As make_tex_ray: from the shell top on, with the flips applied there. */
     vec3 oo = affine_point(v_tex0, v_tex1, v_tex2, ow);
-    if (i == 0 && redundant_floor_fragment(oo)) {
+    if (i == 0 && redundant_floor_fragment(near_point(oo, dd))) {
       discard;
     }
-    o[i] = oo + max(oo.z - 1.0, 0.0) * dd;
+    float t_near = u_ray[0].w * dd.z;
+    dd /= -dd.z;
+    /* As make_tex_ray: from the shell top (or the near plane) on, with the flips applied there. */
+    o[i] = oo + max(oo.z - 1.0, t_near) * dd;
     d[i] = flip_direction(dd);
     z_top = max(z_top, min(o[i].z, 1.0));
     per_z = max(per_z, max(abs(d[i].x) * size.x, abs(d[i].y) * size.y));

@@ -24,15 +24,29 @@ struct SearchStats {
 };
 
 /* World-space ray through a full-resolution pixel position (pixel centres at
- * .5), for perspective and orthographic cameras alike: two points unprojected
- * from the near plane (ndc z = -1) and the middle of the depth range. */
+ * .5), for perspective and orthographic cameras alike.  The view's rays are
+ * affine in the pixel: origin and direction are formed per view and surface
+ * in float64 on the CPU (core/camera.ray_setup: the eye or the pixel's point
+ * on the near plane, moved along the ray to just in front of the surface
+ * drawn, so the origin is near it) and evaluated here relative to the target's
+ * centre, with no cancellation: nothing is unprojected, so the rays hold at
+ * any clip range.  The origin lies on the pixel's ray, at or past the near
+ * plane and in front of everything this draw's surface shows; the direction
+ * has unit view depth. */
 void camera_ray(vec2 pixel, out vec3 origin, out vec3 direction)
 {
-  vec2 ndc = pixel * u_target.zw * 2.0 - 1.0;
-  vec4 a = u_inv_view_proj * vec4(ndc, -1.0, 1.0);
-  vec4 b = u_inv_view_proj * vec4(ndc, 0.0, 1.0);
-  origin = a.xyz / a.w;
-  direction = b.xyz / b.w - origin;
+  vec2 q = pixel - 0.5 * u_target.xy; /* exact: half-integers minus halves */
+  origin = u_ray[0].xyz + q.x * u_ray[1].xyz + q.y * u_ray[2].xyz;
+  direction = u_ray[3].xyz + q.x * u_ray[4].xyz + q.y * u_ray[5].xyz;
+}
+
+/* Rays start on the near plane: camera_ray's origins were moved forward, by
+ * u_ray[0].w of view depth, past empty space only.  For a direction `d` as
+ * camera_ray gives it (unit view depth, mapped into any affine frame), the
+ * ray's point on the near plane is o - u_ray[0].w * d. */
+vec3 near_point(vec3 o, vec3 d)
+{
+  return o - u_ray[0].w * d;
 }
 
 /* Flat per-triangle maps, rows of 3x4 affine matrices (core/shell.py). */
@@ -81,8 +95,11 @@ bool make_tex_ray(vec3 o, vec3 d, out TexRay r)
    * finite domain in float precision; it is searched as an upward ray. */
   r.descending = d.z < -1e-6 * horizontal;
   if (r.descending) {
+    /* Re-origin at the top of the shell, or at the near plane when that is
+     * later: the ray's entry point, where the flips mirror it. */
+    float t_near = u_ray[0].w * d.z; /* <= 0: the near plane, in units of d.z = -1 */
     d /= -d.z;
-    float t_top = max(o.z - 1.0, 0.0); /* re-origin at the top of the shell */
+    float t_top = max(o.z - 1.0, t_near);
     o += t_top * d;
     r.t_end = max(o.z, 0.0);
   }

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import gpu
 import numpy as np
 
+from ..core import camera
 from ..core import methods as method_catalogue
 from ..core.heightfield import HeightField
 from ..core.shell import Shell
@@ -98,6 +99,7 @@ class _FrameUniforms:
     view: np.ndarray
     target: tuple[float, float, float, float]
     near_box: tuple[np.ndarray, np.ndarray]  # see near_plane_box
+    rays: camera.RaySetup  # the view's pixel rays from the near plane, in float64
     clip_planes: tuple = ()
 
 
@@ -109,8 +111,31 @@ def frame_uniforms(view: View) -> _FrameUniforms:
         view=np.asarray(view.view_matrix, dtype=np.float64),
         target=(float(view.width), float(view.height), 1.0 / view.width, 1.0 / view.height),
         near_box=near_plane_box(view),
+        rays=camera.ray_setup(view.view_matrix, view.projection, view.width, view.height),
         clip_planes=tuple(tuple(float(c) for c in p) for p in view.clip_planes[:shaders.MAX_CLIP_PLANES]),
     )
+
+
+# Rays of a draw start this far (a fraction of its shell's bounding-box diagonal) in front of the box, so
+# that float32 rounding of the origin cannot put it past the shell's cap; far more than that rounding.
+RAY_START_MARGIN = 0.01
+
+
+def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
+    """The draw's ray set-up (camera_ray): the view's rays moved from the near plane to just in front of the
+    surface's shell box, in float64.  Nothing the draw shows lies before that depth, and an origin near the
+    surface keeps its float32 texture-space coordinates small, whatever the clip range or camera distance."""
+    rays = frame.rays
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in surface.shell.bounds)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    depth = -(corners @ frame.view[2, :3] + frame.view[2, 3])  # view depth of each corner
+    start = float(depth.min()) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
+    rows = np.zeros((6, 4))
+    rows[:, :3] = rays.rows()
+    if start > rays.start_depth:
+        rows[:3, :3] += (start - rays.start_depth) * rows[3:, :3]  # unit view depth: t is the depth travelled
+        rows[0, 3] = start - rays.near_depth  # the shaders still start rays on the near plane (near_point)
+    return rows
 
 
 def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
@@ -143,6 +168,7 @@ def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surfac
         (max(int(settings.shadow_steps), 1), max(int(settings.block), 1), max(int(settings.max_slabs), 1), 0),
         frame.clip_planes,
         fade_distance=max(float(settings.fade_distance), 0.0),
+        ray_rows=surface_ray_rows(frame, surface),
     )
     ubo = gpu.types.GPUUniformBuf(data)
     shader.uniform_block("pd", ubo)

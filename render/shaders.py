@@ -39,6 +39,7 @@ struct PassParams {
   vec4 clip_planes[6];
   ivec4 clip_count;
   vec4 fade;
+  vec4 ray[6];
 };
 """
 MAX_CLIP_PLANES = 6  # a clipping region (Alt+B) is a box: six planes
@@ -63,11 +64,12 @@ PARAMS_DEFINES = {
     "u_clip_planes": "pd.clip_planes",  # world-space planes of the view's clipping region (lib_clip.glsl)
     "u_clip_count": "pd.clip_count.x",
     "u_fade_distance": "pd.fade.x",  # view distance where the relief has faded to normal mapping (0: never)
+    "u_ray": "pd.ray",  # the draw's pixel rays, affine in the pixel (core/camera.RaySetup.rows; camera_ray)
 }
 
 
 def pack_params(view_proj, inv_view_proj, view, target, uv_domain, light_dir, misc, map_params, ints0,
-                ints1, clip_planes=(), fade_distance: float = 0.0) -> bytes:
+                ints1, clip_planes=(), fade_distance: float = 0.0, ray_rows=None) -> bytes:
     """The PassParams block as bytes, in std140 order (matrices column-major, as GLSL reads them)."""
     import numpy as np
 
@@ -87,7 +89,14 @@ def pack_params(view_proj, inv_view_proj, view, target, uv_domain, light_dir, mi
         planes[:count] = np.asarray(clip_planes, dtype=np.float32).reshape(-1, 4)[:count]
     clip_count = np.asarray([count, 0, 0, 0], dtype=np.int32)
     fade = np.asarray([fade_distance, 0.0, 0.0, 0.0], dtype=np.float32)
-    return floats.tobytes() + ints.tobytes() + planes.tobytes() + clip_count.tobytes() + fade.tobytes()
+    # The ray set-up, formed in float64 (core/camera.ray_setup) and rounded once here: six vec4s.
+    ray = np.zeros((6, 4), dtype=np.float32)
+    if ray_rows is not None:
+        rows = np.asarray(ray_rows, dtype=np.float64)
+        ray[:, :3] = rows[:, :3]
+        ray[0, 3] = rows[0, 3] if rows.shape[1] > 3 else 0.0  # view depth the origins were moved past the near plane
+    return (floats.tobytes() + ints.tobytes() + planes.tobytes() + clip_count.tobytes() + fade.tobytes()
+            + ray.tobytes())
 
 
 MAP_SAMPLERS = {

@@ -1,0 +1,123 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The ray set-up holds at any clip range: exact methods stay strictly accurate end to end.
+
+The other accuracy tests trace the reference along the rays the shader
+reported, so they measure the search; here the reference walks independent
+float64 camera rays (built from the eye, the look-at basis and the field of
+view, not from any matrix), so the float32 ray set-up is charged to the
+method too.  Clip ranges: Blender's viewport default (0.01, 1000), a camera's
+default (0.1, 100), a near plane at 1e-4 of the distance, an orthographic
+viewport (clip range centred on the view, as Blender's), and a scene 1000
+units from the world origin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pixel_displacement.core import camera, evaluate
+from pixel_displacement.core.shell import grid_mesh
+from pixel_displacement.render import accuracy, offscreen, synthetic
+from pixel_displacement.render.passes import MethodSettings, View
+
+pytestmark = pytest.mark.compat
+
+# Strict accuracy, as the benchmark's strict level (bench/analysis.py): p99 uv error in texels, and the
+# rates of wrong hits (over 1 texel off) and holes among the pixels the reference hits.
+STRICT_P99_TEXELS = 0.05
+STRICT_RATE = 1e-3
+# No single pixel further off than this (texels): a float32 set-up error shows as isolated far-off pixels
+# before it moves the p99 (the unprojected set-up put single pixels 3.8 texels off in the orthographic case).
+MAX_TEXELS = 0.25
+
+DISTANCE = 2.2
+FOV_DEG = 45.0
+WIDTH, HEIGHT = 192, 108
+FAR_OFFSET = np.array([1000.0, -1000.0, 250.0])  # "far from the world origin": about 1400 units
+
+# name -> (near, far, orthographic height or None, world offset of scene and camera)
+CASES = {
+    "viewport_default": (0.01, 1000.0, None, np.zeros(3)),
+    "camera_default": (0.1, 100.0, None, np.zeros(3)),
+    "near_1e-4_of_distance": (1e-4 * DISTANCE, 100.0, None, np.zeros(3)),
+    "orthographic_viewport": (-500.0, 500.0, 2.0, np.zeros(3)),
+    "far_from_origin": (0.01, 1000.0, None, FAR_OFFSET),
+}
+EXACT_SETTINGS = {
+    "INTERVAL:CELLS": MethodSettings(),  # the default
+    "CELLS": MethodSettings(method_id="CELLS", steps=512),
+    "MAXMIP": MethodSettings(method_id="MAXMIP", steps=512),
+}
+
+
+def independent_rays(eye: np.ndarray, target: np.ndarray, near: float, ortho_height: float | None):
+    """Pixel rays in float64 from the camera's own parameters: on the near plane, unit view depth."""
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    aspect = WIDTH / HEIGHT
+    x = ((np.arange(WIDTH) + 0.5) / WIDTH * 2.0 - 1.0)[None, :, None]
+    y = ((np.arange(HEIGHT) + 0.5) / HEIGHT * 2.0 - 1.0)[:, None, None]
+    if ortho_height is None:
+        half = np.tan(np.radians(FOV_DEG) / 2.0)
+        direction = forward + x * half * aspect * right + y * half * up
+        return eye + near * direction, direction
+    plane = eye + x * (ortho_height * aspect / 2.0) * right + y * (ortho_height / 2.0) * up + near * forward
+    return plane, np.broadcast_to(forward, plane.shape)
+
+
+def case_view(case: str):
+    near, far, ortho, offset = CASES[case]
+    target = offset + np.array([0.0, 0.0, 0.0])
+    eye = camera.orbit_eye(target, DISTANCE, 30.0, -80.0)
+    aspect = WIDTH / HEIGHT
+    projection = (camera.perspective(FOV_DEG, aspect, near, far) if ortho is None
+                  else camera.orthographic(ortho, aspect, near, far))
+    view = View(camera.look_at(eye, target), projection, WIDTH, HEIGHT)
+    return view, independent_rays(eye, target, near, ortho)
+
+
+def case_surface(case: str):
+    matrix = np.eye(4)
+    matrix[:3, 3] = CASES[case][3]
+    plane = synthetic.plane("bricks", 128)
+    return synthetic.surface(grid_mesh(1, 1, size=(2.0, 2.0)), plane.field, scale=0.1,
+                             matrix_world=matrix)
+
+
+def end_to_end_metrics(case: str, settings: MethodSettings) -> dict:
+    surfaces = [case_surface(case)]
+    view, rays_world = case_view(case)
+    result = offscreen.render(surfaces, view, settings)
+    ids = np.where(result.mask, result.map_id, offscreen.render_shell_ids(surfaces, view, settings))
+    maps = accuracy.surface_maps(surfaces, settings)
+    ref = evaluate.reference_view(maps, view.view_matrix, view.projection, WIDTH, HEIGHT, ids,
+                                  camera_rays=rays_world)
+    return evaluate.compare(result.mask, result.uv, result.height, ref, maps)
+
+
+@pytest.mark.parametrize("method", sorted(EXACT_SETTINGS))
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_exact_methods_are_strictly_accurate_along_float64_camera_rays(gpu_info, case, method):
+    m = end_to_end_metrics(case, EXACT_SETTINGS[method])
+    line = (f"{case} {method}: p99 {m['uv_error_texels']['p99']:.4f} max {m['uv_error_texels']['max']:.3f} "
+            f"wrong {m['wrong_hit_rate']:.5f} holes {m['hole_rate']:.5f} hits {m['common_hits']}")
+    print(line)
+    assert m["common_hits"] > 5000, line
+    assert m["uv_error_texels"]["p99"] <= STRICT_P99_TEXELS, line
+    assert m["uv_error_texels"]["max"] <= MAX_TEXELS, line
+    assert m["wrong_hit_rate"] <= STRICT_RATE, line
+    assert m["hole_rate"] <= STRICT_RATE, line
+
+
+def test_the_set_up_is_affine_in_the_pixel_and_on_the_camera_rays():
+    """core.camera.ray_setup (what the shader evaluates) against the independent rays, in float64."""
+    for case in CASES:
+        view, (origin, direction) = case_view(case)
+        got_o, got_d = camera.pixel_rays(view.view_matrix, view.projection, WIDTH, HEIGHT)
+        scale = DISTANCE + np.linalg.norm(CASES[case][3])
+        np.testing.assert_allclose(got_o, origin, atol=1e-12 * scale * 1e3, err_msg=case)
+        np.testing.assert_allclose(got_d, direction, atol=1e-12, err_msg=case)
