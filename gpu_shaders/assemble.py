@@ -11,7 +11,7 @@ pyramid is read, the interval sampler only in the interval grid's pass 2.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -35,6 +35,10 @@ class ShaderSpec:
     albedo: bool = False
     far_bound: bool = True  # interval pass 1: compute z_far (exact inner walks do not need it)
     clip: bool = False  # march pass of a view with a clipping region: shell vertices write gl_ClipDistance
+    # Compile-time u_flags and u_wrap (constant per draw: folding them drops the untaken branches, which a
+    # SIMD software rasteriser otherwise runs for every pixel); -1 reads them from the uniform block.
+    flags: int = -1
+    wrap: int = -1
 
     @property
     def key(self) -> str:
@@ -52,7 +56,17 @@ class ShaderSpec:
             parts.append("albedo")
         if self.clip and self.pass_name == PASS_MARCH:
             parts.append("clip")
+        if self.flags >= 0:
+            parts.append(f"f{self.flags}")
+        if self.wrap >= 0:
+            parts.append(f"w{self.wrap}")
         return "_".join(parts)
+
+    @property
+    def generic_key(self) -> str:
+        """The key without the compile-time constants: a permutation that fails to compile fails in every
+        specialisation, so failures are remembered under it too (render/shaders.get)."""
+        return replace(self, flags=-1, wrap=-1).key
 
     @property
     def needs_pyramid(self) -> bool:

@@ -1,19 +1,23 @@
 /* SPDX-License-Identifier: GPL-3.0-or-later */
-/* Height samples, done by hand from an R32F texture with texelFetch so that
- * filtering is full-float bilinear (hardware filtering keeps only ~8 bits of
- * sub-texel weight on many GPUs) and the wrap mode is exactly Blender's.
+/* Height samples, filtered by hand from an R32F texture so that filtering
+ * is full-float bilinear (hardware filtering keeps only ~8 bits of sub-texel
+ * weight on many GPUs) and the wrap mode is exactly Blender's: one
+ * textureGather reads a cell's four texels, wrapped by the sampler (REPEAT or
+ * EXTEND, set on the texture by render/gpu_resources.py).
  * Conventions: core/heightfield.py. */
 
 #define WRAP_REPEAT 0
 #define WRAP_EXTEND 1 /* CLIP filters like EXTEND; the domain ends the surface */
 
+/* i mod n for any sign, with no integer division (slow where it is emulated,
+ * as on llvmpipe; GLSL's % is undefined for negative operands anyway).  The
+ * float quotient can be off by one next to a multiple of n: fixed up after. */
 int wrap_index(int i, int n)
 {
   if (u_wrap == WRAP_REPEAT) {
-    /* GLSL leaves % undefined when an operand is negative (llvmpipe gives
-     * the unsigned remainder, -1 % 53 == 41, right only for powers of two),
-     * so negative indices are folded with non-negative operands only. */
-    return i >= 0 ? i % n : (n - 1) - ((-1 - i) % n);
+    int r = i - n * int(floor(float(i) / float(n)));
+    r += r < 0 ? n : 0;
+    return r >= n ? r - n : r;
   }
   return clamp(i, 0, n - 1);
 }
@@ -23,13 +27,15 @@ float height_texel(ivec2 ij, ivec2 size)
   return texelFetch(u_height, ivec2(wrap_index(ij.x, size.x), wrap_index(ij.y, size.y)), 0).r;
 }
 
-/* The four texels around the cell whose lower-left texel is `c`. */
+/* The four texels around the cell whose lower-left texel is `c`, as
+ * (c, c + (1, 0), c + (0, 1), c + (1, 1)).  Gathered at the cell's centre,
+ * (c + 1) / size, the hardware's texel selection floor(u * size - 0.5) = c is
+ * half a texel from any rounding boundary, so its low sub-texel precision
+ * cannot pick another cell.  Gather order: x (0, 1), y (1, 1), z (1, 0), w (0, 0). */
 vec4 height_cell(ivec2 c, ivec2 size)
 {
-  return vec4(height_texel(c, size),
-              height_texel(c + ivec2(1, 0), size),
-              height_texel(c + ivec2(0, 1), size),
-              height_texel(c + ivec2(1, 1), size));
+  vec4 g = textureGather(u_height, (vec2(c) + 1.0) / vec2(size), 0);
+  return vec4(g.w, g.z, g.x, g.y);
 }
 
 float height_at(vec2 uv, inout SearchStats st)

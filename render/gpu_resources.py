@@ -108,6 +108,10 @@ def height_resources(field_: HeightField, key: str, maps: tuple[str, ...] = ()) 
     res = _heights.get(key)
     if res is None:
         res = HeightResources(height=float_texture(field_.normalized, "R32F"))
+        # textureGather (lib_height.glsl) reads a cell's four texels through the sampler, which wraps them
+        # as the image does (CLIP filters like EXTEND); nothing samples the heights filtered.
+        res.height.filter_mode(False)
+        res.height.extend_mode("REPEAT" if field_.wrap == "REPEAT" else "EXTEND")
         _heights[key] = res
     for map_name in maps:
         if map_name not in res.maps:
@@ -123,13 +127,15 @@ def shell_key(shell: Shell) -> str:
     return fingerprint(shell.position, shell.tex_from_world, shell.tri_id, shell.floor)
 
 
-def shell_batch(shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key: str) -> gpu.types.GPUBatch:
-    """The shell's triangle batch for one shader; `key_` identifies the shell (see shell_key)."""
+def shell_batch(shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key: str,
+                floor: bool = True) -> gpu.types.GPUBatch:
+    """The shell's triangle batch for one shader; `key_` identifies the shell (see shell_key).  Without
+    `floor` the floor's triangles are left out (they start rays only when the near plane is in the shell)."""
     # The GLSL compiler drops inputs a permutation never reads (the lean march
     # pass without intervals never reads tri_id), and batch_for_shader rejects
     # attributes the shader lacks: fill only the active ones, keyed by that set.
     active = frozenset(name for name, _type in shader.attrs_info_get())
-    key = (key_, shader_key, active)
+    key = (key_, shader_key, active, floor)
     batch = _batches.get(key)
     if batch is None:
         tw, wt = shell.tex_from_world, shell.world_from_tex
@@ -144,7 +150,8 @@ def shell_batch(shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key
             "tri_id": shell.tri_id,
             "floor": shell.floor,
         }
-        batch = batch_for_shader(shader, "TRIS", {k: v for k, v in attributes.items() if k in active})
+        keep = slice(None) if floor else shell.floor < 0.5  # per vertex; a triangle's three agree
+        batch = batch_for_shader(shader, "TRIS", {k: v[keep] for k, v in attributes.items() if k in active})
         _batches[key] = batch
     _used.add(("batch", key))
     return batch

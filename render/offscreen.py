@@ -20,6 +20,9 @@ from . import gpu_resources, passes, shaders
 from .passes import MethodSettings, Surface, View
 
 OUTPUT_FORMAT = "RGBA32F"
+# The lean passes draw colour only, as into the viewport's colour buffer (half float): a quarter of the
+# full outputs' bandwidth per pixel, and what the timings should pay.
+LEAN_FORMAT = "RGBA16F"
 
 
 @dataclass
@@ -57,8 +60,8 @@ class RenderResult:
         return total / n
 
 
-def _targets(size: tuple[int, int], count: int):
-    colors = [gpu.types.GPUTexture(size, format=OUTPUT_FORMAT) for _ in range(count)]
+def _targets(size: tuple[int, int], count: int, fmt: str = OUTPUT_FORMAT):
+    colors = [gpu.types.GPUTexture(size, format=fmt) for _ in range(count)]
     depth = gpu.types.GPUTexture(size, format="DEPTH_COMPONENT32F")
     return colors, depth, gpu.types.GPUFrameBuffer(depth_slot=depth, color_slots=colors)
 
@@ -93,7 +96,7 @@ def draw(surfaces: list[Surface], view: View, settings: MethodSettings, *, full_
     """Run the passes into fresh targets; returns (march colour textures, depth, interval textures)."""
     intervals = _run_interval_pass(surfaces, view, settings) if settings.uses_interval else None
     names = shaders.MARCH_OUTPUTS_FULL if full_outputs else shaders.MARCH_OUTPUTS_LEAN
-    colors, depth, fb = _targets((view.width, view.height), len(names))
+    colors, depth, fb = _targets((view.width, view.height), len(names), OUTPUT_FORMAT if full_outputs else LEAN_FORMAT)
     with fb.bind():
         fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
         with passes.GPUState():

@@ -127,6 +127,9 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
     surface keeps its float32 texture-space coordinates small, whatever the clip range or camera distance."""
     rays = frame.rays
     lo, hi = (np.asarray(b, dtype=np.float64) for b in surface.shell.bounds)
+    curved = getattr(surface, "curved", None)  # a curved surface's face polytopes (issue 12) count too
+    if curved is not None:
+        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     depth = -(corners @ frame.view[2, :3] + frame.view[2, 3])  # view depth of each corner
     start = float(depth.min()) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
@@ -153,6 +156,16 @@ def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
     if settings.auto_steps:
         flags |= FLAG_AUTO_STEPS
     return flags
+
+
+# Specialise the shaders on the flags and wrap mode of each draw (ShaderSpec.flags / wrap).
+SPECIALISE_CONSTANTS = True
+
+
+def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict[str, int]:
+    if not SPECIALISE_CONSTANTS:
+        return {}
+    return {"flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap]}
 
 
 def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surface: Surface, ndc_scale, albedo: bool,
@@ -207,8 +220,13 @@ def near_plane_reaches(surface: Surface, near_box: tuple[np.ndarray, np.ndarray]
     return bool(((near_box[1] >= lo) & (near_box[0] <= hi)).all())
 
 
-def _set_culling(surface: Surface, frame: "_FrameUniforms") -> None:
-    gpu.state.face_culling_set("NONE" if near_plane_reaches(surface, frame.near_box) else "BACK")
+def _set_culling(surface: Surface, frame: "_FrameUniforms") -> bool:
+    """Cull back faces unless the near plane may be inside the shell; returns whether it may (then the
+    shell's floor is drawn too: elsewhere each floor fragment would only be discarded, after a full
+    fragment's work, as writing gl_FragDepth disables early depth rejection)."""
+    reaches = near_plane_reaches(surface, frame.near_box)
+    gpu.state.face_culling_set("NONE" if reaches else "BACK")
+    return reaches
 
 
 def coarse_size(view: View, block: int) -> tuple[int, int]:
@@ -223,16 +241,17 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
     ndc_scale = (view.width / (block * cw), view.height / (block * ch))
     # An exact inner walk stops at the first hit, so only z_near buys it anything.
     far_bound = not method_catalogue.method(settings.inner).exact
-    spec = ShaderSpec(PASS_INTERVAL, bounds=settings.bounds, full_outputs=True, far_bound=far_bound)
-    shader = shaders.get(spec)
     frame = frame_uniforms(view)
-    shader.bind()
     for surface in surfaces:
+        spec = ShaderSpec(PASS_INTERVAL, bounds=settings.bounds, full_outputs=True, far_bound=far_bound,
+                          **_constants(settings, surface, albedo=False))
+        shader = shaders.get(spec)
+        shader.bind()
         res = _bind_maps(shader, spec, surface)
         ubo = _bind_common(shader, frame, settings, surface, ndc_scale, albedo=False,  # noqa: F841 (alive until drawn)
                            map_params=res.map_params)
-        _set_culling(surface, frame)
-        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)
+        floor = _set_culling(surface, frame)
+        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
 
 def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSettings, *, full_outputs: bool,
@@ -251,18 +270,19 @@ def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSetting
         for surface in surfaces:
             albedo = surface.albedo is not None
             spec = ShaderSpec(PASS_MARCH, method_id=settings.search_method, interval=intervals is not None,
-                              full_outputs=full_outputs, albedo=albedo, clip=bool(clip))
+                              full_outputs=full_outputs, albedo=albedo, clip=bool(clip),
+                              **_constants(settings, surface, albedo))
             shader = shaders.get(spec)
             shader.bind()
             res = _bind_maps(shader, spec, surface)
             ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo,  # noqa: F841 (alive until drawn)
                                map_params=res.map_params)
-            _set_culling(surface, frame)
+            floor = _set_culling(surface, frame)
             if intervals is not None:
                 shader.uniform_sampler("u_intervals", intervals)
             if albedo:
                 shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
-            gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)
+            gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
     finally:
         if clip:
             gpu.state.clip_distances_set(0)  # Blender draws unclipped unless it sets them itself
@@ -276,8 +296,8 @@ def draw_ids_pass(surfaces: list[Surface], view: View, settings: MethodSettings)
     shader.bind()
     for surface in surfaces:
         ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo=False)  # noqa: F841
-        _set_culling(surface, frame)
-        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)
+        floor = _set_culling(surface, frame)
+        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
 
 @dataclass

@@ -162,7 +162,12 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         info.fragment_out(slot, "VEC4", f"out_{name}")
     if spec.pass_name == PASS_MARCH:
         info.depth_write("ANY")
-    for name, value in {**PARAMS_DEFINES, **assemble.defines(spec)}.items():
+    constants = {}
+    if spec.flags >= 0:
+        constants["u_flags"] = f"({spec.flags})"
+    if spec.wrap >= 0:
+        constants["u_wrap"] = f"({spec.wrap})"
+    for name, value in {**PARAMS_DEFINES, **constants, **assemble.defines(spec)}.items():
         info.define(name, value)
     info.vertex_source(assemble.vertex_source(spec))
     info.fragment_source(assemble.fragment_source(spec))
@@ -189,9 +194,14 @@ def get(spec: ShaderSpec) -> gpu.types.GPUShader:
     """The compiled shader of a permutation, compiled on first use."""
     shader = _cache.get(spec.key)
     if shader is None:
-        if spec.key in _failed:
-            raise ShaderCompileError(_failed[spec.key])
-        shader = compile_info(_create_info(spec), spec.key)
+        for key in (spec.key, spec.generic_key):
+            if key in _failed:
+                raise ShaderCompileError(_failed[key])
+        try:
+            shader = compile_info(_create_info(spec), spec.key)
+        except ShaderCompileError:
+            _failed.setdefault(spec.generic_key, _failed[spec.key])
+            raise
         _cache[spec.key] = shader
     return shader
 
