@@ -3,7 +3,8 @@
  * is full-float bilinear (hardware filtering keeps only ~8 bits of sub-texel
  * weight on many GPUs) and the wrap mode is exactly Blender's: one
  * textureGather reads a cell's four texels, wrapped by the sampler (REPEAT or
- * EXTEND, set on the texture by render/gpu_resources.py).
+ * EXTEND, set on the texture by render/gpu_resources.py; PD_GATHER where
+ * Blender's Python API can set it, else four texelFetch).
  * Conventions: core/heightfield.py. */
 
 #define WRAP_REPEAT 0
@@ -34,8 +35,16 @@ float height_texel(ivec2 ij, ivec2 size)
  * cannot pick another cell.  Gather order: x (0, 1), y (1, 1), z (1, 0), w (0, 0). */
 vec4 height_cell(ivec2 c, ivec2 size)
 {
+#ifdef PD_GATHER
   vec4 g = textureGather(u_height, (vec2(c) + 1.0) / vec2(size), 0);
   return vec4(g.w, g.z, g.x, g.y);
+#else
+  /* Blender 4.5 cannot set a texture's wrap mode from Python: four fetches. */
+  return vec4(height_texel(c, size),
+              height_texel(c + ivec2(1, 0), size),
+              height_texel(c + ivec2(0, 1), size),
+              height_texel(c + ivec2(1, 1), size));
+#endif
 }
 
 float height_at(vec2 uv, inout SearchStats st)

@@ -110,8 +110,9 @@ def height_resources(field_: HeightField, key: str, maps: tuple[str, ...] = ()) 
         res = HeightResources(height=float_texture(field_.normalized, "R32F"))
         # textureGather (lib_height.glsl) reads a cell's four texels through the sampler, which wraps them
         # as the image does (CLIP filters like EXTEND); nothing samples the heights filtered.
-        res.height.filter_mode(False)
-        res.height.extend_mode("REPEAT" if field_.wrap == "REPEAT" else "EXTEND")
+        if shaders.GATHER:  # the shaders gather through the sampler
+            res.height.filter_mode(False)
+            res.height.extend_mode("REPEAT" if field_.wrap == "REPEAT" else "EXTEND")
         _heights[key] = res
     for map_name in maps:
         if map_name not in res.maps:

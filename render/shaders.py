@@ -15,6 +15,10 @@ from ..core import methods as method_catalogue
 from ..gpu_shaders import assemble
 from ..gpu_shaders.assemble import PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
 
+# Whether a texture's wrap mode can be set from Python (Blender 5.x, not 4.5): the shaders then gather a
+# cell's four heights in one fetch (PD_GATHER in lib_height.glsl; render/gpu_resources.py sets the wrap).
+GATHER = hasattr(gpu.types.GPUTexture, "extend_mode")
+
 # Colour attachments of each pass, in slot order (render/passes.py allocates them).
 MARCH_OUTPUTS_FULL = ("color", "surface", "position", "normal", "stats", "ray_dir")
 MARCH_OUTPUTS_LEAN = ("color",)
@@ -167,6 +171,8 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         constants["u_flags"] = f"({spec.flags})"
     if spec.wrap >= 0:
         constants["u_wrap"] = f"({spec.wrap})"
+    if GATHER:
+        constants["PD_GATHER"] = ""
     for name, value in {**PARAMS_DEFINES, **constants, **assemble.defines(spec)}.items():
         info.define(name, value)
     info.vertex_source(assemble.vertex_source(spec))
