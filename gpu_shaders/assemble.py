@@ -11,7 +11,7 @@ pyramid is read, the interval sampler only in the interval grid's pass 2.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -39,6 +39,10 @@ class ShaderSpec:
     # Curved march where the near plane may be inside a face polytope: back faces start rays there, so the
     # hit can lie in front of the fragment and the conservative-depth promise (GREATER) does not hold.
     near_inside: bool = False
+    # Compile-time u_flags and u_wrap (constant per draw: folding them drops the untaken branches, which a
+    # SIMD software rasteriser otherwise runs for every pixel); -1 reads them from the uniform block.
+    flags: int = -1
+    wrap: int = -1
 
     @property
     def key(self) -> str:
@@ -58,7 +62,17 @@ class ShaderSpec:
             parts.append("clip")
         if self.near_inside and self.pass_name == PASS_CURVED:
             parts.append("inside")
+        if self.flags >= 0:
+            parts.append(f"f{self.flags}")
+        if self.wrap >= 0:
+            parts.append(f"w{self.wrap}")
         return "_".join(parts)
+
+    @property
+    def generic_key(self) -> str:
+        """The key without the compile-time constants: a permutation that fails to compile fails in every
+        specialisation, so failures are remembered under it too (render/shaders.get)."""
+        return replace(self, flags=-1, wrap=-1).key
 
     @property
     def needs_pyramid(self) -> bool:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import gpu
 import numpy as np
 
+from ..core import camera
 from ..core import methods as method_catalogue
 from ..core.curved_shell import CurvedShell
 from ..core.heightfield import HeightField
@@ -103,6 +104,7 @@ class _FrameUniforms:
     view: np.ndarray
     target: tuple[float, float, float, float]
     near_box: tuple[np.ndarray, np.ndarray]  # see near_plane_box
+    rays: camera.RaySetup  # the view's pixel rays from the near plane, in float64
     clip_planes: tuple = ()
 
 
@@ -114,8 +116,34 @@ def frame_uniforms(view: View) -> _FrameUniforms:
         view=np.asarray(view.view_matrix, dtype=np.float64),
         target=(float(view.width), float(view.height), 1.0 / view.width, 1.0 / view.height),
         near_box=near_plane_box(view),
+        rays=camera.ray_setup(view.view_matrix, view.projection, view.width, view.height),
         clip_planes=tuple(tuple(float(c) for c in p) for p in view.clip_planes[:shaders.MAX_CLIP_PLANES]),
     )
+
+
+# Rays of a draw start this far (a fraction of its shell's bounding-box diagonal) in front of the box, so
+# that float32 rounding of the origin cannot put it past the shell's cap; far more than that rounding.
+RAY_START_MARGIN = 0.01
+
+
+def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
+    """The draw's ray set-up (camera_ray): the view's rays moved from the near plane to just in front of the
+    surface's shell box, in float64.  Nothing the draw shows lies before that depth, and an origin near the
+    surface keeps its float32 texture-space coordinates small, whatever the clip range or camera distance."""
+    rays = frame.rays
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in surface.shell.bounds)
+    curved = getattr(surface, "curved", None)  # a curved surface's face polytopes (issue 12) count too
+    if curved is not None:
+        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    depth = -(corners @ frame.view[2, :3] + frame.view[2, 3])  # view depth of each corner
+    start = float(depth.min()) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
+    rows = np.zeros((6, 4))
+    rows[:, :3] = rays.rows()
+    if start > rays.start_depth:
+        rows[:3, :3] += (start - rays.start_depth) * rows[3:, :3]  # unit view depth: t is the depth travelled
+        rows[0, 3] = start - rays.near_depth  # the shaders still start rays on the near plane (near_point)
+    return rows
 
 
 def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
@@ -135,6 +163,16 @@ def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
     return flags
 
 
+# Specialise the shaders on the flags and wrap mode of each draw (ShaderSpec.flags / wrap).
+SPECIALISE_CONSTANTS = True
+
+
+def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict[str, int]:
+    if not SPECIALISE_CONSTANTS:
+        return {}
+    return {"flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap]}
+
+
 def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surface: Surface, ndc_scale, albedo: bool,
                  map_params=(0.0, 0.0, 0.0, 0.0)):
     light = np.asarray(settings.light_dir, dtype=np.float64)
@@ -148,6 +186,7 @@ def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surfac
         (max(int(settings.shadow_steps), 1), max(int(settings.block), 1), max(int(settings.max_slabs), 1), 0),
         frame.clip_planes,
         fade_distance=max(float(settings.fade_distance), 0.0),
+        ray_rows=surface_ray_rows(frame, surface),
     )
     ubo = gpu.types.GPUUniformBuf(data)
     shader.uniform_block("pd", ubo)
@@ -186,8 +225,13 @@ def near_plane_reaches(surface: Surface, near_box: tuple[np.ndarray, np.ndarray]
     return bool(((near_box[1] >= lo) & (near_box[0] <= hi)).all())
 
 
-def _set_culling(surface: Surface, frame: "_FrameUniforms") -> None:
-    gpu.state.face_culling_set("NONE" if near_plane_reaches(surface, frame.near_box) else "BACK")
+def _set_culling(surface: Surface, frame: "_FrameUniforms") -> bool:
+    """Cull back faces unless the near plane may be inside the shell; returns whether it may (then the
+    shell's floor is drawn too: elsewhere each floor fragment would only be discarded, after a full
+    fragment's work, as writing gl_FragDepth disables early depth rejection)."""
+    reaches = near_plane_reaches(surface, frame.near_box)
+    gpu.state.face_culling_set("NONE" if reaches else "BACK")
+    return reaches
 
 
 def coarse_size(view: View, block: int) -> tuple[int, int]:
@@ -202,18 +246,19 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
     ndc_scale = (view.width / (block * cw), view.height / (block * ch))
     # An exact inner walk stops at the first hit, so only z_near buys it anything.
     far_bound = not method_catalogue.method(settings.inner).exact
-    spec = ShaderSpec(PASS_INTERVAL, bounds=settings.bounds, full_outputs=True, far_bound=far_bound)
-    shader = shaders.get(spec)
     frame = frame_uniforms(view)
-    shader.bind()
     for surface in surfaces:
         if surface.curved is not None:
             continue  # no block bounds on curved faces yet: pass 2 searches their whole polytope
+        spec = ShaderSpec(PASS_INTERVAL, bounds=settings.bounds, full_outputs=True, far_bound=far_bound,
+                          **_constants(settings, surface, albedo=False))
+        shader = shaders.get(spec)
+        shader.bind()
         res = _bind_maps(shader, spec, surface)
         ubo = _bind_common(shader, frame, settings, surface, ndc_scale, albedo=False,  # noqa: F841 (alive until drawn)
                            map_params=res.map_params)
-        _set_culling(surface, frame)
-        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)
+        floor = _set_culling(surface, frame)
+        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
 
 def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSettings, *, full_outputs: bool,
@@ -235,18 +280,19 @@ def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSetting
                 continue
             albedo = surface.albedo is not None
             spec = ShaderSpec(PASS_MARCH, method_id=settings.search_method, interval=intervals is not None,
-                              full_outputs=full_outputs, albedo=albedo, clip=bool(clip))
+                              full_outputs=full_outputs, albedo=albedo, clip=bool(clip),
+                              **_constants(settings, surface, albedo))
             shader = shaders.get(spec)
             shader.bind()
             res = _bind_maps(shader, spec, surface)
             ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo,  # noqa: F841 (alive until drawn)
                                map_params=res.map_params)
-            _set_culling(surface, frame)
+            floor = _set_culling(surface, frame)
             if intervals is not None:
                 shader.uniform_sampler("u_intervals", intervals)
             if albedo:
                 shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
-            gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)
+            gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
     finally:
         if clip:
             gpu.state.clip_distances_set(0)  # Blender draws unclipped unless it sets them itself
@@ -285,8 +331,8 @@ def draw_ids_pass(surfaces: list[Surface], view: View, settings: MethodSettings)
         if surface.curved is not None:
             continue  # curved faces have no texture-space maps to name; their ids come from the march
         ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo=False)  # noqa: F841
-        _set_culling(surface, frame)
-        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell").draw(shader)
+        floor = _set_culling(surface, frame)
+        gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
 
 @dataclass

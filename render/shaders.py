@@ -15,6 +15,10 @@ from ..core import methods as method_catalogue
 from ..gpu_shaders import assemble
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
 
+# Whether a texture's wrap mode can be set from Python (Blender 5.x, not 4.5): the shaders then gather a
+# cell's four heights in one fetch (PD_GATHER in lib_height.glsl; render/gpu_resources.py sets the wrap).
+GATHER = hasattr(gpu.types.GPUTexture, "extend_mode")
+
 # Colour attachments of each pass, in slot order (render/passes.py allocates them).
 MARCH_OUTPUTS_FULL = ("color", "surface", "position", "normal", "stats", "ray_dir")
 MARCH_OUTPUTS_LEAN = ("color",)
@@ -39,6 +43,7 @@ struct PassParams {
   vec4 clip_planes[6];
   ivec4 clip_count;
   vec4 fade;
+  vec4 ray[6];
 };
 """
 MAX_CLIP_PLANES = 6  # a clipping region (Alt+B) is a box: six planes
@@ -63,11 +68,12 @@ PARAMS_DEFINES = {
     "u_clip_planes": "pd.clip_planes",  # world-space planes of the view's clipping region (lib_clip.glsl)
     "u_clip_count": "pd.clip_count.x",
     "u_fade_distance": "pd.fade.x",  # view distance where the relief has faded to normal mapping (0: never)
+    "u_ray": "pd.ray",  # the draw's pixel rays, affine in the pixel (core/camera.RaySetup.rows; camera_ray)
 }
 
 
 def pack_params(view_proj, inv_view_proj, view, target, uv_domain, light_dir, misc, map_params, ints0,
-                ints1, clip_planes=(), fade_distance: float = 0.0) -> bytes:
+                ints1, clip_planes=(), fade_distance: float = 0.0, ray_rows=None) -> bytes:
     """The PassParams block as bytes, in std140 order (matrices column-major, as GLSL reads them)."""
     import numpy as np
 
@@ -87,7 +93,14 @@ def pack_params(view_proj, inv_view_proj, view, target, uv_domain, light_dir, mi
         planes[:count] = np.asarray(clip_planes, dtype=np.float32).reshape(-1, 4)[:count]
     clip_count = np.asarray([count, 0, 0, 0], dtype=np.int32)
     fade = np.asarray([fade_distance, 0.0, 0.0, 0.0], dtype=np.float32)
-    return floats.tobytes() + ints.tobytes() + planes.tobytes() + clip_count.tobytes() + fade.tobytes()
+    # The ray set-up, formed in float64 (core/camera.ray_setup) and rounded once here: six vec4s.
+    ray = np.zeros((6, 4), dtype=np.float32)
+    if ray_rows is not None:
+        rows = np.asarray(ray_rows, dtype=np.float64)
+        ray[:, :3] = rows[:, :3]
+        ray[0, 3] = rows[0, 3] if rows.shape[1] > 3 else 0.0  # view depth the origins were moved past the near plane
+    return (floats.tobytes() + ints.tobytes() + planes.tobytes() + clip_count.tobytes() + fade.tobytes()
+            + ray.tobytes())
 
 
 MAP_SAMPLERS = {
@@ -167,7 +180,14 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         # A hit lies behind its polytope's front face: with that promise the depth test can run before the
         # fragment is shaded (hidden faces cost no trace). Not when back faces start rays.
         info.depth_write("ANY" if spec.near_inside else "GREATER")
-    for name, value in {**PARAMS_DEFINES, **assemble.defines(spec)}.items():
+    constants = {}
+    if spec.flags >= 0:
+        constants["u_flags"] = f"({spec.flags})"
+    if spec.wrap >= 0:
+        constants["u_wrap"] = f"({spec.wrap})"
+    if GATHER:
+        constants["PD_GATHER"] = ""
+    for name, value in {**PARAMS_DEFINES, **constants, **assemble.defines(spec)}.items():
         info.define(name, value)
     info.vertex_source(assemble.vertex_source(spec))
     info.fragment_source(assemble.fragment_source(spec))
@@ -194,9 +214,14 @@ def get(spec: ShaderSpec) -> gpu.types.GPUShader:
     """The compiled shader of a permutation, compiled on first use."""
     shader = _cache.get(spec.key)
     if shader is None:
-        if spec.key in _failed:
-            raise ShaderCompileError(_failed[spec.key])
-        shader = compile_info(_create_info(spec), spec.key)
+        for key in (spec.key, spec.generic_key):
+            if key in _failed:
+                raise ShaderCompileError(_failed[key])
+        try:
+            shader = compile_info(_create_info(spec), spec.key)
+        except ShaderCompileError:
+            _failed.setdefault(spec.generic_key, _failed[spec.key])
+            raise
         _cache[spec.key] = shader
     return shader
 
