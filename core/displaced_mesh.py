@@ -160,7 +160,8 @@ def build(mesh: MeshArrays, matrix_world: np.ndarray, field_: HeightField, displ
     return DisplacedMesh(
         position=world.astype(np.float32), normal=normals.astype(np.float32),
         uvz=np.concatenate([uvs, z[:, None]], axis=1).astype(np.float32),
-        tri_id=np.repeat(ids, k).astype(np.float32), indices=faces.astype(np.int32), level=int(level),
+        tri_id=np.repeat(ids, k).astype(np.float32), level=int(level),
+        indices=np.ascontiguousarray(faces, dtype=np.int32),  # GPUIndexBuf takes C order only; the mirror swap is not
     )
 
 

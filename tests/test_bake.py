@@ -199,3 +199,14 @@ def test_bake_command_failures_exit_non_zero(addon, gpu_info, tmp_path, capsys):
     assert cli.main(["bake", "--out", str(tmp_path), "--methods", "NOPE"]) == 2
     assert cli.main(["bake", "--help"]) == 0
     assert "--max-triangles" in capsys.readouterr().out
+
+
+def test_a_mirrored_object_renders_its_ground_truth(gpu_info):
+    """Negative scale: the winding swap must still give the GPU a C-ordered index buffer."""
+    field_ = heightfield.from_raw(height_maps.make("rock_noise", 32), "REPEAT")
+    surf, src = _plane(field_)
+    mirrored = ground_truth.GroundTruthSource(surf, src.mesh, np.diag([-1.0, 1.0, 1.0, 1.0]), src.displacement_range)
+    gt = ground_truth.build_ground_truth([mirrored], VIEW, level=8)
+    assert gt.meshes[0][1].indices.flags["C_CONTIGUOUS"]
+    result = ground_truth.render_ground_truth(gt, VIEW)
+    assert result.mask.sum() > 1000
