@@ -4,14 +4,18 @@
 PY52 := .venv-5.2/bin/python
 PY45 := .venv-4.5/bin/python
 
-.PHONY: env demo test package bench bench-full accuracy
+.PHONY: env demo docs test package bench bench-full accuracy
 
 env:
 	bash tools/setup_env.sh
 
-# The main job: bake the demo scene and write its comparison report to out/demo.
+# The main job: bake the demo scene and write its comparison report to out/demo (nothing else is written).
 demo: env
-	$(PY52) tools/blender_cli.py bake --demo --out out/demo --docs docs
+	$(PY52) tools/blender_cli.py bake --demo --out out/demo
+
+# The README's demo images (tracked in docs/): the same bake, then its sheet and plot copied to docs/.
+docs: env
+	$(PY52) tools/blender_cli.py bake --demo --out out/docs --docs docs
 
 # Whole suite on Blender 5.2 LTS, then the tests marked `compat` on Blender 4.5 LTS.
 test: env

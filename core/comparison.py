@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import metrics
+from . import metrics, step_policy
 from . import methods as method_catalogue
 
 # Blender's render tests (tests/python/modules/render_report.py): a pixel fails above
@@ -22,6 +22,12 @@ from . import methods as method_catalogue
 FAIL_THRESHOLD = 0.016
 FAIL_PERCENT = 1.0
 DIFF_SCALE = 16.0  # idiff -scale 16, as those tests magnify the difference image
+# Steps per pixel a bake accepts: the panel's own limit.  POM:100000 took 91 s per 640x360 frame
+# on llvmpipe (~0.9 ms per step), so 1024 steps is about a second there, and a 4K frame at 1024
+# steps (~8G fetches) is already near a second on a GPU, where drivers' watchdogs kill long frames.
+MAX_STEPS = step_policy.MAX_STEPS
+STEP_CAP_REASON = (f"more than {MAX_STEPS} steps makes a frame run past about a second, which GPU drivers "
+                   "abort (the panel stops at the same limit)")
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,9 @@ def parse_methods(tokens: list[str]) -> list[PlanEntry]:
                                      f"{', '.join(map(str, method_catalogue.BLOCK_SIZES))}")
                 out.append(PlanEntry(name, f"exact, {block}x{block} blocks", {"inner": "CELLS", "block": block}))
             else:
+                if number != int(number) or not 1 <= number <= MAX_STEPS:
+                    raise ValueError(f"method setting {part!r}: steps must be a whole number from 1 to {MAX_STEPS}; "
+                                     f"{STEP_CAP_REASON}")
                 refine = method_catalogue.method(name).refine
                 out.append(PlanEntry(name, f"{int(number)} steps", {"steps": int(number), "refine": refine}))
     if not out:

@@ -33,6 +33,11 @@ class _OpenImageIO:
 
 oiio = _OpenImageIO()
 
+
+def require_openimageio() -> None:
+    """Raise the ImportError that writing an image would raise, before any work is done."""
+    oiio.ImageBuf  # noqa: B018  (the attribute access is the import)
+
 MISMATCH_RGB = (1.0, 0.0, 1.0)  # coverage differs: magenta, outside any colour map
 # A perceptual ramp (inferno's key colours): dark is small error, bright is large.
 _RAMP = np.array([[0.001, 0.000, 0.014], [0.258, 0.039, 0.406], [0.578, 0.148, 0.404],

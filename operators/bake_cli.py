@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -24,35 +25,62 @@ def _resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number above 0, got {text!r}")
+    return value
+
+
+def _int_at_least(low: int, meaning: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected {meaning}, got {value}")
+        return value
+
+    return parse
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="output folder (created if missing); //DIR is next to the .blend file, as in Blender")
     parser.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                         help="methods to compare: ID for its default quality settings, or ID:N for N steps "
                         "(steps per texel for INTERVAL); e.g. INTERVAL POM:16 BUMP. Default: interval grid, "
-                        "POM, relief, secant, max-mip, parallax and bump at 2-3 settings each")
+                        f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {comparison.MAX_STEPS} "
+                        "(a second per frame past that)")
     parser.add_argument("--resolution", type=_resolution, default=(640, 360), metavar="WxH",
                         help="render size (default 640x360)")
     parser.add_argument("--camera", default="", metavar="NAME", help="camera object (default: the scene camera)")
     parser.add_argument("--demo", action="store_true",
                         help="build the built-in demo scene (bricks, rock noise, spikes, steps on a plane, a sphere "
                         "and a bent sheet) in a new scene and bake it")
-    parser.add_argument("--max-triangles", type=int, default=ground_truth.DEFAULT_MAX_TRIANGLES, metavar="N",
+    parser.add_argument("--max-triangles", type=_int_at_least(1, "at least 1"), default=ground_truth.DEFAULT_MAX_TRIANGLES, metavar="N",
                         help=f"refuse a ground-truth mesh above N triangles (default {ground_truth.DEFAULT_MAX_TRIANGLES:,})")
-    parser.add_argument("--texels-per-segment", type=float, default=1.0, metavar="T",
-                        help="ground-truth micro-triangle edge in height texels (default 1)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed frames per method (median reported)")
+    parser.add_argument("--texels-per-segment", type=_positive_float, default=1.0, metavar="T",
+                        help="ground-truth micro-triangle edge in height texels, above 0 (default 1)")
+    parser.add_argument("--repeats", type=_int_at_least(1, "at least 1"), default=5, help="timed frames per method (median reported)")
     parser.add_argument("--docs", type=Path, default=None, metavar="DIR",
                         help="also copy the interval grid's sheet and the speed-vs-error plot to DIR as small "
                         "images (make demo: docs/)")
     parser.add_argument("--no-cycles", action="store_true", help="skip the Cycles final-look reference")
-    parser.add_argument("--cycles-samples", type=int, default=16, help="Cycles samples (default 16)")
+    parser.add_argument("--cycles-samples", type=_int_at_least(0, "0 (skip Cycles) or more"), default=16,
+                        metavar="N", help="Cycles samples (default 16); 0 skips the Cycles reference, as in the operator")
 
 
 def run(args: argparse.Namespace) -> int:
     """Compare the per-pixel methods with true subdivided displacement and write a report."""
     try:
         plan = comparison.parse_methods(args.methods) if args.methods else comparison.default_plan()
-    except ValueError as error:
+        out = bake_job.resolve_out_dir(args.out)
+    except (ValueError, bake_job.BakeError) as error:
         print(f"bake: {error}", file=sys.stderr)
         return 2
     if args.demo:
@@ -63,9 +91,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         scene = bpy.context.scene
     options = bake_job.BakeOptions(
-        out_dir=args.out, plan=plan, resolution=args.resolution, camera=args.camera,
-        max_triangles=args.max_triangles, texels_per_segment=args.texels_per_segment, repeats=max(args.repeats, 1),
-        cycles=not args.no_cycles, cycles_samples=max(args.cycles_samples, 1))
+        out_dir=out, plan=plan, resolution=args.resolution, camera=args.camera,
+        max_triangles=args.max_triangles, texels_per_segment=args.texels_per_segment, repeats=args.repeats,
+        cycles=not args.no_cycles and args.cycles_samples > 0, cycles_samples=args.cycles_samples)
     try:
         results = bake_job.run_all(scene, options, progress=lambda text: print(text, flush=True))
     except (bake_job.BakeError, displaced_mesh.TooManyTriangles) as error:
@@ -77,10 +105,10 @@ def run(args: argparse.Namespace) -> int:
 
             demo_scenes.remove(scene)
     if args.docs is not None:
-        _copy_docs(results, args.out, args.docs)
+        _copy_docs(results, out, args.docs)
     for warning in results.get("warnings", []):
         print(f"warning: {warning}", file=sys.stderr)
-    print(f"done in {results.get('seconds', 0):.1f} s: {args.out / 'report.html'}")
+    print(f"done in {results.get('seconds', 0):.1f} s: {out / 'report.html'}")
     return 0
 
 

@@ -13,6 +13,7 @@ reference works on temporary copies and restores every setting).
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Iterator
@@ -35,6 +36,17 @@ class BakeError(RuntimeError):
     """A bake that cannot run or finish; the message says why and what to do."""
 
 
+def resolve_out_dir(text: str | Path) -> Path:
+    """The output folder as Blender reads a path: ``//`` is the folder of the saved .blend."""
+    text = str(text)
+    if text.startswith("//"):
+        if not bpy.data.filepath:
+            raise BakeError(f"{text!r} is relative to the .blend file ('//'), and this file is not saved: "
+                            "save it first or give an absolute folder")
+        return Path(bpy.path.abspath(text))
+    return Path(text)
+
+
 @dataclass
 class BakeOptions:
     out_dir: Path
@@ -48,6 +60,27 @@ class BakeOptions:
     cycles_samples: int = 16
     cycles_scale: float = 0.5  # of the resolution: CPU Cycles is slow
     error_scale: float = 4.0  # texels at the top of the error heatmaps
+
+    def problems(self) -> list[str]:
+        """What is wrong with these options, each saying what is allowed (empty: fine)."""
+        out = []
+        if not (math.isfinite(self.texels_per_segment) and self.texels_per_segment > 0):
+            out.append(f"texels per segment must be a number above 0 (1 = one height texel per micro-triangle "
+                       f"edge), got {self.texels_per_segment}")
+        if self.repeats < 1:
+            out.append(f"repeats must be at least 1, got {self.repeats}")
+        if self.cycles_samples < 0:
+            out.append(f"Cycles samples must be 0 (skip the Cycles reference) or more, got {self.cycles_samples}")
+        if self.max_triangles < 1:
+            out.append(f"max triangles must be at least 1, got {self.max_triangles}")
+        if not self.plan:
+            out.append("choose at least one method")
+        for entry in self.plan:
+            steps = entry.params.get("steps", 1)
+            if not 1 <= steps <= comparison.MAX_STEPS:
+                out.append(f"{entry.family} ({entry.setting}): steps must be 1 to {comparison.MAX_STEPS}; "
+                           f"{comparison.STEP_CAP_REASON}")
+        return out
 
 
 def _buffers(result: offscreen.RenderResult) -> Buffers:
@@ -70,14 +103,24 @@ class BakeJob:
         name = self.options.camera
         if name:
             cam = bpy.data.objects.get(name)
-            if cam is None or cam.type != "CAMERA":
-                raise BakeError(f"no camera object named {name!r} in this file")
+            cameras = ", ".join(sorted(o.name for o in bpy.data.objects if o.type == "CAMERA")) or "none"
+            if cam is None:
+                raise BakeError(f"no object named {name!r} in this file; cameras: {cameras}")
+            if cam.type != "CAMERA":
+                raise BakeError(f"{name!r} is a {cam.type.title()} object, not a camera; cameras: {cameras}")
             return cam
         if self.scene.camera is None:
             raise BakeError(f"scene {self.scene.name!r} has no camera; add one or pass --camera NAME")
         return self.scene.camera
 
     def _prepare(self) -> None:
+        problems = self.options.problems()
+        if problems:
+            raise BakeError("; ".join(problems))
+        try:  # before any expensive step: every sheet and buffer is written through OpenImageIO
+            images.require_openimageio()
+        except ImportError as error:
+            raise BakeError(str(error)) from error
         try:
             gpu_context.ensure_gpu_context()
         except gpu_context.GPUUnavailableError as error:

@@ -1,0 +1,123 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The bake as a batch user and an artist meet it: paths, arguments, missing pieces, cancelling."""
+
+from __future__ import annotations
+
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from pixel_displacement import cli
+from pixel_displacement.core import comparison
+from pixel_displacement.operators import bake_job, demo_scenes
+
+pytestmark = pytest.mark.compat
+
+FAST = ["--methods", "BUMP", "--resolution", "48x32", "--repeats", "1", "--no-cycles"]
+
+
+def tiny_scene(map_size: int = 32) -> bpy.types.Scene:
+    """One displaced quad and a camera looking down at it, in an empty file."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = demo_scenes.height_image("tiny", "bricks", map_size)
+    obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
+    obj.name = "Plane"
+    obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+    scene.collection.objects.link(obj)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.location = (0.0, -3.0, 2.0)
+    cam.rotation_euler = (np.radians(55.0), 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    return scene
+
+
+def test_a_double_slash_folder_is_next_to_the_blend_file_and_nothing_else_is_written(addon, gpu_info, tmp_path,
+                                                                                     capsys):
+    tiny_scene()
+    blend = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    code = cli.main(["bake", "--out", "//pdrep", *FAST])
+    assert code == 0, capsys.readouterr().err
+    assert (tmp_path / "pdrep" / "report.html").is_file()
+    assert {p.name for p in tmp_path.iterdir()} == {"shot.blend", "pdrep"}
+
+
+def test_a_double_slash_folder_in_an_unsaved_file_is_refused(addon, gpu_info, tmp_path, capsys):
+    tiny_scene()
+    assert cli.main(["bake", "--out", "//pdrep", *FAST]) == 2
+    assert "not saved" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("args", "allowed"), [
+    (["--texels-per-segment", "0"], "above 0"),
+    (["--texels-per-segment", "-1"], "above 0"),
+    (["--methods", "POM:0"], f"1 to {comparison.MAX_STEPS}"),
+    (["--methods", "POM:100000"], f"1 to {comparison.MAX_STEPS}"),
+    (["--methods", "POM:2.5"], "whole number"),
+    (["--cycles-samples", "-1"], "0 (skip Cycles) or more"),
+    (["--repeats", "0"], "at least 1"),
+])
+def test_bad_arguments_are_refused_saying_what_is_allowed(addon, tmp_path, capsys, args, allowed):
+    base = ["bake", "--out", str(tmp_path / "r"), "--methods", "BUMP"]
+    assert cli.main(base + args) == 2
+    assert allowed in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_step_cap_is_stated_and_applies_to_the_operator_too():
+    options = bake_job.BakeOptions(out_dir="x", plan=[comparison.PlanEntry("POM", "huge", {"steps": 100000})],
+                                   texels_per_segment=0.0)
+    problems = options.problems()
+    assert any("texels per segment" in p for p in problems)
+    assert any(str(comparison.MAX_STEPS) in p and "second" in p for p in problems)
+    assert comparison.parse_methods([f"POM:{comparison.MAX_STEPS}"])[0].params["steps"] == comparison.MAX_STEPS
+
+
+def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp_path, capsys):
+    tiny_scene()
+    assert cli.main(["bake", "--out", str(tmp_path), "--camera", "Plane", *FAST]) == 1
+    err = capsys.readouterr().err
+    assert "'Plane' is a Mesh object, not a camera" in err and "cameras: cam" in err
+
+
+def test_zero_cycles_samples_skips_cycles_as_the_operator_does(addon, gpu_info, tmp_path, capsys):
+    tiny_scene()
+    fast = [a for a in FAST if a != "--no-cycles"]
+    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "0"]) == 0, capsys.readouterr().err
+    assert not (tmp_path / "cycles.png").exists()
+    assert (tmp_path / "report.html").is_file()
+
+
+def test_missing_openimageio_is_found_before_the_ground_truth_is_built(addon, gpu_info, tmp_path, monkeypatch):
+    scene = tiny_scene()
+    monkeypatch.setitem(sys.modules, "OpenImageIO", None)  # `import OpenImageIO` now raises ImportError
+    job = bake_job.BakeJob(scene, bake_job.BakeOptions(out_dir=tmp_path / "r", plan=comparison.parse_methods(["BUMP"]),
+                                                       resolution=(48, 32), cycles=False))
+    with pytest.raises(bake_job.BakeError, match="OpenImageIO"):
+        next(job.steps())
+    assert not hasattr(job, "gt")
+    assert not (tmp_path / "r").exists()
+
+
+def _recipe(target: str) -> list[str]:
+    from pathlib import Path
+
+    lines = (Path(__file__).resolve().parents[1] / "Makefile").read_text().splitlines()
+    start = lines.index(next(line for line in lines if line.startswith(f"{target}:")))
+    body = []
+    for line in lines[start + 1:]:
+        if not line.startswith("\t"):
+            break
+        body += line.split()
+    return body
+
+
+def test_make_demo_writes_only_under_out_and_make_docs_regenerates_the_readme_images():
+    demo, docs = _recipe("demo"), _recipe("docs")
+    assert "--docs" not in demo
+    assert demo[demo.index("--out") + 1].startswith("out/")
+    assert docs[docs.index("--docs") + 1] == "docs" and docs[docs.index("--out") + 1].startswith("out/")
