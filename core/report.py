@@ -20,6 +20,7 @@ from .comparison import pareto_front
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
            "#7f7f7f", "#bcbd22")
 ERROR_FLOOR = 1e-3  # texels: errors below this plot on the floor (log axes cannot show 0)
+LIMITED_MARK = "†"  # a figure the ground truth's capped resolution limits
 
 
 def _log_ticks(lo: float, hi: float) -> list[float]:
@@ -214,6 +215,14 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         f"{_num(gt.get('vs_reference', {}).get('coverage', {}).get('holes'))} holes / "
         f"{_num(gt.get('vs_reference', {}).get('coverage', {}).get('extra'))} extra pixels. Errors against the "
         "mesh below that level are the mesh's own tessellation, not the method's.</p>")
+    capped = gt.get("coarser_than_asked") or {}
+    if capped:
+        detail = "; ".join(f"{e(name)}: level {c['level']} (the map needs {c['needed_level']}), one micro-triangle "
+                           f"edge per {c['texels_per_segment']:.3g} texels" for name, c in capped.items())
+        parts.append(f"<p><b>The ground truth is coarser than the height map</b> ({detail}): the mesh was capped. "
+                     f"Figures <i>vs mesh</i> marked {LIMITED_MARK} are limited by it: below about that many texels "
+                     "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> are not "
+                     "limited.</p>")
     if results.get("cycles", {}).get("image"):
         c = results["cycles"]
         parts.append(f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, {c.get('samples')} samples, "
@@ -228,6 +237,7 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
                  "<th>image test<br>(Blender's)</th></tr>")
     front = {id(rows[i]) for i in pareto_front([{"time_ms": r["time_ms"], "error": max(
         r["vs_reference"]["uv_error_texels"]["p99"], ERROR_FLOOR)} for r in rows])} if rows else set()
+    mark = LIMITED_MARK if capped else ""
     for r in rows:
         ref, mesh = r["vs_reference"], r["vs_ground_truth"]
         cov = mesh["coverage"]
@@ -236,7 +246,7 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
             f"<tr class='{'front' if id(r) in front else ''}'><td class='l'>{e(r['method'])}</td>"
             f"<td class='l'>{e(r['setting'])}</td><td>{_num(r['time_ms'])}</td><td>{_num(r['fetches_per_pixel'])}</td>"
             f"<td>{_num(r['iterations_per_pixel'])}</td><td>{_num(ref['uv_error_texels']['p99'])}</td>"
-            f"<td>{_num(ref['coverage']['hole_rate'] * 100, 2)}%</td><td>{_num(mesh['uv_error_texels']['p99'])}</td>"
+            f"<td>{_num(ref['coverage']['hole_rate'] * 100, 2)}%</td><td>{_num(mesh['uv_error_texels']['p99'])}{mark}</td>"
             f"<td>{_num(mesh['depth_error_relative']['p99'])}</td><td>{_num(mesh.get('normal_error_deg', {}).get('p50'))}</td>"
             f"<td>{cov['holes'] + cov['extra']}</td><td>{_num(mesh.get('color_psnr'))}</td>"
             f"<td>{'pass' if test.get('passed') else 'fail'} ({_num(test.get('fail_percent'), 2)}%)</td></tr>")
@@ -251,5 +261,36 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
                      f"alt='{e(r['method'])}'></p>")
     for w in results.get("warnings", []):
         parts.append(f"<p class='note'>Warning: {e(w)}</p>")
+    parts.append(_files_html(results, plot_file))
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def written_files(results: dict, plot_file: str = "speed_error.svg") -> list[tuple[str, str]]:
+    """(label, file name) of every file a bake wrote, report.html aside."""
+    gt = results.get("ground_truth", {})
+    out = [("results (everything, JSON)", "results.json"), ("results (one row per render, CSV)", "results.csv"),
+           ("speed vs error plot", plot_file)]
+    out += [(f"ground truth: {key}", gt[key]) for key in ("image", "depth") if gt.get(key)]
+    if results.get("cycles", {}).get("image"):
+        out.append(("Cycles reference", results["cycles"]["image"]))
+    for r in results.get("methods", []):
+        out += [(f"{r['method']} ({r['setting']}): {kind}", name) for kind, name in r.get("files", {}).items()]
+    return out
+
+
+def _files_html(results: dict, plot_file: str) -> str:
+    e = html.escape
+    items = "".join(f"<li><a href='{e(name)}'>{e(name)}</a> <span class='note'>{e(label)}</span></li>"
+                    for label, name in written_files(results, plot_file))
+    return f"<h2>Files</h2><ul>{items}</ul>"
+
+
+def incomplete_html(results: dict) -> str:
+    """report.html of a bake that was stopped: says so first, then links what was written."""
+    e = html.escape
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>Pixel Displacement: incomplete bake</title>"
+            "</head><body style='font-family:sans-serif'><h1>Incomplete bake</h1>"
+            f"<p><b>This bake was stopped</b> after: {e(str(results.get('stopped_after', '')))}. The files in this "
+            "folder are partial and some may be from an earlier bake; run it again for a report.</p>"
+            f"{_files_html(results, 'speed_error.svg')}</body></html>")

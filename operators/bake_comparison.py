@@ -78,6 +78,9 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
             except (bake_job.BakeError, displaced_mesh.TooManyTriangles, OSError) as error:
                 self.report({"ERROR"}, f"Bake Comparison: {error}")
                 return {"CANCELLED"}
+            except KeyboardInterrupt:
+                self.report({"WARNING"}, "Bake Comparison interrupted; the files written so far are marked incomplete")
+                return {"CANCELLED"}
             self._report_done(results)
             return {"FINISHED"}
         # In the UI: one step per timer tick, so Blender stays responsive and Esc cancels.
@@ -117,16 +120,21 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
         wm.progress_end()
         context.workspace.status_text_set(None)
 
+    def _cancelled(self, context):
+        self._steps.close()  # the folder's report then says the bake is incomplete
+        self._finish(context)
+        self.report({"WARNING"}, "Bake Comparison cancelled; the files written so far are kept, marked incomplete")
+        return {"CANCELLED"}
+
     def modal(self, context, event):
         if event.type == "ESC":
-            self._steps.close()
-            self._finish(context)
-            self.report({"WARNING"}, "Bake Comparison cancelled; files written so far are kept")
-            return {"CANCELLED"}
+            return self._cancelled(context)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         try:
             fraction, message = next(self._steps)
+        except KeyboardInterrupt:  # Esc inside the Cycles render
+            return self._cancelled(context)
         except StopIteration:
             self._finish(context)
             self._report_done(self._job.results)

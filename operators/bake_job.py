@@ -150,12 +150,25 @@ class BakeJob:
                                   float(np.median(np.linalg.norm(s.shell.map_world_from_tex[:, :, 2], axis=1))))
                       for s in self.surfaces]
         self.world_from_tex = np.concatenate([s.shell.map_world_from_tex for s in self.surfaces])
-        sources = ground_truth.ground_truth_sources(self.depsgraph, self.surfaces, self.objects)
-        try:
-            self.gt = ground_truth.build_ground_truth(sources, self.view, max_triangles=self.options.max_triangles,
+        self.sources = ground_truth.ground_truth_sources(self.depsgraph, self.surfaces, self.objects)
+
+    def _build_ground_truth(self, share: float) -> Iterator[tuple[float, str]]:
+        """The subdivided mesh in chunks: a step per chunk, so Esc and Ctrl-C stop it part way."""
+        build = ground_truth.build_ground_truth_steps(self.sources, self.view, max_triangles=self.options.max_triangles,
                                                       texels_per_segment=self.options.texels_per_segment)
+        try:
+            while True:
+                fraction = next(build)
+                yield share * fraction, f"building the ground truth mesh: {fraction * 100:.0f}%"
+        except StopIteration as done:
+            self.gt = done.value
         except displaced_mesh.TooManyTriangles as error:
             raise BakeError(str(error)) from error
+        for name, cap in self.gt.coarser_than_asked().items():
+            self.warnings.append(
+                f"{name}: the ground truth mesh is capped at level {cap['level']} (the height map needs "
+                f"{cap['needed_level']}): one micro-triangle edge per {cap['texels_per_segment']:.3g} texels, so "
+                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's")
 
     # ---- the exact reference ---------------------------------------------------------------
 
@@ -180,11 +193,38 @@ class BakeJob:
     # ---- steps -------------------------------------------------------------------------------
 
     def steps(self) -> Iterator[tuple[float, str]]:
-        """Do the bake one unit at a time; yields (fraction done, what was just done)."""
+        """Do the bake one unit at a time; yields (fraction done, what was just done).
+
+        Stopped part way (close(), Ctrl-C, an error), the folder's report says it is incomplete,
+        so partial files are never read as a finished bake.
+        """
+        self.last_step = "nothing"
+        complete = False
+        try:
+            for fraction, message in self._steps():
+                self.last_step = message
+                yield fraction, message
+            complete = True
+        finally:
+            if not complete:
+                self._write_incomplete()
+
+    def _write_incomplete(self) -> None:
+        if not self.out_dir.is_dir():
+            return
+        results = dict(self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings)
+        try:
+            report.write_results(self.out_dir, results)
+            (self.out_dir / "report.html").write_text(report.incomplete_html(results), encoding="utf-8")
+        except OSError:
+            pass  # already failing: the original error is the one to show
+
+    def _steps(self) -> Iterator[tuple[float, str]]:
         start = time.perf_counter()
         self._prepare()
         plan = self.options.plan
         total = len(plan) + 3 + (1 if self.options.cycles else 0)
+        yield from self._build_ground_truth(1 / total)
         yield 1 / total, f"ground truth mesh: {self.gt.describe()}"
 
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
@@ -205,6 +245,8 @@ class BakeJob:
                              "build_seconds": self.gt.build_seconds,
                              "time_ms": 1000 * statistics.median(gt_times),
                              "texels_per_segment": self.options.texels_per_segment,
+                             "needed_levels": self.gt.needed_levels,
+                             "coarser_than_asked": self.gt.coarser_than_asked(),
                              "vs_reference": gt_ref, "image": "ground_truth.png",
                              "depth": "ground_truth_depth.exr"},
             "methods": [], "cycles": {}, "warnings": self.warnings,
@@ -237,8 +279,9 @@ class BakeJob:
                                  f"{row['vs_reference']['uv_error_texels']['p99']:.3g} texels vs exact, "
                                  f"{row['vs_ground_truth']['uv_error_texels']['p99']:.3g} vs mesh")
 
-        self._write_report()
         self.results["seconds"] = time.perf_counter() - start
+        self.results["complete"] = True
+        self._write_report()
         report.write_results(self.out_dir, self.results)
         yield 1.0, f"report written: {self.out_dir / 'report.html'}"
 

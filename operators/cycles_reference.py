@@ -25,6 +25,10 @@ class CyclesUnavailable(RuntimeError):
     pass
 
 
+class CyclesCancelled(KeyboardInterrupt):
+    """Cycles stopped early (Esc, Ctrl-C): its partial image is dropped, never reported as the reference."""
+
+
 def _set(saved: list, owner, attr: str, value) -> None:
     """Set owner.attr and remember the old value, once per (owner, attr)."""
     if not hasattr(owner, attr):
@@ -100,7 +104,20 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
         with tempfile.TemporaryDirectory(prefix="pd_cycles_") as tmp:
             _set(saved, render_settings, "filepath", str(Path(tmp) / "frame"))
             _set(saved, render_settings.image_settings, "file_format", "PNG")
-            bpy.ops.render.render(write_still=True, scene=scene.name)
+            # Cycles catches Ctrl-C / Esc itself and returns a partial image as if it had finished;
+            # render_cancel is how it says so.
+            cancelled: list[bool] = []
+
+            def on_cancel(*_args) -> None:
+                cancelled.append(True)
+
+            bpy.app.handlers.render_cancel.append(on_cancel)
+            try:
+                bpy.ops.render.render(write_still=True, scene=scene.name)
+            finally:
+                bpy.app.handlers.render_cancel.remove(on_cancel)
+            if cancelled:
+                raise CyclesCancelled("the Cycles render was cancelled")
             written = Path(tmp) / "frame.png"
             if not written.exists():
                 candidates = sorted(Path(tmp).glob("*.png"))

@@ -14,6 +14,7 @@ height image's texel density over the triangles the camera can see.
 from __future__ import annotations
 
 import time
+from collections.abc import Generator
 from dataclasses import dataclass, field
 
 import gpu
@@ -28,6 +29,9 @@ from .passes import MethodSettings, Surface, View
 
 DEFAULT_MAX_TRIANGLES = 6_000_000  # ~250 MiB of vertex data: fits a software rasteriser's memory comfortably
 DEFAULT_MAX_LEVEL = 512
+# Micro-triangles built between two cancel checks: about 0.2 s of numpy on one core, so Esc and
+# Ctrl-C answer quickly without the per-chunk overhead showing.
+CHUNK_TRIANGLES = 500_000
 
 
 @dataclass(frozen=True)
@@ -48,10 +52,32 @@ class GroundTruth:
     build_seconds: float
     levels: dict[str, int] = field(default_factory=dict)
     visible_base_triangles: dict[str, int] = field(default_factory=dict)
+    needed_levels: dict[str, int] = field(default_factory=dict)  # for the texel density asked, before the cap
+    texel_edges: dict[str, float] = field(default_factory=dict)  # longest visible base edge, in height texels
+
+    def coarser_than_asked(self) -> dict[str, dict]:
+        """Surfaces whose level was capped: the truth there is coarser than the height map asks for."""
+        return {name: {"level": lvl, "needed_level": self.needed_levels[name],
+                       "texels_per_segment": self.texel_edges[name] / lvl}
+                for name, lvl in self.levels.items() if self.needed_levels.get(name, lvl) > lvl}
 
     def describe(self) -> str:
         levels = ", ".join(f"{name}: level {lvl}" for name, lvl in self.levels.items())
         return f"{self.triangles:,} triangles built in {self.build_seconds:.2f} s ({levels})"
+
+
+def _concatenate(parts: list[displaced_mesh.DisplacedMesh]) -> displaced_mesh.DisplacedMesh:
+    """One mesh from chunks; normals recomputed over the whole so chunk seams shade as one surface."""
+    if len(parts) == 1:
+        return parts[0]
+    offsets = np.cumsum([0] + [p.position.shape[0] for p in parts[:-1]])
+    position = np.concatenate([p.position for p in parts])
+    indices = np.concatenate([p.indices + o for p, o in zip(parts, offsets)])
+    normal = displaced_mesh._smooth_normals(position.astype(np.float64), indices).astype(np.float32)
+    return displaced_mesh.DisplacedMesh(position=position, normal=normal,
+                                        uvz=np.concatenate([p.uvz for p in parts]),
+                                        tri_id=np.concatenate([p.tri_id for p in parts]),
+                                        indices=np.ascontiguousarray(indices, dtype=np.int32), level=parts[0].level)
 
 
 def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
@@ -62,6 +88,24 @@ def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
     Raises displaced_mesh.TooManyTriangles (before allocating anything) when the mesh would
     exceed `max_triangles`.  `level` forces a level (tests).
     """
+    steps = build_ground_truth_steps(sources, view, max_triangles=max_triangles,
+                                     texels_per_segment=texels_per_segment, max_level=max_level, level=level)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def build_ground_truth_steps(sources: list[GroundTruthSource], view: View, *,
+                             max_triangles: int = DEFAULT_MAX_TRIANGLES, texels_per_segment: float = 1.0,
+                             max_level: int = DEFAULT_MAX_LEVEL, level: int | None = None,
+                             chunk_triangles: int = CHUNK_TRIANGLES) -> Generator[float, None, GroundTruth]:
+    """build_ground_truth in chunks of about `chunk_triangles`, yielding the fraction built after each.
+
+    The caller may stop between chunks (Esc, Ctrl-C): nothing is kept; the GroundTruth is the
+    generator's return value.
+    """
     start = time.perf_counter()
     plan = []
     vp = view.view_projection
@@ -71,22 +115,32 @@ def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
         kept_mesh = MeshArrays(src.mesh.positions, src.mesh.loop_vertex, src.mesh.loop_uv, src.mesh.loop_normal,
                                np.asarray(src.mesh.tri_loops)[kept])
         vis = displaced_mesh.visible_triangles(kept_mesh, src.matrix_world, vp, src.displacement_range)
-        lvl = level if level is not None else displaced_mesh.choose_level(
-            displaced_mesh.texel_edge_lengths(kept_mesh, src.surface.field, vis),
-            texels_per_segment=texels_per_segment, max_level=max_level)
-        plan.append((src, kept_mesh, vis, lvl))
-    total = sum(displaced_mesh.triangle_count(vis.shape[0], lvl) for _, _, vis, lvl in plan)
+        edges = displaced_mesh.texel_edge_lengths(kept_mesh, src.surface.field, vis)
+        needed = displaced_mesh.choose_level(edges, texels_per_segment=texels_per_segment, max_level=2**31)
+        lvl = level if level is not None else min(needed, max_level)
+        plan.append((src, kept_mesh, vis, lvl, needed if level is None else lvl,
+                     float(edges.max()) if edges.size else 0.0))
+    total = sum(displaced_mesh.triangle_count(vis.shape[0], lvl) for _, _, vis, lvl, _, _ in plan)
     displaced_mesh.check_budget(total, max_triangles)
     meshes = []
     gt = GroundTruth(meshes=meshes, triangles=0, build_seconds=0.0)
-    for src, kept_mesh, vis, lvl in plan:
+    built = 0
+    for src, kept_mesh, vis, lvl, needed, edge in plan:
         if vis.size == 0:
             continue
-        mesh = displaced_mesh.build(kept_mesh, src.matrix_world, src.surface.field, src.displacement_range, lvl,
-                                    tris=vis, tri_ids=vis + src.surface.shell.id_offset,
-                                    lock_to_object_scale=src.lock_to_object_scale)
-        meshes.append((src.surface, mesh))
+        per_chunk = max(chunk_triangles // (lvl * lvl), 1)  # base triangles per chunk
+        parts = []
+        for first in range(0, vis.shape[0], per_chunk):
+            tris = vis[first:first + per_chunk]
+            parts.append(displaced_mesh.build(kept_mesh, src.matrix_world, src.surface.field, src.displacement_range,
+                                              lvl, tris=tris, tri_ids=tris + src.surface.shell.id_offset,
+                                              lock_to_object_scale=src.lock_to_object_scale))
+            built += parts[-1].triangle_count
+            yield built / max(total, 1)
+        meshes.append((src.surface, _concatenate(parts)))
         gt.levels[src.surface.name] = lvl
+        gt.needed_levels[src.surface.name] = needed
+        gt.texel_edges[src.surface.name] = edge
         gt.visible_base_triangles[src.surface.name] = int(vis.shape[0])
     gt.triangles = sum(m.triangle_count for _, m in meshes)
     gt.build_seconds = time.perf_counter() - start

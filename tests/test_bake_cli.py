@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 
 import bpy
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from pixel_displacement import cli
-from pixel_displacement.core import comparison
+from pixel_displacement.core import comparison, report
 from pixel_displacement.operators import bake_job, demo_scenes
 
 pytestmark = pytest.mark.compat
@@ -121,3 +122,73 @@ def test_make_demo_writes_only_under_out_and_make_docs_regenerates_the_readme_im
     assert "--docs" not in demo
     assert demo[demo.index("--out") + 1].startswith("out/")
     assert docs[docs.index("--docs") + 1] == "docs" and docs[docs.index("--out") + 1].startswith("out/")
+
+
+def _job(scene, out, **options) -> bake_job.BakeJob:
+    return bake_job.BakeJob(scene, bake_job.BakeOptions(out_dir=out, plan=comparison.parse_methods(["BUMP"]),
+                                                        resolution=(48, 32), cycles=False, repeats=1, **options))
+
+
+def test_a_ground_truth_capped_below_the_map_is_stated_and_its_figures_marked(addon, gpu_info, tmp_path, capsys):
+    """1024 texels on one quad need level 1449 (the diagonal); the cap is 512: the CLI and report say so."""
+    tiny_scene(1024)
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
+    err = capsys.readouterr().err
+    assert "capped at level 512 (the height map needs 1449)" in err
+    results = json.loads((tmp_path / "results.json").read_text())
+    capped = results["ground_truth"]["coarser_than_asked"]
+    assert [c["level"] for c in capped.values()] == [512] and results["complete"] is True
+    html = (tmp_path / "report.html").read_text()
+    assert "coarser than the height map" in html and f"{report.LIMITED_MARK}</td>" in html
+
+
+def test_a_ground_truth_at_full_resolution_is_not_marked(addon, gpu_info, tmp_path):
+    tiny_scene(32)
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
+    assert json.loads((tmp_path / "results.json").read_text())["ground_truth"]["coarser_than_asked"] == {}
+    assert report.LIMITED_MARK not in (tmp_path / "report.html").read_text()
+
+
+def test_the_ground_truth_built_in_chunks_is_the_same_mesh(gpu_info):
+    from test_bake import VIEW, _plane
+
+    from pixel_displacement.core import height_maps, heightfield
+    from pixel_displacement.render import ground_truth
+
+    _, src = _plane(heightfield.from_raw(height_maps.make("rock_noise", 16), "REPEAT"))
+    src = ground_truth.GroundTruthSource(src.surface, src.mesh, np.eye(4), src.displacement_range)
+    whole = ground_truth.build_ground_truth([src], VIEW, level=16)
+    steps = ground_truth.build_ground_truth_steps([src], VIEW, level=16, chunk_triangles=256)
+    fractions = []
+    while True:
+        try:
+            fractions.append(next(steps))
+        except StopIteration as done:
+            chunked = done.value
+            break
+    assert len(fractions) == 2 and fractions[-1] == 1.0  # two base triangles of 256 micro-triangles each
+    a, b = whole.meshes[0][1], chunked.meshes[0][1]
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.indices, b.indices)
+    assert np.abs(a.normal - b.normal).max() < 1e-6  # seams welded across chunks as in one build
+
+
+def test_a_bake_stopped_part_way_never_reads_as_complete(addon, gpu_info, tmp_path):
+    scene = tiny_scene()
+    out = tmp_path / "r"
+    bake_job.run_all(scene, _job(scene, out).options, progress=lambda text: None)
+    assert json.loads((out / "results.json").read_text())["complete"] is True
+    steps = _job(scene, out).steps()
+    next(steps)  # inside the ground-truth build
+    steps.close()  # what Esc does
+    assert json.loads((out / "results.json").read_text())["complete"] is False
+    assert "Incomplete bake" in (out / "report.html").read_text()
+
+
+def test_the_report_links_every_file_it_wrote(addon, gpu_info, tmp_path):
+    scene = tiny_scene()
+    results = bake_job.run_all(scene, _job(scene, tmp_path).options, progress=lambda text: None)
+    html = (tmp_path / "report.html").read_text()
+    written = {p.name for p in tmp_path.iterdir()} - {"report.html"}
+    assert {name for _, name in report.written_files(results)} == written
+    for name in written:
+        assert f"href='{name}'" in html
