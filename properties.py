@@ -44,6 +44,13 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         "Costs a ray search per pixel wherever the material is visible",
         default=False,
     )
+    preview_displacement: BoolProperty(
+        name="Preview Displacement",
+        description="Draw the relief even though the material's Displacement method is Bump Only. "
+        "The final render will not have it: set Material > Settings > Displacement to Displacement "
+        "for a render that matches",
+        default=False,
+    )
     method: EnumProperty(
         name="Method",
         description="How each pixel's ray finds the displaced surface. "

@@ -228,6 +228,13 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         parts.append(f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, {c.get('samples')} samples, "
                      f"{c.get('seconds', 0):.1f} s): the final look. It uses the material's own shading, so compare "
                      f"shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>")
+        if c.get("changed_on_copies"):
+            items = "".join(f"<li>{e(x)}</li>" for x in c["changed_on_copies"])
+            parts.append(f"<p class='note'>Changed for this render, on temporary copies only (the file's "
+                         f"objects and materials are untouched):</p><ul class='note'>{items}</ul>")
+        if c.get("scene_settings_restored"):
+            parts.append("<p class='note'>Scene settings set for the render and restored after it: "
+                         f"{e(', '.join(c['scene_settings_restored']))}.</p>")
     elif results.get("cycles", {}).get("skipped"):
         parts.append(f"<p class='note'>Cycles reference: {e(results['cycles']['skipped'])}</p>")
     parts.append("<h2>Results</h2><table><tr><th>method</th><th>setting</th><th>frame ms</th>"

@@ -38,11 +38,13 @@ def _set(saved: list, owner, attr: str, value) -> None:
 
 
 def _set_displacement_method(mat: bpy.types.Material) -> str:
-    if hasattr(mat, "displacement_method"):  # 4.5 has it too, 5.x only there
-        mat.displacement_method = "DISPLACEMENT"
-        return "material.displacement_method"
-    mat.cycles.displacement_method = "DISPLACEMENT"
-    return "material.cycles.displacement_method"
+    """True displacement on a copy; returns what was changed, as the report states it."""
+    owner = mat if hasattr(mat, "displacement_method") else mat.cycles  # 4.5 and 5.x: on the material
+    old = scene_reading.DISPLACEMENT_METHOD_LABELS.get(owner.displacement_method, owner.displacement_method)
+    owner.displacement_method = "DISPLACEMENT"
+    if old == scene_reading.DISPLACEMENT_METHOD_LABELS["DISPLACEMENT"]:
+        return ""
+    return f"Displacement method {old} -> Displacement Only"
 
 
 def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: tuple[int, int],
@@ -56,7 +58,7 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
     had_render_result = "Render Result" in bpy.data.images
     adaptive = False
     start = time.perf_counter()
-    how = ""
+    changes: list[str] = []  # what the temporary copies differ in from the user's data
     try:
         render_settings = scene.render
         _set(saved, render_settings, "engine", "CYCLES")
@@ -83,7 +85,9 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
                 mat_copy = mat.copy()
                 mat_copy.name = f"PD_cycles_{mat.name}"
                 temp_materials.append(mat_copy)
-                how = _set_displacement_method(mat_copy)
+                changed = _set_displacement_method(mat_copy)
+                if changed:
+                    changes.append(f"copy of material {mat.name!r}: {changed}")
                 copy.material_slots[index].link = "OBJECT"
                 copy.material_slots[index].material = mat_copy
             mod = copy.modifiers.new("PD_cycles_subdivision", "SUBSURF")
@@ -97,6 +101,8 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
                 adaptive = True
             else:
                 mod.levels = mod.render_levels = 4
+            changes.append(f"copy of object {obj.name!r}: Subdivision Surface (Simple, "
+                           f"{'adaptive' if adaptive else 'level 4'}) added; the original hidden from the render")
             scene.collection.objects.link(copy)
             _set(saved, obj, "hide_render", True)
         if not temp_objects:
@@ -136,4 +142,6 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
             bpy.data.images.remove(bpy.data.images["Render Result"])
     return {"image": Path(path).name, "samples": int(samples), "width": int(size[0]), "height": int(size[1]),
             "seconds": time.perf_counter() - start,
-            "method": f"true displacement ({how}), {'adaptive' if adaptive else 'fixed'} subdivision"}
+            "method": f"true displacement, {'adaptive' if adaptive else 'fixed'} subdivision",
+            "changed_on_copies": changes,
+            "scene_settings_restored": sorted(dict.fromkeys(f"{type(o).__name__}.{a}" for o, a, _ in saved))}

@@ -53,6 +53,7 @@ def displacement_material(name: str, image: bpy.types.Image, scale: float,
     tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
     tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
     mat.pixel_displacement.enabled = True
+    mat.displacement_method = "DISPLACEMENT"  # relief in the render too: the preview draws it
     return mat
 
 

@@ -37,6 +37,9 @@ class PanelState:
     midlevel: float = 0.5
     scale: float = 0.1
     offer_bake: bool = False  # the Displacement node's Height is something the preview cannot evaluate
+    displacement_method: str = "BUMP"  # the material's own (Material > Settings > Displacement)
+    final_render: str = ""  # what the final render shows with that method
+    previews_as_bump: bool = False  # Bump Only, and no displacement preview asked for
 
     @property
     def ok(self) -> bool:
@@ -114,6 +117,16 @@ def panel_state(material: bpy.types.Material | None, obj: bpy.types.Object | Non
             state.messages.extend(_image_messages(src.image))
         if src.image is not None or material.pixel_displacement.height_source == "IMAGE":
             state.messages.extend(_uv_messages(obj, src.uv_map))
+        method = scene_reading.displacement_method(material)
+        state.displacement_method = scene_reading.DISPLACEMENT_METHOD_LABELS.get(method, method.title())
+        state.final_render = scene_reading.FINAL_RENDER.get(method, "")
+        state.previews_as_bump = scene_reading.previews_as_bump(material)
+        if state.previews_as_bump:
+            state.messages.append(Message("INFO", "Previewing as bump, as the render will look (Bump Only). "
+                                                  "Turn on Preview Displacement to see the relief."))
+        elif method == "BUMP":
+            state.messages.append(Message("WARNING", "Previewing relief the final render will not have: the "
+                                                     "material's Displacement method is Bump Only."))
         node_source = material.pixel_displacement.height_source == "NODE"
         state.offer_bake = node_source and _height_is_procedural(material)
         from . import viewport  # the viewport's own findings: errors met while drawing

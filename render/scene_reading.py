@@ -320,3 +320,28 @@ def camera_view(depsgraph, camera_obj: bpy.types.Object, width: int, height: int
     projection = np.array(cam_eval.calc_matrix_camera(depsgraph, x=width, y=height, scale_x=1.0, scale_y=1.0))
     view = np.array(cam_eval.matrix_world.inverted())
     return View(view, projection, width, height)
+
+
+# ---- The material's own Displacement method (Material > Settings > Displacement) ---------------
+
+# As Blender's UI names them (Material.displacement_method, 4.5 to 5.x).
+DISPLACEMENT_METHOD_LABELS = {"BUMP": "Bump Only", "DISPLACEMENT": "Displacement Only", "BOTH": "Displacement and Bump"}
+FINAL_RENDER = {
+    "BUMP": "Final render: bump only, no relief (shading only)",
+    "DISPLACEMENT": "Final render: true displacement where the mesh is subdivided finely enough",
+    "BOTH": "Final render: true displacement, bump for detail finer than the mesh",
+}
+
+
+def displacement_method(material: bpy.types.Material) -> str:
+    """The material's Displacement method: Material.displacement_method (4.5 to 5.x), else Cycles' own."""
+    for owner in (material, getattr(material, "cycles", None)):
+        value = getattr(owner, "displacement_method", None)
+        if value:
+            return str(value)
+    return "BUMP"  # Blender's default
+
+
+def previews_as_bump(material: bpy.types.Material) -> bool:
+    """Bump Only renders no relief, so the preview shows bump too unless the user asks for relief."""
+    return displacement_method(material) == "BUMP" and not material.pixel_displacement.preview_displacement

@@ -51,6 +51,7 @@ _SETTING_NAMES = (
     "enabled", "method", "interval_inner", "interval_bounds", "block_size", "quality_mode", "error_target",
     "steps", "refine_steps", "height_source", "uv_map", "scale", "midlevel", "invert_height", "flip_tangent",
     "flip_bitangent", "lock_to_object_scale", "fade_distance", "self_shadow", "silhouettes", "debug_view",
+    "preview_displacement",
 )
 # Triangle ids are float in the shader: exact below 2**24.  Past this the ids are reallocated.
 _ID_LIMIT = 1 << 23
@@ -61,6 +62,9 @@ def material_settings(mat: bpy.types.Material) -> dict:
     pg = mat.pixel_displacement
     out = {name: getattr(pg, name) for name in _SETTING_NAMES}
     out["height_image"] = pg.height_image.name if pg.height_image is not None else ""
+    out["displacement_method"] = scene_reading.displacement_method(mat)
+    if scene_reading.previews_as_bump(mat):
+        out["method"] = "BUMP"  # what the final render will show (Bump Only), unless relief is asked for
     return out
 
 

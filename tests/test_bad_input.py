@@ -108,6 +108,7 @@ def material(name: str, image: bpy.types.Image | None = None, *, height: str = "
             value = tree.nodes.new("ShaderNodeValue")
             tree.links.new(value.outputs[0], disp.inputs[socket])
     mat.pixel_displacement.enabled = True
+    mat.displacement_method = "DISPLACEMENT"  # relief in the render too: the preview draws it
     return mat
 
 

@@ -192,3 +192,21 @@ def test_the_report_links_every_file_it_wrote(addon, gpu_info, tmp_path):
     assert {name for _, name in report.written_files(results)} == written
     for name in written:
         assert f"href='{name}'" in html
+
+
+def test_the_cycles_reference_states_what_it_changed_on_its_copies(addon, gpu_info, tmp_path, capsys):
+    from test_bake import _snapshot
+
+    tiny_scene()
+    mat = bpy.data.materials[0]
+    mat.displacement_method = "BUMP"
+    before = _snapshot()
+    fast = [a for a in FAST if a != "--no-cycles"]
+    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "1"]) == 0, capsys.readouterr().err
+    assert _snapshot() == before and mat.displacement_method == "BUMP"
+    cycles = json.loads((tmp_path / "results.json").read_text())["cycles"]
+    assert f"copy of material {mat.name!r}: Displacement method Bump Only -> Displacement Only" in \
+        cycles["changed_on_copies"]
+    assert "RenderSettings.engine" in cycles["scene_settings_restored"]
+    html = (tmp_path / "report.html").read_text()
+    assert "on temporary copies only" in html and "Bump Only -&gt; Displacement Only" in html

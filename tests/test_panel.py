@@ -51,6 +51,7 @@ def material(height="image", *, image=True, vector=None, midlevel_linked=False):
     disp.inputs["Scale"].default_value = 0.25
     disp.inputs["Midlevel"].default_value = 0.4
     mat.pixel_displacement.enabled = True
+    mat.displacement_method = "DISPLACEMENT"  # relief in the render too: the preview draws it
     return mat
 
 
@@ -179,3 +180,31 @@ def test_bake_height_to_image(scene):
     assert mat.pixel_displacement.midlevel == pytest.approx(0.4)
     state = panel_messages.panel_state(mat, obj)
     assert state.ok and state.image_name == image.name, texts(state)
+
+
+def test_bump_only_previews_as_bump_and_says_so(scene):
+    from pixel_displacement.render import viewport
+
+    mat = material()
+    mat.displacement_method = "BUMP"  # Blender's default
+    state = panel_messages.panel_state(mat)
+    assert state.displacement_method == "Bump Only" and state.previews_as_bump
+    assert "no relief" in state.final_render
+    assert any("Previewing as bump" in t for t in texts(state))
+    assert viewport.material_settings(mat)["method"] == "BUMP"
+    mat.pixel_displacement.preview_displacement = True
+    state = panel_messages.panel_state(mat)
+    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"
+    assert any("the final render will not have" in t for t in texts(state, "WARNING"))
+
+
+@pytest.mark.parametrize(("method", "label"), [("DISPLACEMENT", "Displacement Only"),
+                                               ("BOTH", "Displacement and Bump")])
+def test_a_displacing_material_previews_its_relief(scene, method, label):
+    from pixel_displacement.render import viewport
+
+    mat = material()
+    mat.displacement_method = method
+    state = panel_messages.panel_state(mat)
+    assert state.displacement_method == label and "true displacement" in state.final_render
+    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"

@@ -49,6 +49,7 @@ def make_scene(name: str = "Plane", *, image_size: int = 64, location=(0.0, 0.0,
     tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
     mesh.materials.append(mat)
     mat.pixel_displacement.enabled = True
+    mat.displacement_method = "DISPLACEMENT"  # relief in the render too: the preview draws it
     return obj, mat, image
 
 

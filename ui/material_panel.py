@@ -89,6 +89,11 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.label(text=f"Image: {state.image_name or '—'}")
             col.label(text=f"UV Map: {state.uv_map or 'active render UV map'}")
             col.label(text=f"Midlevel: {state.midlevel:.3f}   Scale: {state.scale:.3f}")
+        col = box.column(align=True)
+        col.label(text=f"Displacement Method: {state.displacement_method}", icon="MOD_DISPLACE")
+        col.label(text=state.final_render)
+        if state.displacement_method == "Bump Only":
+            col.prop(s, "preview_displacement")
         for message in state.messages:
             box.label(text=message.text, icon=message.icon)
         if state.offer_bake:
