@@ -7,11 +7,13 @@ import bpy
 
 from .bake_comparison import PIXELDISP_OT_bake_comparison
 from .bake_height import PIXELDISP_OT_bake_height
+from .open_report import PIXELDISP_OT_open_report
 from .report_errors import PIXELDISP_OT_report_viewport_errors
 
 classes = (
     PIXELDISP_OT_bake_height,
     PIXELDISP_OT_bake_comparison,
+    PIXELDISP_OT_open_report,
     PIXELDISP_OT_report_viewport_errors,
 )
 
@@ -31,3 +33,6 @@ def unregister() -> None:
 
     cli.SUBCOMMANDS.pop("bake", None)
     _unregister_classes()
+    from . import open_report
+
+    open_report.last_report = None

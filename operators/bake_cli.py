@@ -56,8 +56,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(steps per texel for INTERVAL); e.g. INTERVAL POM:16 BUMP. Default: interval grid, "
                         f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {comparison.MAX_STEPS} "
                         "(a second per frame past that)")
-    parser.add_argument("--resolution", type=_resolution, default=(640, 360), metavar="WxH",
-                        help="render size (default 640x360)")
+    parser.add_argument("--resolution", type=_resolution, default=None, metavar="WxH",
+                        help="render size (default: the scene's render resolution at its percentage, as F12)")
+    parser.add_argument("--objects", nargs="+", default=(), metavar="NAME",
+                        help="compare only these objects (default: every visible one)")
+    parser.add_argument("--materials", nargs="+", default=(), metavar="NAME",
+                        help="compare only these materials (default: every one with the preview enabled)")
+    parser.add_argument("--enable-preview", action="store_true",
+                        help="enable the preview for this run on the chosen materials (all with a displacement "
+                        "image when --materials is not given); the file is not changed")
     parser.add_argument("--camera", default="", metavar="NAME", help="camera object (default: the scene camera)")
     parser.add_argument("--demo", action="store_true",
                         help="build the built-in demo scene (bricks, rock noise, spikes, steps on a plane, a sphere "
@@ -93,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     options = bake_job.BakeOptions(
         out_dir=out, plan=plan, resolution=args.resolution, camera=args.camera,
         max_triangles=args.max_triangles, texels_per_segment=args.texels_per_segment, repeats=args.repeats,
-        cycles=not args.no_cycles and args.cycles_samples > 0, cycles_samples=args.cycles_samples)
+        cycles=not args.no_cycles and args.cycles_samples > 0, cycles_samples=args.cycles_samples,
+        objects=tuple(args.objects), materials=tuple(args.materials), enable_preview=args.enable_preview)
     try:
         results = bake_job.run_all(scene, options, progress=lambda text: print(text, flush=True))
     except (bake_job.BakeError, displaced_mesh.TooManyTriangles) as error:

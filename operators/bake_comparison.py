@@ -6,14 +6,44 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from ..core import comparison, displaced_mesh
 from ..render import ground_truth
-from . import bake_job
+from . import bake_job, open_report
 
 _METHOD_ITEMS = [(m, m.title().replace("_", " "), f"Compare {m.title()} at its default quality settings")
                  for m in dict.fromkeys(e.method_id for e in comparison.default_plan())]
+
+
+IMAGE_OWNER = "pixel_displacement_bake"  # custom property marking the images a bake loaded
+
+
+def load_result_images(results: dict, out_dir: Path) -> list[str]:
+    """Load the bake's sheets and reference images as Image datablocks; returns their names.
+
+    Each is a new image linked to its file, named 'PD ...' (Blender adds .001 rather than take a
+    name in use), so no image of the user's is ever replaced; a later bake reloads the images an
+    earlier one loaded from the same files.
+    """
+    wanted = [("PD ground truth", results.get("ground_truth", {}).get("image")),
+              ("PD Cycles reference", results.get("cycles", {}).get("image"))]
+    wanted += [(f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]) for r in results.get("methods", [])]
+    ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
+    names = []
+    for name, file in wanted:
+        path = out_dir / file if file else None
+        if path is None or not path.is_file():
+            continue
+        image = ours.get(str(path))
+        if image is not None:
+            image.reload()
+        else:
+            image = bpy.data.images.load(str(path), check_existing=False)
+            image.name = name
+            image[IMAGE_OWNER] = True
+        names.append(image.name)
+    return names
 
 
 class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
@@ -26,8 +56,13 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
     directory: StringProperty(name="Output Folder", subtype="DIR_PATH", default="//pixel_displacement_report/")
     methods: EnumProperty(name="Methods", items=_METHOD_ITEMS, options={"ENUM_FLAG"},
                           default={item[0] for item in _METHOD_ITEMS})
+    use_scene_resolution: BoolProperty(name="Scene Resolution", default=True,
+                                       description="Bake at the scene's render resolution and percentage, as F12")
     width: IntProperty(name="Width", default=640, min=16, max=8192)
     height: IntProperty(name="Height", default=360, min=16, max=8192)
+    load_images: BoolProperty(name="Load Images", default=True,
+                              description="Load the sheets and reference images as images named 'PD ...' "
+                              "(new images: yours are never replaced)")
     max_triangles: IntProperty(name="Max Triangles", default=ground_truth.DEFAULT_MAX_TRIANGLES, min=1000,
                                description="Refuse a ground-truth mesh with more triangles than this")
     cycles_samples: IntProperty(name="Cycles Samples", default=16, min=0, max=4096,
@@ -55,7 +90,8 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
     def _options(self) -> bake_job.BakeOptions:
         plan = [e for e in comparison.default_plan() if e.method_id in self.methods]
         return bake_job.BakeOptions(
-            out_dir=Path(bpy.path.abspath(self.directory)), plan=plan, resolution=(self.width, self.height),
+            out_dir=Path(bpy.path.abspath(self.directory)), plan=plan,
+            resolution=None if self.use_scene_resolution else (self.width, self.height),
             max_triangles=self.max_triangles, cycles=self.cycles_samples > 0,
             cycles_samples=max(self.cycles_samples, 1))
 
@@ -73,14 +109,26 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
             return {"CANCELLED"}
         if bpy.app.background or context.window is None:
             # No event loop to step in: run every step now.
+            wm = context.window_manager
+            wm.progress_begin(0, 100)
+
+            def progress(fraction: float, text: str) -> None:
+                wm.progress_update(int(fraction * 100))
+                print(f"Bake Comparison: [{fraction * 100:5.1f}%] {text}", flush=True)  # one line per step
+
             try:
-                results = bake_job.run_all(context.scene, self._options(), progress=lambda text: None)
+                job = bake_job.BakeJob(context.scene, self._options())
+                for fraction, text in job.steps():
+                    progress(fraction, text)
+                results = job.results
             except (bake_job.BakeError, displaced_mesh.TooManyTriangles, OSError) as error:
                 self.report({"ERROR"}, f"Bake Comparison: {error}")
                 return {"CANCELLED"}
             except KeyboardInterrupt:
                 self.report({"WARNING"}, "Bake Comparison interrupted; the files written so far are marked incomplete")
                 return {"CANCELLED"}
+            finally:
+                wm.progress_end()
             self._report_done(results)
             return {"FINISHED"}
         # In the UI: one step per timer tick, so Blender stays responsive and Esc cancels.
@@ -98,17 +146,24 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def _report_done(self, results: dict) -> None:
+        out = Path(bpy.path.abspath(self.directory))
+        open_report.last_report = out / "report.html"
         for warning in results.get("warnings", []):
             self.report({"WARNING"}, warning)
-        self.report({"INFO"}, f"Bake Comparison written to {Path(bpy.path.abspath(self.directory)) / 'report.html'}")
+        loaded = load_result_images(results, out) if self.load_images else []
+        images = f"; {len(loaded)} images loaded ('PD ...' in the Image Editor)" if loaded else ""
+        self.report({"INFO"}, f"Bake Comparison written to {out / 'report.html'}{images}")
 
     def draw(self, context):
         layout = self.layout
         layout.prop(self, "directory")
         layout.prop(self, "methods")
-        row = layout.row()
-        row.prop(self, "width")
-        row.prop(self, "height")
+        layout.prop(self, "use_scene_resolution")
+        if not self.use_scene_resolution:
+            row = layout.row()
+            row.prop(self, "width")
+            row.prop(self, "height")
+        layout.prop(self, "load_images")
         layout.prop(self, "max_triangles")
         layout.prop(self, "cycles_samples")
 

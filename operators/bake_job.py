@@ -51,7 +51,7 @@ def resolve_out_dir(text: str | Path) -> Path:
 class BakeOptions:
     out_dir: Path
     plan: list[PlanEntry] = field(default_factory=comparison.default_plan)
-    resolution: tuple[int, int] = (640, 360)
+    resolution: tuple[int, int] | None = None  # None: the scene's render resolution x percentage
     camera: str = ""  # object name; "" for the scene camera
     max_triangles: int = ground_truth.DEFAULT_MAX_TRIANGLES
     texels_per_segment: float = 1.0
@@ -60,6 +60,9 @@ class BakeOptions:
     cycles_samples: int = 16
     cycles_scale: float = 0.5  # of the resolution: CPU Cycles is slow
     error_scale: float = 4.0  # texels at the top of the error heatmaps
+    objects: tuple[str, ...] = ()  # only these objects (names); () for every visible one
+    materials: tuple[str, ...] = ()  # only these materials (names); () for every enabled one
+    enable_preview: bool = False  # enable the preview on the chosen materials for this run only
 
     def problems(self) -> list[str]:
         """What is wrong with these options, each saying what is allowed (empty: fine)."""
@@ -96,6 +99,7 @@ class BakeJob:
         self.results: dict = {}
         self.warnings: list[str] = []
         self.out_dir = Path(options.out_dir)
+        self._restore: list[tuple[bpy.types.Material, bool]] = []  # (material, enabled) to put back
 
     # ---- set-up ----------------------------------------------------------------------------
 
@@ -112,6 +116,48 @@ class BakeJob:
         if self.scene.camera is None:
             raise BakeError(f"scene {self.scene.name!r} has no camera; add one or pass --camera NAME")
         return self.scene.camera
+
+    def resolution(self) -> tuple[int, int]:
+        """The bake's size: the option, else the scene's render resolution at its percentage, as F12 renders."""
+        if self.options.resolution is not None:
+            return self.options.resolution
+        r = self.scene.render
+        return (max(round(r.resolution_x * r.resolution_percentage / 100), 8),
+                max(round(r.resolution_y * r.resolution_percentage / 100), 8))
+
+    def _chosen_objects(self, view_layer) -> list[bpy.types.Object]:
+        visible = [o for o in self.scene.objects if o.visible_get(view_layer=view_layer)]
+        names = self.options.objects
+        if not names:
+            return visible
+        missing = [n for n in names if n not in {o.name for o in visible}]
+        if missing:
+            known = ", ".join(sorted(o.name for o in visible if o.type == "MESH")) or "none"
+            raise BakeError(f"no visible object named {', '.join(map(repr, missing))} in scene "
+                            f"{self.scene.name!r}; visible meshes: {known}")
+        return [o for o in visible if o.name in set(names)]
+
+    def _enable_for_run(self) -> None:
+        """Choose the materials for this run only: every change is undone when the bake ends."""
+        names = set(self.options.materials)
+        used = {s.material for o in self.objects for s in o.material_slots if s.material is not None}
+        missing = sorted(names - {m.name for m in used})
+        if missing:
+            known = ", ".join(sorted(m.name for m in used)) or "none"
+            raise BakeError(f"no material named {', '.join(map(repr, missing))} on the chosen objects; "
+                            f"their materials: {known}")
+        for mat in used:
+            chosen = mat.name in names if names else True
+            enabled = chosen and (mat.pixel_displacement.enabled or (
+                self.options.enable_preview and scene_reading.read_height_source(mat).image is not None))
+            if enabled != mat.pixel_displacement.enabled:
+                self._restore.append((mat, mat.pixel_displacement.enabled))
+                mat.pixel_displacement.enabled = enabled
+
+    def _undo_run_changes(self) -> None:
+        for mat, enabled in reversed(self._restore):
+            mat.pixel_displacement.enabled = enabled
+        self._restore.clear()
 
     def _prepare(self) -> None:
         problems = self.options.problems()
@@ -134,10 +180,11 @@ class BakeJob:
         if self.depsgraph is None:
             with bpy.context.temp_override(scene=self.scene, view_layer=view_layer):
                 self.depsgraph = bpy.context.evaluated_depsgraph_get()
-        self.objects = [o for o in self.scene.objects if o.visible_get(view_layer=view_layer)]
+        self.objects = self._chosen_objects(view_layer)
+        self._enable_for_run()
         self.view_layer = view_layer
         self.camera = self._camera()
-        width, height = self.options.resolution
+        width, height = self.resolution()
         self.view: View = scene_reading.camera_view(self.depsgraph, self.camera, width, height)
         read = scene_reading.read_surfaces(self.depsgraph, self.objects)
         self.warnings += read.messages()
@@ -206,6 +253,7 @@ class BakeJob:
                 yield fraction, message
             complete = True
         finally:
+            self._undo_run_changes()
             if not complete:
                 self._write_incomplete()
 
@@ -257,7 +305,7 @@ class BakeJob:
         if self.options.cycles:
             from . import cycles_reference
 
-            width, height = self.options.resolution
+            width, height = self.view.width, self.view.height
             size = (max(int(width * self.options.cycles_scale), 16), max(int(height * self.options.cycles_scale), 16))
             try:
                 info = cycles_reference.render(self.scene, self.camera, self.out_dir / "cycles.png", size,

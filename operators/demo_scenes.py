@@ -85,6 +85,8 @@ def _sphere_object(name: str, radius: float) -> bpy.types.Object:
 def build(scene: bpy.types.Scene | None = None, *, map_size: int = 256) -> bpy.types.Scene:
     """Build the demo in a new scene (or `scene`); returns the scene."""
     scene = scene or bpy.data.scenes.new(f"{PREFIX}scene")
+    # The bake follows the scene's render size: 640x360 keeps the demo to a minute or two on a CPU.
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 640, 360, 100
     objects = []
     floor = _grid_object("floor_bricks", 1, 1, (6.0, 6.0), (3.0, 3.0))
     floor.data.materials.append(displacement_material("bricks", height_image("bricks", "bricks", map_size), 0.12,

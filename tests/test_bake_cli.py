@@ -210,3 +210,89 @@ def test_the_cycles_reference_states_what_it_changed_on_its_copies(addon, gpu_in
     assert "RenderSettings.engine" in cycles["scene_settings_restored"]
     html = (tmp_path / "report.html").read_text()
     assert "on temporary copies only" in html and "Bump Only -&gt; Displacement Only" in html
+
+
+def test_the_bake_size_follows_the_scene_render_resolution_and_percentage(addon, gpu_info, tmp_path):
+    scene = tiny_scene()
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 96, 64, 50
+    args = [a for a in FAST if a not in ("--resolution", "48x32")]
+    assert cli.main(["bake", "--out", str(tmp_path), *args]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert (results["width"], results["height"]) == (48, 32)
+
+
+def _second_plane(scene, enabled: bool) -> bpy.types.Material:
+    image = demo_scenes.height_image("second", "spikes", 16)
+    obj = demo_scenes._grid_object("second_plane", 1, 1, (1.0, 1.0), (1.0, 1.0))
+    obj.name = "Second"
+    obj.location = (0.5, 0.0, 0.05)
+    mat = demo_scenes.displacement_material("second", image, 0.1)
+    mat.pixel_displacement.enabled = enabled
+    obj.data.materials.append(mat)
+    scene.collection.objects.link(obj)
+    return mat
+
+
+def test_materials_can_be_chosen_and_previewed_for_one_run_without_changing_the_file(addon, gpu_info, tmp_path,
+                                                                                     capsys):
+    from test_bake import _snapshot
+
+    scene = tiny_scene()
+    second = _second_plane(scene, enabled=False)
+    before = _snapshot()
+    code = cli.main(["bake", "--out", str(tmp_path), *FAST, "--materials", second.name, "--enable-preview"])
+    assert code == 0, capsys.readouterr().err
+    assert json.loads((tmp_path / "results.json").read_text())["surfaces"] == [f"Second / {second.name}"]
+    assert _snapshot() == before and not second.pixel_displacement.enabled
+
+
+def test_objects_can_be_chosen_and_unknown_names_list_what_there_is(addon, gpu_info, tmp_path, capsys):
+    scene = tiny_scene()
+    _second_plane(scene, enabled=True)
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--objects", "Second"]) == 0
+    surfaces = json.loads((tmp_path / "results.json").read_text())["surfaces"]
+    assert [s.split(" / ")[0] for s in surfaces] == ["Second"]
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--objects", "Nope"]) == 1
+    assert "visible meshes: Plane, Second" in capsys.readouterr().err
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--materials", "Nope"]) == 1
+    assert "no material named 'Nope'" in capsys.readouterr().err
+
+
+def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(addon, gpu_info, tmp_path, capsys):
+    from pixel_displacement.operators import bake_comparison, open_report
+
+    tiny_scene()
+    mine = bpy.data.images.new("PD ground truth", 4, 4)  # the user's own image, with the name a bake would use
+    mine.pixels.foreach_set(np.full(64, 0.25, np.float32))
+    theirs = np.empty(64, np.float32)
+    mine.pixels.foreach_get(theirs)
+    open_report.last_report = None
+    assert not bpy.ops.pixel_displacement.open_report.poll()
+    result = bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"},
+                                                        cycles_samples=0, use_scene_resolution=False,
+                                                        width=48, height=32)
+    assert result == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert "Bake Comparison: [100.0%] report written" in out and out.count("Bake Comparison: [") >= 4
+    loaded = [im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]
+    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)"}
+    assert all(im.size[0] > 0 for im in loaded)
+    px = np.empty(64, np.float32)
+    mine.pixels.foreach_get(px)
+    assert np.array_equal(px, theirs) and not mine.get(bake_comparison.IMAGE_OWNER)
+    assert open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
+    # A second bake reloads its own images rather than adding more.
+    bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"}, cycles_samples=0,
+                                               use_scene_resolution=False, width=48, height=32)
+    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 2
+
+
+def test_the_render_properties_hold_the_scene_wide_bake(addon):
+    from pixel_displacement.ui import render_panel
+
+    assert render_panel.PIXELDISP_PT_render.bl_context == "render"
+    from pixel_displacement.ui import material_panel
+
+    assert render_panel.PIXELDISP_PT_render.is_registered
+    assert hasattr(bpy.types, "PIXEL_DISPLACEMENT_OT_open_report")
+    assert hasattr(bpy.types, material_panel._COMPARISON)  # the material panel's shortcut is drawn

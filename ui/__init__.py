@@ -1,14 +1,14 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""User interface: the material panel, and the viewport draw handler it previews through."""
+"""User interface: the material panel, the render panel's bake, and the viewport draw handler."""
 
 from __future__ import annotations
 
 import bpy
 
 from ..render import viewport
-from . import material_panel
+from . import material_panel, render_panel
 
-classes = material_panel.classes
+classes = material_panel.classes + render_panel.classes
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 

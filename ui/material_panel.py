@@ -12,8 +12,9 @@ import bpy
 
 from ..render import panel_messages
 
-_COMPARISON = "PIXELDISP_OT_bake_comparison"
-_BENCHMARK = "PIXELDISP_OT_benchmark"
+# Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
+_COMPARISON = "PIXEL_DISPLACEMENT_OT_bake_comparison"
+_BENCHMARK = "PIXEL_DISPLACEMENT_OT_benchmark"
 
 
 class PIXELDISP_PT_material(bpy.types.Panel):
@@ -68,8 +69,9 @@ class PIXELDISP_PT_material(bpy.types.Panel):
         self._draw_height_source(body, context, mat, s)
 
         row = body.row(align=True)
-        if hasattr(bpy.types, _COMPARISON):
+        if hasattr(bpy.types, _COMPARISON):  # a shortcut: the scene-wide bake lives in Properties > Render
             row.operator("pixel_displacement.bake_comparison", icon="RENDER_STILL")
+            row.operator("pixel_displacement.open_report", text="", icon="URL")
         if hasattr(bpy.types, _BENCHMARK):
             row.operator("pixel_displacement.benchmark", icon="TIME")
 
