@@ -14,20 +14,34 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 
 from .core import methods
 
+_SMALL_WORDS = frozenset({"a", "an", "and", "or", "of", "to", "vs", "per", "the", "in", "on", "at", "by", "with"})
+
+
+def title_case(text: str) -> str:
+    """A label in Blender's UI style ("Parallax Occlusion Mapping"); the catalogue keeps the README's spelling."""
+    def word(w: str, first: bool) -> str:
+        if not first and w in _SMALL_WORDS:
+            return w
+        return "/".join(p[:1].upper() + p[1:] if p[:1] != "(" else "(" + p[1:2].upper() + p[2:] for p in w.split("/"))
+
+    return " ".join(word(w, i == 0) for i, w in enumerate(text.split(" ")))
+
+
 # Enum items are (identifier, label, description) triples.  Blender keeps only
 # a reference to the list, so build them once, at import, and keep them alive.
 _METHOD_ITEMS = [
-    ("INTERVAL", "Interval grid",
+    ("INTERVAL", "Interval Grid",
      "Screen-space depth interval grid (Judnich & Ling 2013): a coarse pass bounds each block's "
      "first hit, then the inner method searches only that interval. One extra pass, far fewer steps"),
-] + [(m.id, m.label, m.description) for m in methods.METHODS]
+] + [(m.id, title_case(m.label), m.description) for m in methods.METHODS]
 
 _INNER_ITEMS = [
-    (m.id, m.label, f"Search inside each block's interval with: {m.description}")
+    (m.id, title_case(m.label), f"Search inside each block's interval with: {m.description}")
     for m in (methods.method(method_id) for method_id in methods.INTERVAL_INNER_METHODS)
 ]
 
-_BOUNDS_ITEMS = [(bounds_id, label, description) for bounds_id, label, description in methods.INTERVAL_BOUNDS]
+_BOUNDS_ITEMS = [(bounds_id, title_case(label), description)
+                 for bounds_id, label, description in methods.INTERVAL_BOUNDS]
 
 _BLOCK_ITEMS = [
     (str(size), f"{size} × {size}",
@@ -80,10 +94,10 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         name="Quality",
         description="How the number of search steps is chosen",
         items=[
-            ("AUTO", "Error target",
+            ("AUTO", "Error Target",
              "Choose steps per pixel from the view so the error stays under the target: "
              "grazing views cost more steps, head-on views fewer"),
-            ("FIXED", "Fixed steps",
+            ("FIXED", "Fixed Steps",
              "The same step counts for every pixel: predictable cost, error grows at grazing angles"),
         ],
         default="AUTO",
@@ -99,7 +113,7 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
     )
     steps: IntProperty(
         name="Steps",
-        description="Linear or traversal steps per pixel (Fixed steps). Cost grows linearly with it",
+        description="Linear or traversal steps per pixel (Fixed Steps). Cost grows linearly with it",
         default=16,
         min=1,
         max=1024,
@@ -116,7 +130,7 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         name="Height Source",
         description="Where the height comes from",
         items=[
-            ("NODE", "Displacement node",
+            ("NODE", "Displacement Node",
              "Follow the image plugged into the material output's Displacement node, "
              "with its scale and midlevel: what Cycles would displace"),
             ("IMAGE", "Image",
@@ -196,10 +210,10 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         description="What the viewport shows instead of (or over) the shaded result",
         items=[
             ("SHADED", "Shaded", "The material as it would look"),
-            ("STEPS", "Steps heatmap", "Search steps taken per pixel, as a heat map"),
-            ("INTERVALS", "Interval grid", "Each block's depth interval from the coarse pass"),
+            ("STEPS", "Steps Heatmap", "Search steps taken per pixel, as a heat map"),
+            ("INTERVALS", "Interval Grid", "Each block's depth interval from the coarse pass"),
             ("DEPTH", "Depth", "Depth of the found hit"),
-            ("ERROR", "Error vs exact reference",
+            ("ERROR", "Error vs Exact Reference",
              "Distance to the exact intersection; runs the exact reference per pixel, so it is slow"),
         ],
         default="SHADED",

@@ -8,11 +8,16 @@ from pathlib import Path
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from ..core import comparison, displaced_mesh
+from ..core import comparison, displaced_mesh, methods
+from ..properties import title_case
 from ..render import ground_truth
 from . import bake_job, open_report
 
-_METHOD_ITEMS = [(m, m.title().replace("_", " "), f"Compare {m.title()} at its default quality settings")
+def _method_label(method_id: str) -> str:
+    return "Interval Grid" if method_id == "INTERVAL" else title_case(methods.method(method_id).label)
+
+
+_METHOD_ITEMS = [(m, _method_label(m), f"Compare {_method_label(m)} at its default quality settings")
                  for m in dict.fromkeys(e.method_id for e in comparison.default_plan())]
 
 

@@ -86,6 +86,11 @@ class BakeOptions:
         return out
 
 
+def sheet_title(entry: PlanEntry) -> str:
+    """A sheet's first panel title: the method as the README names it, and its setting."""
+    return f"{entry.family} ({entry.setting})"
+
+
 def _buffers(result: offscreen.RenderResult) -> Buffers:
     return Buffers(mask=result.mask, uv=result.uv, height=result.height, view_depth=result.view_depth,
                    normal=result.normal, color=result.color, map_id=result.map_id)
@@ -354,7 +359,7 @@ class BakeJob:
         fetch_max = max(float(np.percentile(result.fetches[result.mask], 99)) if result.mask.any() else 1.0, 1.0)
         scale = self.options.error_scale
         drawn = images.sheet(out / files["sheet"], [
-            (f"{entry.method_id.title()} ({entry.setting})", result.color),
+            (sheet_title(entry), result.color),
             ("subdivided mesh (truth)", self.gt_result.color),
             ("uv error vs mesh", images.colormap(err_gt, scale, result.mask | self.gt_result.mask, mismatch)),
             ("height fetches per pixel", images.colormap(result.fetches, fetch_max, result.mask)),

@@ -208,3 +208,33 @@ def test_a_displacing_material_previews_its_relief(scene, method, label):
     state = panel_messages.panel_state(mat)
     assert state.displacement_method == label and "true displacement" in state.final_render
     assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"
+
+
+def test_enum_labels_are_title_case_as_in_blender(scene):
+    from pixel_displacement.properties import _SMALL_WORDS, PixelDisplacementSettings
+
+    for prop in PixelDisplacementSettings.bl_rna.properties:
+        if prop.type != "ENUM":
+            continue
+        for item in prop.enum_items:
+            words = item.name.replace("/", " ").replace("(", "").split()
+            lower = [w for i, w in enumerate(words) if w[:1].islower() and (i == 0 or w not in _SMALL_WORDS)]
+            assert not lower, f"{prop.identifier}: {item.name!r}"
+
+
+def test_quality_shading_and_debug_are_sub_panels_of_the_material_panel(scene):
+    from pixel_displacement.ui import material_panel
+
+    subs = [c for c in material_panel.classes if getattr(c, "bl_parent_id", "") == "PIXELDISP_PT_material"]
+    assert [c.bl_label for c in subs] == ["Quality", "Shading", "Debug"]
+    assert all(c.is_registered for c in subs)
+
+
+def test_bake_sheets_and_the_operator_name_methods_as_the_readme_does(scene):
+    from pixel_displacement.core import comparison
+    from pixel_displacement.operators import bake_comparison, bake_job
+
+    titles = [bake_job.sheet_title(e) for e in comparison.parse_methods(["POM:8", "CELLS"])]
+    assert titles == ["Parallax occlusion mapping (8 steps)", "Exact cell walk (exact)"]
+    labels = {identifier: label for identifier, label, _ in bake_comparison._METHOD_ITEMS}
+    assert labels["POM"] == "Parallax Occlusion Mapping" and labels["CELLS"] == "Exact Cell Walk"

@@ -48,24 +48,6 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.prop(s, "interval_bounds")
             col.prop(s, "block_size")
 
-        col = body.column(heading="Quality")
-        col.prop(s, "quality_mode")
-        if s.quality_mode == "AUTO":
-            col.prop(s, "error_target")
-        else:
-            col.prop(s, "steps")
-            col.prop(s, "refine_steps")
-
-        col = body.column(heading="Shading")
-        col.prop(s, "self_shadow")
-        col.prop(s, "silhouettes")
-        col.prop(s, "flip_tangent")
-        col.prop(s, "flip_bitangent")
-        col.prop(s, "invert_height")
-        col.prop(s, "lock_to_object_scale")
-        col.prop(s, "fade_distance")
-        col.prop(s, "debug_view")
-
         self._draw_height_source(body, context, mat, s)
 
         row = body.row(align=True)
@@ -83,7 +65,11 @@ class PIXELDISP_PT_material(bpy.types.Panel):
         state = panel_messages.panel_state(mat, getattr(context, "object", None))
         if s.height_source == "IMAGE":
             box.prop(s, "height_image")
-            box.prop(s, "uv_map")
+            obj = getattr(context, "object", None)
+            if obj is not None and obj.type == "MESH":  # a search over the mesh's own UV maps
+                box.prop_search(s, "uv_map", obj.data, "uv_layers", icon="GROUP_UVS")
+            else:
+                box.prop(s, "uv_map")
             box.prop(s, "midlevel")
             box.prop(s, "scale")
         else:
@@ -104,4 +90,68 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             op.use_baked = True
 
 
-classes = (PIXELDISP_PT_material,)
+class _SubPanel:
+    """A sub-panel of the material panel, as Blender's own panels nest theirs."""
+
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "material"
+    bl_parent_id = "PIXELDISP_PT_material"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        return getattr(context, "material", None) is not None
+
+    def _body(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        s = context.material.pixel_displacement
+        col = layout.column()
+        col.active = s.enabled
+        return col, s
+
+
+class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
+    bl_label = "Quality"
+    bl_idname = "PIXELDISP_PT_material_quality"
+    bl_options = set()  # open: the setting most often changed
+
+    def draw(self, context) -> None:
+        col, s = self._body(context)
+        col.prop(s, "quality_mode")
+        if s.quality_mode == "AUTO":
+            col.prop(s, "error_target")
+        else:
+            col.prop(s, "steps")
+            col.prop(s, "refine_steps")
+
+
+class PIXELDISP_PT_material_shading(_SubPanel, bpy.types.Panel):
+    bl_label = "Shading"
+    bl_idname = "PIXELDISP_PT_material_shading"
+
+    def draw(self, context) -> None:
+        col, s = self._body(context)
+        col.prop(s, "self_shadow")
+        col.prop(s, "silhouettes")
+        col.prop(s, "fade_distance")
+        col = col.column(heading="Texture Space")
+        col.prop(s, "flip_tangent")
+        col.prop(s, "flip_bitangent")
+        col.prop(s, "invert_height")
+        col.prop(s, "lock_to_object_scale")
+
+
+class PIXELDISP_PT_material_debug(_SubPanel, bpy.types.Panel):
+    bl_label = "Debug"
+    bl_idname = "PIXELDISP_PT_material_debug"
+
+    def draw(self, context) -> None:
+        col, s = self._body(context)
+        col.prop(s, "debug_view")
+
+
+classes = (PIXELDISP_PT_material, PIXELDISP_PT_material_quality, PIXELDISP_PT_material_shading,
+           PIXELDISP_PT_material_debug)
