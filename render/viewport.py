@@ -432,23 +432,40 @@ def visible_entries(view: View, depsgraph, *, space=None, clip_planes=()) -> lis
     return [e for e, keep in zip(kept, inside) if keep]
 
 
+def region_view(region_size: tuple[int, int], view_matrix, projection_matrix, clip_planes=None) -> View | None:
+    """The View of one 3D-view region from plain values (what the draw callback reads); None if empty.
+
+    The matrices are anything numpy reads as 4x4 (mathutils.Matrix: RegionView3D.view_matrix and
+    window_matrix); ``clip_planes`` are world-space planes (a, b, c, d), inside where
+    a x + b y + c z + d >= 0 (RegionView3D.clip_planes when use_clip_planes), or None.
+    """
+    width, height = int(region_size[0]), int(region_size[1])
+    if width < 1 or height < 1:
+        return None
+    planes = tuple(tuple(float(x) for x in plane) for plane in (clip_planes or ()))
+    # The planes travel with the view: the march pass clips the shell and the hits against them.
+    return View(np.array(view_matrix, dtype=np.float64), np.array(projection_matrix, dtype=np.float64),
+                width, height, clip_planes=planes)
+
+
 def draw_view(view_matrix, projection_matrix, region_size: tuple[int, int], depsgraph, target=None, *,
               space=None, region_key="offscreen", clip_planes=()) -> int:
     """Draw every visible enabled surface for one view; returns the number of surfaces drawn.
 
     ``target`` is a GPUOffScreen or GPUFrameBuffer to bind, or None for the
     framebuffer bound now (the viewport's, with its depth buffer, in POST_VIEW).
-    ``clip_planes`` are world-space planes (a, b, c, d), inside where
-    a x + b y + c z + d >= 0 (RegionView3D.clip_planes).
+    ``clip_planes`` as region_view takes them.
     """
-    width, height = int(region_size[0]), int(region_size[1])
-    if width < 1 or height < 1:
+    view = region_view(region_size, view_matrix, projection_matrix, clip_planes)
+    if view is None:
         return 0
+    return draw_region_view(view, depsgraph, target, space=space, region_key=region_key)
+
+
+def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_key="offscreen") -> int:
+    """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies)."""
     _state.frames += 1
-    planes = [np.asarray(p, dtype=np.float64) for p in clip_planes]
-    # The planes travel with the view: the march pass clips the shell and the hits against them.
-    view = View(np.asarray(view_matrix, dtype=np.float64), np.asarray(projection_matrix, dtype=np.float64),
-                width, height, clip_planes=tuple(tuple(p) for p in planes))
+    planes = [np.asarray(p, dtype=np.float64) for p in view.clip_planes]
     entries = visible_entries(view, depsgraph, space=space, clip_planes=planes)
     _state.legends.pop(region_key, None)
     if not entries:
@@ -510,14 +527,15 @@ _handle = None
 
 def _draw_callback() -> None:
     context = bpy.context
-    region, rv3d, space = context.region, context.region_data, context.space_data
+    region, rv3d = context.region, context.region_data
     if region is None or rv3d is None:
         return
     try:
-        planes = [tuple(p) for p in rv3d.clip_planes] if rv3d.use_clip_planes else ()
-        draw_view(rv3d.view_matrix, rv3d.window_matrix, (region.width, region.height),
-                  context.evaluated_depsgraph_get(), space=space, region_key=region.as_pointer(),
-                  clip_planes=planes)
+        view = region_view((region.width, region.height), rv3d.view_matrix, rv3d.window_matrix,
+                           rv3d.clip_planes if rv3d.use_clip_planes else None)
+        if view is not None:
+            draw_region_view(view, context.evaluated_depsgraph_get(), space=context.space_data,
+                             region_key=region.as_pointer())
     except Exception as error:  # the handler must never raise into Blender's draw loop
         message = f"{type(error).__name__}: {error}"
         if _state.errors.get("viewport") != message:
@@ -609,6 +627,6 @@ def unregister() -> None:
     gpu_resources.free_all()
 
 
-__all__ = ["draw_view", "settings_from_material", "material_settings", "free_all", "errors", "stats",
+__all__ = ["draw_view", "region_view", "draw_region_view", "settings_from_material", "material_settings", "free_all", "errors", "stats",
            "pending_reports", "flush_reports",
            "register", "unregister", "visible_entries", "legend_lines"]
