@@ -270,7 +270,8 @@ def build(mesh: MeshArrays, matrix_world: np.ndarray, field_: HeightField, displ
     return DisplacedMesh(
         position=world.astype(np.float32), normal=normals.astype(np.float32),
         uvz=np.concatenate([uvs, z[:, None]], axis=1).astype(np.float32),
-        tri_id=np.where(ids >= 0, ids + id_offset, -1).astype(np.float32), indices=faces_.astype(np.int32),
+        tri_id=np.where(ids >= 0, ids + id_offset, -1).astype(np.float32),
+        indices=np.ascontiguousarray(faces_, dtype=np.int32),  # GPUIndexBuf takes C order only; the mirror swap is not
         level=int(level),
     )
 

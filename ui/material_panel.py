@@ -12,8 +12,9 @@ import bpy
 
 from ..render import panel_messages
 
-_COMPARISON = "PIXELDISP_OT_bake_comparison"
-_BENCHMARK = "PIXELDISP_OT_benchmark"
+# Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
+_COMPARISON = "PIXEL_DISPLACEMENT_OT_bake_comparison"
+_BENCHMARK = "PIXEL_DISPLACEMENT_OT_benchmark"
 
 
 class PIXELDISP_PT_material(bpy.types.Panel):
@@ -47,29 +48,12 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.prop(s, "interval_bounds")
             col.prop(s, "block_size")
 
-        col = body.column(heading="Quality")
-        col.prop(s, "quality_mode")
-        if s.quality_mode == "AUTO":
-            col.prop(s, "error_target")
-        else:
-            col.prop(s, "steps")
-            col.prop(s, "refine_steps")
-
-        col = body.column(heading="Shading")
-        col.prop(s, "self_shadow")
-        col.prop(s, "silhouettes")
-        col.prop(s, "flip_tangent")
-        col.prop(s, "flip_bitangent")
-        col.prop(s, "invert_height")
-        col.prop(s, "lock_to_object_scale")
-        col.prop(s, "fade_distance")
-        col.prop(s, "debug_view")
-
         self._draw_height_source(body, context, mat, s)
 
         row = body.row(align=True)
-        if hasattr(bpy.types, _COMPARISON):
+        if hasattr(bpy.types, _COMPARISON):  # a shortcut: the scene-wide bake lives in Properties > Render
             row.operator("pixel_displacement.bake_comparison", icon="RENDER_STILL")
+            row.operator("pixel_displacement.open_report", text="", icon="URL")
         if hasattr(bpy.types, _BENCHMARK):
             row.operator("pixel_displacement.benchmark", icon="TIME")
 
@@ -81,7 +65,11 @@ class PIXELDISP_PT_material(bpy.types.Panel):
         state = panel_messages.panel_state(mat, getattr(context, "object", None))
         if s.height_source == "IMAGE":
             box.prop(s, "height_image")
-            box.prop(s, "uv_map")
+            obj = getattr(context, "object", None)
+            if obj is not None and obj.type == "MESH":  # a search over the mesh's own UV maps
+                box.prop_search(s, "uv_map", obj.data, "uv_layers", icon="GROUP_UVS")
+            else:
+                box.prop(s, "uv_map")
             box.prop(s, "midlevel")
             box.prop(s, "scale")
         else:
@@ -89,6 +77,11 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.label(text=f"Image: {state.image_name or '—'}")
             col.label(text=f"UV Map: {state.uv_map or 'active render UV map'}")
             col.label(text=f"Midlevel: {state.midlevel:.3f}   Scale: {state.scale:.3f}")
+        col = box.column(align=True)
+        col.label(text=f"Displacement Method: {state.displacement_method}", icon="MOD_DISPLACE")
+        col.label(text=state.final_render)
+        if state.displacement_method == "Bump Only":
+            col.prop(s, "preview_displacement")
         for message in state.messages:
             box.label(text=message.text, icon=message.icon)
         if state.offer_bake:
@@ -97,4 +90,68 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             op.use_baked = True
 
 
-classes = (PIXELDISP_PT_material,)
+class _SubPanel:
+    """A sub-panel of the material panel, as Blender's own panels nest theirs."""
+
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "material"
+    bl_parent_id = "PIXELDISP_PT_material"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        return getattr(context, "material", None) is not None
+
+    def _body(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        s = context.material.pixel_displacement
+        col = layout.column()
+        col.active = s.enabled
+        return col, s
+
+
+class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
+    bl_label = "Quality"
+    bl_idname = "PIXELDISP_PT_material_quality"
+    bl_options = set()  # open: the setting most often changed
+
+    def draw(self, context) -> None:
+        col, s = self._body(context)
+        col.prop(s, "quality_mode")
+        if s.quality_mode == "AUTO":
+            col.prop(s, "error_target")
+        else:
+            col.prop(s, "steps")
+            col.prop(s, "refine_steps")
+
+
+class PIXELDISP_PT_material_shading(_SubPanel, bpy.types.Panel):
+    bl_label = "Shading"
+    bl_idname = "PIXELDISP_PT_material_shading"
+
+    def draw(self, context) -> None:
+        col, s = self._body(context)
+        col.prop(s, "self_shadow")
+        col.prop(s, "silhouettes")
+        col.prop(s, "fade_distance")
+        col = col.column(heading="Texture Space")
+        col.prop(s, "flip_tangent")
+        col.prop(s, "flip_bitangent")
+        col.prop(s, "invert_height")
+        col.prop(s, "lock_to_object_scale")
+
+
+class PIXELDISP_PT_material_debug(_SubPanel, bpy.types.Panel):
+    bl_label = "Debug"
+    bl_idname = "PIXELDISP_PT_material_debug"
+
+    def draw(self, context) -> None:
+        col, s = self._body(context)
+        col.prop(s, "debug_view")
+
+
+classes = (PIXELDISP_PT_material, PIXELDISP_PT_material_quality, PIXELDISP_PT_material_shading,
+           PIXELDISP_PT_material_debug)

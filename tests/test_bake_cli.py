@@ -1,0 +1,298 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The bake as a batch user and an artist meet it: paths, arguments, missing pieces, cancelling."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from pixel_displacement import cli
+from pixel_displacement.core import comparison, report
+from pixel_displacement.operators import bake_job, demo_scenes
+
+pytestmark = pytest.mark.compat
+
+FAST = ["--methods", "BUMP", "--resolution", "48x32", "--repeats", "1", "--no-cycles"]
+
+
+def tiny_scene(map_size: int = 32) -> bpy.types.Scene:
+    """One displaced quad and a camera looking down at it, in an empty file."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = demo_scenes.height_image("tiny", "bricks", map_size)
+    obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
+    obj.name = "Plane"
+    obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+    scene.collection.objects.link(obj)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.location = (0.0, -3.0, 2.0)
+    cam.rotation_euler = (np.radians(55.0), 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    return scene
+
+
+def test_a_double_slash_folder_is_next_to_the_blend_file_and_nothing_else_is_written(addon, gpu_info, tmp_path,
+                                                                                     capsys):
+    tiny_scene()
+    blend = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    code = cli.main(["bake", "--out", "//pdrep", *FAST])
+    assert code == 0, capsys.readouterr().err
+    assert (tmp_path / "pdrep" / "report.html").is_file()
+    assert {p.name for p in tmp_path.iterdir()} == {"shot.blend", "pdrep"}
+
+
+def test_a_double_slash_folder_in_an_unsaved_file_is_refused(addon, gpu_info, tmp_path, capsys):
+    tiny_scene()
+    assert cli.main(["bake", "--out", "//pdrep", *FAST]) == 2
+    assert "not saved" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("args", "allowed"), [
+    (["--texels-per-segment", "0"], "above 0"),
+    (["--texels-per-segment", "-1"], "above 0"),
+    (["--methods", "POM:0"], f"1 to {comparison.MAX_STEPS}"),
+    (["--methods", "POM:100000"], f"1 to {comparison.MAX_STEPS}"),
+    (["--methods", "POM:2.5"], "whole number"),
+    (["--cycles-samples", "-1"], "0 (skip Cycles) or more"),
+    (["--repeats", "0"], "at least 1"),
+])
+def test_bad_arguments_are_refused_saying_what_is_allowed(addon, tmp_path, capsys, args, allowed):
+    base = ["bake", "--out", str(tmp_path / "r"), "--methods", "BUMP"]
+    assert cli.main(base + args) == 2
+    assert allowed in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_step_cap_is_stated_and_applies_to_the_operator_too():
+    options = bake_job.BakeOptions(out_dir="x", plan=[comparison.PlanEntry("POM", "huge", {"steps": 100000})],
+                                   texels_per_segment=0.0)
+    problems = options.problems()
+    assert any("texels per segment" in p for p in problems)
+    assert any(str(comparison.MAX_STEPS) in p and "second" in p for p in problems)
+    assert comparison.parse_methods([f"POM:{comparison.MAX_STEPS}"])[0].params["steps"] == comparison.MAX_STEPS
+
+
+def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp_path, capsys):
+    tiny_scene()
+    assert cli.main(["bake", "--out", str(tmp_path), "--camera", "Plane", *FAST]) == 1
+    err = capsys.readouterr().err
+    assert "'Plane' is a Mesh object, not a camera" in err and "cameras: cam" in err
+
+
+def test_zero_cycles_samples_skips_cycles_as_the_operator_does(addon, gpu_info, tmp_path, capsys):
+    tiny_scene()
+    fast = [a for a in FAST if a != "--no-cycles"]
+    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "0"]) == 0, capsys.readouterr().err
+    assert not (tmp_path / "cycles.png").exists()
+    assert (tmp_path / "report.html").is_file()
+
+
+def test_missing_openimageio_is_found_before_the_ground_truth_is_built(addon, gpu_info, tmp_path, monkeypatch):
+    scene = tiny_scene()
+    monkeypatch.setitem(sys.modules, "OpenImageIO", None)  # `import OpenImageIO` now raises ImportError
+    job = bake_job.BakeJob(scene, bake_job.BakeOptions(out_dir=tmp_path / "r", plan=comparison.parse_methods(["BUMP"]),
+                                                       resolution=(48, 32), cycles=False))
+    with pytest.raises(bake_job.BakeError, match="OpenImageIO"):
+        next(job.steps())
+    assert not hasattr(job, "gt")
+    assert not (tmp_path / "r").exists()
+
+
+def _recipe(target: str) -> list[str]:
+    from pathlib import Path
+
+    lines = (Path(__file__).resolve().parents[1] / "Makefile").read_text().splitlines()
+    start = lines.index(next(line for line in lines if line.startswith(f"{target}:")))
+    body = []
+    for line in lines[start + 1:]:
+        if not line.startswith("\t"):
+            break
+        body += line.split()
+    return body
+
+
+def test_make_demo_writes_only_under_out_and_make_docs_regenerates_the_readme_images():
+    demo, docs = _recipe("demo"), _recipe("docs")
+    assert "--docs" not in demo
+    assert demo[demo.index("--out") + 1].startswith("out/")
+    assert docs[docs.index("--docs") + 1] == "docs" and docs[docs.index("--out") + 1].startswith("out/")
+
+
+def _job(scene, out, **options) -> bake_job.BakeJob:
+    return bake_job.BakeJob(scene, bake_job.BakeOptions(out_dir=out, plan=comparison.parse_methods(["BUMP"]),
+                                                        resolution=(48, 32), cycles=False, repeats=1, **options))
+
+
+def test_a_ground_truth_capped_below_the_map_is_stated_and_its_figures_marked(addon, gpu_info, tmp_path, capsys):
+    """1024 texels on one quad need level 1449 (the diagonal); the cap is 512: the CLI and report say so."""
+    tiny_scene(1024)
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
+    err = capsys.readouterr().err
+    assert "capped at level 512 (the height map needs 1449)" in err
+    results = json.loads((tmp_path / "results.json").read_text())
+    capped = results["ground_truth"]["coarser_than_asked"]
+    assert [c["level"] for c in capped.values()] == [512] and results["complete"] is True
+    html = (tmp_path / "report.html").read_text()
+    assert "coarser than the height map" in html and f"{report.LIMITED_MARK}</td>" in html
+
+
+def test_a_ground_truth_at_full_resolution_is_not_marked(addon, gpu_info, tmp_path):
+    tiny_scene(32)
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
+    assert json.loads((tmp_path / "results.json").read_text())["ground_truth"]["coarser_than_asked"] == {}
+    assert report.LIMITED_MARK not in (tmp_path / "report.html").read_text()
+
+
+def test_the_ground_truth_built_in_chunks_is_the_same_mesh(gpu_info):
+    from test_bake import VIEW, _plane
+
+    from pixel_displacement.core import height_maps, heightfield
+    from pixel_displacement.render import ground_truth
+
+    _, src = _plane(heightfield.from_raw(height_maps.make("rock_noise", 16), "REPEAT"))
+    src = ground_truth.GroundTruthSource(src.surface, src.mesh, np.eye(4), src.displacement_range)
+    whole = ground_truth.build_ground_truth([src], VIEW, level=16)
+    steps = ground_truth.build_ground_truth_steps([src], VIEW, level=16, chunk_triangles=256)
+    fractions = []
+    while True:
+        try:
+            fractions.append(next(steps))
+        except StopIteration as done:
+            chunked = done.value
+            break
+    assert len(fractions) == 2 and fractions[-1] == 1.0  # two base triangles of 256 micro-triangles each
+    a, b = whole.meshes[0][1], chunked.meshes[0][1]
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.indices, b.indices)
+    assert np.abs(a.normal - b.normal).max() < 1e-6  # seams welded across chunks as in one build
+
+
+def test_a_bake_stopped_part_way_never_reads_as_complete(addon, gpu_info, tmp_path):
+    scene = tiny_scene()
+    out = tmp_path / "r"
+    bake_job.run_all(scene, _job(scene, out).options, progress=lambda text: None)
+    assert json.loads((out / "results.json").read_text())["complete"] is True
+    steps = _job(scene, out).steps()
+    next(steps)  # inside the ground-truth build
+    steps.close()  # what Esc does
+    assert json.loads((out / "results.json").read_text())["complete"] is False
+    assert "Incomplete bake" in (out / "report.html").read_text()
+
+
+def test_the_report_links_every_file_it_wrote(addon, gpu_info, tmp_path):
+    scene = tiny_scene()
+    results = bake_job.run_all(scene, _job(scene, tmp_path).options, progress=lambda text: None)
+    html = (tmp_path / "report.html").read_text()
+    written = {p.name for p in tmp_path.iterdir()} - {"report.html"}
+    assert {name for _, name in report.written_files(results)} == written
+    for name in written:
+        assert f"href='{name}'" in html
+
+
+def test_the_cycles_reference_states_what_it_changed_on_its_copies(addon, gpu_info, tmp_path, capsys):
+    from test_bake import _snapshot
+
+    tiny_scene()
+    mat = bpy.data.materials[0]
+    mat.displacement_method = "BUMP"
+    before = _snapshot()
+    fast = [a for a in FAST if a != "--no-cycles"]
+    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "1"]) == 0, capsys.readouterr().err
+    assert _snapshot() == before and mat.displacement_method == "BUMP"
+    cycles = json.loads((tmp_path / "results.json").read_text())["cycles"]
+    assert f"copy of material {mat.name!r}: Displacement method Bump Only -> Displacement Only" in \
+        cycles["changed_on_copies"]
+    assert "RenderSettings.engine" in cycles["scene_settings_restored"]
+    html = (tmp_path / "report.html").read_text()
+    assert "on temporary copies only" in html and "Bump Only -&gt; Displacement Only" in html
+
+
+def test_the_bake_size_follows_the_scene_render_resolution_and_percentage(addon, gpu_info, tmp_path):
+    scene = tiny_scene()
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 96, 64, 50
+    args = [a for a in FAST if a not in ("--resolution", "48x32")]
+    assert cli.main(["bake", "--out", str(tmp_path), *args]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert (results["width"], results["height"]) == (48, 32)
+
+
+def _second_plane(scene, enabled: bool) -> bpy.types.Material:
+    image = demo_scenes.height_image("second", "spikes", 16)
+    obj = demo_scenes._grid_object("second_plane", 1, 1, (1.0, 1.0), (1.0, 1.0))
+    obj.name = "Second"
+    obj.location = (0.5, 0.0, 0.05)
+    mat = demo_scenes.displacement_material("second", image, 0.1)
+    mat.pixel_displacement.enabled = enabled
+    obj.data.materials.append(mat)
+    scene.collection.objects.link(obj)
+    return mat
+
+
+def test_materials_can_be_chosen_and_previewed_for_one_run_without_changing_the_file(addon, gpu_info, tmp_path,
+                                                                                     capsys):
+    from test_bake import _snapshot
+
+    scene = tiny_scene()
+    second = _second_plane(scene, enabled=False)
+    before = _snapshot()
+    code = cli.main(["bake", "--out", str(tmp_path), *FAST, "--materials", second.name, "--enable-preview"])
+    assert code == 0, capsys.readouterr().err
+    assert json.loads((tmp_path / "results.json").read_text())["surfaces"] == [f"Second / {second.name}"]
+    assert _snapshot() == before and not second.pixel_displacement.enabled
+
+
+def test_objects_can_be_chosen_and_unknown_names_list_what_there_is(addon, gpu_info, tmp_path, capsys):
+    scene = tiny_scene()
+    _second_plane(scene, enabled=True)
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--objects", "Second"]) == 0
+    surfaces = json.loads((tmp_path / "results.json").read_text())["surfaces"]
+    assert [s.split(" / ")[0] for s in surfaces] == ["Second"]
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--objects", "Nope"]) == 1
+    assert "visible meshes: Plane, Second" in capsys.readouterr().err
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--materials", "Nope"]) == 1
+    assert "no material named 'Nope'" in capsys.readouterr().err
+
+
+def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(addon, gpu_info, tmp_path, capsys):
+    from pixel_displacement.operators import bake_comparison, open_report
+
+    tiny_scene()
+    mine = bpy.data.images.new("PD ground truth", 4, 4)  # the user's own image, with the name a bake would use
+    mine.pixels.foreach_set(np.full(64, 0.25, np.float32))
+    theirs = np.empty(64, np.float32)
+    mine.pixels.foreach_get(theirs)
+    open_report.last_report = None
+    assert not bpy.ops.pixel_displacement.open_report.poll()
+    result = bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"},
+                                                        cycles_samples=0, use_scene_resolution=False,
+                                                        width=48, height=32)
+    assert result == {"FINISHED"}
+    out = capsys.readouterr().out
+    assert "Bake Comparison: [100.0%] report written" in out and out.count("Bake Comparison: [") >= 4
+    loaded = [im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]
+    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)"}
+    assert all(im.size[0] > 0 for im in loaded)
+    px = np.empty(64, np.float32)
+    mine.pixels.foreach_get(px)
+    assert np.array_equal(px, theirs) and not mine.get(bake_comparison.IMAGE_OWNER)
+    assert open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
+    # A second bake reloads its own images rather than adding more.
+    bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"}, cycles_samples=0,
+                                               use_scene_resolution=False, width=48, height=32)
+    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 2
+
+
+def test_the_render_properties_hold_the_scene_wide_bake(addon):
+    from pixel_displacement.ui import render_panel
+
+    assert render_panel.PIXELDISP_PT_render.bl_context == "render"
+    from pixel_displacement.ui import material_panel
+
+    assert render_panel.PIXELDISP_PT_render.is_registered
+    assert hasattr(bpy.types, "PIXEL_DISPLACEMENT_OT_open_report")
+    assert hasattr(bpy.types, material_panel._COMPARISON)  # the material panel's shortcut is drawn
