@@ -237,3 +237,111 @@ def test_constant_field_silhouette_misses_pass_outside_the_displaced_surface():
         if inside.any():
             worst = min(worst, float((z[inside] - c).min()))
     assert worst > -1e-5, f"a missed ray passes {-worst} under the sheet"
+
+
+# ---- (b) Curved meshes against an independent brute force -------------------------------------
+
+
+def brute_force(pm, f, o, d, samples: int = 200, bisections: int = 45):
+    """Per ray, the nearest face hit by the module's semantics, found without chords: every
+    (ray, face) slab interval sampled uniformly with an exact inversion (patches.invert from the
+    affine guess) at every sample; the domain entry and the first sample under the surface are
+    refined by bisection on the exact predicates.  Misses crossings thinner than a sample."""
+    planes = patches.face_planes(pm, D_LO, D_HI)
+    n = o.shape[0]
+    best_t = np.full(n, np.inf)
+    best_uv = np.full((n, 2), np.nan)
+    best_face = np.full(n, -1)
+
+    def state(face_, x):
+        s, t, disp, ok = patches.invert(pm, face_, x)
+        z = (disp - D_LO) / (D_HI - D_LO)
+        inside = ok & patches.inside_domain(pm.kind[face_], s, t) & (z >= -1e-7) & (z <= 1.0)
+        w, _, _ = patches.weights(pm.kind[face_], s, t)
+        uv = np.einsum("nk,nkc->nc", w, pm.uv[face_])
+        h = sample_bilinear(f, uv[:, 0], uv[:, 1])
+        return inside, z, h, uv
+
+    def bisect(face_, oo, dd, lo, hi, predicate):
+        for _ in range(bisections):
+            mid = 0.5 * (lo + hi)
+            p = predicate(*state(face_, oo + mid[:, None] * dd))
+            hi, lo = np.where(p, mid, hi), np.where(p, lo, mid)
+        return hi
+
+    t_in, t_out = patches.ray_interval(planes[None], o[:, None], d[:, None])  # (N, F)
+    t_in = np.maximum(t_in, 0.0)
+    rows, faces = np.nonzero(t_in <= t_out)
+    ts = t_in[rows, faces, None] + (t_out - t_in)[rows, faces, None] * np.linspace(0, 1, samples)[None]
+    fa = np.repeat(faces, samples)
+    x = (o[rows, None] + ts[..., None] * d[rows, None]).reshape(-1, 3)
+    inside, z, h, _ = (a.reshape(rows.size, samples, *a.shape[1:]) for a in state(fa, x))
+    any_in = inside.any(axis=1)
+    k_in = np.argmax(inside, axis=1)
+    under = inside & (z <= h)
+    any_under = under.any(axis=1)
+    k_under = np.argmax(under, axis=1)
+    r = np.nonzero(any_in & any_under)[0]
+    fr = faces[r]
+    oo, dd = o[rows[r]], d[rows[r]]
+    # The exact first in-domain point: under the surface there means no hit from this face.
+    t_entry = ts[r, k_in[r]]
+    later = k_in[r] > 0
+    t_entry = np.where(later, bisect(fr, oo, dd, ts[r, np.maximum(k_in[r] - 1, 0)], t_entry,
+                                     lambda i, z_, h_, uv_: i), t_entry)
+    _, z0, h0, _ = state(fr, oo + t_entry[:, None] * dd)
+    starts_under = (z0 < 1.0 - 1e-9) & (z0 < h0)
+    # Otherwise the hit lies between the last sample (or the entry) above and the first under.
+    lo = np.where(k_under[r] > k_in[r], ts[r, np.maximum(k_under[r] - 1, 0)], t_entry)
+    t_hit = bisect(fr, oo, dd, lo, ts[r, k_under[r]], lambda i, z_, h_, uv_: i & (z_ <= h_))
+    _, _, _, uv_hit = state(fr, oo + t_hit[:, None] * dd)
+    for k in np.argsort(t_hit):  # nearest face hit per ray
+        ray = rows[r[k]]
+        if not starts_under[k] and t_hit[k] < best_t[ray]:
+            best_t[ray], best_uv[ray], best_face[ray] = t_hit[k], uv_hit[k], fr[k]
+    return np.isfinite(best_t), best_t, best_uv, best_face
+
+
+def view_rays(width, height, elevation, azimuth, distance, stride=1):
+    V = camera.look_at(camera.orbit_eye((0, 0, 0), distance, elevation, azimuth), (0, 0, 0))
+    P = camera.perspective(45, width / height, 0.1, 50)
+    o, d = camera.pixel_rays(V, P, width, height)
+    return o.reshape(-1, 3)[::stride], d.reshape(-1, 3)[::stride]
+
+
+@pytest.mark.parametrize("name", ["sphere12x6", "sphere32x16", "torus"])
+def test_curved_meshes_agree_with_brute_force(name):
+    mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "sphere32x16": lambda: meshes.uv_sphere(32, 16),
+            "torus": lambda: meshes.torus(16, 8)}[name]()
+    pm = patches.patch_mesh(mesh, np.eye(4))
+    f = smooth_field(32, 64, seed=1)
+    o, d = view_rays(32, 18, 35, 20, 3.4 if name != "torus" else 3.0)
+    got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
+    hit, t, uv, face = brute_force(pm, f, o, d)
+    # The brute force misses crossings thinner than its sample spacing: disagreements are settled
+    # by a 20x denser brute force on those rays.
+    differ = np.nonzero(got.hit != hit)[0]
+    if differ.size:
+        dense = brute_force(pm, f, o[differ], d[differ], samples=4000)
+        hit[differ], t[differ], uv[differ], face[differ] = dense
+    np.testing.assert_array_equal(got.hit, hit)
+    assert 100 <= hit.sum() <= 0.9 * hit.size  # hits, misses and silhouettes
+    np.testing.assert_array_equal(got.face[hit], face[hit])
+    # Chords are within 1e-4 texel of the curve; a transversal hit moves by that over the sine of
+    # the crossing angle in texture space (observed: max 8e-5 texel on these views).  1e-3 texel
+    # allows a 10x amplification and is still a hundredth of any GPU method's bound.
+    err = texel_distance(got.uv[hit], uv[hit], f)
+    assert np.percentile(err, 99) <= 2 * cr.UV_TOLERANCE_TEXELS
+    assert err.max() <= 1e-3
+    # The shading normal includes the height gradient: central differences of S = P + n d(h(uv))
+    # agree, except where the difference straddles a bilinear cell edge (the gradient jumps there).
+    thickness = D_HI - D_LO
+
+    def displacement(ss, tt):
+        uv_ = np.einsum("nk,nkc->nc", patches.weights(pm.kind[got.face[hit]], ss, tt)[0], pm.uv[got.face[hit]])
+        return D_LO + thickness * sample_bilinear(f, uv_[:, 0], uv_[:, 1])
+
+    angle = fd_normal_angle(pm, got.face[hit], got.st[hit, 0], got.st[hit, 1], displacement, got.normal[hit])
+    assert np.percentile(angle, 95) < 1e-4
+    # Front-facing: at the first hit of a ray coming from outside, the outward normal faces the ray.
+    assert (np.sum(got.normal[hit] * d[hit], axis=1) < 0).all()
