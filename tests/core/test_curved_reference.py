@@ -345,3 +345,114 @@ def test_curved_meshes_agree_with_brute_force(name):
     assert np.percentile(angle, 95) < 1e-4
     # Front-facing: at the first hit of a ray coming from outside, the outward normal faces the ray.
     assert (np.sum(got.normal[hit] * d[hit], axis=1) < 0).all()
+
+
+# ---- (d) Watertightness at shared edges and vertices ------------------------------------------
+
+
+def surface_targets(pm, f, faces, st):
+    """Points of the displaced surface at (s, t) of the given faces, with their base normals."""
+    pt = patches.evaluate(pm, faces, st[:, 0], st[:, 1])
+    disp = D_LO + (D_HI - D_LO) * sample_bilinear(f, pt.uv[:, 0], pt.uv[:, 1])
+    return pt.position + pt.normal * disp[:, None], pt.normal
+
+
+@pytest.mark.parametrize("name", ["sphere12x6", "torus"])
+def test_rays_at_shared_edges_and_vertices_never_pass_through(name):
+    # Every ray aimed from outside at a point of the displaced surface on a face's boundary (its
+    # corners, and 1/4, 1/2, 3/4 along each edge) must hit at or before that point: a crack between
+    # neighbouring faces would let it through to the far side.  Quads only: a UV sphere's pole
+    # triangles give their shared pole vertex a different uv per face, a crack Blender has too.
+    mesh = meshes.uv_sphere(12, 6) if name == "sphere12x6" else meshes.torus(12, 6)
+    pm = patches.patch_mesh(mesh, np.eye(4))
+    f = smooth_field(32, 64, seed=2)
+    quads = np.nonzero(pm.kind == patches.QUAD)[0]
+    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
+    along = []
+    for a, b in ((0, 1), (1, 2), (2, 3), (3, 0)):
+        for w in (0.25, 0.5, 0.75):
+            along.append(corners[a] + w * (corners[b] - corners[a]))
+    st = np.concatenate([corners, np.array(along)])
+    faces = np.repeat(quads, st.shape[0])
+    st = np.tile(st, (quads.size, 1))
+    target, n = surface_targets(pm, f, faces, st)
+    rng = np.random.default_rng(4)
+    tilt = rng.normal(size=n.shape) * 0.3
+    back = n + tilt - n * np.sum(tilt * n, axis=1, keepdims=True)
+    back /= np.linalg.norm(back, axis=1, keepdims=True)
+    o = target + 0.5 * back
+    d = -0.5 * back  # t = 1 at the target
+    got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
+    assert got.hit.all()
+    # At or before the target, within the chord tolerance's effect on t (~1e-6 of the 0.5 path).
+    assert got.t.max() <= 1.0 + 1e-5
+    # And mostly at it (the others meet relief in front of the target first).
+    assert np.mean(np.abs(got.t - 1.0) <= 1e-5) >= 0.9
+
+
+# ---- (e) Non-uniform and negative object scale ------------------------------------------------
+
+
+def test_non_uniform_and_negative_scale_is_the_object_space_result_mapped():
+    # Displacement in object space (locked to the object's scale, Blender's default): tracing world
+    # rays through M is tracing M^-1 of them through the object, with positions mapped by M and
+    # normals by its inverse transpose (checked by central differences of the world surface, so
+    # the mirroring's orientation is checked too: the normal must face the ray).
+    mesh = meshes.uv_sphere(12, 6)
+    M = affine(rotation((1, -0.5, 0.3), 40) @ np.diag([1.5, -0.7, 1.2]), (0.4, -0.3, 0.2))
+    pm_world = patches.patch_mesh(mesh, M)
+    pm_obj = patches.patch_mesh(mesh, np.eye(4))
+    f = smooth_field(32, 64, seed=6)
+    o, d = view_rays(32, 18, 30, 60, 4.0)
+    o = o + M[:3, 3]  # look at the object's centre
+    got = cr.first_hits(pm_world, f, D_LO, D_HI, o, d)
+    Minv = np.linalg.inv(M)
+    ref = cr.first_hits(pm_obj, f, D_LO, D_HI, o @ Minv[:3, :3].T + Minv[:3, 3], d @ Minv[:3, :3].T)
+    np.testing.assert_array_equal(got.hit, ref.hit)
+    hit = got.hit
+    assert 100 <= hit.sum() <= 0.9 * hit.size
+    np.testing.assert_array_equal(got.face[hit], ref.face[hit])
+    # Same arithmetic up to the round-off of the transformed rays; a refinement decision flipped by
+    # round-off moves a hit by at most the chord tolerance.
+    assert texel_distance(got.uv[hit], ref.uv[hit], f).max() <= 2 * cr.UV_TOLERANCE_TEXELS
+    np.testing.assert_allclose(got.t[hit], ref.t[hit], rtol=1e-6)
+    np.testing.assert_allclose(got.position[hit], ref.position[hit] @ M[:3, :3].T + M[:3, 3], atol=1e-5)
+    thickness = D_HI - D_LO
+    fc, s, t = got.face[hit], got.st[hit, 0], got.st[hit, 1]
+
+    def world_surface(ss, tt):
+        uv_ = np.einsum("nk,nkc->nc", patches.weights(pm_obj.kind[fc], ss, tt)[0], pm_obj.uv[fc])
+        disp = D_LO + thickness * sample_bilinear(f, uv_[:, 0], uv_[:, 1])
+        return patches.displaced_point(pm_obj, fc, ss, tt, disp) @ M[:3, :3].T + M[:3, 3]
+
+    h = 1e-5
+    n_fd = np.cross(world_surface(s + h, t) - world_surface(s - h, t), world_surface(s, t + h) - world_surface(s, t - h))
+    n_fd /= np.linalg.norm(n_fd, axis=1, keepdims=True)
+    angle = np.arccos(np.clip(np.abs(np.sum(n_fd * got.normal[hit], axis=1)), -1, 1))
+    assert np.percentile(angle, 95) < 1e-4  # (cell edges: see the brute-force test)
+    assert (np.sum(got.normal[hit] * d[hit], axis=1) < 0).all()
+
+
+def test_world_space_displacement_is_not_stretched_by_the_object_scale():
+    # lock_to_object_scale=False: the relief is world-sized along the world normal.  The patches are
+    # then the world mesh's (to_world = identity), so a non-uniformly scaled unit sphere traced this
+    # way equals the same ellipsoid built directly in world coordinates with world normals.
+    mesh = meshes.uv_sphere(12, 6)
+    M = affine(np.diag([1.5, 0.7, -1.2]), (0.0, 0.0, 0.0))
+    pm = patches.patch_mesh(mesh, M, lock_to_object_scale=False)
+    assert np.allclose(pm.to_world, np.eye(4))
+    world_normals = mesh.loop_normal @ np.linalg.inv(M[:3, :3])
+    direct = dataclasses.replace(mesh, positions=mesh.positions @ M[:3, :3].T, loop_normal=world_normals)
+    pm_direct = patches.patch_mesh(direct, np.eye(4))
+    np.testing.assert_allclose(pm.position, pm_direct.position, atol=1e-12)
+    np.testing.assert_allclose(pm.normal, pm_direct.normal, atol=1e-12)
+    f = smooth_field(32, 64, seed=6)
+    o, d = view_rays(32, 18, 20, 10, 4.0)
+    got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
+    hit = got.hit
+    assert hit.sum() >= 50
+    # The hits are on the world-space relief: |x - P(s, t) - n d(h)| = 0 in world units.
+    disp = D_LO + (D_HI - D_LO) * got.z[hit]
+    S = patches.displaced_point(pm, got.face[hit], got.st[hit, 0], got.st[hit, 1], disp)
+    assert np.linalg.norm(S - got.position[hit], axis=1).max() <= 1e-5
+    assert (np.sum(got.normal[hit] * d[hit], axis=1) < 0).all()
