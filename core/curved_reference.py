@@ -52,6 +52,7 @@ INITIAL_INTERVALS = 4  # uniform pieces of each slab interval before adaptive bi
 MAX_DEPTH = 22  # bisection levels per initial piece: 2^-22 of a face, far below any tolerance above
 WARM_NEWTON = 4  # Newton steps from a warm start (quadratic convergence: 1e-3 -> 1e-24)
 CROSSING_ITERATIONS = 8  # Illinois steps per domain crossing: near-linear constraints, ~1e-13 after 5
+CROSSING_DONE = 1e-13  # a crossing node this close to its boundary (in s, t or z units) is converged
 # Far enough outside a constraint (in s, t or z units) that an interval whose three samples all
 # lie beyond it cannot dip into the domain: the curve moves less than this off its chord within
 # one face long before the chords are accurate.
@@ -106,14 +107,58 @@ def _uv_of(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray) -> n
     return np.einsum("nk,nkc->nc", w, mesh.uv[face])
 
 
+def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: np.ndarray, d: np.ndarray,
+            iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """patches.invert's Newton iteration (same equations, same convergence test) from a given
+    start, written out per corner with Cramer's rule: the reference spends most of its time here."""
+    Pc, Nc = mesh.position[face], mesh.normal[face]
+    quad = mesh.kind[face] == QUAD
+    size = np.linalg.norm(Pc.max(axis=1) - Pc.min(axis=1), axis=-1)
+    Pc, Nc = (np.ascontiguousarray(a.transpose(1, 0, 2)) for a in (Pc, Nc))  # (4, M, 3): corner-major
+    s, t, d = (np.array(a, dtype=np.float64) for a in (s, t, d))
+    one = np.ones_like(s)
+
+    def mix(c0, c1, c2, c3, corners):
+        return (c0[:, None] * corners[0] + c1[:, None] * corners[1] + c2[:, None] * corners[2]
+                + c3[:, None] * corners[3])
+
+    def dot(a, b):
+        return np.sum(a * b, axis=1)
+
+    for it in range(iterations + 1):
+        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s), np.where(quad, s * t, t),
+             np.where(quad, (1 - s) * t, 0.0))
+        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0), np.where(quad, -t, 0.0))
+        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one), np.where(quad, 1 - s, 0.0))
+        N = mix(*w, Nc)
+        length = np.maximum(np.linalg.norm(N, axis=1), 1e-300)
+        n = N / length[:, None]
+        r = x - (mix(*w, Pc) + n * d[:, None])
+        if it == iterations:
+            break
+        dNs, dNt = mix(*ws, Nc), mix(*wt, Nc)
+        dns = (dNs - n * dot(n, dNs)[:, None]) / length[:, None]
+        dnt = (dNt - n * dot(n, dNt)[:, None]) / length[:, None]
+        a = mix(*ws, Pc) + dns * d[:, None]
+        b = mix(*wt, Pc) + dnt * d[:, None]
+        bc = np.cross(b, n)
+        det = dot(a, bc)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        # Where J is singular patches.invert steps by r itself (J replaced by the identity).
+        s = s + np.where(ok, dot(r, bc) * inv, r[:, 0])
+        t = t + np.where(ok, dot(a, np.cross(r, n)) * inv, r[:, 1])
+        d = d + np.where(ok, dot(a, np.cross(b, r)) * inv, r[:, 2])
+    return s, t, d, np.linalg.norm(r, axis=1) <= 1e-9 * np.maximum(size, 1e-30)
+
+
 def _states(mesh: PatchMesh, d_lo: float, thickness: float, face: np.ndarray, x: np.ndarray,
             guess: np.ndarray | None = None) -> np.ndarray:
     """(M, 7) [s, t, d, u, v, z, converged] of displacement-space points x on their faces."""
     if guess is None:
         s, t, d, ok = patches.invert(mesh, face, x)
     else:
-        s, t, d, ok = patches.invert(mesh, face, x, iterations=WARM_NEWTON,
-                                     guess=(guess[:, _S], guess[:, _T], guess[:, _D]))
+        s, t, d, ok = _newton(mesh, face, x, guess[:, _S], guess[:, _T], guess[:, _D], WARM_NEWTON)
         bad = np.nonzero(~ok)[0]
         if bad.size:
             # A poor warm start (a chord far outside a bent face): retry from the affine guess.
@@ -121,8 +166,7 @@ def _states(mesh: PatchMesh, d_lo: float, thickness: float, face: np.ndarray, x:
             s[bad], t[bad], d[bad], ok[bad] = s2, t2, d2, ok2
     uv = _uv_of(mesh, face, s, t)
     z = (d - d_lo) / thickness
-    out = np.column_stack([s, t, d, uv[:, 0], uv[:, 1], z, ok.astype(np.float64)])
-    return out
+    return np.column_stack([s, t, d, uv[:, 0], uv[:, 1], z, ok.astype(np.float64)])
 
 
 def _constraints(kind: np.ndarray, st: np.ndarray) -> np.ndarray:
@@ -157,28 +201,44 @@ def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.n
     # Widen by round-off of the vertices' solve, relative to the polytope's size.
     pad = 1e-9 * (1.0 + np.where(unbounded[:, None], 0.0, np.abs(hi - lo) + np.abs(lo)))
     lo, hi = lo - pad, hi + pad
+    # Bounding spheres of the AABBs first, all pairs at once through matrix products (distance of
+    # the centre from the ray's line), then the AABB slab test on the survivors only.
+    bounded = ~unbounded
+    centre = np.where(bounded[:, None], 0.5 * (lo + hi), 0.0)
+    radius = np.where(bounded, 0.5 * np.linalg.norm(hi - lo, axis=1), np.inf)
+    length = np.linalg.norm(d, axis=1)
+    dn = d / np.where(length > 0, length, 1.0)[:, None]
+    cc = np.sum(centre * centre, axis=1)
     rays, faces = [], []
     for start in range(0, o.shape[0], RAY_CHUNK):
-        oc, dc = o[start:start + RAY_CHUNK], d[start:start + RAY_CHUNK]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / dc  # (R, 3), inf for axis-parallel rays
-            ta = (lo[None] - oc[:, None]) * inv[:, None]
-            tb = (hi[None] - oc[:, None]) * inv[:, None]
-        tlo, thi = np.minimum(ta, tb), np.maximum(ta, tb)
-        # Axis-parallel: inside the slab -> (-inf, inf), outside -> empty.
-        par = dc[:, None, :] == 0
-        inside = (oc[:, None] >= lo[None]) & (oc[:, None] <= hi[None])
-        tlo = np.where(par, np.where(inside, -np.inf, np.inf), tlo)
-        thi = np.where(par, np.where(inside, np.inf, -np.inf), thi)
-        tlo = np.where(np.isnan(tlo), -np.inf, tlo)
-        thi = np.where(np.isnan(thi), np.inf, thi)
-        enter = np.maximum(tlo.max(axis=2), t_min[start:start + RAY_CHUNK, None])
-        leave = thi.min(axis=2)
-        r, f = np.nonzero(enter <= leave)
+        oc, dc = o[start:start + RAY_CHUNK], dn[start:start + RAY_CHUNK]
+        proj = dc @ centre.T - np.sum(oc * dc, axis=1)[:, None]  # (R, F) along the ray, world units
+        w2 = cc[None, :] - 2.0 * (oc @ centre.T) + np.sum(oc * oc, axis=1)[:, None]
+        dist2 = np.maximum(w2 - proj * proj, 0.0)
+        # Round-off of the expanded squares: ~1e-16 of |o|^2 + |c|^2; pad far more than that.
+        pad = 1e-9 * (1.0 + cc[None, :] + np.sum(oc * oc, axis=1)[:, None])
+        tmin_world = t_min[start:start + RAY_CHUNK, None] * length[start:start + RAY_CHUNK, None]
+        near = (dist2 <= radius[None, :] ** 2 + pad) & (proj + radius[None, :] >= tmin_world - pad)
+        r, f = np.nonzero(near)
         rays.append(r + start)
         faces.append(f)
     ray = np.concatenate(rays) if rays else np.zeros(0, dtype=np.int64)
     face = np.concatenate(faces) if faces else np.zeros(0, dtype=np.int64)
+    # AABB slab test per surviving pair.
+    op, dp = o[ray], d[ray]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / dp
+        ta = (lo[face] - op) * inv
+        tb = (hi[face] - op) * inv
+    tlo, thi = np.minimum(ta, tb), np.maximum(ta, tb)
+    par = dp == 0  # axis-parallel: inside the slab -> (-inf, inf), outside -> empty
+    inside = (op >= lo[face]) & (op <= hi[face])
+    tlo = np.where(par, np.where(inside, -np.inf, np.inf), tlo)
+    thi = np.where(par, np.where(inside, np.inf, -np.inf), thi)
+    tlo = np.where(np.isnan(tlo), -np.inf, tlo)
+    thi = np.where(np.isnan(thi), np.inf, thi)
+    keep = np.maximum(tlo.max(axis=1), t_min[ray]) <= thi.min(axis=1)
+    ray, face = ray[keep], face[keep]
     t_in, t_out = patches.ray_interval(planes[face], o[ray], d[ray])
     t_in = np.maximum(t_in, t_min[ray])
     keep = (t_in <= t_out) & np.isfinite(t_in) & np.isfinite(t_out)
@@ -271,7 +331,12 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
     M = pair.shape[0]
     kind = mesh.kind[face[pair]]
     ca, cb = _constraints(kind, sa), _constraints(kind, sb)
-    cross_r, cross_k = np.nonzero((ca >= 0) != (cb >= 0))
+    # A crossing of constraint k matters only where no other constraint is negative at both ends
+    # of the chord: such a chord's pieces all have that constraint negative at an end (a second
+    # constraint's double crossing within one chord is not followed anyway), so they are outside.
+    outside_both = (ca < 0) & (cb < 0)
+    others_out = outside_both.sum(axis=1, keepdims=True) - outside_both > 0
+    cross_r, cross_k = np.nonzero(((ca >= 0) != (cb >= 0)) & ~others_out)
     node_tau = np.full((M, 8), np.nan)
     node_st = np.zeros((M, 8, 7))
     node_tau[:, 0], node_st[:, 0] = ta, sa
@@ -289,27 +354,40 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         side = np.zeros(cross_r.size, dtype=np.int8)
         rows = np.arange(cross_r.size)
         for _ in range(CROSSING_ITERATIONS):
+            # Rows whose better end is already at the boundary (to round-off) are done.
+            act = np.nonzero(np.minimum(np.abs(true_lo), np.abs(true_hi)) > CROSSING_DONE)[0]
+            if act.size == 0:
+                break
             with np.errstate(divide="ignore", invalid="ignore"):
-                w = flo / (flo - fhi)
+                w = flo[act] / (flo[act] - fhi[act])
             # Clipped, not reset: w rounds to exactly 0 or 1 once one end has converged.
             w = np.where(np.isfinite(w), np.clip(w, 0.0, 1.0), 0.5)
-            tc = lo_t + w * (hi_t - lo_t)
-            guess = lo_s + w[:, None] * (hi_s - lo_s)
-            sc = _states(mesh, d_lo, thickness, fr, _point(oo, dd, tc), guess)
-            fc = _constraints(kr, sc)[rows, cross_k]
+            tc_a = lo_t[act] + w * (hi_t[act] - lo_t[act])
+            guess = lo_s[act] + w[:, None] * (hi_s[act] - lo_s[act])
+            sc_a = _states(mesh, d_lo, thickness, fr[act], _point(oo[act], dd[act], tc_a), guess)
+            fc_a = _constraints(kr[act], sc_a)[np.arange(act.size), cross_k[act]]
+            # Rows not iterated keep their brackets: give them "tc" = their better end, unchanged.
+            keep_lo = np.abs(true_lo) <= np.abs(true_hi)
+            tc = np.where(keep_lo, lo_t, hi_t)
+            fc = np.where(keep_lo, true_lo, true_hi)
+            sc = np.where(keep_lo[:, None], lo_s, hi_s)
+            tc[act], fc[act], sc[act] = tc_a, fc_a, sc_a
+            moving = np.zeros(cross_r.size, dtype=bool)
+            moving[act] = True
             same_lo = (fc >= 0) == (flo >= 0)
+            up_lo, up_hi = moving & same_lo, moving & ~same_lo
             # Illinois: halve the value kept twice in a row, so both ends converge.
-            fhi = np.where(same_lo & (side == 1), 0.5 * fhi, fhi)
-            flo = np.where(~same_lo & (side == -1), 0.5 * flo, flo)
-            lo_t = np.where(same_lo, tc, lo_t)
-            flo = np.where(same_lo, fc, flo)
-            true_lo = np.where(same_lo, fc, true_lo)
-            lo_s = np.where(same_lo[:, None], sc, lo_s)
-            hi_t = np.where(same_lo, hi_t, tc)
-            fhi = np.where(same_lo, fhi, fc)
-            true_hi = np.where(same_lo, true_hi, fc)
-            hi_s = np.where(same_lo[:, None], hi_s, sc)
-            side = np.where(same_lo, 1, -1).astype(np.int8)
+            fhi = np.where(up_lo & (side == 1), 0.5 * fhi, fhi)
+            flo = np.where(up_hi & (side == -1), 0.5 * flo, flo)
+            lo_t = np.where(up_lo, tc, lo_t)
+            flo = np.where(up_lo, fc, flo)
+            true_lo = np.where(up_lo, fc, true_lo)
+            lo_s = np.where(up_lo[:, None], sc, lo_s)
+            hi_t = np.where(up_hi, tc, hi_t)
+            fhi = np.where(up_hi, fc, fhi)
+            true_hi = np.where(up_hi, fc, true_hi)
+            hi_s = np.where(up_hi[:, None], sc, hi_s)
+            side = np.where(up_lo, 1, np.where(up_hi, -1, side)).astype(np.int8)
         # The node is the bracket end nearer the boundary (within ~1e-13 of it: pieces are then
         # classified with CROSS_TOL).
         use_lo = np.abs(true_lo) <= np.abs(true_hi)

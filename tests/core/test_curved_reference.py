@@ -456,3 +456,23 @@ def test_world_space_displacement_is_not_stretched_by_the_object_scale():
     S = patches.displaced_point(pm, got.face[hit], got.st[hit, 0], got.st[hit, 1], disp)
     assert np.linalg.norm(S - got.position[hit], axis=1).max() <= 1e-5
     assert (np.sum(got.normal[hit] * d[hit], axis=1) < 0).all()
+
+
+def test_the_references_newton_is_patches_invert():
+    # The reference inverts with its own unrolled copy of patches.invert's iteration (speed); from
+    # warm starts a little off (as chords give) it must land on patches.invert's answer.
+    pm = patches.patch_mesh(meshes.capped_cylinder(7, smooth=True), np.eye(4))
+    rng = np.random.default_rng(9)
+    n = 3000
+    face = rng.integers(0, pm.face_count, n)
+    s, t = rng.uniform(0, 1, (2, n))
+    tri = pm.kind[face] == patches.TRIANGLE
+    s, t = np.where(tri & (s + t > 1), 1 - t, s), np.where(tri & (s + t > 1), 1 - s, t)
+    d = rng.uniform(D_LO, D_HI, n)
+    x = patches.displaced_point(pm, face, s, t, d)
+    s0, t0, d0, ok0 = patches.invert(pm, face, x)
+    s1, t1, d1, ok1 = cr._newton(pm, face, x, s + rng.normal(0, 1e-2, n), t + rng.normal(0, 1e-2, n),
+                                 d + rng.normal(0, 1e-2, n), cr.WARM_NEWTON)
+    assert ok0.all() and ok1.all()
+    for a, b in ((s0, s1), (t0, t1), (d0, d1)):
+        np.testing.assert_allclose(a, b, atol=1e-12)
