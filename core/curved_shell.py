@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import patches
+from . import patches, pyramids
+from .heightfield import HeightField
 from .patches import QUAD, PatchMesh
 
 # Face texture layout: texels 0-3 corner position.xyz + uv.x, 4-7 corner normal.xyz + uv.y,
@@ -159,12 +160,31 @@ def _polytope_triangles(hull: np.ndarray, kind: np.ndarray) -> np.ndarray:
     return np.broadcast_to(quad, (kind.shape[0], 12, 3))
 
 
-def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[int, int]) -> CurvedShell:
-    """The polytopes, their face data and chord constants of one mesh's faces."""
+def face_tops(mesh: PatchMesh, field: HeightField) -> np.ndarray:
+    """(F,) the highest texture-space height the field reaches over each face's uv footprint (the bounding
+    rectangle of its corners' uvs, which holds a bilinear quad's uv image too), conservatively with
+    bilinear filtering (core/pyramids.query_minmax)."""
+    if mesh.face_count == 0:
+        return np.zeros(0)
+    pyr = pyramids.build_minmax_pyramid(field)
+    uv_lo, uv_hi = mesh.uv.min(axis=1), mesh.uv.max(axis=1)
+    _, hi = pyramids.query_minmax(pyr, uv_lo[:, 0], uv_lo[:, 1], uv_hi[:, 0], uv_hi[:, 1])
+    return np.clip(np.asarray(hi, dtype=np.float64), 0.0, 1.0)
+
+
+def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[int, int],
+                       field: HeightField | None = None) -> CurvedShell:
+    """The polytopes, their face data and chord constants of one mesh's faces.
+
+    With ``field`` each face's polytope ends at the highest displacement its own uv footprint reaches
+    (what RMIP and tessellation-free displacement do with rectangle bounds): rays enter it later and
+    fewer fragments overlap.  Its floor stays at the shell's floor, so a ray under a neighbour's surface
+    still enters it through their shared edge (a UV seam's step)."""
     F = mesh.face_count
     if d_hi <= d_lo:
         d_hi = d_lo + 1e-6 * max(1.0, float(np.abs(mesh.position).max()) if F else 1.0)
-    planes = patches.face_planes(mesh, d_lo, d_hi)
+    top = d_hi if field is None else (d_lo + (d_hi - d_lo) * face_tops(mesh, field))[:, None]
+    planes = patches.face_planes(mesh, d_lo, top)
     affine = patches.affine_faces(mesh)
     chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine)
     hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
@@ -202,7 +222,8 @@ def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[
 
 
 def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[float, float],
-                     texels: tuple[int, int], *, lock_to_object_scale: bool = True,
+                     texels: tuple[int, int], *, field: HeightField | None = None,
+                     lock_to_object_scale: bool = True,
                      model: str = "AUTO") -> CurvedShell | None:
     """The CurvedShell of a ``core.shell.MeshArrays`` where Blender's surface needs it, else None.
 
@@ -215,7 +236,8 @@ def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[f
     mesh_patches = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
     if model == "AUTO" and not needs_curved_model(mesh_patches):
         return None
-    return build_curved_shell(mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels)
+    return build_curved_shell(mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels,
+                              field=field)
 
 
 def needs_curved_model(mesh: PatchMesh) -> bool:

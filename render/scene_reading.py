@@ -315,7 +315,7 @@ def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_
                  src: HeightSource, *, lock_to_object_scale: bool = True, id_offset: int = 0) -> Surface:
     lo_hi = field_.displacement_range(src.midlevel, src.scale)
     shell = build_shell(arrays, matrix_world, lo_hi, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
-    curved = curved_shell_for(arrays, matrix_world, lo_hi, (field_.width, field_.height),
+    curved = curved_shell_for(arrays, matrix_world, lo_hi, (field_.width, field_.height), field=field_,
                               lock_to_object_scale=lock_to_object_scale)
     albedo = None
     albedo_key = ""

@@ -24,7 +24,7 @@ def surface(mesh: MeshArrays, field: heightfield.HeightField, *, midlevel: float
     matrix_world = np.eye(4) if matrix_world is None else np.asarray(matrix_world, dtype=np.float64)
     d_range = field.displacement_range(midlevel, scale)
     shell = build_shell(mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
-    curved = curved_shell_for(mesh, matrix_world, d_range, (field.width, field.height),
+    curved = curved_shell_for(mesh, matrix_world, d_range, (field.width, field.height), field=field,
                               lock_to_object_scale=lock_to_object_scale, model=model)
     return Surface(
         name=name, shell=shell, field=field, base_z=field.z_of_displacement(0.0, midlevel, scale),

@@ -323,7 +323,7 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
     shell = _build_shell(entry, pg)
     field_ = entry.height
     curved = curved_shell_for(entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
-                              (field_.width, field_.height),
+                              (field_.width, field_.height), field=field_,
                               lock_to_object_scale=entry.src.object_space and pg.lock_to_object_scale)
     entry.surface = Surface(
         name=entry.where, shell=shell, field=field_,
