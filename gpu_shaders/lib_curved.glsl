@@ -11,8 +11,8 @@
 /* Newton steps per chord point: from the neighbouring point's (s, t, d) the
  * iteration is quadratic, and 3 steps reach float32 round-off on every face
  * the chord constant admits; the first point starts from the flat guess. */
-#define NEWTON_STEPS 3
-#define NEWTON_STEPS_FIRST 6
+#define NEWTON_STEPS 2
+#define NEWTON_STEPS_FIRST 4
 /* A point belongs to a face if its (s, t) is inside the domain within this
  * margin: neighbouring faces overlap by a hair instead of leaving a crack
  * (their chords approximate the same ray slightly differently). */
