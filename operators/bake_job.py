@@ -24,7 +24,7 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import comparison, displaced_mesh, evaluate, images, report
+from ..core import comparison, curved_reference, displaced_mesh, evaluate, images, report
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
 from ..render.passes import MethodSettings, View
@@ -231,7 +231,13 @@ class BakeJob:
 
     def _reference_for(self, result: offscreen.RenderResult) -> Buffers:
         """The reference traced in the map each pixel's method hit in (shell entry elsewhere)."""
-        ids = np.where(result.mask, result.map_id, self.shell_ids)
+        # Pixels the method hit on a curved surface take the curved reference; their map id names no
+        # texture-space map, so the flat part of the reference keeps the shell's own id there.
+        on_curved = np.zeros(result.mask.shape, dtype=bool)
+        for s in self.surfaces:
+            if s.curved is not None:
+                on_curved |= (result.map_id >= s.shell.id_offset) & (result.map_id < s.shell.id_offset + s.shell.map_count)
+        ids = np.where(result.mask & ~on_curved, result.map_id, self.shell_ids)
         differ = ids != self.shell_ids
         ref = self.ref
         if differ.any():
@@ -239,8 +245,35 @@ class BakeJob:
             ref = evaluate.ReferenceView(np.where(differ, extra.mask, ref.mask),
                                          np.where(differ[..., None], extra.uv, ref.uv),
                                          np.where(differ, extra.z, ref.z), ref.surface_index)
-        return comparison.reference_buffers(ref.mask, ref.uv, ref.z, np.where(ref.mask, ids, -1),
+        flat = comparison.reference_buffers(ref.mask, ref.uv, ref.z, np.where(ref.mask, ids, -1),
                                             self.world_from_tex, self.view.view_matrix)
+        return self._with_curved(flat)
+
+    def _curved_reference(self) -> curved_reference.CurvedView | None:
+        """The exact reference of the curved surfaces (core/curved_reference.py), once per view: it traces
+        Blender's surface face by face whatever the method, so every method shares it."""
+        curved = [(i, s) for i, s in enumerate(self.surfaces) if s.curved is not None]
+        if not curved:
+            return None
+        v = self.view
+        view = curved_reference.reference_view(
+            [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
+            v.view_matrix, v.projection, v.width, v.height)
+        offsets = np.array([s.shell.id_offset for _, s in curved])
+        view_ids = np.where(view.mask, offsets[np.maximum(view.surface_index, 0)], -1)
+        self.curved_ids = view_ids
+        return view
+
+    def _with_curved(self, flat: Buffers) -> Buffers:
+        """The nearest of the flat surfaces' and the curved surfaces' exact hits, per pixel."""
+        cv = self.curved_ref
+        if cv is None:
+            return flat
+        take = cv.mask & (~flat.mask | (np.nan_to_num(cv.depth, nan=np.inf) < flat.view_depth))
+        return Buffers(mask=flat.mask | cv.mask, uv=np.where(take[..., None], np.nan_to_num(cv.uv), flat.uv),
+                       height=np.where(take, np.nan_to_num(cv.z), flat.height),
+                       view_depth=np.where(take, np.nan_to_num(cv.depth), flat.view_depth),
+                       map_id=np.where(take, self.curved_ids, flat.map_id))
 
     # ---- steps -------------------------------------------------------------------------------
 
@@ -284,6 +317,10 @@ class BakeJob:
         self.gt_result = gt_result
         self.shell_ids = offscreen.render_shell_ids(self.surfaces, self.view, MethodSettings())
         self.ref = self._reference(self.shell_ids)
+        started = time.perf_counter()
+        self.curved_ref = self._curved_reference()
+        if self.curved_ref is not None:
+            yield 1 / total, f"exact reference of the curved surfaces: {time.perf_counter() - started:.1f} s"
         gt_ref, _ = comparison.compare_buffers(_buffers(gt_result), self._reference_for(gt_result), self.infos)
         gt_times = ground_truth.time_ground_truth(self.gt, self.view, repeats=max(self.options.repeats // 2, 1))
         images.write_png(self.out_dir / "ground_truth.png", gt_result.color)

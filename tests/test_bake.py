@@ -210,3 +210,37 @@ def test_a_mirrored_object_renders_its_ground_truth(gpu_info):
     assert gt.meshes[0][1].indices.flags["C_CONTIGUOUS"]
     result = ground_truth.render_ground_truth(gt, VIEW)
     assert result.mask.sum() > 1000
+
+
+def test_bake_on_a_smooth_sphere_judges_methods_against_blenders_curved_surface(addon, gpu_info, tmp_path, capsys):
+    """A smooth UV sphere (quads and triangle fans) is drawn with the curved march and judged against the
+    curved exact reference (core/curved_reference.py): the exact walks within 0.05 texel of it (p99), no
+    holes; the subdivided ground truth (the same patches diced at a texel per segment) within 1 texel p99
+    of the method, the mesh's own resolution."""
+    import json
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = demo_scenes.height_image("tiny", "smooth_noise", 64)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=1.0)
+    obj = bpy.context.object
+    bpy.ops.object.shade_smooth()
+    obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.location = (0.0, -3.2, 1.6)
+    cam.rotation_euler = (np.radians(63.0), 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    out = tmp_path / "report"
+    code = cli.main(["bake", "--out", str(out), "--methods", "CELLS", "MAXMIP", "--resolution", "96x72",
+                     "--no-cycles", "--repeats", "1"])
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    results = json.loads((out / "results.json").read_text())
+    for row in results["methods"]:
+        ref = row["vs_reference"]
+        print(row["label"], "vs reference p99", ref["uv_error_texels"]["p99"], "vs mesh p99",
+              row["vs_ground_truth"]["uv_error_texels"]["p99"])
+        assert ref["uv_error_texels"]["p99"] <= 0.05
+        assert ref["coverage"]["hole_rate"] <= 0.001
+        assert row["vs_ground_truth"]["uv_error_texels"]["p99"] <= 1.0
