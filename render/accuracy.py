@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import evaluate
+from ..core import curved_reference, evaluate
 from . import offscreen
 from .passes import MethodSettings, Surface, View
 
@@ -29,17 +29,57 @@ def surface_maps(surfaces: list[Surface], settings: MethodSettings) -> list[eval
     ]
 
 
+def _on_curved(surfaces: list[Surface], map_id: np.ndarray) -> np.ndarray:
+    """Pixels whose map id names a curved surface (the curved march writes the surface's first id)."""
+    out = np.zeros(map_id.shape, dtype=bool)
+    for s in surfaces:
+        if s.curved is not None:
+            out |= (map_id >= s.shell.id_offset) & (map_id < s.shell.id_offset + s.shell.map_count)
+    return out
+
+
+def _flat_depth(surfaces: list[Surface], ref: evaluate.ReferenceView, ids: np.ndarray, view: View) -> np.ndarray:
+    """View depth of the flat reference's hits, from the map each was traced in."""
+    depth = np.full(ref.mask.shape, np.inf)
+    vm = np.asarray(view.view_matrix, dtype=np.float64)
+    for index, s in enumerate(surfaces):
+        sel = ref.mask & (ref.surface_index == index)
+        if not sel.any():
+            continue
+        rows = s.shell.map_world_from_tex[ids[sel] - s.shell.id_offset]
+        p = np.concatenate([ref.uv[sel], ref.z[sel][:, None]], axis=1)
+        world = np.einsum("nij,nj->ni", rows[:, :, :3], p) + rows[:, :, 3]
+        depth[sel] = -(world @ vm[2, :3] + vm[2, 3])
+    return depth
+
+
 def reference(surfaces: list[Surface], view: View, settings: MethodSettings,
               result: offscreen.RenderResult | None = None) -> evaluate.ReferenceView:
-    """Exact hits per pixel, each traced in the map the method used (or the shell face it entered)."""
+    """Exact hits per pixel, each traced in the map the method used (or the shell face it entered).
+
+    Curved surfaces (Surface.curved) are traced by the curved reference (core/curved_reference.py)
+    along the camera's float64 rays, face by face as Blender displaces them; per pixel the nearer of the
+    two references' hits is the reference."""
     ids = offscreen.render_shell_ids(surfaces, view, settings)
     traced = None
     if result is not None:
-        ids = np.where(result.mask, result.map_id, ids)
-        traced = evaluate.TracedRays(result.mask, result.ray_origin, result.ray_dir, result.ray_end)
-    return evaluate.reference_view(surface_maps(surfaces, settings), view.view_matrix, view.projection,
-                                   view.width, view.height, ids, flip_u=settings.flip_u, flip_v=settings.flip_v,
-                                   traced=traced)
+        flat_hit = result.mask & ~_on_curved(surfaces, result.map_id)
+        ids = np.where(flat_hit, result.map_id, ids)
+        traced = evaluate.TracedRays(flat_hit, result.ray_origin, result.ray_dir, result.ray_end)
+    ref = evaluate.reference_view(surface_maps(surfaces, settings), view.view_matrix, view.projection,
+                                  view.width, view.height, ids, flip_u=settings.flip_u, flip_v=settings.flip_v,
+                                  traced=traced)
+    curved = [(i, s) for i, s in enumerate(surfaces) if s.curved is not None]
+    if not curved:
+        return ref
+    cv = curved_reference.reference_view(
+        [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
+        view.view_matrix, view.projection, view.width, view.height)
+    take = cv.mask & (np.nan_to_num(cv.depth, nan=np.inf) < _flat_depth(surfaces, ref, ids, view))
+    index = np.array([i for i, _ in curved])[np.maximum(cv.surface_index, 0)]
+    return evaluate.ReferenceView(mask=ref.mask | take, uv=np.where(take[..., None], cv.uv, ref.uv),
+                                  z=np.where(take, cv.z, ref.z),
+                                  surface_index=np.where(take, index, ref.surface_index))
 
 
 def evaluate_view(surfaces: list[Surface], view: View, settings: MethodSettings,

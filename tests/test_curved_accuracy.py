@@ -52,3 +52,37 @@ def test_exact_methods_match_the_curved_reference(mesh_name, method):
     assert np.quantile(err, 0.99) <= 0.1
     assert np.mean(err > 1.0) <= 0.005
     assert np.quantile(depth, 0.99) <= 0.005
+
+
+def test_the_shared_evaluation_judges_curved_surfaces_against_the_curved_reference():
+    """render/accuracy (the tests', the benchmark's and the debug view's judge) takes the curved reference for
+    curved surfaces and the flat one for flat surfaces in the same view: a sphere resting on a plane."""
+    from pixel_displacement.render import accuracy
+
+    field = heightfield.from_raw(height_maps.make("smooth_noise", 64), "REPEAT", scale=SCALE)
+    sphere = synthetic.surface(meshes.uv_sphere(16, 8), field, scale=SCALE, model="AUTO",
+                               matrix_world=np.diag([0.6, 0.6, 0.6, 1.0]), name="sphere")
+    plane = synthetic.plane("bricks", 64)
+    plane = synthetic.surface(plane_mesh(), plane.field, scale=SCALE, name="plane",
+                              matrix_world=_translate(0.0, 0.0, -0.65), id_offset=sphere.shell.map_count)
+    view = synthetic.orbit_view(25.0, width=120, height=68, distance=3.0)
+    ev = accuracy.evaluate_view([sphere, plane], view, MethodSettings(method_id="CELLS"))
+    on_sphere = ev.reference.mask & (ev.reference.surface_index == 0)
+    on_plane = ev.reference.mask & (ev.reference.surface_index == 1)
+    assert on_sphere.sum() > 300 and on_plane.sum() > 300
+    m = ev.metrics
+    print({k: m[k] for k in ("hole_rate", "wrong_hit_rate")}, m["uv_error_texels"])
+    assert m["uv_error_texels"]["p99"] <= 0.05
+    assert m["hole_rate"] <= 0.002 and m["wrong_hit_rate"] <= 0.002
+
+
+def plane_mesh():
+    from pixel_displacement.core.shell import grid_mesh
+
+    return grid_mesh(1, 1, size=(4.0, 4.0))
+
+
+def _translate(x: float, y: float, z: float) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
