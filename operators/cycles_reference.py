@@ -112,18 +112,26 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
             _set(saved, render_settings.image_settings, "file_format", "PNG")
             # Cycles catches Ctrl-C / Esc itself and returns a partial image as if it had finished;
             # render_cancel is how it says so.
-            cancelled: list[bool] = []
+            # render_complete is how it says it finished (4.5 and 5.2 both send it).
+            events: list[str] = []
 
             def on_cancel(*_args) -> None:
-                cancelled.append(True)
+                events.append("cancel")
+
+            def on_complete(*_args) -> None:
+                events.append("complete")
 
             bpy.app.handlers.render_cancel.append(on_cancel)
+            bpy.app.handlers.render_complete.append(on_complete)
             try:
                 bpy.ops.render.render(write_still=True, scene=scene.name)
             finally:
                 bpy.app.handlers.render_cancel.remove(on_cancel)
-            if cancelled:
+                bpy.app.handlers.render_complete.remove(on_complete)
+            if "cancel" in events:
                 raise CyclesCancelled("the Cycles render was cancelled")
+            if "complete" not in events:
+                raise CyclesUnavailable("Cycles did not finish the render")
             written = Path(tmp) / "frame.png"
             if not written.exists():
                 candidates = sorted(Path(tmp).glob("*.png"))

@@ -201,9 +201,12 @@ def test_the_cycles_reference_states_what_it_changed_on_its_copies(addon, gpu_in
     mat = bpy.data.materials[0]
     mat.displacement_method = "BUMP"
     before = _snapshot()
+    handlers = (len(bpy.app.handlers.render_cancel), len(bpy.app.handlers.render_complete))
     fast = [a for a in FAST if a != "--no-cycles"]
     assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "1"]) == 0, capsys.readouterr().err
     assert _snapshot() == before and mat.displacement_method == "BUMP"
+    # The handlers that tell a finished render from a cancelled one are gone again.
+    assert (len(bpy.app.handlers.render_cancel), len(bpy.app.handlers.render_complete)) == handlers
     cycles = json.loads((tmp_path / "results.json").read_text())["cycles"]
     assert f"copy of material {mat.name!r}: Displacement method Bump Only -> Displacement Only" in \
         cycles["changed_on_copies"]
