@@ -278,7 +278,10 @@ class BakeJob:
         plan = self.options.plan
         total = len(plan) + 3 + (1 if self.options.cycles else 0)
         yield from self._build_ground_truth(1 / total)
-        yield 1 / total, f"ground truth mesh: {self.gt.describe()}"
+        capped = self.gt.coarser_than_asked()
+        note = "".join(f"; {name}: capped at level {c['level']}, the map needs {c['needed_level']} (see warnings)"
+                       for name, c in capped.items())
+        yield 1 / total, f"ground truth mesh: {self.gt.describe()}{note}"
 
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
         self.gt_result = gt_result

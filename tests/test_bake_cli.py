@@ -299,3 +299,32 @@ def test_the_render_properties_hold_the_scene_wide_bake(addon):
     assert render_panel.PIXELDISP_PT_render.is_registered
     assert hasattr(bpy.types, "PIXEL_DISPLACEMENT_OT_open_report")
     assert hasattr(bpy.types, material_panel._COMPARISON)  # the material panel's shortcut is drawn
+
+
+def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_path):
+    """A real SIGINT to a real bake (the demo, long enough to be mid-way), not a simulated one."""
+    import os
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, os.fspath(repo / "tools" / "blender_cli.py"), "bake", "--demo",
+                             "--no-cycles", "--out", os.fspath(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.strip().endswith("texels") and "ground truth rendered" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        rest, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, "".join(lines) + rest + err
+    assert "interrupted" in err and "Traceback" not in err
+    assert json.loads((out / "results.json").read_text())["complete"] is False
+    assert "Incomplete bake" in (out / "report.html").read_text()
