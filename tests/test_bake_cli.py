@@ -284,6 +284,8 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(ad
     mine.pixels.foreach_get(px)
     assert np.array_equal(px, theirs) and not mine.get(bake_comparison.IMAGE_OWNER)
     assert open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
+    with pytest.raises(RuntimeError, match="No report at"):  # an ERROR report raises in background mode
+        bpy.ops.pixel_displacement.open_report(filepath=str(tmp_path / "nope.html"))
     # A second bake reloads its own images rather than adding more.
     bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"}, cycles_samples=0,
                                                use_scene_resolution=False, width=48, height=32)
