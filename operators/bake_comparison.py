@@ -25,7 +25,7 @@ IMAGE_OWNER = "pixel_displacement_bake"  # custom property marking the images a 
 
 
 def load_result_images(results: dict, out_dir: Path) -> list[str]:
-    """Load the bake's sheets and reference images as Image datablocks; returns their names.
+    """Load the bake's sheets, error buffers and reference images as Image datablocks; returns their names.
 
     Each is a new image linked to its file, named 'PD ...' (Blender adds .001 rather than take a
     name in use), so no image of the user's is ever replaced; a later bake reloads the images an
@@ -33,7 +33,9 @@ def load_result_images(results: dict, out_dir: Path) -> list[str]:
     """
     wanted = [("PD ground truth", results.get("ground_truth", {}).get("image")),
               ("PD Cycles reference", results.get("cycles", {}).get("image"))]
-    wanted += [(f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]) for r in results.get("methods", [])]
+    for r in results.get("methods", []):  # the sheet to look at, the error buffer (float EXR) to measure
+        wanted += [(f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]),
+                   (f"PD {r['method']} ({r['setting']}) error", r["files"]["error"])]
     ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
     names = []
     for name, file in wanted:

@@ -278,7 +278,8 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(ad
     out = capsys.readouterr().out
     assert "Bake Comparison: [100.0%] report written" in out and out.count("Bake Comparison: [") >= 4
     loaded = [im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]
-    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)"}
+    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)",
+                                          "PD Bump / normal only (no search) error"}
     assert all(im.size[0] > 0 for im in loaded)
     px = np.empty(64, np.float32)
     mine.pixels.foreach_get(px)
@@ -289,7 +290,7 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(ad
     # A second bake reloads its own images rather than adding more.
     bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"}, cycles_samples=0,
                                                use_scene_resolution=False, width=48, height=32)
-    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 2
+    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 3
 
 
 def test_the_render_properties_hold_the_scene_wide_bake(addon):
