@@ -22,9 +22,9 @@ from . import methods as method_catalogue
 FAIL_THRESHOLD = 0.016
 FAIL_PERCENT = 1.0
 DIFF_SCALE = 16.0  # idiff -scale 16, as those tests magnify the difference image
-# Steps per pixel a bake accepts: the panel's own limit.  POM:100000 took 91 s per 640x360 frame
-# on llvmpipe (~0.9 ms per step), so 1024 steps is about a second there, and a 4K frame at 1024
-# steps (~8G fetches) is already near a second on a GPU, where drivers' watchdogs kill long frames.
+# Steps per pixel a bake accepts: the panel's own limit.  POM at 1024 steps took 1.04 s per 640x360
+# frame on llvmpipe (256² bricks plane at 30°; 16 steps: 52 ms); POM:100000 took 91 s.  Frames
+# much past a second are what GPU drivers' watchdogs kill.
 MAX_STEPS = step_policy.MAX_STEPS
 STEP_CAP_REASON = (f"more than {MAX_STEPS} steps makes a frame run past about a second, which GPU drivers "
                    "abort (the panel stops at the same limit)")
