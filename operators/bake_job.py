@@ -263,8 +263,9 @@ class BakeJob:
                 self._write_incomplete()
 
     def _write_incomplete(self) -> None:
-        if not self.out_dir.is_dir():
-            return
+        stale = any((self.out_dir / name).exists() for name in ("report.html", "results.json"))
+        if not self.out_dir.is_dir() or (self.last_step == "nothing" and not stale):
+            return  # refused before any work, and no earlier report to mistake for this one
         results = dict(self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings)
         try:
             report.write_results(self.out_dir, results)

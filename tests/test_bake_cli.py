@@ -83,6 +83,7 @@ def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp
     assert cli.main(["bake", "--out", str(tmp_path), "--camera", "Plane", *FAST]) == 1
     err = capsys.readouterr().err
     assert "'Plane' is a Mesh object, not a camera" in err and "cameras: cam" in err
+    assert not (tmp_path / "report.html").exists()  # refused before any work: no report, not even an incomplete one
 
 
 def test_zero_cycles_samples_skips_cycles_as_the_operator_does(addon, gpu_info, tmp_path, capsys):
