@@ -104,7 +104,6 @@ class BakeJob:
         self.results: dict = {}
         self.warnings: list[str] = []
         self.out_dir = Path(options.out_dir)
-        self._restore: list[tuple[bpy.types.Material, bool]] = []  # (material, enabled) to put back
 
     # ---- set-up ----------------------------------------------------------------------------
 
@@ -143,7 +142,7 @@ class BakeJob:
         return [o for o in visible if o.name in set(names)]
 
     def _enable_for_run(self) -> None:
-        """Choose the materials for this run only: every change is undone when the bake ends."""
+        """Choose the materials for this run only, through scene_reading's run choice (no data edited)."""
         names = set(self.options.materials)
         used = {s.material for o in self.objects for s in o.material_slots if s.material is not None}
         missing = sorted(names - {m.name for m in used})
@@ -151,18 +150,12 @@ class BakeJob:
             known = ", ".join(sorted(m.name for m in used)) or "none"
             raise BakeError(f"no material named {', '.join(map(repr, missing))} on the chosen objects; "
                             f"their materials: {known}")
+        choice = {}
         for mat in used:
             chosen = mat.name in names if names else True
-            enabled = chosen and (mat.pixel_displacement.enabled or (
+            choice[mat.name] = chosen and (mat.pixel_displacement.enabled or (
                 self.options.enable_preview and scene_reading.read_height_source(mat).image is not None))
-            if enabled != mat.pixel_displacement.enabled:
-                self._restore.append((mat, mat.pixel_displacement.enabled))
-                mat.pixel_displacement.enabled = enabled
-
-    def _undo_run_changes(self) -> None:
-        for mat, enabled in reversed(self._restore):
-            mat.pixel_displacement.enabled = enabled
-        self._restore.clear()
+        scene_reading.set_run_choice(choice)
 
     def _prepare(self) -> None:
         problems = self.options.problems()
@@ -258,7 +251,7 @@ class BakeJob:
                 yield fraction, message
             complete = True
         finally:
-            self._undo_run_changes()
+            scene_reading.clear_run_choice()
             if not complete:
                 self._write_incomplete()
 

@@ -260,10 +260,30 @@ class SceneRead:
         return [f"{where}: {p.message}" for where, ps in self.problems.items() for p in ps if p.severity == "ERROR"]
 
 
+# One bake's choice of materials (the command line's --materials / --enable-preview), by name:
+# previewed or not, in place of their Enabled flag, so the choice never edits the user's materials.
+_run_choice: dict[str, bool] = {}
+
+
+def set_run_choice(choice: dict[str, bool]) -> None:
+    """Treat these materials as enabled (True) or not (False) until clear_run_choice()."""
+    _run_choice.clear()
+    _run_choice.update(choice)
+
+
+def clear_run_choice() -> None:
+    _run_choice.clear()
+
+
+def is_previewed(material: bpy.types.Material) -> bool:
+    """The material's Enabled flag, unless a bake's run choice says otherwise."""
+    return _run_choice.get(material.name, material.pixel_displacement.enabled)
+
+
 def enabled_material_slots(obj: bpy.types.Object):
     for index, slot in enumerate(obj.material_slots):
         mat = slot.material
-        if mat is not None and mat.pixel_displacement.enabled:
+        if mat is not None and is_previewed(mat):
             yield index, mat
 
 
