@@ -365,9 +365,16 @@ def table(doc: dict) -> str:
     lines = [f"Medians over {len(doc['scenes'])} scenes (time / floor; floor = {st.median(s['ms']['floor'] for s in doc['scenes']):.2f} ms at "
              f"{doc['resolution'][0]}x{doc['resolution'][1]}), {doc['machine']['renderer']}:", "",
              "| stage | time / floor | min | max |", "|---|---:|---:|---:|"]
+    derived = {
+        "ray set-up + sample + normal + shading (PLAIN - shell raster)": ("PLAIN", "shell raster"),
+        "the default's cell walk (default - pass 1 - PLAIN)": ("default", "pass 1", "PLAIN"),
+    }
     for k in keys:
         vals = [s["per_floor"][k] for s in doc["scenes"]]
         lines.append(f"| {k} | {st.median(vals):.2f} | {min(vals):.2f} | {max(vals):.2f} |")
+    for label, (first, *rest) in derived.items():
+        vals = [s["per_floor"][first] - sum(s["per_floor"][r] for r in rest) for s in doc["scenes"]]
+        lines.append(f"| *{label}* | {st.median(vals):.2f} | {min(vals):.2f} | {max(vals):.2f} |")
     lines += ["", f"Per-layer cost, project POM / textbook loop: {per_layer_ratio(doc):.2f} (the time 24 more "
               "layers add, 8 -> 32, summed over the scenes: both loops stop at the crossing, so this is the cost "
               "of the layers they take, as a game pays it)"]

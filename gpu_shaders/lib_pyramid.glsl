@@ -40,12 +40,17 @@ vec2 cell_coord(vec2 uv)
 
 /* Conservative (min, max) of the bilinear surface over a uv rectangle: the
  * finest level at which it spans at most `nodes` x `nodes` nodes (2 or 4:
- * 4 or 16 reads), so the bound is never looser than that level's nodes. */
+ * 4 or 16 reads), so the bound is never looser than that level's nodes.
+ * The table's constants are read once per call, and 2 x 2 nodes are read
+ * without a loop (the second row or column repeats the first when the box
+ * spans one node): fewer table reads and no divergent loop per call. */
 vec2 pyramid_range_n(vec2 uv_min, vec2 uv_max, int nodes, inout SearchStats st)
 {
-  ivec2 c0 = ivec2(floor(cell_coord(uv_min)));
-  ivec2 c1 = ivec2(floor(cell_coord(uv_max)));
-  int top = pyramid_top_level();
+  vec4 meta = texelFetch(u_pyramid_levels, ivec2(0, 1), 0); /* as pyramid_top_level, pyramid_cell_offset */
+  int top = int(u_wrap == WRAP_REPEAT ? meta.y : meta.x - 1.0);
+  vec2 size = vec2(textureSize(u_height, 0));
+  ivec2 c0 = ivec2(floor(uv_min * size - 0.5 + meta.z)); /* cell_coord */
+  ivec2 c1 = ivec2(floor(uv_max * size - 0.5 + meta.z));
   int level = 0;
   while (level < top && any(greaterThan((c1 >> level) - (c0 >> level), ivec2(nodes - 1)))) {
     level += 1;
@@ -55,10 +60,22 @@ vec2 pyramid_range_n(vec2 uv_min, vec2 uv_max, int nodes, inout SearchStats st)
     st.fetches += 1.0;
     return texelFetch(u_pyramid_levels, ivec2(1, 1), 0).xy; /* the whole image */
   }
+  ivec4 lv = pyramid_level(level);
+  if (nodes == 2) {
+    st.fetches += float((n1.x - n0.x + 1) * (n1.y - n0.y + 1));
+    ivec2 m0 = lv.xy + ivec2(wrap_index(n0.x, lv.z), wrap_index(n0.y, lv.w));
+    ivec2 m1 = lv.xy + ivec2(wrap_index(n1.x, lv.z), wrap_index(n1.y, lv.w));
+    vec2 a = texelFetch(u_pyramid, m0, 0).rg;
+    vec2 b = texelFetch(u_pyramid, ivec2(m1.x, m0.y), 0).rg;
+    vec2 c = texelFetch(u_pyramid, ivec2(m0.x, m1.y), 0).rg;
+    vec2 d = texelFetch(u_pyramid, m1, 0).rg;
+    return vec2(min(min(a.x, b.x), min(c.x, d.x)), max(max(a.y, b.y), max(c.y, d.y)));
+  }
   vec2 mm = vec2(1e30, -1e30);
   for (int y = n0.y; y <= n1.y; ++y) {
     for (int x = n0.x; x <= n1.x; ++x) {
-      vec2 v = pyramid_node(level, ivec2(x, y), st);
+      st.fetches += 1.0;
+      vec2 v = texelFetch(u_pyramid, lv.xy + ivec2(wrap_index(x, lv.z), wrap_index(y, lv.w)), 0).rg;
       mm = vec2(min(mm.x, v.x), max(mm.y, v.y));
     }
   }
