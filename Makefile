@@ -4,7 +4,7 @@
 PY52 := .venv-5.2/bin/python
 PY45 := .venv-4.5/bin/python
 
-.PHONY: env demo test package bench bench-full accuracy
+.PHONY: env demo test package bench bench-full bench-stages accuracy
 
 env:
 	bash tools/setup_env.sh
@@ -28,6 +28,10 @@ bench: env
 
 bench-full: env
 	$(PY52) bench/run.py --full
+
+# Where the time goes against a true floor (one hardware-filtered fetch per pixel); README's stage table.
+bench-stages: env
+	$(PY52) bench/stages.py --readme
 
 # Every method's error and fetch count on the canonical scenes; regenerates the README's accuracy table.
 accuracy: env
