@@ -130,9 +130,11 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
     curved = getattr(surface, "curved", None)  # a curved surface's face polytopes (issue 12) count too
     if curved is not None:
         lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    depth = -(corners @ frame.view[2, :3] + frame.view[2, 3])  # view depth of each corner
-    start = float(depth.min()) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
+    # The box's nearest view depth: its centre's depth less the half extents along the view axis.
+    axis = frame.view[2, :3]  # view depth is -(axis . x + view[2, 3])
+    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    nearest = -(axis @ centre + frame.view[2, 3]) - np.abs(axis) @ half
+    start = float(nearest) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
     rows = np.zeros((6, 4))
     rows[:, :3] = rays.rows()
     if start > rays.start_depth:

@@ -20,7 +20,8 @@ EXACT = MethodSettings(method_id="MAXMIP", steps=512)
 def test_shader_rays_match_the_float64_camera_rays(gpu_info):
     """camera_ray + the triangle maps in float32 against numpy in float64: the set-up error the
     accuracy tests leave out.  Bound: 0.01 texel in origin, 1e-4 relative in direction (float32
-    unprojection of a camera 2 units away; a texel is 1/128 of the UV range)."""
+    ray set-up of a camera 2 units away; a texel is 1/128 of the UV range; tests/test_ray_setup.py
+    holds the set-up along independent camera rays at other clip ranges)."""
     surface = synthetic.plane("rock_noise", 128)
     view = synthetic.orbit_view(30.0, width=160, height=90)
     result = offscreen.render([surface], view, EXACT)
