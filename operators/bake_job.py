@@ -13,6 +13,7 @@ reference works on temporary copies and restores every setting).
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Iterator
@@ -35,11 +36,22 @@ class BakeError(RuntimeError):
     """A bake that cannot run or finish; the message says why and what to do."""
 
 
+def resolve_out_dir(text: str | Path) -> Path:
+    """The output folder as Blender reads a path: ``//`` is the folder of the saved .blend."""
+    text = str(text)
+    if text.startswith("//"):
+        if not bpy.data.filepath:
+            raise BakeError(f"{text!r} is relative to the .blend file ('//'), and this file is not saved: "
+                            "save it first or give an absolute folder")
+        return Path(bpy.path.abspath(text))
+    return Path(text)
+
+
 @dataclass
 class BakeOptions:
     out_dir: Path
     plan: list[PlanEntry] = field(default_factory=comparison.default_plan)
-    resolution: tuple[int, int] = (640, 360)
+    resolution: tuple[int, int] | None = None  # None: the scene's render resolution x percentage
     camera: str = ""  # object name; "" for the scene camera
     max_triangles: int = ground_truth.DEFAULT_MAX_TRIANGLES
     texels_per_segment: float = 1.0
@@ -48,6 +60,35 @@ class BakeOptions:
     cycles_samples: int = 16
     cycles_scale: float = 0.5  # of the resolution: CPU Cycles is slow
     error_scale: float = 4.0  # texels at the top of the error heatmaps
+    objects: tuple[str, ...] = ()  # only these objects (names); () for every visible one
+    materials: tuple[str, ...] = ()  # only these materials (names); () for every enabled one
+    enable_preview: bool = False  # enable the preview on the chosen materials for this run only
+
+    def problems(self) -> list[str]:
+        """What is wrong with these options, each saying what is allowed (empty: fine)."""
+        out = []
+        if not (math.isfinite(self.texels_per_segment) and self.texels_per_segment > 0):
+            out.append(f"texels per segment must be a number above 0 (1 = one height texel per micro-triangle "
+                       f"edge), got {self.texels_per_segment}")
+        if self.repeats < 1:
+            out.append(f"repeats must be at least 1, got {self.repeats}")
+        if self.cycles_samples < 0:
+            out.append(f"Cycles samples must be 0 (skip the Cycles reference) or more, got {self.cycles_samples}")
+        if self.max_triangles < 1:
+            out.append(f"max triangles must be at least 1, got {self.max_triangles}")
+        if not self.plan:
+            out.append("choose at least one method")
+        for entry in self.plan:
+            steps = entry.params.get("steps", 1)
+            if not 1 <= steps <= comparison.MAX_STEPS:
+                out.append(f"{entry.family} ({entry.setting}): steps must be 1 to {comparison.MAX_STEPS}; "
+                           f"{comparison.STEP_CAP_REASON}")
+        return out
+
+
+def sheet_title(entry: PlanEntry) -> str:
+    """A sheet's first panel title: the method as the README names it, and its setting."""
+    return f"{entry.family} ({entry.setting})"
 
 
 def _buffers(result: offscreen.RenderResult) -> Buffers:
@@ -63,6 +104,7 @@ class BakeJob:
         self.results: dict = {}
         self.warnings: list[str] = []
         self.out_dir = Path(options.out_dir)
+        self._restore: list[tuple[bpy.types.Material, bool]] = []  # (material, enabled) to put back
 
     # ---- set-up ----------------------------------------------------------------------------
 
@@ -70,14 +112,66 @@ class BakeJob:
         name = self.options.camera
         if name:
             cam = bpy.data.objects.get(name)
-            if cam is None or cam.type != "CAMERA":
-                raise BakeError(f"no camera object named {name!r} in this file")
+            cameras = ", ".join(sorted(o.name for o in bpy.data.objects if o.type == "CAMERA")) or "none"
+            if cam is None:
+                raise BakeError(f"no object named {name!r} in this file; cameras: {cameras}")
+            if cam.type != "CAMERA":
+                raise BakeError(f"{name!r} is a {cam.type.title()} object, not a camera; cameras: {cameras}")
             return cam
         if self.scene.camera is None:
             raise BakeError(f"scene {self.scene.name!r} has no camera; add one or pass --camera NAME")
         return self.scene.camera
 
+    def resolution(self) -> tuple[int, int]:
+        """The bake's size: the option, else the scene's render resolution at its percentage, as F12 renders."""
+        if self.options.resolution is not None:
+            return self.options.resolution
+        r = self.scene.render
+        return (max(round(r.resolution_x * r.resolution_percentage / 100), 8),
+                max(round(r.resolution_y * r.resolution_percentage / 100), 8))
+
+    def _chosen_objects(self, view_layer) -> list[bpy.types.Object]:
+        visible = [o for o in self.scene.objects if o.visible_get(view_layer=view_layer)]
+        names = self.options.objects
+        if not names:
+            return visible
+        missing = [n for n in names if n not in {o.name for o in visible}]
+        if missing:
+            known = ", ".join(sorted(o.name for o in visible if o.type == "MESH")) or "none"
+            raise BakeError(f"no visible object named {', '.join(map(repr, missing))} in scene "
+                            f"{self.scene.name!r}; visible meshes: {known}")
+        return [o for o in visible if o.name in set(names)]
+
+    def _enable_for_run(self) -> None:
+        """Choose the materials for this run only: every change is undone when the bake ends."""
+        names = set(self.options.materials)
+        used = {s.material for o in self.objects for s in o.material_slots if s.material is not None}
+        missing = sorted(names - {m.name for m in used})
+        if missing:
+            known = ", ".join(sorted(m.name for m in used)) or "none"
+            raise BakeError(f"no material named {', '.join(map(repr, missing))} on the chosen objects; "
+                            f"their materials: {known}")
+        for mat in used:
+            chosen = mat.name in names if names else True
+            enabled = chosen and (mat.pixel_displacement.enabled or (
+                self.options.enable_preview and scene_reading.read_height_source(mat).image is not None))
+            if enabled != mat.pixel_displacement.enabled:
+                self._restore.append((mat, mat.pixel_displacement.enabled))
+                mat.pixel_displacement.enabled = enabled
+
+    def _undo_run_changes(self) -> None:
+        for mat, enabled in reversed(self._restore):
+            mat.pixel_displacement.enabled = enabled
+        self._restore.clear()
+
     def _prepare(self) -> None:
+        problems = self.options.problems()
+        if problems:
+            raise BakeError("; ".join(problems))
+        try:  # before any expensive step: every sheet and buffer is written through OpenImageIO
+            images.require_openimageio()
+        except ImportError as error:
+            raise BakeError(str(error)) from error
         try:
             gpu_context.ensure_gpu_context()
         except gpu_context.GPUUnavailableError as error:
@@ -91,10 +185,11 @@ class BakeJob:
         if self.depsgraph is None:
             with bpy.context.temp_override(scene=self.scene, view_layer=view_layer):
                 self.depsgraph = bpy.context.evaluated_depsgraph_get()
-        self.objects = [o for o in self.scene.objects if o.visible_get(view_layer=view_layer)]
+        self.objects = self._chosen_objects(view_layer)
+        self._enable_for_run()
         self.view_layer = view_layer
         self.camera = self._camera()
-        width, height = self.options.resolution
+        width, height = self.resolution()
         self.view: View = scene_reading.camera_view(self.depsgraph, self.camera, width, height)
         read = scene_reading.read_surfaces(self.depsgraph, self.objects)
         self.warnings += read.messages()
@@ -107,12 +202,25 @@ class BakeJob:
                                   float(np.median(np.linalg.norm(s.shell.map_world_from_tex[:, :, 2], axis=1))))
                       for s in self.surfaces]
         self.world_from_tex = np.concatenate([s.shell.map_world_from_tex for s in self.surfaces])
-        sources = ground_truth.ground_truth_sources(self.depsgraph, self.surfaces, self.objects)
-        try:
-            self.gt = ground_truth.build_ground_truth(sources, self.view, max_triangles=self.options.max_triangles,
+        self.sources = ground_truth.ground_truth_sources(self.depsgraph, self.surfaces, self.objects)
+
+    def _build_ground_truth(self, share: float) -> Iterator[tuple[float, str]]:
+        """The subdivided mesh in chunks: a step per chunk, so Esc and Ctrl-C stop it part way."""
+        build = ground_truth.build_ground_truth_steps(self.sources, self.view, max_triangles=self.options.max_triangles,
                                                       texels_per_segment=self.options.texels_per_segment)
+        try:
+            while True:
+                fraction = next(build)
+                yield share * fraction, f"building the ground truth mesh: {fraction * 100:.0f}%"
+        except StopIteration as done:
+            self.gt = done.value
         except displaced_mesh.TooManyTriangles as error:
             raise BakeError(str(error)) from error
+        for name, cap in self.gt.coarser_than_asked().items():
+            self.warnings.append(
+                f"{name}: the ground truth mesh is capped at level {cap['level']} (the height map needs "
+                f"{cap['needed_level']}): one micro-triangle edge per {cap['texels_per_segment']:.3g} texels, so "
+                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's")
 
     # ---- the exact reference ---------------------------------------------------------------
 
@@ -137,11 +245,39 @@ class BakeJob:
     # ---- steps -------------------------------------------------------------------------------
 
     def steps(self) -> Iterator[tuple[float, str]]:
-        """Do the bake one unit at a time; yields (fraction done, what was just done)."""
+        """Do the bake one unit at a time; yields (fraction done, what was just done).
+
+        Stopped part way (close(), Ctrl-C, an error), the folder's report says it is incomplete,
+        so partial files are never read as a finished bake.
+        """
+        self.last_step = "nothing"
+        complete = False
+        try:
+            for fraction, message in self._steps():
+                self.last_step = message
+                yield fraction, message
+            complete = True
+        finally:
+            self._undo_run_changes()
+            if not complete:
+                self._write_incomplete()
+
+    def _write_incomplete(self) -> None:
+        if not self.out_dir.is_dir():
+            return
+        results = dict(self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings)
+        try:
+            report.write_results(self.out_dir, results)
+            (self.out_dir / "report.html").write_text(report.incomplete_html(results), encoding="utf-8")
+        except OSError:
+            pass  # already failing: the original error is the one to show
+
+    def _steps(self) -> Iterator[tuple[float, str]]:
         start = time.perf_counter()
         self._prepare()
         plan = self.options.plan
         total = len(plan) + 3 + (1 if self.options.cycles else 0)
+        yield from self._build_ground_truth(1 / total)
         yield 1 / total, f"ground truth mesh: {self.gt.describe()}"
 
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
@@ -162,6 +298,8 @@ class BakeJob:
                              "build_seconds": self.gt.build_seconds,
                              "time_ms": 1000 * statistics.median(gt_times),
                              "texels_per_segment": self.options.texels_per_segment,
+                             "needed_levels": self.gt.needed_levels,
+                             "coarser_than_asked": self.gt.coarser_than_asked(),
                              "vs_reference": gt_ref, "image": "ground_truth.png",
                              "depth": "ground_truth_depth.exr"},
             "methods": [], "cycles": {}, "warnings": self.warnings,
@@ -172,7 +310,7 @@ class BakeJob:
         if self.options.cycles:
             from . import cycles_reference
 
-            width, height = self.options.resolution
+            width, height = self.view.width, self.view.height
             size = (max(int(width * self.options.cycles_scale), 16), max(int(height * self.options.cycles_scale), 16))
             try:
                 info = cycles_reference.render(self.scene, self.camera, self.out_dir / "cycles.png", size,
@@ -194,8 +332,9 @@ class BakeJob:
                                  f"{row['vs_reference']['uv_error_texels']['p99']:.3g} texels vs exact, "
                                  f"{row['vs_ground_truth']['uv_error_texels']['p99']:.3g} vs mesh")
 
-        self._write_report()
         self.results["seconds"] = time.perf_counter() - start
+        self.results["complete"] = True
+        self._write_report()
         report.write_results(self.out_dir, self.results)
         yield 1.0, f"report written: {self.out_dir / 'report.html'}"
 
@@ -220,7 +359,7 @@ class BakeJob:
         fetch_max = max(float(np.percentile(result.fetches[result.mask], 99)) if result.mask.any() else 1.0, 1.0)
         scale = self.options.error_scale
         drawn = images.sheet(out / files["sheet"], [
-            (f"{entry.method_id.title()} ({entry.setting})", result.color),
+            (sheet_title(entry), result.color),
             ("subdivided mesh (truth)", self.gt_result.color),
             ("uv error vs mesh", images.colormap(err_gt, scale, result.mask | self.gt_result.mask, mismatch)),
             ("height fetches per pixel", images.colormap(result.fetches, fetch_max, result.mask)),

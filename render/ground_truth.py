@@ -5,22 +5,24 @@
     gt = build_ground_truth(sources, view, max_triangles=6_000_000)
     result = render_ground_truth(gt, view)                        # offscreen.RenderResult
 
-The geometry is built in numpy (core/displaced_mesh.py says why and how it
-matches Blender's Subdivision Surface + Displace modifiers); no datablock is
-created, so nothing can be left behind.  The subdivision level follows the
-height image's texel density over the triangles the camera can see.
+The geometry is built in numpy: every face diced as its patch, Cycles' own
+surface for Simple subdivision + true displacement (core/displaced_mesh.py
+and core/patches.py say how); no datablock is created, so nothing can be left
+behind.  The dicing level follows the height image's texel density over the
+faces the camera can see.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Generator
 from dataclasses import dataclass, field
 
 import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core import displaced_mesh
+from ..core import displaced_mesh, patches
 from ..core.shell import MeshArrays
 from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
 from . import gpu_resources, offscreen, passes, shaders
@@ -28,6 +30,9 @@ from .passes import MethodSettings, Surface, View
 
 DEFAULT_MAX_TRIANGLES = 6_000_000  # ~250 MiB of vertex data: fits a software rasteriser's memory comfortably
 DEFAULT_MAX_LEVEL = 512
+# Micro-triangles built between two cancel checks: about 0.2 s of numpy on one core, so Esc and
+# Ctrl-C answer quickly without the per-chunk overhead showing.
+CHUNK_TRIANGLES = 500_000
 
 
 @dataclass(frozen=True)
@@ -48,45 +53,100 @@ class GroundTruth:
     build_seconds: float
     levels: dict[str, int] = field(default_factory=dict)
     visible_base_triangles: dict[str, int] = field(default_factory=dict)
+    needed_levels: dict[str, int] = field(default_factory=dict)  # for the texel density asked, before the cap
+    texel_edges: dict[str, float] = field(default_factory=dict)  # longest visible base edge, in height texels
+
+    def coarser_than_asked(self) -> dict[str, dict]:
+        """Surfaces whose level was capped: the truth there is coarser than the height map asks for."""
+        return {name: {"level": lvl, "needed_level": self.needed_levels[name],
+                       "texels_per_segment": self.texel_edges[name] / lvl}
+                for name, lvl in self.levels.items() if self.needed_levels.get(name, lvl) > lvl}
 
     def describe(self) -> str:
         levels = ", ".join(f"{name}: level {lvl}" for name, lvl in self.levels.items())
         return f"{self.triangles:,} triangles built in {self.build_seconds:.2f} s ({levels})"
 
 
+def _concatenate(parts: list[displaced_mesh.DisplacedMesh]) -> displaced_mesh.DisplacedMesh:
+    """One mesh from chunks; normals recomputed over the whole so chunk seams shade as one surface."""
+    if len(parts) == 1:
+        return parts[0]
+    offsets = np.cumsum([0] + [p.position.shape[0] for p in parts[:-1]])
+    position = np.concatenate([p.position for p in parts])
+    indices = np.concatenate([p.indices + o for p, o in zip(parts, offsets)])
+    normal = displaced_mesh._smooth_normals(position.astype(np.float64), indices).astype(np.float32)
+    return displaced_mesh.DisplacedMesh(position=position, normal=normal,
+                                        uvz=np.concatenate([p.uvz for p in parts]),
+                                        tri_id=np.concatenate([p.tri_id for p in parts]),
+                                        indices=np.ascontiguousarray(indices, dtype=np.int32), level=parts[0].level)
+
+
 def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
                        max_triangles: int = DEFAULT_MAX_TRIANGLES, texels_per_segment: float = 1.0,
                        max_level: int = DEFAULT_MAX_LEVEL, level: int | None = None) -> GroundTruth:
-    """Subdivide what the camera sees to about one height texel per micro-triangle edge.
+    """Dice every face the camera may see as its patch (core/patches.py) to about one height texel per
+    micro-triangle edge.
 
     Raises displaced_mesh.TooManyTriangles (before allocating anything) when the mesh would
     exceed `max_triangles`.  `level` forces a level (tests).
+    """
+    steps = build_ground_truth_steps(sources, view, max_triangles=max_triangles,
+                                     texels_per_segment=texels_per_segment, max_level=max_level, level=level)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def build_ground_truth_steps(sources: list[GroundTruthSource], view: View, *,
+                             max_triangles: int = DEFAULT_MAX_TRIANGLES, texels_per_segment: float = 1.0,
+                             max_level: int = DEFAULT_MAX_LEVEL, level: int | None = None,
+                             chunk_triangles: int = CHUNK_TRIANGLES) -> Generator[float, None, GroundTruth]:
+    """build_ground_truth in chunks of about `chunk_triangles`, yielding the fraction built after each.
+
+    The caller may stop between chunks (Esc, Ctrl-C): nothing is kept; the GroundTruth is the
+    generator's return value.
     """
     start = time.perf_counter()
     plan = []
     vp = view.view_projection
     for src in sources:
         shell = src.surface.shell
-        kept = np.asarray(shell.tri_source)  # the shell's triangles, in the shell's id order
-        kept_mesh = MeshArrays(src.mesh.positions, src.mesh.loop_vertex, src.mesh.loop_uv, src.mesh.loop_normal,
-                               np.asarray(src.mesh.tri_loops)[kept])
-        vis = displaced_mesh.visible_triangles(kept_mesh, src.matrix_world, vp, src.displacement_range)
+        kept = np.asarray(shell.tri_source)  # the shell's triangles (into tri_loops), in the shell's id order
+        pm = patches.patch_mesh(src.mesh, src.matrix_world, lock_to_object_scale=src.lock_to_object_scale)
+        vis = displaced_mesh.visible_patches(pm, vp, src.displacement_range)
+        vis = vis[displaced_mesh.kept_patches(pm, src.mesh, kept)[vis]]
+        edges = displaced_mesh.texel_edge_lengths(pm, src.surface.field, vis)
+        even = bool(displaced_mesh.ngon_parts(pm).any())
+        needed = displaced_mesh.choose_level(edges, texels_per_segment=texels_per_segment, max_level=2**31,
+                                             even=even)
         lvl = level if level is not None else displaced_mesh.choose_level(
-            displaced_mesh.texel_edge_lengths(kept_mesh, src.surface.field, vis),
-            texels_per_segment=texels_per_segment, max_level=max_level)
-        plan.append((src, kept_mesh, vis, lvl))
-    total = sum(displaced_mesh.triangle_count(vis.shape[0], lvl) for _, _, vis, lvl in plan)
+            edges, texels_per_segment=texels_per_segment, max_level=max_level, even=even)
+        plan.append((src, pm, kept, vis, lvl, needed if level is None else lvl,
+                     float(edges.max()) if edges.size else 0.0))
+    total = sum(displaced_mesh.triangle_count(pm, vis, lvl) for _, pm, _, vis, lvl, _, _ in plan)
     displaced_mesh.check_budget(total, max_triangles)
     meshes = []
     gt = GroundTruth(meshes=meshes, triangles=0, build_seconds=0.0)
-    for src, kept_mesh, vis, lvl in plan:
+    built = 0
+    for src, pm, kept, vis, lvl, needed, edge in plan:
         if vis.size == 0:
             continue
-        mesh = displaced_mesh.build(kept_mesh, src.matrix_world, src.surface.field, src.displacement_range, lvl,
-                                    tris=vis, tri_ids=vis + src.surface.shell.id_offset,
-                                    lock_to_object_scale=src.lock_to_object_scale)
-        meshes.append((src.surface, mesh))
+        per_chunk = max(chunk_triangles // (2 * lvl * lvl), 1)  # base faces per chunk (a quad: 2 n^2)
+        parts = []
+        for first in range(0, vis.shape[0], per_chunk):
+            faces = vis[first:first + per_chunk]
+            parts.append(displaced_mesh.build(src.mesh, src.matrix_world, src.surface.field, src.displacement_range,
+                                              lvl, faces=faces, kept_triangles=kept,
+                                              id_offset=src.surface.shell.id_offset,
+                                              lock_to_object_scale=src.lock_to_object_scale, pm=pm))
+            built += parts[-1].triangle_count
+            yield built / max(total, 1)
+        meshes.append((src.surface, _concatenate(parts)))
         gt.levels[src.surface.name] = lvl
+        gt.needed_levels[src.surface.name] = needed
+        gt.texel_edges[src.surface.name] = edge
         gt.visible_base_triangles[src.surface.name] = int(vis.shape[0])
     gt.triangles = sum(m.triangle_count for _, m in meshes)
     gt.build_seconds = time.perf_counter() - start

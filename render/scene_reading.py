@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 
 from ..core import heightfield
+from ..core.curved_shell import curved_shell_for
 from ..core.shell import MeshArrays, build_shell
 from . import gpu_resources
 from .passes import Surface, View
@@ -223,15 +224,28 @@ def mesh_arrays(mesh: bpy.types.Mesh, uv_map: str, material_index: int | None) -
     else:  # pragma: no cover - Blender < 4.1
         mesh.calc_normals_split()
         mesh.loops.foreach_get("normal", normals)
+    vertex_normals = np.empty(n_v * 3, dtype=np.float64)
+    if hasattr(mesh, "vertex_normals"):
+        mesh.vertex_normals.foreach_get("vector", vertex_normals)
+    else:  # pragma: no cover - Blender < 3.5
+        mesh.vertices.foreach_get("normal", vertex_normals)
     tri_loops = np.empty(n_t * 3, dtype=np.int64)
     mesh.loop_triangles.foreach_get("loops", tri_loops)
     tri_loops = tri_loops.reshape(-1, 3)
+    n_f = len(mesh.polygons)
+    face_start = np.empty(n_f, dtype=np.int64)
+    face_total = np.empty(n_f, dtype=np.int64)
+    mesh.polygons.foreach_get("loop_start", face_start)
+    mesh.polygons.foreach_get("loop_total", face_total)
     if material_index is not None and len(mesh.materials) > 1:
         mat_idx = np.empty(n_t, dtype=np.int64)
         mesh.loop_triangles.foreach_get("material_index", mat_idx)
         tri_loops = tri_loops[mat_idx == material_index]
+        face_mat = np.empty(n_f, dtype=np.int64)
+        mesh.polygons.foreach_get("material_index", face_mat)
+        face_start, face_total = face_start[face_mat == material_index], face_total[face_mat == material_index]
     return MeshArrays(positions.reshape(-1, 3), loop_vertex, uv.reshape(-1, 2), normals.reshape(-1, 3),
-                      tri_loops), ""
+                      tri_loops, face_start, face_total, vertex_normals.reshape(-1, 3)), ""
 
 
 @dataclass
@@ -301,6 +315,8 @@ def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_
                  src: HeightSource, *, lock_to_object_scale: bool = True, id_offset: int = 0) -> Surface:
     lo_hi = field_.displacement_range(src.midlevel, src.scale)
     shell = build_shell(arrays, matrix_world, lo_hi, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
+    curved = curved_shell_for(arrays, matrix_world, lo_hi, (field_.width, field_.height), field=field_,
+                              lock_to_object_scale=lock_to_object_scale)
     albedo = None
     albedo_key = ""
     if src.albedo_image is not None:
@@ -310,7 +326,8 @@ def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_
     return Surface(
         name=name, shell=shell, field=field_, base_z=field_.z_of_displacement(0.0, src.midlevel, src.scale),
         shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
-        albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary,
+        albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary, curved=curved,
+        curved_key=gpu_resources.curved_key(curved) if curved is not None else "",
     )
 
 
@@ -320,3 +337,28 @@ def camera_view(depsgraph, camera_obj: bpy.types.Object, width: int, height: int
     projection = np.array(cam_eval.calc_matrix_camera(depsgraph, x=width, y=height, scale_x=1.0, scale_y=1.0))
     view = np.array(cam_eval.matrix_world.inverted())
     return View(view, projection, width, height)
+
+
+# ---- The material's own Displacement method (Material > Settings > Displacement) ---------------
+
+# As Blender's UI names them (Material.displacement_method, 4.5 to 5.x).
+DISPLACEMENT_METHOD_LABELS = {"BUMP": "Bump Only", "DISPLACEMENT": "Displacement Only", "BOTH": "Displacement and Bump"}
+FINAL_RENDER = {
+    "BUMP": "Final render: bump only, no relief (shading only)",
+    "DISPLACEMENT": "Final render: true displacement where the mesh is subdivided finely enough",
+    "BOTH": "Final render: true displacement, bump for detail finer than the mesh",
+}
+
+
+def displacement_method(material: bpy.types.Material) -> str:
+    """The material's Displacement method: Material.displacement_method (4.5 to 5.x), else Cycles' own."""
+    for owner in (material, getattr(material, "cycles", None)):
+        value = getattr(owner, "displacement_method", None)
+        if value:
+            return str(value)
+    return "BUMP"  # Blender's default
+
+
+def previews_as_bump(material: bpy.types.Material) -> bool:
+    """Bump Only renders no relief, so the preview shows bump too unless the user asks for relief."""
+    return displacement_method(material) == "BUMP" and not material.pixel_displacement.preview_displacement

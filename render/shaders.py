@@ -13,7 +13,7 @@ import gpu
 
 from ..core import methods as method_catalogue
 from ..gpu_shaders import assemble
-from ..gpu_shaders.assemble import PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
+from ..gpu_shaders.assemble import PASS_CURVED, PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
 
 # Whether a texture's wrap mode can be set from Python (Blender 5.x, not 4.5): the shaders then gather a
 # cell's four heights in one fetch (PD_GATHER in lib_height.glsl; render/gpu_resources.py sets the wrap).
@@ -130,6 +130,8 @@ def sampler_names(spec: ShaderSpec) -> list[tuple[str, str]]:
         samplers.extend(MAP_SAMPLERS[map_name])
     if spec.pass_name == PASS_MARCH and spec.interval:
         samplers.append(("FLOAT_2D", "u_intervals"))
+    if spec.pass_name == PASS_CURVED:
+        samplers.append(("FLOAT_2D", "u_faces"))
     if spec.albedo:
         samplers.append(("FLOAT_2D", "u_albedo"))
     return samplers
@@ -147,6 +149,14 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         iface.smooth("VEC3", "v_uvz")
         iface.smooth("VEC3", "v_world")
         iface.flat("FLOAT", "v_tri")
+    elif spec.pass_name == PASS_CURVED:
+        info.vertex_in(0, "VEC3", "pos")
+        info.vertex_in(1, "FLOAT", "face_id")
+        iface.flat("FLOAT", "v_face")
+        # Per surface: world -> displacement space, and (d at z = 0, d at z = 1, first id, 0).
+        info.push_constant("MAT4", "u_disp_from_world")
+        info.push_constant("VEC4", "u_curved")
+        info.define("u_d_range", "u_curved.xy")
     else:
         info.vertex_in(0, "VEC3", "pos")
         for slot, name in enumerate(("tex_row0", "tex_row1", "tex_row2", "world_row0", "world_row1", "world_row2")):
@@ -166,6 +176,10 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         info.fragment_out(slot, "VEC4", f"out_{name}")
     if spec.pass_name == PASS_MARCH:
         info.depth_write("ANY")
+    if spec.pass_name == PASS_CURVED:
+        # A hit lies behind its polytope's front face: with that promise the depth test can run before the
+        # fragment is shaded (hidden faces cost no trace). Not when back faces start rays.
+        info.depth_write("ANY" if spec.near_inside else "GREATER")
     constants = {}
     if spec.flags >= 0:
         constants["u_flags"] = f"({spec.flags})"

@@ -42,6 +42,7 @@ import numpy as np
 
 from ..core import step_policy
 from ..core.heightfield import HeightField
+from ..core.curved_shell import curved_shell_for
 from ..core.shell import MeshArrays, build_shell
 from . import debug_views, gpu_resources, passes, scene_reading, shaders
 from .passes import MethodSettings, Surface, View
@@ -51,6 +52,7 @@ _SETTING_NAMES = (
     "enabled", "method", "interval_inner", "interval_bounds", "block_size", "quality_mode", "error_target",
     "steps", "refine_steps", "height_source", "uv_map", "scale", "midlevel", "invert_height", "flip_tangent",
     "flip_bitangent", "lock_to_object_scale", "fade_distance", "self_shadow", "silhouettes", "debug_view",
+    "preview_displacement",
 )
 # Triangle ids are float in the shader: exact below 2**24.  Past this the ids are reallocated.
 _ID_LIMIT = 1 << 23
@@ -61,6 +63,9 @@ def material_settings(mat: bpy.types.Material) -> dict:
     pg = mat.pixel_displacement
     out = {name: getattr(pg, name) for name in _SETTING_NAMES}
     out["height_image"] = pg.height_image.name if pg.height_image is not None else ""
+    out["displacement_method"] = scene_reading.displacement_method(mat)
+    if scene_reading.previews_as_bump(mat):
+        out["method"] = "BUMP"  # what the final render will show (Bump Only), unless relief is asked for
     return out
 
 
@@ -317,14 +322,20 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
         return
     shell = _build_shell(entry, pg)
     field_ = entry.height
+    curved = curved_shell_for(entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
+                              (field_.width, field_.height), field=field_,
+                              lock_to_object_scale=entry.src.object_space and pg.lock_to_object_scale)
     entry.surface = Surface(
         name=entry.where, shell=shell, field=field_,
         base_z=field_.z_of_displacement(0.0, entry.src.midlevel, entry.src.scale),
         shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
-        albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary)
+        albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary, curved=curved,
+        curved_key=gpu_resources.curved_key(curved) if curved is not None else "")
     entry.settings = settings_from_material(mat, entry.surface)
     entry.debug_view = pg.debug_view
     lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
+    if curved is not None:  # face polytopes reach a little past the shell's cap
+        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
     corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                         for z in (lo[2], hi[2])])
     entry.corners = corners
@@ -428,23 +439,40 @@ def visible_entries(view: View, depsgraph, *, space=None, clip_planes=()) -> lis
     return [e for e, keep in zip(kept, inside) if keep]
 
 
+def region_view(region_size: tuple[int, int], view_matrix, projection_matrix, clip_planes=None) -> View | None:
+    """The View of one 3D-view region from plain values (what the draw callback reads); None if empty.
+
+    The matrices are anything numpy reads as 4x4 (mathutils.Matrix: RegionView3D.view_matrix and
+    window_matrix); ``clip_planes`` are world-space planes (a, b, c, d), inside where
+    a x + b y + c z + d >= 0 (RegionView3D.clip_planes when use_clip_planes), or None.
+    """
+    width, height = int(region_size[0]), int(region_size[1])
+    if width < 1 or height < 1:
+        return None
+    planes = tuple(tuple(float(x) for x in plane) for plane in (clip_planes or ()))
+    # The planes travel with the view: the march pass clips the shell and the hits against them.
+    return View(np.array(view_matrix, dtype=np.float64), np.array(projection_matrix, dtype=np.float64),
+                width, height, clip_planes=planes)
+
+
 def draw_view(view_matrix, projection_matrix, region_size: tuple[int, int], depsgraph, target=None, *,
               space=None, region_key="offscreen", clip_planes=()) -> int:
     """Draw every visible enabled surface for one view; returns the number of surfaces drawn.
 
     ``target`` is a GPUOffScreen or GPUFrameBuffer to bind, or None for the
     framebuffer bound now (the viewport's, with its depth buffer, in POST_VIEW).
-    ``clip_planes`` are world-space planes (a, b, c, d), inside where
-    a x + b y + c z + d >= 0 (RegionView3D.clip_planes).
+    ``clip_planes`` as region_view takes them.
     """
-    width, height = int(region_size[0]), int(region_size[1])
-    if width < 1 or height < 1:
+    view = region_view(region_size, view_matrix, projection_matrix, clip_planes)
+    if view is None:
         return 0
+    return draw_region_view(view, depsgraph, target, space=space, region_key=region_key)
+
+
+def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_key="offscreen") -> int:
+    """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies)."""
     _state.frames += 1
-    planes = [np.asarray(p, dtype=np.float64) for p in clip_planes]
-    # The planes travel with the view: the march pass clips the shell and the hits against them.
-    view = View(np.asarray(view_matrix, dtype=np.float64), np.asarray(projection_matrix, dtype=np.float64),
-                width, height, clip_planes=tuple(tuple(p) for p in planes))
+    planes = [np.asarray(p, dtype=np.float64) for p in view.clip_planes]
     entries = visible_entries(view, depsgraph, space=space, clip_planes=planes)
     _state.legends.pop(region_key, None)
     if not entries:
@@ -506,14 +534,15 @@ _handle = None
 
 def _draw_callback() -> None:
     context = bpy.context
-    region, rv3d, space = context.region, context.region_data, context.space_data
+    region, rv3d = context.region, context.region_data
     if region is None or rv3d is None:
         return
     try:
-        planes = [tuple(p) for p in rv3d.clip_planes] if rv3d.use_clip_planes else ()
-        draw_view(rv3d.view_matrix, rv3d.window_matrix, (region.width, region.height),
-                  context.evaluated_depsgraph_get(), space=space, region_key=region.as_pointer(),
-                  clip_planes=planes)
+        view = region_view((region.width, region.height), rv3d.view_matrix, rv3d.window_matrix,
+                           rv3d.clip_planes if rv3d.use_clip_planes else None)
+        if view is not None:
+            draw_region_view(view, context.evaluated_depsgraph_get(), space=context.space_data,
+                             region_key=region.as_pointer())
     except Exception as error:  # the handler must never raise into Blender's draw loop
         message = f"{type(error).__name__}: {error}"
         if _state.errors.get("viewport") != message:
@@ -605,6 +634,6 @@ def unregister() -> None:
     gpu_resources.free_all()
 
 
-__all__ = ["draw_view", "settings_from_material", "material_settings", "free_all", "errors", "stats",
+__all__ = ["draw_view", "region_view", "draw_region_view", "settings_from_material", "material_settings", "free_all", "errors", "stats",
            "pending_reports", "flush_reports",
            "register", "unregister", "visible_entries", "legend_lines"]
