@@ -235,8 +235,30 @@ def _affine_guess(mesh: PatchMesh, face: np.ndarray, x: np.ndarray) -> tuple[np.
     nbar = _unit(mesh.normal[face].mean(axis=1))
     A = np.stack([e_s, e_t, nbar], axis=-1)
     rhs = x - P[:, 0]
+    s0, t0 = np.zeros(face.shape[0]), np.zeros(face.shape[0])
+    # A face with a collapsed edge at corner 0 (a quad whose corners 0 and 1 coincide, as pole quads
+    # of some meshes do) makes these edges parallel or zero and np.linalg.solve raise: use the
+    # patch's mean derivatives about its centre there, and where even those are singular (no area)
+    # the centre itself with the offset along the mean normal.
+    quad = (kind == QUAD)[:, None]
+    centre_st = np.where(quad[:, 0], 0.5, 1.0 / 3.0)
+    scale = np.linalg.norm(e_s, axis=-1) * np.linalg.norm(e_t, axis=-1)
+    bad = ~(np.abs(np.linalg.det(A)) > 1e-12 * scale) | (scale == 0)
+    if bad.any():
+        centre = np.where(quad, P.mean(axis=1), P[:, :3].mean(axis=1))
+        m_s = np.where(quad, 0.5 * (P[:, 1] - P[:, 0] + P[:, 2] - P[:, 3]), e_s)
+        m_t = np.where(quad, 0.5 * (P[:, 3] - P[:, 0] + P[:, 2] - P[:, 1]), e_t)
+        A2 = np.stack([m_s, m_t, nbar], axis=-1)
+        scale2 = np.linalg.norm(m_s, axis=-1) * np.linalg.norm(m_t, axis=-1)
+        bad2 = bad & (~(np.abs(np.linalg.det(A2)) > 1e-12 * scale2) | (scale2 == 0))
+        A = np.where(bad[:, None, None], np.where(bad2[:, None, None], np.eye(3), A2), A)
+        rhs = np.where(bad[:, None], x - centre, rhs)
+        s0, t0 = np.where(bad, centre_st, 0.0), np.where(bad, centre_st, 0.0)
+        # The identity's third row must read the offset along the normal, and its first two nothing.
+        rhs = np.where(bad2[:, None], np.stack([np.zeros_like(s0), np.zeros_like(s0),
+                                                np.sum((x - centre) * nbar, axis=-1)], axis=-1), rhs)
     sol = np.linalg.solve(A, rhs[..., None])[..., 0]
-    return sol[:, 0], sol[:, 1], sol[:, 2]
+    return s0 + sol[:, 0], t0 + sol[:, 1], sol[:, 2]
 
 
 def invert(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, *, iterations: int = NEWTON_ITERATIONS,

@@ -208,3 +208,25 @@ def test_triangle_and_quad_interpolation_reach_their_corners():
             np.testing.assert_allclose(pt.position, pm.position[faces, k], atol=1e-12)
             np.testing.assert_allclose(pt.uv, pm.uv[faces, k], atol=1e-12)
             np.testing.assert_allclose(pt.normal, pm.normal[faces, k], atol=1e-12)
+
+
+def test_invert_survives_collapsed_and_zero_area_faces():
+    # A quad whose corners 0 and 1 coincide (pole quads of some meshes) made the affine guess's
+    # 3x3 system singular and np.linalg.solve raise for the whole batch; a zero-area triangle too.
+    pos = np.array([[0, 0, 1.0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0.5, 0.5, 0.5]])
+    faces = [[0, 0, 1, 2], [0, 2, 3], [4, 4, 4]]
+    uvs = [[(0.5, 1), (0.5, 1), (1, 0), (0, 0)], [(0.5, 1), (0, 0), (1, 0)], [(0, 0), (1, 0), (0, 1)]]
+    pm = patches.patch_mesh(meshes._assemble(pos, faces, uvs, smooth=True), np.eye(4))
+    rng = np.random.default_rng(8)
+    n = 200
+    face = np.repeat([0, 1], n)
+    s, t = rng.uniform(0.05, 0.95, (2, 2 * n))
+    s, t = np.where((face == 1) & (s + t > 1), 1 - t, s), np.where((face == 1) & (s + t > 1), 1 - s, t)
+    t = np.where(face == 0, np.maximum(t, 0.2), t)  # away from the collapsed edge t = 0, where J is singular
+    d = rng.uniform(D_LO, D_HI, 2 * n)
+    x = patches.displaced_point(pm, face, s, t, d)
+    s2, t2, d2, ok = patches.invert(pm, face, x)
+    assert ok.all()
+    np.testing.assert_allclose(patches.displaced_point(pm, face, s2, t2, d2), x, atol=1e-9)
+    # The zero-area face inverts without raising (it has no volume: nothing to converge to).
+    patches.invert(pm, np.array([2, 2]), np.array([[0.5, 0.5, 0.6], [0.0, 0.0, 0.0]]))
