@@ -12,25 +12,35 @@ Semantics (the GPU curved tracer follows the same rules):
 * candidate (ray, face) pairs: the ray's slab interval [t_in, t_out] against the face's
   conservative bounding planes (``patches.face_planes``), clamped to t >= t_min;
 * a face's *domain* is (s, t) in the face's parameter domain, widened by
-  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1;
+  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1 (the floor
+  widened by ``Z_FLOOR_EPS`` so that a descending ray reaches z = 0 itself);
 * the face's hit is the first ray point in its domain with z <= h(uv), unless the ray's first
-  point in the domain is already under the surface (the ray came in through an interior wall
-  below the surface, where a nearer face holds its hit, or through the shell floor / an open
-  boundary under the sheet): then the face gives no hit, as the affine renderer does
-  (``core/rays.reference_hits``);
-* the ray's hit is the nearest face hit.
+  point in the domain is already under the surface, i.e. z < h(uv) and z < 1 - ``Z_TOP_EPS``
+  (the ray came in through an interior wall below the surface, where a nearer face holds its
+  hit, or through the shell floor / an open boundary under the sheet): then the face gives no
+  hit, as the affine renderer does (``core/rays.reference_hits``); a ray entering through the
+  top (z = 1) is never "under", even where h = 1;
+* the ray's hit is the nearest face hit.  Faces whose inversion does not converge at a point
+  (far outside a strongly bent face) treat that point as outside their domain.
 
 Accuracy.  The curve is cut at its exact crossings of every domain boundary (each found on the
-true curve by regula falsi, ~1e-12 in the constraint), so where a face's trace starts and ends
-is exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced
-by chords, bisected until the exactly inverted midpoint of the curve lies within
+true curve by regula falsi to ~1e-13 in s, t or z), so where a face's trace starts and ends is
+exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced by
+chords, bisected until the exactly inverted midpoint of the curve lies within
 ``UV_TOLERANCE_TEXELS`` (1e-4 texel) in uv and ``Z_TOLERANCE`` (1e-6) in z of the chord's
-midpoint.  For a curve whose deviation from the chord is quadratic (any smooth curve, once the
-chord is short) the midpoint deviation is the chord's largest deviation, so the hit returned is
-the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of the true curve.
-Where the surface is crossed transversally the hit therefore moves by that much divided by the
-sine of the crossing angle in texture space; tangential (grazing) hits can move further, as
-for any finite-precision reference.
+midpoint, at the same ray parameter.  For a curve whose deviation from the chord is quadratic
+(any smooth curve, once the chord is short) the midpoint deviation is the chord's largest, so the
+hit returned is the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of
+the true curve.  Where the surface is crossed transversally the hit moves by about that much
+divided by the sine of the crossing angle in texture space (tests: <= 1e-3 texel, p99 <= 2e-4,
+against a brute force); tangential (grazing) hits can move further, as for any finite-precision
+reference.  The bound is only needed where the curve can come near the surface: a chord whose
+curve provably stays above (or below) the height field over its uv box (min/max pyramid, with the
+curve taken to stay within ``CLEAR_SAFETY`` x its midpoint deviation of the chord) is not refined
+further; above the surface it cannot hit, below it its exact start node is the hit.  Those tests
+are only applied once the midpoint deviation is below ``CLEAR_MAX_UV`` / ``CLEAR_MAX_Z``, where the
+curve is close to quadratic.  Chords still over the tolerance after ``MAX_DEPTH`` bisections are
+counted in ``stats["unresolved"]``.
 
 Pure numpy; no bpy, no gpu.
 """
@@ -48,7 +58,9 @@ from .patches import PatchMesh, QUAD
 
 UV_TOLERANCE_TEXELS = 1e-4  # largest chord midpoint deviation in uv, texels of the height image
 Z_TOLERANCE = 1e-6  # ... and in z (fractions of the shell's thickness)
-INITIAL_INTERVALS = 4  # uniform pieces of each slab interval before adaptive bisection
+# Uniform pieces of each slab interval before adaptive bisection: enough that no piece spans an
+# inflection of the curve whose midpoint happens to lie on its chord (a face is ~1/3 of its slab).
+INITIAL_INTERVALS = 8
 MAX_DEPTH = 22  # bisection levels per initial piece: 2^-22 of a face, far below any tolerance above
 WARM_NEWTON = 4  # Newton steps from a warm start (quadratic convergence: 1e-3 -> 1e-24)
 CROSSING_ITERATIONS = 8  # Illinois steps per domain crossing: near-linear constraints, ~1e-13 after 5

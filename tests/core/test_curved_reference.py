@@ -476,3 +476,34 @@ def test_the_references_newton_is_patches_invert():
     assert ok0.all() and ok1.all()
     for a, b in ((s0, s1), (t0, t1), (d0, d1)):
         np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_view_of_a_flat_plane_agrees_with_the_affine_view_pixel_by_pixel():
+    # core/evaluate.reference_view (the affine oracle every accuracy test uses) against
+    # curved_reference.reference_view on a quad plane under a grazing-ish camera that also sees
+    # past the plane's edges: same mask, uv to 1e-6 texel, and the curved view's depth, position
+    # and t are consistent with the camera.
+    from pixel_displacement.core import evaluate
+    mesh = quad_grid(4, 3, uv_scale=(1.0, 1.0))
+    M = affine(rotation((0, 0, 1), 20) @ np.diag([1.2, 0.9, 1.0]), (0.1, 0.0, 0.0))
+    f = smooth_field(32, 32, seed=8)
+    pm = patches.patch_mesh(mesh, M)
+    sh = shell.build_shell(mesh, M, (D_LO, D_HI))
+    W, H = 48, 27
+    V = camera.look_at(camera.orbit_eye((0, 0, 0), 2.6, 28, 35), (0, 0, 0))
+    P = camera.perspective(50, W / H, 0.1, 50)
+    want = evaluate.reference_view([evaluate.SurfaceMaps(f, sh.map_tex_from_world, 0, sh.uv_domain)], V, P, W, H,
+                                   np.zeros((H, W), dtype=np.int64))
+    got = cr.reference_view(cr.CurvedSurface(pm, f, D_LO, D_HI), V, P, W, H)
+    assert sh.map_count == 1
+    assert 0.2 * W * H < want.mask.sum() < 0.9 * W * H
+    np.testing.assert_array_equal(got.mask, want.mask)
+    m = got.mask
+    assert texel_distance(got.uv[m], want.uv[m], f).max() <= AFFINE_AGREEMENT_TEXELS
+    assert np.abs(got.z[m] - want.z[m]).max() <= 1e-9
+    o, d = camera.pixel_rays(V, P, W, H)
+    np.testing.assert_allclose(got.position[m], o[m] + got.t[m][:, None] * d[m], atol=1e-12)
+    view_z = got.position[m] @ V[:3, :3].T + V[:3, 3]
+    np.testing.assert_allclose(got.depth[m], -view_z[:, 2], atol=1e-12)
+    assert (got.depth[m] > 0).all() and (got.surface_index[m] == 0).all() and (got.face[m] >= 0).all()
+    assert np.isnan(got.depth[~m]).all() and (got.face[~m] == -1).all()
