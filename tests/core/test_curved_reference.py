@@ -248,6 +248,8 @@ def brute_force(pm, f, o, d, samples: int = 200, bisections: int = 45):
     affine guess) at every sample; the domain entry and the first sample under the surface are
     refined by bisection on the exact predicates.  Misses crossings thinner than a sample."""
     planes = patches.face_planes(pm, D_LO, D_HI)
+    Minv = np.linalg.inv(pm.to_world)  # world rays -> displacement space (affine: t is kept)
+    o, d = o @ Minv[:3, :3].T + Minv[:3, 3], d @ Minv[:3, :3].T
     n = o.shape[0]
     best_t = np.full(n, np.inf)
     best_uv = np.full((n, 2), np.nan)
@@ -309,13 +311,23 @@ def view_rays(width, height, elevation, azimuth, distance, stride=1):
     return o.reshape(-1, 3)[::stride], d.reshape(-1, 3)[::stride]
 
 
-@pytest.mark.parametrize("name", ["sphere12x6", "sphere32x16", "torus"])
-def test_curved_meshes_agree_with_brute_force(name):
+def rough_field(H: int = 48, W: int = 96, seed: int = 0, wrap: str = "REPEAT") -> HeightField:
+    """A smooth map plus per-texel noise: bilinear cells with kinks at every texel centre."""
+    rng = np.random.default_rng(seed)
+    a = smooth_field(H, W, seed=seed).normalized + 0.25 * rng.random((H, W))
+    return field((a - a.min()) / (a.max() - a.min()), wrap)
+
+
+@pytest.mark.parametrize("name, height", [("sphere12x6", "smooth"), ("sphere32x16", "smooth"), ("torus", "smooth"),
+                                          ("sphere12x6", "rough"), ("cylinder", "rough")])
+def test_curved_meshes_agree_with_brute_force(name, height):
+    # The smooth-shaded capped cylinder has an open bottom (rays under its rim see the inside: the
+    # "enters under the sheet" rule) and an n-gon cap whose corner normals bend 45 degrees at the rim.
     mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "sphere32x16": lambda: meshes.uv_sphere(32, 16),
-            "torus": lambda: meshes.torus(16, 8)}[name]()
-    pm = patches.patch_mesh(mesh, np.eye(4))
-    f = smooth_field(32, 64, seed=1)
-    o, d = view_rays(32, 18, 35, 20, 3.4 if name != "torus" else 3.0)
+            "torus": lambda: meshes.torus(16, 8), "cylinder": lambda: meshes.capped_cylinder(8, smooth=True)}[name]()
+    pm = patches.patch_mesh(mesh, np.eye(4) if name != "cylinder" else affine(np.eye(3), (0, 0, -0.5)))
+    f = smooth_field(32, 64, seed=1) if height == "smooth" else rough_field(seed=2, wrap="EXTEND")
+    o, d = view_rays(32, 18, 35 if name != "cylinder" else -15, 20, 3.4 if name != "torus" else 3.0)
     got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
     hit, t, uv, face = brute_force(pm, f, o, d)
     # The brute force misses crossings thinner than its sample spacing: disagreements are settled
