@@ -94,6 +94,7 @@ PAIR_CHUNK = 20000  # (ray, face) pairs processed at a time: bounds memory
 RAY_CHUNK = 2048  # rays per AABB cull block
 
 _S, _T, _D, _U, _V, _Z, _OK = range(7)
+FINE, ABOVE, BELOW, UNRESOLVED = range(4)  # chord status
 
 
 @dataclass(frozen=True)
@@ -266,8 +267,9 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
             z_tol: float):
     """Chords of each pair's texture-space curve over [t0, t1] (pairs given by their rays' o, d).
 
-    Returns (pair, tau_a, tau_b, state_a, state_b, above, unresolved): chords accurate to the
-    tolerances or clear of the surface (``above``: provably above it, so no hit), as yet uncut at
+    Returns (pair, tau_a, tau_b, state_a, state_b, status, unresolved): chords accurate to the
+    tolerances (status FINE) or clear of the surface (ABOVE: provably above it, so no hit; BELOW)
+    or still coarse after MAX_DEPTH bisections (UNRESOLVED), as yet uncut at
     domain boundaries, possibly outside the domain."""
     P = face.shape[0]
     scale_uv = np.array([field.width, field.height], dtype=np.float64)
@@ -326,7 +328,8 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
         done = ~drop & (fine | last | above | below)
         if last:
             unresolved += int((~drop & ~fine & ~above & ~below).sum())
-        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], above[done])):
+        status = np.where(fine, FINE, np.where(above, ABOVE, np.where(below, BELOW, UNRESOLVED))).astype(np.int8)
+        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], status[done])):
             lst.append(val)
         split = ~drop & ~done
         pair = np.concatenate([pair[split], pair[split]])
@@ -503,12 +506,13 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             sl = slice(start, start + PAIR_CHUNK)
             r, f = ray[sl], face[sl]
             oo, dd = o[r], d[r]
-            pair, ta, tb, sa, sb, above, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
+            pair, ta, tb, sa, sb, status, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
                                                               t0[sl], t1[sl], uv_tolerance, z_tolerance)
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, above = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,
-                                                            sb, above)
+            pair, ta, tb, sa, sb, status = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,
+                                                             sb, status)
+            above = status == ABOVE
             stats["pieces"] += int(pair.size)
             if pair.size == 0:
                 continue

@@ -519,3 +519,47 @@ def test_view_of_a_flat_plane_agrees_with_the_affine_view_pixel_by_pixel():
     np.testing.assert_allclose(got.depth[m], -view_z[:, 2], atol=1e-12)
     assert (got.depth[m] > 0).all() and (got.surface_index[m] == 0).all() and (got.face[m] >= 0).all()
     assert np.isnan(got.depth[~m]).all() and (got.face[~m] == -1).all()
+
+
+def test_accepted_chords_are_within_the_tolerance_between_their_midpoints():
+    # The bound is checked at each chord's midpoint; the claim is that this is the chord's largest
+    # deviation once chords are short.  Sample the true curve at 1/8 ... 7/8 of every accepted
+    # chord of a sphere view and compare with the chord there: for a quadratic deviation the
+    # largest off-midpoint value is 15/16 of the midpoint's; 1.5x the tolerance allows cubic terms.
+    pm = patches.patch_mesh(meshes.uv_sphere(12, 6), np.eye(4))
+    f = smooth_field(32, 64, seed=1)
+    o, d = view_rays(24, 14, 35, 20, 3.4)
+    thickness = D_HI - D_LO
+    planes = patches.face_planes(pm, D_LO, D_HI)
+    ray, face, t0, t1 = cr._candidate_pairs(pm, planes, o, d, np.zeros(o.shape[0]))
+    pyr = cr.pyramids.build_minmax_pyramid(f)
+    pair, ta, tb, sa, sb, status, unresolved = cr._chords(pm, f, pyr, D_LO, thickness, o[ray], d[ray], face, t0, t1,
+                                                          cr.UV_TOLERANCE_TEXELS, cr.Z_TOLERANCE)
+    assert unresolved == 0
+    fine = status == cr.FINE
+    assert fine.sum() > 1000 and (status == cr.ABOVE).sum() > 100 and (status == cr.BELOW).sum() > 10, np.bincount(status)
+    p, a, b, sa, sb = pair[fine], ta[fine], tb[fine], sa[fine], sb[fine]
+    worst_uv, worst_z = 0.0, 0.0
+    for w in np.arange(1, 8) / 8:
+        tau = a + w * (b - a)
+        x = o[ray][p] + tau[:, None] * d[ray][p]
+        s, t, disp, ok = patches.invert(pm, face[p], x)
+        assert ok.all()
+        uv = np.einsum("nk,nkc->nc", patches.weights(pm.kind[face[p]], s, t)[0], pm.uv[face[p]])
+        chord = sa + w * (sb - sa)
+        worst_uv = max(worst_uv, texel_distance(uv, chord[:, 3:5], f).max())
+        worst_z = max(worst_z, np.abs((disp - D_LO) / thickness - chord[:, 5]).max())
+    assert worst_uv <= 1.5 * cr.UV_TOLERANCE_TEXELS
+    assert worst_z <= 1.5 * cr.Z_TOLERANCE
+    # Chords left coarse because they are clear of the surface really are: their curve, sampled
+    # 64 times, stays strictly above (ABOVE) or below (BELOW) the height field wherever it is
+    # in the face's domain.
+    for code, sign in ((cr.ABOVE, 1.0), (cr.BELOW, -1.0)):
+        sel = status == code
+        p, a, b = pair[sel], ta[sel], tb[sel]
+        for w in np.linspace(0, 1, 64):
+            x = o[ray][p] + (a + w * (b - a))[:, None] * d[ray][p]
+            s, t, disp, ok = patches.invert(pm, face[p], x)
+            uv = np.einsum("nk,nkc->nc", patches.weights(pm.kind[face[p]], s, t)[0], pm.uv[face[p]])
+            gap = (disp - D_LO) / thickness - sample_bilinear(f, uv[:, 0], uv[:, 1])
+            assert (sign * gap[ok] > 0).all()
