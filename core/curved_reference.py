@@ -591,6 +591,7 @@ class CurvedView:
     z: np.ndarray  # (H, W)
     depth: np.ndarray  # (H, W) view-space depth (distance along the view axis, -z_view), nan where missed
     face: np.ndarray  # (H, W) int64 patch index in its surface's PatchMesh, -1 where missed
+    polygon: np.ndarray  # (H, W) int64 the Blender polygon of that patch (PatchMesh.source_face), -1
     surface_index: np.ndarray  # (H, W) int64, -1 where missed
     position: np.ndarray  # (H, W, 3) world
     normal: np.ndarray  # (H, W, 3) world unit shading normal
@@ -611,6 +612,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     uv = np.full((n, 2), np.nan)
     z = np.full(n, np.nan)
     face = np.full(n, -1, dtype=np.int64)
+    polygon = np.full(n, -1, dtype=np.int64)
     which = np.full(n, -1, dtype=np.int64)
     position = np.full((n, 3), np.nan)
     normal = np.full((n, 3), np.nan)
@@ -619,6 +621,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
         better = h.hit & (h.t < t)
         t[better] = h.t[better]
         uv[better], z[better], face[better] = h.uv[better], h.z[better], h.face[better]
+        polygon[better] = surf.mesh.source_face[h.face[better]]
         position[better], normal[better] = h.position[better], h.normal[better]
         which[better] = index
     mask = np.isfinite(t)
@@ -626,6 +629,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     depth = np.where(mask, -view_pos[:, 2], np.nan)
     shape = (height, width)
     return CurvedView(mask=mask.reshape(shape), uv=uv.reshape(shape + (2,)), z=z.reshape(shape),
-                      depth=depth.reshape(shape), face=face.reshape(shape), surface_index=which.reshape(shape),
+                      depth=depth.reshape(shape), face=face.reshape(shape),
+                      polygon=polygon.reshape(shape), surface_index=which.reshape(shape),
                       position=position.reshape(shape + (3,)), normal=normal.reshape(shape + (3,)),
                       t=np.where(mask, t, np.nan).reshape(shape))

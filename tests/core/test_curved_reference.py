@@ -369,24 +369,29 @@ def surface_targets(pm, f, faces, st):
     return pt.position + pt.normal * disp[:, None], pt.normal
 
 
-@pytest.mark.parametrize("name", ["sphere12x6", "torus"])
+@pytest.mark.parametrize("name", ["sphere12x6", "torus", "torus_triangles"])
 def test_rays_at_shared_edges_and_vertices_never_pass_through(name):
     # Every ray aimed from outside at a point of the displaced surface on a face's boundary (its
     # corners, and 1/4, 1/2, 3/4 along each edge) must hit at or before that point: a crack between
     # neighbouring faces would let it through to the far side.  Quads only: a UV sphere's pole
     # triangles give their shared pole vertex a different uv per face, a crack Blender has too.
-    mesh = meshes.uv_sphere(12, 6) if name == "sphere12x6" else meshes.torus(12, 6)
+    # The triangulated torus checks triangles' edges, diagonals included.
+    mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "torus": lambda: meshes.torus(12, 6),
+            "torus_triangles": lambda: triangle_polygons(meshes.torus(12, 6))}[name]()
     pm = patches.patch_mesh(mesh, np.eye(4))
     f = smooth_field(32, 64, seed=2)
-    quads = np.nonzero(pm.kind == patches.QUAD)[0]
-    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
+    kind = patches.TRIANGLE if name == "torus_triangles" else patches.QUAD
+    chosen = np.nonzero(pm.kind == kind)[0]
+    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]] if kind == patches.QUAD else [[0, 0], [1, 0], [0, 1]],
+                       dtype=np.float64)
     along = []
-    for a, b in ((0, 1), (1, 2), (2, 3), (3, 0)):
+    for a in range(len(corners)):
+        b = (a + 1) % len(corners)
         for w in (0.25, 0.5, 0.75):
             along.append(corners[a] + w * (corners[b] - corners[a]))
     st = np.concatenate([corners, np.array(along)])
-    faces = np.repeat(quads, st.shape[0])
-    st = np.tile(st, (quads.size, 1))
+    faces = np.repeat(chosen, st.shape[0])
+    st = np.tile(st, (chosen.size, 1))
     target, n = surface_targets(pm, f, faces, st)
     rng = np.random.default_rng(4)
     tilt = rng.normal(size=n.shape) * 0.3
@@ -518,7 +523,8 @@ def test_view_of_a_flat_plane_agrees_with_the_affine_view_pixel_by_pixel():
     view_z = got.position[m] @ V[:3, :3].T + V[:3, 3]
     np.testing.assert_allclose(got.depth[m], -view_z[:, 2], atol=1e-12)
     assert (got.depth[m] > 0).all() and (got.surface_index[m] == 0).all() and (got.face[m] >= 0).all()
-    assert np.isnan(got.depth[~m]).all() and (got.face[~m] == -1).all()
+    assert np.isnan(got.depth[~m]).all() and (got.face[~m] == -1).all() and (got.polygon[~m] == -1).all()
+    np.testing.assert_array_equal(got.polygon[m], pm.source_face[got.face[m]])
 
 
 def test_accepted_chords_are_within_the_tolerance_between_their_midpoints():
