@@ -91,7 +91,8 @@ CLEAR_MAX_UV = 0.5  # texels
 CLEAR_MAX_Z = 0.05
 MIN_THICKNESS = 1e-6  # of the mesh's size, as core/shell.build_shell: a flat image still has a shell
 PAIR_CHUNK = 20000  # (ray, face) pairs processed at a time: bounds memory
-RAY_CHUNK = 2048  # rays per AABB cull block
+RAY_CHUNK = 2048  # rays per cull block ...
+CULL_ELEMENTS = 2_000_000  # ... and at most this many (ray, face) tests in one (~16 MB per array)
 
 _S, _T, _D, _U, _V, _Z, _OK = range(7)
 FINE, ABOVE, BELOW, UNRESOLVED = range(4)  # chord status
@@ -107,7 +108,7 @@ class CurvedHits:
     z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit)
     position: np.ndarray  # (N, 3) world position (the ray's point at t)
     normal: np.ndarray  # (N, 3) world unit shading normal of the displaced surface, outward
-    stats: dict = dc_field(default_factory=dict)  # pairs, chords, unresolved chords
+    stats: dict = dc_field(default_factory=dict)  # pairs (skipped: entered after a nearer hit), chords, ...
 
 
 def _thickness(mesh: PatchMesh, d_lo: float, d_hi: float) -> float:
@@ -223,14 +224,15 @@ def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.n
     dn = d / np.where(length > 0, length, 1.0)[:, None]
     cc = np.sum(centre * centre, axis=1)
     rays, faces = [], []
-    for start in range(0, o.shape[0], RAY_CHUNK):
-        oc, dc = o[start:start + RAY_CHUNK], dn[start:start + RAY_CHUNK]
+    chunk = max(1, min(RAY_CHUNK, CULL_ELEMENTS // max(F, 1)))  # bounded (rays x faces) blocks
+    for start in range(0, o.shape[0], chunk):
+        oc, dc = o[start:start + chunk], dn[start:start + chunk]
         proj = dc @ centre.T - np.sum(oc * dc, axis=1)[:, None]  # (R, F) along the ray, world units
         w2 = cc[None, :] - 2.0 * (oc @ centre.T) + np.sum(oc * oc, axis=1)[:, None]
         dist2 = np.maximum(w2 - proj * proj, 0.0)
         # Round-off of the expanded squares: ~1e-16 of |o|^2 + |c|^2; pad far more than that.
         pad = 1e-9 * (1.0 + cc[None, :] + np.sum(oc * oc, axis=1)[:, None])
-        tmin_world = t_min[start:start + RAY_CHUNK, None] * length[start:start + RAY_CHUNK, None]
+        tmin_world = t_min[start:start + chunk, None] * length[start:start + chunk, None]
         near = (dist2 <= radius[None, :] ** 2 + pad) & (proj + radius[None, :] >= tmin_world - pad)
         r, f = np.nonzero(near)
         rays.append(r + start)
@@ -498,16 +500,30 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
     best_face = np.full(N, -1, dtype=np.int64)
     best_uvz = np.full((N, 3), np.nan)
     best_guess = np.zeros((N, 7))
-    stats = {"pairs": 0, "chords": 0, "pieces": 0, "unresolved": 0}
+    stats = {"pairs": 0, "skipped": 0, "chords": 0, "pieces": 0, "unresolved": 0}
     if mesh.face_count and N:
         ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
         stats["pairs"] = int(ray.size)
+        # Each ray's pairs in the order it enters their slabs, and all rays' first pairs first: a
+        # pair entered after its ray's best hit so far cannot hold the nearest hit and is skipped
+        # (the far side of a closed mesh, mostly).
+        order = np.lexsort((t0, ray))
+        first_of_ray = np.ones(order.size, dtype=bool)
+        first_of_ray[1:] = ray[order][1:] != ray[order][:-1]
+        rank = np.arange(order.size) - np.maximum.accumulate(np.where(first_of_ray, np.arange(order.size), 0))
+        order = order[np.argsort(rank, kind="stable")]
+        ray, face, t0, t1 = ray[order], face[order], t0[order], t1[order]
+        stats["skipped"] = 0
         for start in range(0, ray.size, PAIR_CHUNK):
             sl = slice(start, start + PAIR_CHUNK)
-            r, f = ray[sl], face[sl]
+            open_ = t0[sl] <= best_t[ray[sl]]
+            stats["skipped"] += int((~open_).sum())
+            r, f, c0, c1 = ray[sl][open_], face[sl][open_], t0[sl][open_], t1[sl][open_]
+            if r.size == 0:
+                continue
             oo, dd = o[r], d[r]
             pair, ta, tb, sa, sb, status, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
-                                                              t0[sl], t1[sl], uv_tolerance, z_tolerance)
+                                                              c0, c1, uv_tolerance, z_tolerance)
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
             pair, ta, tb, sa, sb, status = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,

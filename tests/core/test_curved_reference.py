@@ -319,12 +319,16 @@ def rough_field(H: int = 48, W: int = 96, seed: int = 0, wrap: str = "REPEAT") -
 
 
 @pytest.mark.parametrize("name, height", [("sphere12x6", "smooth"), ("sphere32x16", "smooth"), ("torus", "smooth"),
-                                          ("sphere12x6", "rough"), ("cylinder", "rough")])
+                                          ("sphere12x6", "rough"), ("cylinder", "rough"),
+                                          ("sphere12x6_flat", "smooth")])
 def test_curved_meshes_agree_with_brute_force(name, height):
     # The smooth-shaded capped cylinder has an open bottom (rays under its rim see the inside: the
     # "enters under the sheet" rule) and an n-gon cap whose corner normals bend 45 degrees at the rim.
     mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "sphere32x16": lambda: meshes.uv_sphere(32, 16),
-            "torus": lambda: meshes.torus(16, 8), "cylinder": lambda: meshes.capped_cylinder(8, smooth=True)}[name]()
+            "torus": lambda: meshes.torus(16, 8), "cylinder": lambda: meshes.capped_cylinder(8, smooth=True),
+            # Flat shading: one normal per face, yet the quads' bilinear maps are curved in texture
+            # space (trapezoids with rectangular UVs), and the faces' reliefs part at the edges.
+            "sphere12x6_flat": lambda: meshes.uv_sphere(12, 6, smooth=False)}[name]()
     pm = patches.patch_mesh(mesh, np.eye(4) if name != "cylinder" else affine(np.eye(3), (0, 0, -0.5)))
     f = smooth_field(32, 64, seed=1) if height == "smooth" else rough_field(seed=2, wrap="EXTEND")
     o, d = view_rays(32, 18, 35 if name != "cylinder" else -15, 20, 3.4 if name != "torus" else 3.0)
