@@ -47,14 +47,15 @@ Pure numpy; no bpy, no gpu.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dc_field
-from typing import Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 
 import numpy as np
 
 from . import camera, patches, pyramids, reference
 from .heightfield import HeightField, sample_bilinear
-from .patches import PatchMesh, QUAD
+from .patches import QUAD, PatchMesh
 
 UV_TOLERANCE_TEXELS = 1e-4  # largest chord midpoint deviation in uv, texels of the height image
 Z_TOLERANCE = 1e-6  # ... and in z (fractions of the shell's thickness)
@@ -140,10 +141,12 @@ def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: 
         return np.sum(a * b, axis=1)
 
     for it in range(iterations + 1):
-        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s), np.where(quad, s * t, t),
-             np.where(quad, (1 - s) * t, 0.0))
-        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0), np.where(quad, -t, 0.0))
-        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one), np.where(quad, 1 - s, 0.0))
+        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s),
+             np.where(quad, s * t, t), np.where(quad, (1 - s) * t, 0.0))
+        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0),
+              np.where(quad, -t, 0.0))
+        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one),
+              np.where(quad, 1 - s, 0.0))
         N = mix(*w, Nc)
         length = np.maximum(np.linalg.norm(N, axis=1), 1e-300)
         n = N / length[:, None]
@@ -330,7 +333,8 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
         done = ~drop & (fine | last | above | below)
         if last:
             unresolved += int((~drop & ~fine & ~above & ~below).sum())
-        status = np.where(fine, FINE, np.where(above, ABOVE, np.where(below, BELOW, UNRESOLVED))).astype(np.int8)
+        status = np.where(fine, FINE, np.where(above, ABOVE, np.where(below, BELOW, UNRESOLVED)))
+        status = status.astype(np.int8)
         for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], status[done])):
             lst.append(val)
         split = ~drop & ~done
@@ -369,7 +373,6 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         oo, dd = o[pair[cross_r]], d[pair[cross_r]]
         true_lo, true_hi = flo.copy(), fhi.copy()  # unhalved values, to pick the better end
         side = np.zeros(cross_r.size, dtype=np.int8)
-        rows = np.arange(cross_r.size)
         for _ in range(CROSSING_ITERATIONS):
             # Rows whose better end is already at the boundary (to round-off) are done.
             act = np.nonzero(np.minimum(np.abs(true_lo), np.abs(true_hi)) > CROSSING_DONE)[0]
@@ -526,15 +529,16 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
                                                               c0, c1, uv_tolerance, z_tolerance)
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, status = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,
-                                                             sb, status)
+            pair, ta, tb, sa, sb, status = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb,
+                                                             sa, sb, status)
             above = status == ABOVE
             stats["pieces"] += int(pair.size)
             if pair.size == 0:
                 continue
             # The first piece of each pair: does the face's trace begin under the surface?
             order = np.lexsort((ta, pair))
-            pair, ta, tb, sa, sb, above = pair[order], ta[order], tb[order], sa[order], sb[order], above[order]
+            pair, ta, tb, sa, sb = pair[order], ta[order], tb[order], sa[order], sb[order]
+            above = above[order]
             first = np.ones(pair.size, dtype=bool)
             first[1:] = pair[1:] != pair[:-1]
             h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
@@ -583,7 +587,8 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
         normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
         position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
     return CurvedHits(hit=hit, t=np.where(hit, best_t, np.nan), face=best_face, st=st,
-                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan), z=np.where(hit, best_uvz[:, 2], np.nan),
+                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),
+                      z=np.where(hit, best_uvz[:, 2], np.nan),
                       position=position, normal=normal, stats=stats)
 
 

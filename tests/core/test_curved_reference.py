@@ -12,8 +12,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core import camera, curved_reference as cr, meshes, patches, rays, shell
+from pixel_displacement.core import camera, meshes, patches, rays, shell
+from pixel_displacement.core import curved_reference as cr
 from pixel_displacement.core.heightfield import HeightField, sample_bilinear
 
 D_LO, D_HI = -0.04, 0.08  # displacement at z = 0 and z = 1: 0.12 thick, ~1/4 of a 12x6 sphere's face
@@ -30,7 +30,8 @@ def smooth_field(H: int = 32, W: int = 64, waves: int = 3, seed: int = 0) -> Hei
     a = np.zeros((H, W))
     for _ in range(waves):
         kx, ky = rng.integers(1, 4, 2)
-        a += rng.uniform(0.3, 1.0) * np.sin(2 * np.pi * (kx * xx / W + ky * yy / H) + rng.uniform(0, 2 * np.pi))
+        phase = rng.uniform(0, 2 * np.pi)
+        a += rng.uniform(0.3, 1.0) * np.sin(2 * np.pi * (kx * xx / W + ky * yy / H) + phase)
     return field((a - a.min()) / (a.max() - a.min()))
 
 
@@ -94,7 +95,10 @@ def plane_rays(rng, n: int, matrix: np.ndarray):
 @pytest.mark.parametrize("polygons", ["quads", "triangles"])
 def test_flat_plane_agrees_with_the_affine_reference(polygons):
     rng = np.random.default_rng(11)
-    mesh = quad_grid(3, 2, uv_scale=(2.0, 1.0)) if polygons == "quads" else triangle_polygons(shell.grid_mesh(3, 2))
+    if polygons == "quads":
+        mesh = quad_grid(3, 2, uv_scale=(2.0, 1.0))
+    else:
+        mesh = triangle_polygons(shell.grid_mesh(3, 2))
     M = affine(rotation((1, 2, 0.5), 35) @ np.diag([1.3, 0.8, 1.1]), (0.3, -0.2, 0.5))
     pm = patches.patch_mesh(mesh, M)
     assert patches.affine_faces(pm).all()
@@ -158,8 +162,8 @@ def test_flat_shaded_capped_cylinder_agrees_with_the_affine_reference_per_face()
 CONSTANT_Z_BOUND = 2 * cr.Z_TOLERANCE
 
 
-def sphere_view(mesh_patches, f, width: int = 64, height: int = 36, elevation: float = 25.0, azimuth: float = 30.0,
-                distance: float = 3.2):
+def sphere_view(mesh_patches, f, width: int = 64, height: int = 36, elevation: float = 25.0,
+                azimuth: float = 30.0, distance: float = 3.2):
     V = camera.look_at(camera.orbit_eye((0, 0, 0), distance, elevation, azimuth), (0, 0, 0))
     P = camera.perspective(45, width / height, 0.1, 50)
     view = cr.reference_view(cr.CurvedSurface(mesh_patches, f, D_LO, D_HI), V, P, width, height)
@@ -190,7 +194,9 @@ def test_constant_field_on_a_smooth_sphere_hits_the_closed_form_surface():
     # P + n d_const), by central differences of S at the hit's (s, t); it faces outward.
     nrm = view.normal.reshape(-1, 3)[mask]
     assert fd_normal_angle(pm, face, s, t, lambda ss, tt: np.full(ss.size, d_const), nrm).max() < 1e-4
-    assert (np.sum(nrm * x, axis=1) > 0).all()
+    assert (np.sum(nrm * x, axis=1) > 0).all() and (np.sum(nrm * d[mask], axis=1) < 0).all()
+    # The reported point is the ray's at the reported t.
+    np.testing.assert_allclose(x, o[mask] + view.t.reshape(-1)[mask][:, None] * d[mask], atol=1e-12)
 
 
 def fd_normal_angle(pm, face, s, t, displacement, normal, h: float = 1e-5) -> np.ndarray:
@@ -233,7 +239,8 @@ def test_constant_field_silhouette_misses_pass_outside_the_displaced_surface():
         x = o[sel][rows][:, None] + ts[..., None] * d[sel][rows][:, None]
         s, t, disp, ok = patches.invert(pm, np.full(x.shape[0] * samples, face), x.reshape(-1, 3))
         z = (disp - D_LO) / (D_HI - D_LO)
-        inside = ok & patches.inside_domain(pm.kind[np.full(s.size, face)], s, t, eps=0.0) & (z >= 0) & (z <= 1)
+        in_st = patches.inside_domain(pm.kind[np.full(s.size, face)], s, t, eps=0.0)
+        inside = ok & in_st & (z >= 0) & (z <= 1)
         if inside.any():
             worst = min(worst, float((z[inside] - c).min()))
     assert worst > -1e-5, f"a missed ray passes {-worst} under the sheet"
@@ -318,8 +325,8 @@ def rough_field(H: int = 48, W: int = 96, seed: int = 0, wrap: str = "REPEAT") -
     return field((a - a.min()) / (a.max() - a.min()), wrap)
 
 
-@pytest.mark.parametrize("name, height", [("sphere12x6", "smooth"), ("sphere32x16", "smooth"), ("torus", "smooth"),
-                                          ("sphere12x6", "rough"), ("cylinder", "rough"),
+@pytest.mark.parametrize("name, height", [("sphere12x6", "smooth"), ("sphere32x16", "smooth"),
+                                          ("torus", "smooth"), ("sphere12x6", "rough"), ("cylinder", "rough"),
                                           ("sphere12x6_flat", "smooth")])
 def test_curved_meshes_agree_with_brute_force(name, height):
     # The smooth-shaded capped cylinder has an open bottom (rays under its rim see the inside: the
@@ -354,7 +361,8 @@ def test_curved_meshes_agree_with_brute_force(name, height):
     thickness = D_HI - D_LO
 
     def displacement(ss, tt):
-        uv_ = np.einsum("nk,nkc->nc", patches.weights(pm.kind[got.face[hit]], ss, tt)[0], pm.uv[got.face[hit]])
+        fh = got.face[hit]
+        uv_ = np.einsum("nk,nkc->nc", patches.weights(pm.kind[fh], ss, tt)[0], pm.uv[fh])
         return D_LO + thickness * sample_bilinear(f, uv_[:, 0], uv_[:, 1])
 
     angle = fd_normal_angle(pm, got.face[hit], got.st[hit, 0], got.st[hit, 1], displacement, got.normal[hit])
@@ -447,7 +455,8 @@ def test_non_uniform_and_negative_scale_is_the_object_space_result_mapped():
         return patches.displaced_point(pm_obj, fc, ss, tt, disp) @ M[:3, :3].T + M[:3, 3]
 
     h = 1e-5
-    n_fd = np.cross(world_surface(s + h, t) - world_surface(s - h, t), world_surface(s, t + h) - world_surface(s, t - h))
+    n_fd = np.cross(world_surface(s + h, t) - world_surface(s - h, t),
+                    world_surface(s, t + h) - world_surface(s, t - h))
     n_fd /= np.linalg.norm(n_fd, axis=1, keepdims=True)
     angle = np.arccos(np.clip(np.abs(np.sum(n_fd * got.normal[hit], axis=1)), -1, 1))
     assert np.percentile(angle, 95) < 1e-4  # (cell edges: see the brute-force test)
@@ -513,8 +522,8 @@ def test_view_of_a_flat_plane_agrees_with_the_affine_view_pixel_by_pixel():
     W, H = 48, 27
     V = camera.look_at(camera.orbit_eye((0, 0, 0), 2.6, 28, 35), (0, 0, 0))
     P = camera.perspective(50, W / H, 0.1, 50)
-    want = evaluate.reference_view([evaluate.SurfaceMaps(f, sh.map_tex_from_world, 0, sh.uv_domain)], V, P, W, H,
-                                   np.zeros((H, W), dtype=np.int64))
+    surfaces = [evaluate.SurfaceMaps(f, sh.map_tex_from_world, 0, sh.uv_domain)]
+    want = evaluate.reference_view(surfaces, V, P, W, H, np.zeros((H, W), dtype=np.int64))
     got = cr.reference_view(cr.CurvedSurface(pm, f, D_LO, D_HI), V, P, W, H)
     assert sh.map_count == 1
     assert 0.2 * W * H < want.mask.sum() < 0.9 * W * H
@@ -543,11 +552,12 @@ def test_accepted_chords_are_within_the_tolerance_between_their_midpoints():
     planes = patches.face_planes(pm, D_LO, D_HI)
     ray, face, t0, t1 = cr._candidate_pairs(pm, planes, o, d, np.zeros(o.shape[0]))
     pyr = cr.pyramids.build_minmax_pyramid(f)
-    pair, ta, tb, sa, sb, status, unresolved = cr._chords(pm, f, pyr, D_LO, thickness, o[ray], d[ray], face, t0, t1,
-                                                          cr.UV_TOLERANCE_TEXELS, cr.Z_TOLERANCE)
+    pair, ta, tb, sa, sb, status, unresolved = cr._chords(pm, f, pyr, D_LO, thickness, o[ray], d[ray], face,
+                                                          t0, t1, cr.UV_TOLERANCE_TEXELS, cr.Z_TOLERANCE)
     assert unresolved == 0
     fine = status == cr.FINE
-    assert fine.sum() > 1000 and (status == cr.ABOVE).sum() > 100 and (status == cr.BELOW).sum() > 10, np.bincount(status)
+    counts = np.bincount(status, minlength=4)
+    assert counts[cr.FINE] > 1000 and counts[cr.ABOVE] > 100 and counts[cr.BELOW] > 10, counts
     p, a, b, sa, sb = pair[fine], ta[fine], tb[fine], sa[fine], sb[fine]
     worst_uv, worst_z = 0.0, 0.0
     for w in np.arange(1, 8) / 8:

@@ -8,7 +8,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core import meshes, patches, shell
 
 D_LO, D_HI = -0.05, 0.1
@@ -201,7 +200,8 @@ def test_ngon_is_split_into_quads_that_meet_along_the_spokes():
 
 def test_triangle_and_quad_interpolation_reach_their_corners():
     pm = patches.patch_mesh(meshes.uv_sphere(6, 3), MATRIX)
-    for kind, corners in ((patches.TRIANGLE, [(0, 0), (1, 0), (0, 1)]), (patches.QUAD, [(0, 0), (1, 0), (1, 1), (0, 1)])):
+    for kind, corners in ((patches.TRIANGLE, [(0, 0), (1, 0), (0, 1)]),
+                          (patches.QUAD, [(0, 0), (1, 0), (1, 1), (0, 1)])):
         faces = np.nonzero(pm.kind == kind)[0]
         for k, (s, t) in enumerate(corners):
             pt = patches.evaluate(pm, faces, np.full(faces.size, float(s)), np.full(faces.size, float(t)))
