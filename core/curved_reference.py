@@ -12,43 +12,56 @@ Semantics (the GPU curved tracer follows the same rules):
 * candidate (ray, face) pairs: the ray's slab interval [t_in, t_out] against the face's
   conservative bounding planes (``patches.face_planes``), clamped to t >= t_min;
 * a face's *domain* is (s, t) in the face's parameter domain, widened by
-  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1;
+  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1 (the floor
+  widened by ``Z_FLOOR_EPS`` so that a descending ray reaches z = 0 itself);
 * the face's hit is the first ray point in its domain with z <= h(uv), unless the ray's first
-  point in the domain is already under the surface (the ray came in through an interior wall
-  below the surface, where a nearer face holds its hit, or through the shell floor / an open
-  boundary under the sheet): then the face gives no hit, as the affine renderer does
-  (``core/rays.reference_hits``);
-* the ray's hit is the nearest face hit.
+  point in the domain is already under the surface, i.e. z < h(uv) and z < 1 - ``Z_TOP_EPS``
+  (the ray came in through an interior wall below the surface, where a nearer face holds its
+  hit, or through the shell floor / an open boundary under the sheet): then the face gives no
+  hit, as the affine renderer does (``core/rays.reference_hits``); a ray entering through the
+  top (z = 1) is never "under", even where h = 1;
+* the ray's hit is the nearest face hit.  Faces whose inversion does not converge at a point
+  (far outside a strongly bent face) treat that point as outside their domain.
 
 Accuracy.  The curve is cut at its exact crossings of every domain boundary (each found on the
-true curve by regula falsi, ~1e-12 in the constraint), so where a face's trace starts and ends
-is exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced
-by chords, bisected until the exactly inverted midpoint of the curve lies within
+true curve by regula falsi to ~1e-13 in s, t or z), so where a face's trace starts and ends is
+exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced by
+chords, bisected until the exactly inverted midpoint of the curve lies within
 ``UV_TOLERANCE_TEXELS`` (1e-4 texel) in uv and ``Z_TOLERANCE`` (1e-6) in z of the chord's
-midpoint.  For a curve whose deviation from the chord is quadratic (any smooth curve, once the
-chord is short) the midpoint deviation is the chord's largest deviation, so the hit returned is
-the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of the true curve.
-Where the surface is crossed transversally the hit therefore moves by that much divided by the
-sine of the crossing angle in texture space; tangential (grazing) hits can move further, as
-for any finite-precision reference.
+midpoint, at the same ray parameter.  For a curve whose deviation from the chord is quadratic
+(any smooth curve, once the chord is short) the midpoint deviation is the chord's largest, so the
+hit returned is the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of
+the true curve.  Where the surface is crossed transversally the hit moves by about that much
+divided by the sine of the crossing angle in texture space (tests: <= 1e-3 texel, p99 <= 2e-4,
+against a brute force); tangential (grazing) hits can move further, as for any finite-precision
+reference.  The bound is only needed where the curve can come near the surface: a chord whose
+curve provably stays above (or below) the height field over its uv box (min/max pyramid, with the
+curve taken to stay within ``CLEAR_SAFETY`` x its midpoint deviation of the chord) is not refined
+further; above the surface it cannot hit, below it its exact start node is the hit.  Those tests
+are only applied once the midpoint deviation is below ``CLEAR_MAX_UV`` / ``CLEAR_MAX_Z``, where the
+curve is close to quadratic.  Chords still over the tolerance after ``MAX_DEPTH`` bisections are
+counted in ``stats["unresolved"]``.
 
 Pure numpy; no bpy, no gpu.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dc_field
-from typing import Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 
 import numpy as np
 
 from . import camera, patches, pyramids, reference
 from .heightfield import HeightField, sample_bilinear
-from .patches import PatchMesh, QUAD
+from .patches import QUAD, PatchMesh
 
 UV_TOLERANCE_TEXELS = 1e-4  # largest chord midpoint deviation in uv, texels of the height image
 Z_TOLERANCE = 1e-6  # ... and in z (fractions of the shell's thickness)
-INITIAL_INTERVALS = 4  # uniform pieces of each slab interval before adaptive bisection
+# Uniform pieces of each slab interval before adaptive bisection: enough that no piece spans an
+# inflection of the curve whose midpoint happens to lie on its chord (a face is ~1/3 of its slab).
+INITIAL_INTERVALS = 8
 MAX_DEPTH = 22  # bisection levels per initial piece: 2^-22 of a face, far below any tolerance above
 WARM_NEWTON = 4  # Newton steps from a warm start (quadratic convergence: 1e-3 -> 1e-24)
 CROSSING_ITERATIONS = 8  # Illinois steps per domain crossing: near-linear constraints, ~1e-13 after 5
@@ -79,9 +92,11 @@ CLEAR_MAX_UV = 0.5  # texels
 CLEAR_MAX_Z = 0.05
 MIN_THICKNESS = 1e-6  # of the mesh's size, as core/shell.build_shell: a flat image still has a shell
 PAIR_CHUNK = 20000  # (ray, face) pairs processed at a time: bounds memory
-RAY_CHUNK = 2048  # rays per AABB cull block
+RAY_CHUNK = 2048  # rays per cull block ...
+CULL_ELEMENTS = 2_000_000  # ... and at most this many (ray, face) tests in one (~16 MB per array)
 
 _S, _T, _D, _U, _V, _Z, _OK = range(7)
+FINE, ABOVE, BELOW, UNRESOLVED = range(4)  # chord status
 
 
 @dataclass(frozen=True)
@@ -94,7 +109,7 @@ class CurvedHits:
     z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit)
     position: np.ndarray  # (N, 3) world position (the ray's point at t)
     normal: np.ndarray  # (N, 3) world unit shading normal of the displaced surface, outward
-    stats: dict = dc_field(default_factory=dict)  # pairs, chords, unresolved chords
+    stats: dict = dc_field(default_factory=dict)  # pairs (skipped: entered after a nearer hit), chords, ...
 
 
 def _thickness(mesh: PatchMesh, d_lo: float, d_hi: float) -> float:
@@ -126,10 +141,12 @@ def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: 
         return np.sum(a * b, axis=1)
 
     for it in range(iterations + 1):
-        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s), np.where(quad, s * t, t),
-             np.where(quad, (1 - s) * t, 0.0))
-        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0), np.where(quad, -t, 0.0))
-        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one), np.where(quad, 1 - s, 0.0))
+        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s),
+             np.where(quad, s * t, t), np.where(quad, (1 - s) * t, 0.0))
+        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0),
+              np.where(quad, -t, 0.0))
+        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one),
+              np.where(quad, 1 - s, 0.0))
         N = mix(*w, Nc)
         length = np.maximum(np.linalg.norm(N, axis=1), 1e-300)
         n = N / length[:, None]
@@ -210,14 +227,15 @@ def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.n
     dn = d / np.where(length > 0, length, 1.0)[:, None]
     cc = np.sum(centre * centre, axis=1)
     rays, faces = [], []
-    for start in range(0, o.shape[0], RAY_CHUNK):
-        oc, dc = o[start:start + RAY_CHUNK], dn[start:start + RAY_CHUNK]
+    chunk = max(1, min(RAY_CHUNK, CULL_ELEMENTS // max(F, 1)))  # bounded (rays x faces) blocks
+    for start in range(0, o.shape[0], chunk):
+        oc, dc = o[start:start + chunk], dn[start:start + chunk]
         proj = dc @ centre.T - np.sum(oc * dc, axis=1)[:, None]  # (R, F) along the ray, world units
         w2 = cc[None, :] - 2.0 * (oc @ centre.T) + np.sum(oc * oc, axis=1)[:, None]
         dist2 = np.maximum(w2 - proj * proj, 0.0)
         # Round-off of the expanded squares: ~1e-16 of |o|^2 + |c|^2; pad far more than that.
         pad = 1e-9 * (1.0 + cc[None, :] + np.sum(oc * oc, axis=1)[:, None])
-        tmin_world = t_min[start:start + RAY_CHUNK, None] * length[start:start + RAY_CHUNK, None]
+        tmin_world = t_min[start:start + chunk, None] * length[start:start + chunk, None]
         near = (dist2 <= radius[None, :] ** 2 + pad) & (proj + radius[None, :] >= tmin_world - pad)
         r, f = np.nonzero(near)
         rays.append(r + start)
@@ -254,8 +272,9 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
             z_tol: float):
     """Chords of each pair's texture-space curve over [t0, t1] (pairs given by their rays' o, d).
 
-    Returns (pair, tau_a, tau_b, state_a, state_b, above, unresolved): chords accurate to the
-    tolerances or clear of the surface (``above``: provably above it, so no hit), as yet uncut at
+    Returns (pair, tau_a, tau_b, state_a, state_b, status, unresolved): chords accurate to the
+    tolerances (status FINE) or clear of the surface (ABOVE: provably above it, so no hit; BELOW)
+    or still coarse after MAX_DEPTH bisections (UNRESOLVED), as yet uncut at
     domain boundaries, possibly outside the domain."""
     P = face.shape[0]
     scale_uv = np.array([field.width, field.height], dtype=np.float64)
@@ -314,7 +333,9 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
         done = ~drop & (fine | last | above | below)
         if last:
             unresolved += int((~drop & ~fine & ~above & ~below).sum())
-        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], above[done])):
+        status = np.where(fine, FINE, np.where(above, ABOVE, np.where(below, BELOW, UNRESOLVED)))
+        status = status.astype(np.int8)
+        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], status[done])):
             lst.append(val)
         split = ~drop & ~done
         pair = np.concatenate([pair[split], pair[split]])
@@ -352,7 +373,6 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         oo, dd = o[pair[cross_r]], d[pair[cross_r]]
         true_lo, true_hi = flo.copy(), fhi.copy()  # unhalved values, to pick the better end
         side = np.zeros(cross_r.size, dtype=np.int8)
-        rows = np.arange(cross_r.size)
         for _ in range(CROSSING_ITERATIONS):
             # Rows whose better end is already at the boundary (to round-off) are done.
             act = np.nonzero(np.minimum(np.abs(true_lo), np.abs(true_hi)) > CROSSING_DONE)[0]
@@ -483,26 +503,42 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
     best_face = np.full(N, -1, dtype=np.int64)
     best_uvz = np.full((N, 3), np.nan)
     best_guess = np.zeros((N, 7))
-    stats = {"pairs": 0, "chords": 0, "pieces": 0, "unresolved": 0}
+    stats = {"pairs": 0, "skipped": 0, "chords": 0, "pieces": 0, "unresolved": 0}
     if mesh.face_count and N:
         ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
         stats["pairs"] = int(ray.size)
+        # Each ray's pairs in the order it enters their slabs, and all rays' first pairs first: a
+        # pair entered after its ray's best hit so far cannot hold the nearest hit and is skipped
+        # (the far side of a closed mesh, mostly).
+        order = np.lexsort((t0, ray))
+        first_of_ray = np.ones(order.size, dtype=bool)
+        first_of_ray[1:] = ray[order][1:] != ray[order][:-1]
+        rank = np.arange(order.size) - np.maximum.accumulate(np.where(first_of_ray, np.arange(order.size), 0))
+        order = order[np.argsort(rank, kind="stable")]
+        ray, face, t0, t1 = ray[order], face[order], t0[order], t1[order]
+        stats["skipped"] = 0
         for start in range(0, ray.size, PAIR_CHUNK):
             sl = slice(start, start + PAIR_CHUNK)
-            r, f = ray[sl], face[sl]
+            open_ = t0[sl] <= best_t[ray[sl]]
+            stats["skipped"] += int((~open_).sum())
+            r, f, c0, c1 = ray[sl][open_], face[sl][open_], t0[sl][open_], t1[sl][open_]
+            if r.size == 0:
+                continue
             oo, dd = o[r], d[r]
-            pair, ta, tb, sa, sb, above, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
-                                                              t0[sl], t1[sl], uv_tolerance, z_tolerance)
+            pair, ta, tb, sa, sb, status, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
+                                                              c0, c1, uv_tolerance, z_tolerance)
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, above = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,
-                                                            sb, above)
+            pair, ta, tb, sa, sb, status = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb,
+                                                             sa, sb, status)
+            above = status == ABOVE
             stats["pieces"] += int(pair.size)
             if pair.size == 0:
                 continue
             # The first piece of each pair: does the face's trace begin under the surface?
             order = np.lexsort((ta, pair))
-            pair, ta, tb, sa, sb, above = pair[order], ta[order], tb[order], sa[order], sb[order], above[order]
+            pair, ta, tb, sa, sb = pair[order], ta[order], tb[order], sa[order], sb[order]
+            above = above[order]
             first = np.ones(pair.size, dtype=bool)
             first[1:] = pair[1:] != pair[:-1]
             h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
@@ -551,7 +587,8 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
         normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
         position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
     return CurvedHits(hit=hit, t=np.where(hit, best_t, np.nan), face=best_face, st=st,
-                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan), z=np.where(hit, best_uvz[:, 2], np.nan),
+                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),
+                      z=np.where(hit, best_uvz[:, 2], np.nan),
                       position=position, normal=normal, stats=stats)
 
 
@@ -575,6 +612,7 @@ class CurvedView:
     z: np.ndarray  # (H, W)
     depth: np.ndarray  # (H, W) view-space depth (distance along the view axis, -z_view), nan where missed
     face: np.ndarray  # (H, W) int64 patch index in its surface's PatchMesh, -1 where missed
+    polygon: np.ndarray  # (H, W) int64 the Blender polygon of that patch (PatchMesh.source_face), -1
     surface_index: np.ndarray  # (H, W) int64, -1 where missed
     position: np.ndarray  # (H, W, 3) world
     normal: np.ndarray  # (H, W, 3) world unit shading normal
@@ -595,6 +633,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     uv = np.full((n, 2), np.nan)
     z = np.full(n, np.nan)
     face = np.full(n, -1, dtype=np.int64)
+    polygon = np.full(n, -1, dtype=np.int64)
     which = np.full(n, -1, dtype=np.int64)
     position = np.full((n, 3), np.nan)
     normal = np.full((n, 3), np.nan)
@@ -603,6 +642,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
         better = h.hit & (h.t < t)
         t[better] = h.t[better]
         uv[better], z[better], face[better] = h.uv[better], h.z[better], h.face[better]
+        polygon[better] = surf.mesh.source_face[h.face[better]]
         position[better], normal[better] = h.position[better], h.normal[better]
         which[better] = index
     mask = np.isfinite(t)
@@ -610,6 +650,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     depth = np.where(mask, -view_pos[:, 2], np.nan)
     shape = (height, width)
     return CurvedView(mask=mask.reshape(shape), uv=uv.reshape(shape + (2,)), z=z.reshape(shape),
-                      depth=depth.reshape(shape), face=face.reshape(shape), surface_index=which.reshape(shape),
+                      depth=depth.reshape(shape), face=face.reshape(shape),
+                      polygon=polygon.reshape(shape), surface_index=which.reshape(shape),
                       position=position.reshape(shape + (3,)), normal=normal.reshape(shape + (3,)),
                       t=np.where(mask, t, np.nan).reshape(shape))

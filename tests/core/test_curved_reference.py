@@ -12,8 +12,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core import camera, curved_reference as cr, meshes, patches, rays, shell
+from pixel_displacement.core import camera, meshes, patches, rays, shell
+from pixel_displacement.core import curved_reference as cr
 from pixel_displacement.core.heightfield import HeightField, sample_bilinear
 
 D_LO, D_HI = -0.04, 0.08  # displacement at z = 0 and z = 1: 0.12 thick, ~1/4 of a 12x6 sphere's face
@@ -30,7 +30,8 @@ def smooth_field(H: int = 32, W: int = 64, waves: int = 3, seed: int = 0) -> Hei
     a = np.zeros((H, W))
     for _ in range(waves):
         kx, ky = rng.integers(1, 4, 2)
-        a += rng.uniform(0.3, 1.0) * np.sin(2 * np.pi * (kx * xx / W + ky * yy / H) + rng.uniform(0, 2 * np.pi))
+        phase = rng.uniform(0, 2 * np.pi)
+        a += rng.uniform(0.3, 1.0) * np.sin(2 * np.pi * (kx * xx / W + ky * yy / H) + phase)
     return field((a - a.min()) / (a.max() - a.min()))
 
 
@@ -94,7 +95,10 @@ def plane_rays(rng, n: int, matrix: np.ndarray):
 @pytest.mark.parametrize("polygons", ["quads", "triangles"])
 def test_flat_plane_agrees_with_the_affine_reference(polygons):
     rng = np.random.default_rng(11)
-    mesh = quad_grid(3, 2, uv_scale=(2.0, 1.0)) if polygons == "quads" else triangle_polygons(shell.grid_mesh(3, 2))
+    if polygons == "quads":
+        mesh = quad_grid(3, 2, uv_scale=(2.0, 1.0))
+    else:
+        mesh = triangle_polygons(shell.grid_mesh(3, 2))
     M = affine(rotation((1, 2, 0.5), 35) @ np.diag([1.3, 0.8, 1.1]), (0.3, -0.2, 0.5))
     pm = patches.patch_mesh(mesh, M)
     assert patches.affine_faces(pm).all()
@@ -158,8 +162,8 @@ def test_flat_shaded_capped_cylinder_agrees_with_the_affine_reference_per_face()
 CONSTANT_Z_BOUND = 2 * cr.Z_TOLERANCE
 
 
-def sphere_view(mesh_patches, f, width: int = 64, height: int = 36, elevation: float = 25.0, azimuth: float = 30.0,
-                distance: float = 3.2):
+def sphere_view(mesh_patches, f, width: int = 64, height: int = 36, elevation: float = 25.0,
+                azimuth: float = 30.0, distance: float = 3.2):
     V = camera.look_at(camera.orbit_eye((0, 0, 0), distance, elevation, azimuth), (0, 0, 0))
     P = camera.perspective(45, width / height, 0.1, 50)
     view = cr.reference_view(cr.CurvedSurface(mesh_patches, f, D_LO, D_HI), V, P, width, height)
@@ -190,7 +194,9 @@ def test_constant_field_on_a_smooth_sphere_hits_the_closed_form_surface():
     # P + n d_const), by central differences of S at the hit's (s, t); it faces outward.
     nrm = view.normal.reshape(-1, 3)[mask]
     assert fd_normal_angle(pm, face, s, t, lambda ss, tt: np.full(ss.size, d_const), nrm).max() < 1e-4
-    assert (np.sum(nrm * x, axis=1) > 0).all()
+    assert (np.sum(nrm * x, axis=1) > 0).all() and (np.sum(nrm * d[mask], axis=1) < 0).all()
+    # The reported point is the ray's at the reported t.
+    np.testing.assert_allclose(x, o[mask] + view.t.reshape(-1)[mask][:, None] * d[mask], atol=1e-12)
 
 
 def fd_normal_angle(pm, face, s, t, displacement, normal, h: float = 1e-5) -> np.ndarray:
@@ -233,7 +239,8 @@ def test_constant_field_silhouette_misses_pass_outside_the_displaced_surface():
         x = o[sel][rows][:, None] + ts[..., None] * d[sel][rows][:, None]
         s, t, disp, ok = patches.invert(pm, np.full(x.shape[0] * samples, face), x.reshape(-1, 3))
         z = (disp - D_LO) / (D_HI - D_LO)
-        inside = ok & patches.inside_domain(pm.kind[np.full(s.size, face)], s, t, eps=0.0) & (z >= 0) & (z <= 1)
+        in_st = patches.inside_domain(pm.kind[np.full(s.size, face)], s, t, eps=0.0)
+        inside = ok & in_st & (z >= 0) & (z <= 1)
         if inside.any():
             worst = min(worst, float((z[inside] - c).min()))
     assert worst > -1e-5, f"a missed ray passes {-worst} under the sheet"
@@ -248,6 +255,8 @@ def brute_force(pm, f, o, d, samples: int = 200, bisections: int = 45):
     affine guess) at every sample; the domain entry and the first sample under the surface are
     refined by bisection on the exact predicates.  Misses crossings thinner than a sample."""
     planes = patches.face_planes(pm, D_LO, D_HI)
+    Minv = np.linalg.inv(pm.to_world)  # world rays -> displacement space (affine: t is kept)
+    o, d = o @ Minv[:3, :3].T + Minv[:3, 3], d @ Minv[:3, :3].T
     n = o.shape[0]
     best_t = np.full(n, np.inf)
     best_uv = np.full((n, 2), np.nan)
@@ -309,13 +318,27 @@ def view_rays(width, height, elevation, azimuth, distance, stride=1):
     return o.reshape(-1, 3)[::stride], d.reshape(-1, 3)[::stride]
 
 
-@pytest.mark.parametrize("name", ["sphere12x6", "sphere32x16", "torus"])
-def test_curved_meshes_agree_with_brute_force(name):
+def rough_field(H: int = 48, W: int = 96, seed: int = 0, wrap: str = "REPEAT") -> HeightField:
+    """A smooth map plus per-texel noise: bilinear cells with kinks at every texel centre."""
+    rng = np.random.default_rng(seed)
+    a = smooth_field(H, W, seed=seed).normalized + 0.25 * rng.random((H, W))
+    return field((a - a.min()) / (a.max() - a.min()), wrap)
+
+
+@pytest.mark.parametrize("name, height", [("sphere12x6", "smooth"), ("sphere32x16", "smooth"),
+                                          ("torus", "smooth"), ("sphere12x6", "rough"), ("cylinder", "rough"),
+                                          ("sphere12x6_flat", "smooth")])
+def test_curved_meshes_agree_with_brute_force(name, height):
+    # The smooth-shaded capped cylinder has an open bottom (rays under its rim see the inside: the
+    # "enters under the sheet" rule) and an n-gon cap whose corner normals bend 45 degrees at the rim.
     mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "sphere32x16": lambda: meshes.uv_sphere(32, 16),
-            "torus": lambda: meshes.torus(16, 8)}[name]()
-    pm = patches.patch_mesh(mesh, np.eye(4))
-    f = smooth_field(32, 64, seed=1)
-    o, d = view_rays(32, 18, 35, 20, 3.4 if name != "torus" else 3.0)
+            "torus": lambda: meshes.torus(16, 8), "cylinder": lambda: meshes.capped_cylinder(8, smooth=True),
+            # Flat shading: one normal per face, yet the quads' bilinear maps are curved in texture
+            # space (trapezoids with rectangular UVs), and the faces' reliefs part at the edges.
+            "sphere12x6_flat": lambda: meshes.uv_sphere(12, 6, smooth=False)}[name]()
+    pm = patches.patch_mesh(mesh, np.eye(4) if name != "cylinder" else affine(np.eye(3), (0, 0, -0.5)))
+    f = smooth_field(32, 64, seed=1) if height == "smooth" else rough_field(seed=2, wrap="EXTEND")
+    o, d = view_rays(32, 18, 35 if name != "cylinder" else -15, 20, 3.4 if name != "torus" else 3.0)
     got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
     hit, t, uv, face = brute_force(pm, f, o, d)
     # The brute force misses crossings thinner than its sample spacing: disagreements are settled
@@ -338,7 +361,8 @@ def test_curved_meshes_agree_with_brute_force(name):
     thickness = D_HI - D_LO
 
     def displacement(ss, tt):
-        uv_ = np.einsum("nk,nkc->nc", patches.weights(pm.kind[got.face[hit]], ss, tt)[0], pm.uv[got.face[hit]])
+        fh = got.face[hit]
+        uv_ = np.einsum("nk,nkc->nc", patches.weights(pm.kind[fh], ss, tt)[0], pm.uv[fh])
         return D_LO + thickness * sample_bilinear(f, uv_[:, 0], uv_[:, 1])
 
     angle = fd_normal_angle(pm, got.face[hit], got.st[hit, 0], got.st[hit, 1], displacement, got.normal[hit])
@@ -357,24 +381,29 @@ def surface_targets(pm, f, faces, st):
     return pt.position + pt.normal * disp[:, None], pt.normal
 
 
-@pytest.mark.parametrize("name", ["sphere12x6", "torus"])
+@pytest.mark.parametrize("name", ["sphere12x6", "torus", "torus_triangles"])
 def test_rays_at_shared_edges_and_vertices_never_pass_through(name):
     # Every ray aimed from outside at a point of the displaced surface on a face's boundary (its
     # corners, and 1/4, 1/2, 3/4 along each edge) must hit at or before that point: a crack between
     # neighbouring faces would let it through to the far side.  Quads only: a UV sphere's pole
     # triangles give their shared pole vertex a different uv per face, a crack Blender has too.
-    mesh = meshes.uv_sphere(12, 6) if name == "sphere12x6" else meshes.torus(12, 6)
+    # The triangulated torus checks triangles' edges, diagonals included.
+    mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "torus": lambda: meshes.torus(12, 6),
+            "torus_triangles": lambda: triangle_polygons(meshes.torus(12, 6))}[name]()
     pm = patches.patch_mesh(mesh, np.eye(4))
     f = smooth_field(32, 64, seed=2)
-    quads = np.nonzero(pm.kind == patches.QUAD)[0]
-    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
+    kind = patches.TRIANGLE if name == "torus_triangles" else patches.QUAD
+    chosen = np.nonzero(pm.kind == kind)[0]
+    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]] if kind == patches.QUAD else [[0, 0], [1, 0], [0, 1]],
+                       dtype=np.float64)
     along = []
-    for a, b in ((0, 1), (1, 2), (2, 3), (3, 0)):
+    for a in range(len(corners)):
+        b = (a + 1) % len(corners)
         for w in (0.25, 0.5, 0.75):
             along.append(corners[a] + w * (corners[b] - corners[a]))
     st = np.concatenate([corners, np.array(along)])
-    faces = np.repeat(quads, st.shape[0])
-    st = np.tile(st, (quads.size, 1))
+    faces = np.repeat(chosen, st.shape[0])
+    st = np.tile(st, (chosen.size, 1))
     target, n = surface_targets(pm, f, faces, st)
     rng = np.random.default_rng(4)
     tilt = rng.normal(size=n.shape) * 0.3
@@ -426,7 +455,8 @@ def test_non_uniform_and_negative_scale_is_the_object_space_result_mapped():
         return patches.displaced_point(pm_obj, fc, ss, tt, disp) @ M[:3, :3].T + M[:3, 3]
 
     h = 1e-5
-    n_fd = np.cross(world_surface(s + h, t) - world_surface(s - h, t), world_surface(s, t + h) - world_surface(s, t - h))
+    n_fd = np.cross(world_surface(s + h, t) - world_surface(s - h, t),
+                    world_surface(s, t + h) - world_surface(s, t - h))
     n_fd /= np.linalg.norm(n_fd, axis=1, keepdims=True)
     angle = np.arccos(np.clip(np.abs(np.sum(n_fd * got.normal[hit], axis=1)), -1, 1))
     assert np.percentile(angle, 95) < 1e-4  # (cell edges: see the brute-force test)
@@ -476,3 +506,80 @@ def test_the_references_newton_is_patches_invert():
     assert ok0.all() and ok1.all()
     for a, b in ((s0, s1), (t0, t1), (d0, d1)):
         np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_view_of_a_flat_plane_agrees_with_the_affine_view_pixel_by_pixel():
+    # core/evaluate.reference_view (the affine oracle every accuracy test uses) against
+    # curved_reference.reference_view on a quad plane under a grazing-ish camera that also sees
+    # past the plane's edges: same mask, uv to 1e-6 texel, and the curved view's depth, position
+    # and t are consistent with the camera.
+    from pixel_displacement.core import evaluate
+    mesh = quad_grid(4, 3, uv_scale=(1.0, 1.0))
+    M = affine(rotation((0, 0, 1), 20) @ np.diag([1.2, 0.9, 1.0]), (0.1, 0.0, 0.0))
+    f = smooth_field(32, 32, seed=8)
+    pm = patches.patch_mesh(mesh, M)
+    sh = shell.build_shell(mesh, M, (D_LO, D_HI))
+    W, H = 48, 27
+    V = camera.look_at(camera.orbit_eye((0, 0, 0), 2.6, 28, 35), (0, 0, 0))
+    P = camera.perspective(50, W / H, 0.1, 50)
+    surfaces = [evaluate.SurfaceMaps(f, sh.map_tex_from_world, 0, sh.uv_domain)]
+    want = evaluate.reference_view(surfaces, V, P, W, H, np.zeros((H, W), dtype=np.int64))
+    got = cr.reference_view(cr.CurvedSurface(pm, f, D_LO, D_HI), V, P, W, H)
+    assert sh.map_count == 1
+    assert 0.2 * W * H < want.mask.sum() < 0.9 * W * H
+    np.testing.assert_array_equal(got.mask, want.mask)
+    m = got.mask
+    assert texel_distance(got.uv[m], want.uv[m], f).max() <= AFFINE_AGREEMENT_TEXELS
+    assert np.abs(got.z[m] - want.z[m]).max() <= 1e-9
+    o, d = camera.pixel_rays(V, P, W, H)
+    np.testing.assert_allclose(got.position[m], o[m] + got.t[m][:, None] * d[m], atol=1e-12)
+    view_z = got.position[m] @ V[:3, :3].T + V[:3, 3]
+    np.testing.assert_allclose(got.depth[m], -view_z[:, 2], atol=1e-12)
+    assert (got.depth[m] > 0).all() and (got.surface_index[m] == 0).all() and (got.face[m] >= 0).all()
+    assert np.isnan(got.depth[~m]).all() and (got.face[~m] == -1).all() and (got.polygon[~m] == -1).all()
+    np.testing.assert_array_equal(got.polygon[m], pm.source_face[got.face[m]])
+
+
+def test_accepted_chords_are_within_the_tolerance_between_their_midpoints():
+    # The bound is checked at each chord's midpoint; the claim is that this is the chord's largest
+    # deviation once chords are short.  Sample the true curve at 1/8 ... 7/8 of every accepted
+    # chord of a sphere view and compare with the chord there: for a quadratic deviation the
+    # largest off-midpoint value is 15/16 of the midpoint's; 1.5x the tolerance allows cubic terms.
+    pm = patches.patch_mesh(meshes.uv_sphere(12, 6), np.eye(4))
+    f = smooth_field(32, 64, seed=1)
+    o, d = view_rays(24, 14, 35, 20, 3.4)
+    thickness = D_HI - D_LO
+    planes = patches.face_planes(pm, D_LO, D_HI)
+    ray, face, t0, t1 = cr._candidate_pairs(pm, planes, o, d, np.zeros(o.shape[0]))
+    pyr = cr.pyramids.build_minmax_pyramid(f)
+    pair, ta, tb, sa, sb, status, unresolved = cr._chords(pm, f, pyr, D_LO, thickness, o[ray], d[ray], face,
+                                                          t0, t1, cr.UV_TOLERANCE_TEXELS, cr.Z_TOLERANCE)
+    assert unresolved == 0
+    fine = status == cr.FINE
+    counts = np.bincount(status, minlength=4)
+    assert counts[cr.FINE] > 1000 and counts[cr.ABOVE] > 100 and counts[cr.BELOW] > 10, counts
+    p, a, b, sa, sb = pair[fine], ta[fine], tb[fine], sa[fine], sb[fine]
+    worst_uv, worst_z = 0.0, 0.0
+    for w in np.arange(1, 8) / 8:
+        tau = a + w * (b - a)
+        x = o[ray][p] + tau[:, None] * d[ray][p]
+        s, t, disp, ok = patches.invert(pm, face[p], x)
+        assert ok.all()
+        uv = np.einsum("nk,nkc->nc", patches.weights(pm.kind[face[p]], s, t)[0], pm.uv[face[p]])
+        chord = sa + w * (sb - sa)
+        worst_uv = max(worst_uv, texel_distance(uv, chord[:, 3:5], f).max())
+        worst_z = max(worst_z, np.abs((disp - D_LO) / thickness - chord[:, 5]).max())
+    assert worst_uv <= 1.5 * cr.UV_TOLERANCE_TEXELS
+    assert worst_z <= 1.5 * cr.Z_TOLERANCE
+    # Chords left coarse because they are clear of the surface really are: their curve, sampled
+    # 64 times, stays strictly above (ABOVE) or below (BELOW) the height field wherever it is
+    # in the face's domain.
+    for code, sign in ((cr.ABOVE, 1.0), (cr.BELOW, -1.0)):
+        sel = status == code
+        p, a, b = pair[sel], ta[sel], tb[sel]
+        for w in np.linspace(0, 1, 64):
+            x = o[ray][p] + (a + w * (b - a))[:, None] * d[ray][p]
+            s, t, disp, ok = patches.invert(pm, face[p], x)
+            uv = np.einsum("nk,nkc->nc", patches.weights(pm.kind[face[p]], s, t)[0], pm.uv[face[p]])
+            gap = (disp - D_LO) / thickness - sample_bilinear(f, uv[:, 0], uv[:, 1])
+            assert (sign * gap[ok] > 0).all()
