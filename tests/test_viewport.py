@@ -229,3 +229,27 @@ def test_register_unregister_leaves_no_handler(addon):
         assert (len(bpy.app.handlers.depsgraph_update_post), len(bpy.app.handlers.load_pre)) == handlers
     addon.register()  # registering twice does not add a second handler
     assert bpy.app.handlers.depsgraph_update_post[:].count(viewport._depsgraph_handler) == 1
+
+
+def test_a_smooth_sphere_draws_with_the_curved_march(scene):
+    """A smooth-shaded UV sphere takes the curved march in the viewport too (Surface.curved), drawn as
+    the offscreen API draws it, and its outline follows the displaced surface."""
+    plane, mat, _ = make_scene()
+    bpy.data.objects.remove(plane)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=0.8)
+    sphere = bpy.context.object
+    bpy.ops.object.shade_smooth()
+    sphere.data.materials.append(mat)
+    view, depsgraph = view_for(make_camera())
+    target = offscreen_target()
+    assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 1
+    got = read_color(target)
+    read = scene_reading.read_surfaces(depsgraph)
+    assert read.surfaces[0].curved is not None, "a smooth sphere needs Blender's curved surface"
+    expected = offscreen.render(read.surfaces, view, viewport.settings_from_material(mat, read.surfaces[0]))
+    mask = got[..., 3] > 0
+    assert mask.sum() > 0.1 * W * H
+    assert np.mean(mask != expected.mask) < 0.002
+    both = mask & expected.mask
+    assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
+    target.free()
