@@ -20,6 +20,14 @@ Semantics (the GPU curved tracer follows the same rules):
   hit, or through the shell floor / an open boundary under the sheet): then the face gives no
   hit, as the affine renderer does (``core/rays.reference_hits``); a ray entering through the
   top (z = 1) is never "under", even where h = 1;
+* seams (``stitch_seams``, on by default): where a UV seam gives two neighbouring faces different
+  heights along their shared edge, Cycles stitches the sheets together; here the step is a wall.
+  A face entered under its surface through one of its edges (not its floor or top) whose entry
+  point lies in a neighbouring face's domain above that neighbour's sheet is hit there (on the
+  wall, whose normal is spanned by the edge and the displacement direction).  Under the
+  neighbour's sheet too, the ray came from under the sheet: no hit; no neighbour (an open edge):
+  no hit.  The GPU's rule (any entry under the surface through a shared edge is a hit) agrees
+  except for rays that cross a shared edge under both sheets;
 * the ray's hit is the nearest face hit.  Faces whose inversion does not converge at a point
   (far outside a strongly bent face) treat that point as outside their domain.
 
@@ -90,6 +98,10 @@ CLEAR_PAD_TEXELS = 1e-3
 CLEAR_PAD_Z = 1e-4
 CLEAR_MAX_UV = 0.5  # texels
 CLEAR_MAX_Z = 0.05
+# A seam candidate's neighbour holds the entry point when inside its domain to this much (s, t or z):
+# the entry node is within ~1e-13 of the entered face's edge, which the two faces share up to
+# float64 round-off of the positions, and the neighbour's own DOMAIN_EPSILON is included already.
+SEAM_TOL = 1e-9
 MIN_THICKNESS = 1e-6  # of the mesh's size, as core/shell.build_shell: a flat image still has a shell
 PAIR_CHUNK = 20000  # (ray, face) pairs processed at a time: bounds memory
 RAY_CHUNK = 2048  # rays per cull block ...
@@ -348,7 +360,7 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
                       face: np.ndarray, pair: np.ndarray, ta: np.ndarray, tb: np.ndarray, sa: np.ndarray,
                       sb: np.ndarray, flag: np.ndarray):
     """Split chords at their exact domain crossings and keep the pieces inside the domain (each
-    piece keeps its chord's ``flag``)."""
+    piece keeps its chord's ``flag``, and says which constraint its start crosses: -1 for none)."""
     M = pair.shape[0]
     kind = mesh.kind[face[pair]]
     ca, cb = _constraints(kind, sa), _constraints(kind, sb)
@@ -360,6 +372,7 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
     cross_r, cross_k = np.nonzero(((ca >= 0) != (cb >= 0)) & ~others_out)
     node_tau = np.full((M, 8), np.nan)
     node_st = np.zeros((M, 8, 7))
+    node_kind = np.full((M, 8), -1, dtype=np.int64)  # the constraint a node crosses, -1: a chord end
     node_tau[:, 0], node_st[:, 0] = ta, sa
     node_tau[:, 7], node_st[:, 7] = tb, sb
     if cross_r.size:
@@ -415,9 +428,11 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         node_s = np.where(use_lo[:, None], lo_s, hi_s)
         node_tau[cross_r, 1 + cross_k] = node_t
         node_st[cross_r, 1 + cross_k] = node_s
+        node_kind[cross_r, 1 + cross_k] = cross_k
     order = np.argsort(np.where(np.isnan(node_tau), np.inf, node_tau), axis=1, kind="stable")
     node_tau = np.take_along_axis(node_tau, order, axis=1)
     node_st = np.take_along_axis(node_st, order[..., None], axis=1)
+    node_kind = np.take_along_axis(node_kind, order, axis=1)
     valid = ~np.isnan(node_tau)
     count = valid.sum(axis=1)
     # Pieces between consecutive valid nodes (valid nodes are first after the sort).
@@ -429,7 +444,65 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
     k2 = mesh.kind[face[pair[r]]]
     inside = ((_constraints(k2, pa_s) >= -CROSS_TOL).all(axis=1)
               & (_constraints(k2, pb_s) >= -CROSS_TOL).all(axis=1) & (pb_t >= pa_t))
-    return pair[r][inside], pa_t[inside], pb_t[inside], pa_s[inside], pb_s[inside], flag[r][inside]
+    return (pair[r][inside], pa_t[inside], pb_t[inside], pa_s[inside], pb_s[inside], flag[r][inside],
+            node_kind[r, jj][inside])
+
+
+def _seam_walls(mesh: PatchMesh, field: HeightField, d_lo: float, thickness: float, o: np.ndarray,
+                d: np.ndarray, ray: np.ndarray, face: np.ndarray, t0: np.ndarray, t1: np.ndarray,
+                cand_ray: np.ndarray, cand_face: np.ndarray, cand_tau: np.ndarray,
+                cand_state: np.ndarray) -> np.ndarray:
+    """Which candidates (a face entered under its surface through one of its edges) meet a seam's wall:
+    at the entry point some other face's domain holds the point (a neighbour across the edge) and the
+    point is above every such neighbour's sheet.  Under a neighbour's sheet too, the ray came from under
+    the sheet (the floor, an open edge): no wall.  No neighbour: an open edge, no wall."""
+    C = cand_ray.size
+    if C == 0:
+        return np.zeros(0, dtype=bool)
+    # All pairs of the candidates' rays whose slab holds the entry point, other than the entered face.
+    by_ray = np.argsort(ray, kind="stable")
+    ray_sorted = ray[by_ray]
+    lo = np.searchsorted(ray_sorted, cand_ray, side="left")
+    hi = np.searchsorted(ray_sorted, cand_ray, side="right")
+    counts = hi - lo
+    owner = np.repeat(np.arange(C), counts)
+    offset = np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    other = by_ray[lo[owner] + offset]
+    # The slab is conservative, so a face whose volume holds the point has it in its slab interval.
+    slack = 1e-9 * (1.0 + np.abs(cand_tau[owner]))
+    use = (face[other] != cand_face[owner]) & (t0[other] <= cand_tau[owner] + slack) & \
+        (t1[other] >= cand_tau[owner] - slack)
+    owner, other = owner[use], other[use]
+    near = np.zeros(C, dtype=bool)
+    under_any = np.zeros(C, dtype=bool)
+    if owner.size:
+        fo = face[other]
+        x = o[cand_ray[owner]] + cand_tau[owner, None] * d[cand_ray[owner]]
+        st = _states(mesh, d_lo, thickness, fo, x, None)
+        c = _constraints(mesh.kind[fo], st)
+        # In the neighbour's domain, with the same allowance as the entered face's crossing node (its
+        # sheet may sit at another height across a seam: any z of its shell counts).
+        inside = (c >= -SEAM_TOL).all(axis=1)
+        h = sample_bilinear(field, st[:, _U], st[:, _V])
+        np.logical_or.at(near, owner[inside], True)
+        np.logical_or.at(under_any, owner[inside], st[inside, _Z] < h[inside])
+    return near & ~under_any
+
+
+def _wall_normal(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray, edge: np.ndarray,
+                 direction_world: np.ndarray) -> np.ndarray:
+    """World unit normal of a seam's wall: spanned by the edge's tangent and the displacement direction,
+    facing the ray."""
+    pt = patches.evaluate(mesh, face, s, t)
+    quad = mesh.kind[face] == QUAD
+    # Constraints 0 (s = 0) and 2 (s = 1, or s + t = 1) run along t; 1 and 3 (t = 0, 1) along s.
+    along_t = (edge == 0) | (edge == 2)
+    tangent = np.where(along_t[:, None], pt.dP[1], pt.dP[0])
+    hyp = ~quad & (edge == 2)
+    tangent = np.where(hyp[:, None], pt.dP[1] - pt.dP[0], tangent)
+    n = np.cross(tangent, pt.normal) @ np.linalg.inv(np.asarray(mesh.to_world, dtype=np.float64)[:3, :3])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return n * np.where(np.sum(n * direction_world, axis=1) > 0, -1.0, 1.0)[:, None]
 
 
 def _height_and_gradient(field: HeightField, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -478,13 +551,15 @@ def surface_normal(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float
 
 def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, origin_world: np.ndarray,
                direction_world: np.ndarray, *, t_min: float | np.ndarray | None = None,
-               uv_tolerance: float = UV_TOLERANCE_TEXELS, z_tolerance: float = Z_TOLERANCE) -> CurvedHits:
+               uv_tolerance: float = UV_TOLERANCE_TEXELS, z_tolerance: float = Z_TOLERANCE,
+               stitch_seams: bool = True) -> CurvedHits:
     """First hits of world rays with the mesh's displaced surface (semantics: the module docstring).
 
     ``d_lo``, ``d_hi``: the displacement at z = 0 and z = 1 (``HeightField.displacement_range``).
     ``direction_world`` need not be unit; ``t`` is in its units, and since rays are moved into
     displacement space by the inverse of the affine ``mesh.to_world``, the same t there.
-    ``t_min`` (default 0): no hit before it.
+    ``t_min`` (default 0): no hit before it.  ``stitch_seams``: close the steps that UV seams leave
+    between neighbouring faces' sheets with walls, as Cycles stitches its patches (module docstring).
     """
     o_w = np.atleast_2d(np.asarray(origin_world, dtype=np.float64)).reshape(-1, 3)
     d_w = np.atleast_2d(np.asarray(direction_world, dtype=np.float64)).reshape(-1, 3)
@@ -503,7 +578,9 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
     best_face = np.full(N, -1, dtype=np.int64)
     best_uvz = np.full((N, 3), np.nan)
     best_guess = np.zeros((N, 7))
-    stats = {"pairs": 0, "skipped": 0, "chords": 0, "pieces": 0, "unresolved": 0}
+    stats = {"pairs": 0, "skipped": 0, "chords": 0, "pieces": 0, "unresolved": 0, "stitched": 0}
+    stitch: list[tuple[np.ndarray, ...]] = []
+    wall_edge = np.full(N, -1, dtype=np.int64)  # the constraint of a seam wall's edge, -1: the sheet
     if mesh.face_count and N:
         ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
         stats["pairs"] = int(ray.size)
@@ -529,8 +606,8 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
                                                               c0, c1, uv_tolerance, z_tolerance)
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, status = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb,
-                                                             sa, sb, status)
+            pair, ta, tb, sa, sb, status, entry = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair,
+                                                                    ta, tb, sa, sb, status)
             above = status == ABOVE
             stats["pieces"] += int(pair.size)
             if pair.size == 0:
@@ -538,13 +615,18 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             # The first piece of each pair: does the face's trace begin under the surface?
             order = np.lexsort((ta, pair))
             pair, ta, tb, sa, sb = pair[order], ta[order], tb[order], sa[order], sb[order]
-            above = above[order]
+            above, entry = above[order], entry[order]
             first = np.ones(pair.size, dtype=bool)
             first[1:] = pair[1:] != pair[:-1]
             h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
             starts_under = first & (sa[:, _Z] < 1.0 - Z_TOP_EPS) & (sa[:, _Z] < h0)
             under_pair = np.zeros(f.size, dtype=bool)
             under_pair[pair[starts_under]] = True
+            if stitch_seams:
+                # Entered under the surface through an edge (s, t constraints 0-3): a seam's wall,
+                # if a neighbour's sheet there is below the ray (resolved once all pairs are known).
+                seam = np.nonzero(starts_under & (entry >= 0) & (entry <= 3))[0]
+                stitch.append((r[pair[seam]], f[pair[seam]], ta[seam], sa[seam], entry[seam]))
             # Pieces provably above the surface cannot hit: no need to walk them.
             live = ~under_pair[pair] & ~above
             pair, ta, tb, sa, sb = pair[live], ta[live], tb[live], sa[live], sb[live]
@@ -575,6 +657,25 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             w = np.clip(frac[sel], 0.0, 1.0)[:, None]
             best_guess[rays_hit] = sa[sel] + w * (sb[sel] - sa[sel])
 
+        if stitch:
+            sr, sf, st_tau, st_state, st_edge = (np.concatenate(x) for x in zip(*stitch))
+            walls = _seam_walls(mesh, field, d_lo, thickness, o, d, ray, face, t0, t1, sr, sf, st_tau,
+                                st_state)
+            nearer = walls & (st_tau < best_t[sr])
+            # Several candidates of one ray: the nearest.
+            sel = np.nonzero(nearer)[0]
+            sel = sel[np.lexsort((st_tau[sel], sr[sel]))]
+            keep = np.ones(sel.size, dtype=bool)
+            keep[1:] = sr[sel][1:] != sr[sel][:-1]
+            sel = sel[keep]
+            stats["stitched"] = int(sel.size)
+            rays_hit = sr[sel]
+            best_t[rays_hit] = st_tau[sel]
+            best_face[rays_hit] = sf[sel]
+            best_uvz[rays_hit] = st_state[sel][:, _U:_Z + 1]
+            best_guess[rays_hit] = st_state[sel]
+            wall_edge[rays_hit] = st_edge[sel]
+
     hit = np.isfinite(best_t)
     idx = np.nonzero(hit)[0]
     st = np.full((N, 2), np.nan)
@@ -585,6 +686,10 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
         exact = _states(mesh, d_lo, thickness, best_face[idx], x, best_guess[idx])
         st[idx] = exact[:, _S:_T + 1]
         normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
+        wall = wall_edge[idx] >= 0
+        if wall.any():
+            normal[idx[wall]] = _wall_normal(mesh, best_face[idx[wall]], exact[wall, _S], exact[wall, _T],
+                                             wall_edge[idx[wall]], d_w[idx[wall]])
         position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
     return CurvedHits(hit=hit, t=np.where(hit, best_t, np.nan), face=best_face, st=st,
                       uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),

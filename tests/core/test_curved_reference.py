@@ -339,7 +339,8 @@ def test_curved_meshes_agree_with_brute_force(name, height):
     pm = patches.patch_mesh(mesh, np.eye(4) if name != "cylinder" else affine(np.eye(3), (0, 0, -0.5)))
     f = smooth_field(32, 64, seed=1) if height == "smooth" else rough_field(seed=2, wrap="EXTEND")
     o, d = view_rays(32, 18, 35 if name != "cylinder" else -15, 20, 3.4 if name != "torus" else 3.0)
-    got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
+    # The brute force knows no seams' walls (tested on their own below): compare without them.
+    got = cr.first_hits(pm, f, D_LO, D_HI, o, d, stitch_seams=False)
     hit, t, uv, face = brute_force(pm, f, o, d)
     # The brute force misses crossings thinner than its sample spacing: disagreements are settled
     # by a 20x denser brute force on those rays.
@@ -583,3 +584,95 @@ def test_accepted_chords_are_within_the_tolerance_between_their_midpoints():
             uv = np.einsum("nk,nkc->nc", patches.weights(pm.kind[face[p]], s, t)[0], pm.uv[face[p]])
             gap = (disp - D_LO) / thickness - sample_bilinear(f, uv[:, 0], uv[:, 1])
             assert (sign * gap[ok] > 0).all()
+
+
+# ---- Seams: the steps UV seams leave between neighbouring sheets are walls (Cycles stitches) ----
+
+
+def seam_plane() -> shell.MeshArrays:
+    """Two unit quads side by side in z = 0 sharing the edge x = 0, with a UV seam there: the left
+    quad maps to u in [0, 0.25], the right one to u in [0.7, 0.95], so on a ramp h = u the right
+    sheet is 0.45 of the range higher along the shared edge."""
+    pos = np.array([[-1, 0, 0], [0, 0, 0], [0, 1, 0], [-1, 1, 0], [1, 0, 0], [1, 1, 0]], dtype=np.float64)
+    faces = [[0, 1, 2, 3], [1, 4, 5, 2]]
+    uvs = [[(0.0, 0.0), (0.25, 0.0), (0.25, 1.0), (0.0, 1.0)],
+           [(0.7, 0.0), (0.95, 0.0), (0.95, 1.0), (0.7, 1.0)]]
+    return meshes._assemble(pos, faces, uvs, smooth=True)
+
+
+def ramp_field(W: int = 16) -> HeightField:
+    """h = u exactly between the outermost texel centres (EXTEND), rows identical."""
+    return field(np.tile((np.arange(W) + 0.5) / W, (4, 1)), "EXTEND")
+
+
+def test_a_seam_step_is_a_wall_and_under_both_sheets_is_a_miss():
+    mesh = seam_plane()
+    pm = patches.patch_mesh(mesh, np.eye(4))
+    f = ramp_field()
+    thickness = D_HI - D_LO
+    z_left, z_right = 0.25, 0.7
+    # Rays travelling in +x just below the right sheet's edge height and above the left's: they meet
+    # the wall x = 0 at the height they travel at.
+    n = 40
+    y = np.linspace(0.1, 0.9, n)
+    zr = np.linspace(z_left + 0.05, z_right - 0.05, n)
+    height = D_LO + thickness * zr
+    o = np.column_stack([np.full(n, -0.2), y, height + 0.002])
+    d = np.column_stack([np.ones(n), np.zeros(n), np.full(n, -0.01)])  # descends 0.002 by x = 0
+    got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
+    assert got.hit.all() and (got.face == 1).all()
+    np.testing.assert_allclose(got.position[:, 0], 0.0, atol=1e-5)  # on the wall (DOMAIN_EPSILON of the edge)
+    assert got.stats["stitched"] == n
+    # The wall's normal: across the edge, facing the ray (-x here).
+    np.testing.assert_allclose(got.normal, np.tile([-1.0, 0.0, 0.0], (n, 1)), atol=1e-9)
+    # Without the walls they pass through the step, under the right sheet: no hit at all.
+    assert not cr.first_hits(pm, f, D_LO, D_HI, o, d, stitch_seams=False).hit.any()
+    # Rays entering through the open edge y = 0 under both sheets, crossing the seam still under
+    # both: a miss with or without walls (they came from under the sheet).
+    zl = np.linspace(0.02, z_left - 0.05, n)
+    o = np.column_stack([np.linspace(-0.6, -0.05, n), np.full(n, -0.1), D_LO + thickness * zl])
+    d = np.column_stack([np.full(n, 0.6), np.ones(n), np.zeros(n)])  # level, across x = 0 by y ~ 1
+    for stitch in (True, False):
+        assert not cr.first_hits(pm, f, D_LO, D_HI, o, d, stitch_seams=stitch).hit.any()
+
+
+def test_uv_sphere_pole_fans_are_closed_by_seam_walls():
+    # Blender's UV sphere gives the pole vertex a different u in every fan triangle, so a height map
+    # that varies along u at v = 1 leaves a step along every pole edge (Cycles stitches it).  Rays
+    # aimed into the step, halfway between the two sheets on a pole edge, must stop at or before it;
+    # without the walls they pass through.
+    pm = patches.patch_mesh(meshes.uv_sphere(12, 6), np.eye(4))
+    f = smooth_field(32, 64, seed=2)
+    thickness = D_HI - D_LO
+    fans = np.nonzero((pm.kind == patches.TRIANGLE) & (pm.position[:, 0, 2] > 0))[0]  # the north fan
+    w = np.array([0.2, 0.4, 0.6, 0.8])
+    # Edge s = 0 of each fan triangle runs from the pole (corner 0) to its corner 2.
+    faces = np.repeat(fans, w.size)
+    st = np.column_stack([np.zeros(faces.size), np.tile(w, fans.size)])
+    pt = patches.evaluate(pm, faces, st[:, 0], st[:, 1])
+    h_own = sample_bilinear(f, pt.uv[:, 0], pt.uv[:, 1])
+    # The neighbour across that edge holds the same base point with another uv.
+    h_other = np.full(faces.size, np.nan)
+    for g in fans:
+        g_all = np.full(faces.size, g)
+        s, t, _, ok = patches.invert(pm, g_all, pt.position)
+        inside = ok & (g != faces) & patches.inside_domain(pm.kind[g_all], s, t, eps=1e-6)
+        uv = np.einsum("nk,nkc->nc", patches.weights(pm.kind[g_all], s, t)[0], pm.uv[g_all])
+        h_other = np.where(inside, sample_bilinear(f, uv[:, 0], uv[:, 1]), h_other)
+    step = np.abs(h_own - h_other)
+    keep = step > 0.05  # a real step, well above the chords' tolerances
+    assert keep.sum() >= 10
+    target = pt.position + pt.normal * (D_LO + thickness * 0.5 * (h_own + h_other))[:, None]
+    # Coming down at 30 degrees from above the lower sheet, across the edge towards the higher one:
+    # the ray reaches the edge between the two sheets, i.e. it meets the step's wall.
+    across = pt.dP[0] - pt.normal * np.sum(pt.dP[0] * pt.normal, axis=1, keepdims=True)
+    across /= np.linalg.norm(across, axis=1, keepdims=True)
+    across *= np.where(h_own > h_other, 1.0, -1.0)[:, None]  # into this face where it is the higher
+    d = 0.3 * (-0.5 * pt.normal + np.sqrt(0.75) * across)
+    target, d = target[keep], d[keep]
+    o = target - d  # t = 1 at the target
+    got = cr.first_hits(pm, f, D_LO, D_HI, o, d)
+    assert got.hit.all() and got.t.max() <= 1.0 + 1e-5
+    assert got.stats["stitched"] > 0
+    open_ = cr.first_hits(pm, f, D_LO, D_HI, o, d, stitch_seams=False)
+    assert (~open_.hit | (open_.t > 1.0 + 1e-5)).mean() > 0.5
