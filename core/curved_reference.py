@@ -116,12 +116,16 @@ class CurvedHits:
     hit: np.ndarray  # (N,) bool
     t: np.ndarray  # (N,) world ray parameter (nan where missed)
     face: np.ndarray  # (N,) int64 patch index into the PatchMesh (-1 where missed)
-    st: np.ndarray  # (N, 2) patch parameters (s, t) of the hit
-    uv: np.ndarray  # (N, 2) (unwrapped) uv of the hit
-    z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit)
+    st: np.ndarray  # (N, 2) patch parameters (s, t) of the hit: the hit point inverted exactly
+    uv: np.ndarray  # (N, 2) (unwrapped) uv of the hit on its chord (within the chord bound of uv(st))
+    z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit,
+    #                z < h on a seam's wall)
     position: np.ndarray  # (N, 3) world position (the ray's point at t)
-    normal: np.ndarray  # (N, 3) world unit shading normal of the displaced surface, outward
-    stats: dict = dc_field(default_factory=dict)  # pairs (skipped: entered after a nearer hit), chords, ...
+    normal: np.ndarray  # (N, 3) world unit shading normal: normalize(dS/ds x dS/dt) with the height
+    #                     gradient, outward; on a seam's wall, the wall's, facing the ray
+    # pairs, skipped (entered after a nearer hit), chords, pieces (in-domain chord pieces),
+    # unresolved (chords over the tolerance after MAX_DEPTH), stitched (hits on seams' walls)
+    stats: dict = dc_field(default_factory=dict)
 
 
 def _thickness(mesh: PatchMesh, d_lo: float, d_hi: float) -> float:
