@@ -676,3 +676,37 @@ def test_uv_sphere_pole_fans_are_closed_by_seam_walls():
     assert got.stats["stitched"] > 0
     open_ = cr.first_hits(pm, f, D_LO, D_HI, o, d, stitch_seams=False)
     assert (~open_.hit | (open_.t > 1.0 + 1e-5)).mean() > 0.5
+
+
+def test_t_min_and_rays_starting_inside_the_shell():
+    # Rays from inside the shell (the camera or near plane in the relief): above the sheet they
+    # hit it ahead; under it (inside the solid) their face gives nothing, as on the flat march.
+    # t_min: no hit before it, the next one after it.
+    pm = patches.patch_mesh(meshes.uv_sphere(12, 6), np.eye(4))
+    f = smooth_field(32, 64, seed=4)
+    rng = np.random.default_rng(13)
+    quads = np.nonzero(pm.kind == patches.QUAD)[0]
+    n = 200
+    faces = rng.choice(quads, n)
+    s, t = rng.uniform(0.2, 0.8, (2, n))
+    pt = patches.evaluate(pm, faces, s, t)
+    h = sample_bilinear(f, pt.uv[:, 0], pt.uv[:, 1])
+    thickness = D_HI - D_LO
+    surface = pt.position + pt.normal * (D_LO + thickness * h)[:, None]
+    # Start a little above the sheet (inside the shell where h < 0.9), straight down the normal.
+    above = pt.position + pt.normal * (D_LO + thickness * np.minimum(h + 0.1, 1.0))[:, None]
+    got = cr.first_hits(pm, f, D_LO, D_HI, above, -pt.normal)
+    assert got.hit.all()
+    inside_shell = h < 0.9
+    np.testing.assert_allclose(got.position[inside_shell], surface[inside_shell], atol=1e-5)
+    # From under the sheet: the ray's own face gives nothing; it goes on through the solid and out
+    # of the far side's floor (a miss there too): no hit at all.
+    under = pt.position + pt.normal * (D_LO + thickness * 0.5 * h)[:, None]
+    assert not cr.first_hits(pm, f, D_LO, D_HI, under, -pt.normal).hit.any()
+    # t_min: just before the hit changes nothing; just past it the ray starts inside the solid,
+    # under the sheet, and everything further is entered from below (the far side's floor): a miss.
+    same = cr.first_hits(pm, f, D_LO, D_HI, above, -pt.normal, t_min=got.t - 1e-7)
+    assert same.hit.all()
+    np.testing.assert_allclose(same.t, got.t, atol=1e-9)
+    late = cr.first_hits(pm, f, D_LO, D_HI, above, -pt.normal, t_min=got.t + 1e-4)
+    assert not late.hit.any()
