@@ -32,8 +32,8 @@ from .heightfield import HeightField
 from .patches import QUAD, PatchMesh
 
 # Face texture layout: texels 0-3 corner position.xyz + uv.x, 4-7 corner normal.xyz + uv.y,
-# 8 (kind, chord constant sqrt(c), open-edge bits, 0), 9-14 planes (m.xyz, offset), 15 unused.
-# Bit k of the open-edge bits: edge k (corner k to k + 1) has no neighbouring face (the mesh ends there).
+# 8 (kind, chord constant sqrt(c), open-edge bits, seam-edge bits), 9-14 planes (m.xyz, offset), 15 unused.
+# Bit k: edge k (corner k to k + 1) has no neighbouring face (open), or one whose UVs differ there (seam).
 FACE_TEXELS = 16
 FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
 # Chord tolerances: a depth error of 0.05% of the displacement range is well inside the preview's target
@@ -110,18 +110,40 @@ def open_edges(mesh: PatchMesh) -> np.ndarray:
 
     An n-gon's patches split its edges at their midpoints, so an edge also counts as shared when one of
     its halves is another face's half edge or whole edge (a quad beside an n-gon)."""
+    return _edge_bits(mesh, with_uv=False) ^ _all_edge_bits(mesh)
+
+
+def seam_edges(mesh: PatchMesh) -> np.ndarray:
+    """(F,) bits of each face's edges shared with a neighbour by position but not by UV: a UV seam, where
+    the two faces' sheets can stand at different heights (a step Cycles stitches across)."""
+    by_position = _edge_bits(mesh, with_uv=False)
+    by_uv = _edge_bits(mesh, with_uv=True)
+    return by_position & ~by_uv
+
+
+def _all_edge_bits(mesh: PatchMesh) -> np.ndarray:
+    return np.where(mesh.kind == QUAD, 0b1111, 0b0111).astype(np.int64)
+
+
+def _edge_bits(mesh: PatchMesh, *, with_uv: bool) -> np.ndarray:
+    """(F,) bits of the edges another face shares (whole, or by a half), matched by position (and UV)."""
     F = mesh.face_count
     if F == 0:
         return np.zeros(0, dtype=np.int64)
     n = np.where(mesh.kind == QUAD, 4, 3)
-    scale = max(float(np.abs(mesh.position).max()), 1e-30)
-    step = 1e-9 * scale
+    points = mesh.position
+    scale = max(float(np.abs(points).max()), 1e-30)
+    steps = [1e-9 * scale] * 3
+    if with_uv:
+        points = np.concatenate([points, mesh.uv], axis=-1)
+        steps += [1e-7, 1e-7]  # UVs agree to float32 round-off of a shared corner
+    step = np.asarray(steps)
     rows = np.arange(F)
     full_keys, half_keys, second_keys, owners, bits = [], [], [], [], []
     for k in range(4):
         valid = k < n
-        a = mesh.position[rows, k][valid]
-        b = mesh.position[rows, (k + 1) % n][valid]
+        a = points[rows, k][valid]
+        b = points[rows, (k + 1) % n][valid]
         full_keys.append(_edge_key(a, b, step))
         half_keys.append(_edge_key(a, 0.5 * (a + b), step))
         second_keys.append(_edge_key(0.5 * (a + b), b, step))
@@ -134,22 +156,27 @@ def open_edges(mesh: PatchMesh) -> np.ndarray:
     for keys in (full, half, second):
         for key, who in zip(map(bytes, keys), owner.tolist()):
             seen.setdefault(key, set()).add(who)
-    open_ = np.array([all(len(seen[k]) < 2 for k in ks)
-                      for ks in zip(map(bytes, full), map(bytes, half), map(bytes, second))])
+    shared = np.array([any(len(seen[k]) >= 2 for k in ks)
+                       for ks in zip(map(bytes, full), map(bytes, half), map(bytes, second))], dtype=bool)
     out = np.zeros(F, dtype=np.int64)
-    np.bitwise_or.at(out, owner[open_], bit[open_])
+    np.bitwise_or.at(out, owner[shared], bit[shared])
     return out
 
 
-def _edge_key(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+def _edge_key(a: np.ndarray, b: np.ndarray, step) -> np.ndarray:
     qa, qb = np.rint(a / step).astype(np.int64), np.rint(b / step).astype(np.int64)
     less = _lex_less(qa, qb)[:, None]
     return np.concatenate([np.where(less, qa, qb), np.where(less, qb, qa)], axis=1)
 
 
 def _lex_less(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise lexicographic a < b of integer (N, 3) arrays."""
-    return (a[:, 0] < b[:, 0]) | ((a[:, 0] == b[:, 0]) & ((a[:, 1] < b[:, 1]) | ((a[:, 1] == b[:, 1]) & (a[:, 2] < b[:, 2]))))
+    """Row-wise lexicographic a < b of integer (N, C) arrays."""
+    less = np.zeros(a.shape[0], dtype=bool)
+    equal = np.ones(a.shape[0], dtype=bool)
+    for c in range(a.shape[1]):
+        less |= equal & (a[:, c] < b[:, c])
+        equal &= a[:, c] == b[:, c]
+    return less
 
 
 def _polytope_triangles(hull: np.ndarray, kind: np.ndarray) -> np.ndarray:
@@ -211,6 +238,7 @@ def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[
     data[:F, 8, 0] = mesh.kind
     data[:F, 8, 1] = chord
     data[:F, 8, 2] = open_edges(mesh)
+    data[:F, 8, 3] = seam_edges(mesh)
     data[:F, 9:15] = planes
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     finite = hull_world[np.isfinite(hull_world).all(axis=-1)]

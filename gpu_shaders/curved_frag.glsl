@@ -58,19 +58,20 @@ void main()
       bool wall_hit = false;
       if (!entered) {
         entered = true;
-        /* Entering this face under its surface: from the floor or past an open
-         * edge it is a miss (under the sheet, as on the flat march).  Through an
-         * edge shared with a neighbour the two surfaces meet there, up to a UV
-         * seam's step in height (which Cycles stitches across) and the chords'
-         * tolerance: the ray meets the surface at its entry. */
+        /* Entering this face under its surface: from the floor, past an open
+         * edge, or through an edge where the neighbour's sheet meets this one
+         * (same UVs) it is a miss: the ray was under the sheet already (a
+         * nearer face holds its hit, or it is under an open sheet, as on the flat
+         * march).  Through a UV seam the two sheets can stand at different
+         * heights; Cycles stitches the step, and the ray meets it at its entry. */
 #ifdef PD_BUMP_ONLY
         bool under = o_s.z < u_base_z;
 #else
         bool under = above_surface(o_s, st) < 0.0;
 #endif
         if (under) {
-          bool inner_edge = entry >= 0 && entry < 4 && (f.open_edges & (1 << entry)) == 0;
-          if (!inner_edge) {
+          bool seam = entry >= 0 && entry < 4 && (f.seam_edges & (1 << entry)) != 0;
+          if (!seam) {
             discard;
           }
           wall_hit = true;

@@ -25,6 +25,7 @@ struct FacePatch {
   int kind;
   float chord_constant; /* chords per unit of ray length: sqrt of the face's chord deviation constant */
   int open_edges;       /* bit k: edge k has no neighbouring face */
+  int seam_edges;       /* bit k: edge k's neighbour has other UVs there (a UV seam) */
   vec4 planes[6];       /* conservative bounding planes (m, offset): m . x <= offset inside */
 };
 
@@ -43,6 +44,7 @@ FacePatch load_face(int face)
   f.kind = int(info.x + 0.5);
   f.chord_constant = info.y;
   f.open_edges = int(info.z + 0.5);
+  f.seam_edges = int(info.w + 0.5);
   for (int j = 0; j < 6; ++j) {
     f.planes[j] = texelFetch(u_faces, base + ivec2(9 + j, 0), 0);
   }

@@ -6,8 +6,7 @@ texel and 1e-6 in z, an exact cell walk per chord); the GPU follows it in
 chords within curved_shell's tolerances (0.1 texel in uv, 0.05% of the range
 in z), in float32.  The scenes use a tiling height image on a torus and a
 sphere, whose UV seams are continuous in height except at the sphere's pole
-fans, where the GPU fills the seam's step as Cycles stitches it and the
-reference does not: those pixels are counted, not judged.
+fans, where both fill the seam's step as Cycles stitches it.
 """
 
 from __future__ import annotations
