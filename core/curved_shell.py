@@ -262,6 +262,8 @@ def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[f
     if model == "FACETED":
         return None
     mesh_patches = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
+    # Faces with no area or no UV area are not displaced, as on the flat shell (which counts them).
+    mesh_patches = patches.subset(mesh_patches, patches.nondegenerate_faces(mesh_patches))
     if model == "AUTO" and not needs_curved_model(mesh_patches):
         return None
     return build_curved_shell(mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels,

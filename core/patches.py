@@ -179,6 +179,27 @@ def patch_mesh(mesh, matrix_world: np.ndarray, *, lock_to_object_scale: bool = T
                                   mesh.tri_loops, matrix_world, lock_to_object_scale=lock_to_object_scale)
 
 
+def subset(mesh: PatchMesh, keep: np.ndarray) -> PatchMesh:
+    """The faces of ``mesh`` where ``keep`` (bool or indices)."""
+    return PatchMesh(kind=mesh.kind[keep], position=mesh.position[keep], normal=mesh.normal[keep], uv=mesh.uv[keep],
+                     source_face=mesh.source_face[keep], to_world=mesh.to_world)
+
+
+def nondegenerate_faces(mesh: PatchMesh) -> np.ndarray:
+    """(F,) True where a face has both area and UV area (the flat shell drops the others, core/shell.py)."""
+    if mesh.face_count == 0:
+        return np.zeros(0, dtype=bool)
+    P, UV = mesh.position, mesh.uv
+    # Twice the area of the polygon (corner 3 repeats corner 2 on a triangle, which adds nothing).
+    nxt = [1, 2, 3, 0]
+    area3 = np.linalg.norm(sum(np.cross(P[:, k], P[:, nxt[k]]) for k in range(4)), axis=-1)
+    area_uv = np.abs(sum(UV[:, k, 0] * UV[:, nxt[k], 1] - UV[:, nxt[k], 0] * UV[:, k, 1] for k in range(4)))
+    scale = max(float(np.abs(P).max()), 1e-12)
+    # The same thresholds as core/shell.build_shell's (relative to the mesh's size; UV area absolute).
+    return (area3 > 1e-12 * scale * scale) & (area_uv > 1e-14) & np.isfinite(P).all(axis=(1, 2)) \
+        & np.isfinite(UV).all(axis=(1, 2))
+
+
 # ---- Evaluation ---------------------------------------------------------
 
 
