@@ -309,6 +309,9 @@ class BakeJob:
 
             width, height = self.view.width, self.view.height
             size = (max(int(width * self.options.cycles_scale), 16), max(int(height * self.options.cycles_scale), 16))
+            # Said before the render: it blocks, and Esc in the UI is not seen until it ends.
+            yield 2 / total, (f"Cycles reference: rendering {size[0]}x{size[1]} at {self.options.cycles_samples} "
+                              "samples (Ctrl-C stops it)")
             try:
                 info = cycles_reference.render(self.scene, self.camera, self.out_dir / "cycles.png", size,
                                                self.options.cycles_samples, objects=self.objects)

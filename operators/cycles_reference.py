@@ -12,7 +12,9 @@ touched is saved first and restored in ``finally``; every temporary datablock
 
 from __future__ import annotations
 
+import signal
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -45,6 +47,24 @@ def _set_displacement_method(mat: bpy.types.Material) -> str:
     if old == scene_reading.DISPLACEMENT_METHOD_LABELS["DISPLACEMENT"]:
         return ""
     return f"Displacement method {old} -> Displacement Only"
+
+
+def _note_sigint(events: list[str]):
+    """Where Python owns Ctrl-C (the bpy wheel), note it during the render instead of raising.
+
+    Raised inside the render, KeyboardInterrupt lands in the Cycles engine's Python code, which
+    swallows it and finishes the render.  Blender itself (its own SIGINT handler) stops Cycles and
+    sends render_cancel, so there the handler is left alone.  Returns the function that restores it.
+    """
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return lambda: None
+
+    def on_sigint(_signum, _frame) -> None:
+        events.append("sigint")
+
+    signal.signal(signal.SIGINT, on_sigint)
+    return lambda: signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: tuple[int, int],
@@ -123,13 +143,15 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
 
             bpy.app.handlers.render_cancel.append(on_cancel)
             bpy.app.handlers.render_complete.append(on_complete)
+            restore_sigint = _note_sigint(events)
             try:
                 bpy.ops.render.render(write_still=True, scene=scene.name)
             finally:
+                restore_sigint()
                 bpy.app.handlers.render_cancel.remove(on_cancel)
                 bpy.app.handlers.render_complete.remove(on_complete)
-            if "cancel" in events:
-                raise CyclesCancelled("the Cycles render was cancelled")
+            if "cancel" in events or "sigint" in events:
+                raise CyclesCancelled("the Cycles render was interrupted")
             if "complete" not in events:
                 raise CyclesUnavailable("Cycles did not finish the render")
             written = Path(tmp) / "frame.png"

@@ -306,22 +306,29 @@ def test_the_render_properties_hold_the_scene_wide_bake(addon):
 
 
 def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_path):
-    """A real SIGINT to a real bake (the demo, long enough to be mid-way), not a simulated one."""
+    """A real SIGINT to a real bake (the demo), sent while the Cycles reference renders.
+
+    In the bpy wheel the KeyboardInterrupt would land in the Cycles engine's own Python code, which
+    swallows it: the bake went on and reported complete.  24 samples keep Cycles busy for seconds,
+    so a signal sent a second after the render starts arrives inside it.
+    """
     import os
     import signal
     import subprocess
+    import time
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[1]
     out = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, os.fspath(repo / "tools" / "blender_cli.py"), "bake", "--demo",
-                             "--no-cycles", "--out", os.fspath(out)],
+                             "--methods", "BUMP", "--cycles-samples", "24", "--out", os.fspath(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         lines = []
         for line in proc.stdout:
             lines.append(line)
-            if line.strip().endswith("texels") and "ground truth rendered" in line:
+            if "Cycles reference: rendering" in line:
+                time.sleep(1.0)  # past the copies' set-up, into the render
                 proc.send_signal(signal.SIGINT)
                 break
         rest, err = proc.communicate(timeout=300)
@@ -330,5 +337,6 @@ def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_pat
             proc.kill()
     assert proc.returncode == 130, "".join(lines) + rest + err
     assert "interrupted" in err and "Traceback" not in err
+    assert not (out / "cycles.png").exists()  # the interrupted render is not kept as the reference
     assert json.loads((out / "results.json").read_text())["complete"] is False
     assert "Incomplete bake" in (out / "report.html").read_text()

@@ -78,7 +78,11 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.label(text=f"UV Map: {state.uv_map or 'active render UV map'}")
             col.label(text=f"Midlevel: {state.midlevel:.3f}   Scale: {state.scale:.3f}")
         col = box.column(align=True)
-        col.label(text=f"Displacement Method: {state.displacement_method}", icon="MOD_DISPLACE")
+        owner = mat if hasattr(mat, "displacement_method") else getattr(mat, "cycles", None)
+        if owner is not None and hasattr(owner, "displacement_method"):  # Blender's own setting, editable here
+            col.prop(owner, "displacement_method", text="Displacement Method", icon="MOD_DISPLACE")
+        else:
+            col.label(text=f"Displacement Method: {state.displacement_method}", icon="MOD_DISPLACE")
         col.label(text=state.final_render)
         if state.displacement_method == "Bump Only":
             col.prop(s, "preview_displacement")
