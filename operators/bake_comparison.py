@@ -13,6 +13,7 @@ from ..properties import title_case
 from ..render import ground_truth
 from . import bake_job, open_report
 
+
 def _method_label(method_id: str) -> str:
     return "Interval Grid" if method_id == "INTERVAL" else title_case(methods.method(method_id).label)
 
@@ -36,6 +37,7 @@ def load_result_images(results: dict, out_dir: Path) -> list[str]:
     for r in results.get("methods", []):  # the sheet to look at, the error buffer (float EXR) to measure
         wanted += [(f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]),
                    (f"PD {r['method']} ({r['setting']}) error", r["files"]["error"])]
+    data = {r["files"]["error"] for r in results.get("methods", [])}  # texels, not colours
     ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
     names = []
     for name, file in wanted:
@@ -49,6 +51,8 @@ def load_result_images(results: dict, out_dir: Path) -> list[str]:
             image = bpy.data.images.load(str(path), check_existing=False)
             image.name = name
             image[IMAGE_OWNER] = True
+            if file in data:
+                image.colorspace_settings.name = "Non-Color"
         names.append(image.name)
     return names
 
