@@ -121,3 +121,30 @@ def test_the_set_up_is_affine_in_the_pixel_and_on_the_camera_rays():
         scale = DISTANCE + np.linalg.norm(CASES[case][3])
         np.testing.assert_allclose(got_o, origin, atol=1e-12 * scale * 1e3, err_msg=case)
         np.testing.assert_allclose(got_d, direction, atol=1e-12, err_msg=case)
+
+
+@pytest.mark.parametrize("near", [0.01, 1e-4 * 3.6], ids=["viewport_default", "near_1e-4_of_distance"])
+def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near):
+    """The curved march (issue 12) forms its rays with camera_ray too: at the viewport's clip start and at
+    1e-4 of the distance it stays within the bounds tests/test_curved_accuracy.py states at clip 0.05 (the
+    chords' 0.1-texel tolerance on the p99, 0.5% of pixels wrong or covered by one side only)."""
+    from pixel_displacement.core import curved_reference, heightfield, height_maps, meshes, metrics
+
+    field = heightfield.from_raw(height_maps.make("bricks", 128), "REPEAT", scale=0.1)
+    surface = synthetic.surface(meshes.uv_sphere(32, 16), field, scale=0.1, model="AUTO")
+    base = synthetic.orbit_view(30.0, width=160, height=90, distance=3.6)
+    view = View(base.view_matrix, camera.perspective(45.0, 160 / 90, near, 1000.0), 160, 90)
+    result = offscreen.render([surface], view, MethodSettings())
+    ref = curved_reference.reference_view(
+        curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
+        view.view_matrix, view.projection, view.width, view.height)
+    both = result.mask & ref.mask
+    one_side = int((result.mask ^ ref.mask).sum())
+    err = metrics.uv_error_texels(result.uv[both], ref.uv[both], (field.width, field.height), field.wrap)
+    line = (f"curved at near {near:g}: hits {int(both.sum())}, one side only {one_side}, "
+            f"uv p99 {np.quantile(err, 0.99):.4f} max {err.max():.3f} texel")
+    print(line)
+    assert both.sum() > 3000, line
+    assert one_side / max(int(ref.mask.sum()), 1) <= 0.005, line
+    assert np.quantile(err, 0.99) <= 0.1, line
+    assert np.mean(err > 1.0) <= 0.005, line
