@@ -188,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--small", action="store_true", help="3 scenes at 480x270 (a smoke run)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "stages.json")
-    parser.add_argument("--elevations", type=float, nargs="*", default=None, help="camera elevations (60 30 10)")
+    parser.add_argument("--elevations", type=float, nargs="*", default=None,
+                        help="camera elevations (default 60 30 10)")
     parser.add_argument("--readme", action="store_true", help="regenerate the README's stage table")
     parser.add_argument("--undo", choices=sorted(UNDO), default=None,
                         help="undo one saving of issue 15 (each is measured by undoing it alone)")
@@ -209,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.small:
         res, maps, elevations, size = (480, 270), ("smooth_noise", "bricks", "checker"), (30.0,), 512
     else:
-        res, maps, elevations, size = (960, 540), ("smooth_noise", "bricks", "checker"), (60.0, 30.0, 10.0), 512
+        res, maps, size = (960, 540), ("smooth_noise", "bricks", "checker"), 512
+        elevations = (60.0, 30.0, 10.0)
     elevations = tuple(args.elevations) if args.elevations else elevations
     depth_scale = 0.1  # Displace strength on the 2 x 2 plane: 0.05 uv per unit of (1 - height)
 
@@ -240,16 +242,18 @@ def main(argv: list[str] | None = None) -> int:
     def surface_of(map_name: str) -> tuple[Surface, "gpu.types.GPUTexture"]:
         raw = height_maps.make(map_name, size)
         field = heightfield.from_raw(raw, "REPEAT")
-        shell = shell_mod.build_shell(shell_mod.grid_mesh(1, 1), np.eye(4), field.displacement_range(0.5, depth_scale))
+        shell = shell_mod.build_shell(shell_mod.grid_mesh(1, 1), np.eye(4),
+                                      field.displacement_range(0.5, depth_scale))
         surf = Surface(map_name, shell, field, field.z_of_displacement(0.0, 0.5, depth_scale),
-                       gpu_resources.shell_key(shell), gpu_resources.height_key(field), wrap_domain=shell.has_boundary)
+                       gpu_resources.shell_key(shell), gpu_resources.height_key(field),
+                       wrap_domain=shell.has_boundary)
         tex = gpu_resources.float_texture(field.normalized, "R32F")  # hardware filtered (linear, repeat)
         tex.filter_mode(True)
         tex.extend_mode("REPEAT")
         return surf, tex
 
     def frame(draw) -> None:
-        colors, _depth, fb = offscreen._targets(res, 1, getattr(offscreen, "LEAN_FORMAT", offscreen.OUTPUT_FORMAT))
+        colors, _depth, fb = offscreen._targets(res, 1, offscreen.LEAN_FORMAT)
         with fb.bind():
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
             with passes.GPUState():
@@ -261,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
 
         def draw():
             shader.bind()
-            shader.uniform_float("u_view_proj", np.asarray(view.view_projection, dtype=np.float32).T.reshape(-1).tolist())
+            matrix = np.asarray(view.view_projection, dtype=np.float32).T.reshape(-1).tolist()
+            shader.uniform_float("u_view_proj", matrix)
             for name, value in pushes.items():
                 shader.uniform_float(name, value)
             shader.uniform_sampler("u_tex", tex)
@@ -285,8 +290,8 @@ def main(argv: list[str] | None = None) -> int:
         surf, tex = surface_of(map_name)
         for elevation in elevations:
             eye = camera.orbit_eye((0.0, 0.0, 0.0), 2.2, elevation, -80.0)
-            view = View(camera.look_at(eye, (0.0, 0.0, 0.0)), camera.perspective(45.0, res[0] / res[1], 0.1, 100.0),
-                        res[0], res[1])
+            projection = camera.perspective(45.0, res[0] / res[1], 0.1, 100.0)
+            view = View(camera.look_at(eye, (0.0, 0.0, 0.0)), projection, res[0], res[1])
             pom_layers = game_layers(elevation, 8, 30)
             relief_layers = game_layers(elevation, 64, 256)
             eye4 = (*map(float, eye), 1.0)
@@ -304,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
                 "floor": lambda: frame(base_mesh_draw(floor_shader, view, tex, {})),
                 "shell raster": lambda: frame(lambda: passes.draw_ids_pass([surf], view, MethodSettings())),
                 "PLAIN": method(MethodSettings(method_id="BUMP", shadow=False)),
-                "pass 1": lambda: offscreen._sync_read(offscreen._run_interval_pass([surf], view, MethodSettings())[0]),
+                "pass 1": lambda: offscreen._sync_read(
+                    offscreen._run_interval_pass([surf], view, MethodSettings())[0]),
                 "default": method(MethodSettings()),
                 "MAXMIP": method(MethodSettings(method_id="MAXMIP")),
                 "POM game": method(MethodSettings(method_id="POM", steps=pom_layers)),
@@ -328,11 +334,13 @@ def main(argv: list[str] | None = None) -> int:
                     r.mask, r.uv, r.height, r.color, r.normal))).hexdigest()[:16]
             floor_ms = ms["floor"]
             row = {"map": map_name, "map_size": size, "elevation_deg": elevation, "pom_layers": pom_layers,
-                   "relief_layers": relief_layers, "digests": digests, "ms": ms, "per_floor": {k: v / floor_ms for k, v in ms.items()}}
+                   "relief_layers": relief_layers, "digests": digests, "ms": ms,
+                   "per_floor": {k: v / floor_ms for k, v in ms.items()}}
             scenes.append(row)
             print(f"{map_name} {elevation:g}deg: " + ", ".join(f"{k} {v:.2f}" for k, v in row["per_floor"].items()),
                   file=sys.stderr, flush=True)
-    doc = {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "resolution": list(res), "undo": args.undo,
+    doc = {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "resolution": list(res),
+           "undo": args.undo,
            "repeats": args.repeats, "machine": {"backend": gpu.platform.backend_type_get(),
                                                "renderer": gpu.platform.renderer_get(),
                                                "version": gpu.platform.version_get()},
@@ -362,7 +370,8 @@ def table(doc: dict) -> str:
     import statistics as st
 
     keys = list(doc["scenes"][0]["per_floor"])
-    lines = [f"Medians over {len(doc['scenes'])} scenes (time / floor; floor = {st.median(s['ms']['floor'] for s in doc['scenes']):.2f} ms at "
+    floor_ms = st.median(s["ms"]["floor"] for s in doc["scenes"])
+    lines = [f"Medians over {len(doc['scenes'])} scenes (time / floor; floor = {floor_ms:.2f} ms at "
              f"{doc['resolution'][0]}x{doc['resolution'][1]}), {doc['machine']['renderer']}:", "",
              "| stage | time / floor | min | max |", "|---|---:|---:|---:|"]
     derived = {

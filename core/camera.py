@@ -75,7 +75,7 @@ class RaySetup:
     direction_dx: np.ndarray
     direction_dy: np.ndarray
     perspective: bool
-    near_depth: float  # view depth of the near plane (negative: behind the eye, as Blender's orthographic viewport)
+    near_depth: float  # view depth of the near plane (negative: behind the eye, as in Blender's ortho viewport)
     start_depth: float
 
     def rows(self) -> np.ndarray:

@@ -96,7 +96,8 @@ def draw(surfaces: list[Surface], view: View, settings: MethodSettings, *, full_
     """Run the passes into fresh targets; returns (march colour textures, depth, interval textures)."""
     intervals = _run_interval_pass(surfaces, view, settings) if settings.uses_interval else None
     names = shaders.MARCH_OUTPUTS_FULL if full_outputs else shaders.MARCH_OUTPUTS_LEAN
-    colors, depth, fb = _targets((view.width, view.height), len(names), OUTPUT_FORMAT if full_outputs else LEAN_FORMAT)
+    fmt = OUTPUT_FORMAT if full_outputs else LEAN_FORMAT
+    colors, depth, fb = _targets((view.width, view.height), len(names), fmt)
     with fb.bind():
         fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
         with passes.GPUState():

@@ -98,7 +98,8 @@ def pack_params(view_proj, inv_view_proj, view, target, uv_domain, light_dir, mi
     if ray_rows is not None:
         rows = np.asarray(ray_rows, dtype=np.float64)
         ray[:, :3] = rows[:, :3]
-        ray[0, 3] = rows[0, 3] if rows.shape[1] > 3 else 0.0  # view depth the origins were moved past the near plane
+        # .w of the first: the view depth the origins were moved past the near plane (near_point).
+        ray[0, 3] = rows[0, 3] if rows.shape[1] > 3 else 0.0
     return (floats.tobytes() + ints.tobytes() + planes.tobytes() + clip_count.tobytes() + fade.tobytes()
             + ray.tobytes())
 
