@@ -36,9 +36,9 @@ from .patches import QUAD, PatchMesh
 # Bit k: edge k (corner k to k + 1) has no neighbouring face (open), or one whose UVs differ there (seam).
 FACE_TEXELS = 16
 FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
-# Chord tolerances: a depth error of 0.05% of the displacement range is well inside the preview's target
+# Chord tolerances: a depth error of 0.1% of the displacement range is well inside the preview's target
 # (p99 <= 1% against Cycles); a tenth of a texel in uv is below what bilinear filtering can show.
-CHORD_TOLERANCE_Z = 5e-4
+CHORD_TOLERANCE_Z = 1e-3
 CHORD_TOLERANCE_TEXELS = 0.1
 MAX_CHORDS = 32  # GLSL loop bound; 32 chords keep a 12x6 sphere's worst face within tolerance
 # The constant is measured on chords, not bounded; it is doubled for what the sample chords miss.

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
+from ..core import curved_shell
 from ..core import methods as method_catalogue
 
 SHADER_DIR = Path(__file__).resolve().parent
@@ -126,6 +127,11 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
             out["PD_CLIP"] = ""
     if spec.pass_name == PASS_CURVED:
         out["PD_SEARCH"] = search_function(spec.method_id)
+        out["PD_STEPS_PER_HEIGHT"] = ""
+        # The face texture's layout and the chord budget, declared once in core/curved_shell.py.
+        out["CURVED_FACE_TEXELS"] = str(curved_shell.FACE_TEXELS)
+        out["CURVED_FACES_PER_ROW"] = str(curved_shell.FACES_PER_ROW)
+        out["CURVED_MAX_CHORDS"] = str(curved_shell.MAX_CHORDS)
         if spec.method_id == "BUMP":
             out["PD_BUMP_ONLY"] = ""
         if spec.clip:

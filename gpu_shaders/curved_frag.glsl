@@ -8,7 +8,6 @@
  * the nearest hit over faces and objects, so silhouettes and occlusion between
  * faces are right by construction. */
 
-#define MAX_CHORDS 32 /* core/curved_shell.MAX_CHORDS */
 /* A chord descends when its z falls by more than this fraction of its uv
  * length (the flat march's rule, make_tex_ray): below it the walk is exact. */
 #define DESCENT_SLOPE 1e-6
@@ -32,7 +31,7 @@ void main()
     discard;
   }
   t_in = max(t_in, 0.0);
-  int chords = clamp(int(ceil(length(d) * (t_out - t_in) * f.chord_constant)), 1, MAX_CHORDS);
+  int chords = clamp(int(ceil(length(d) * (t_out - t_in) * f.chord_constant)), 1, CURVED_MAX_CHORDS);
   float dt = (t_out - t_in) / float(chords);
 
   vec3 x_a = o + t_in * d;
@@ -42,7 +41,7 @@ void main()
   bool entered = false, hit = false;
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
-  for (int k = 0; k < MAX_CHORDS && k < chords && !hit; ++k) {
+  for (int k = 0; k < CURVED_MAX_CHORDS && k < chords && !hit; ++k) {
     float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
     vec3 std_b = std_a;
     patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);

@@ -145,7 +145,14 @@ bool make_tex_ray(vec3 o, vec3 d, out TexRay r)
 int linear_steps(vec3 d, float t0, float t1)
 {
   if (!flag_set(FLAG_AUTO_STEPS)) {
+#ifdef PD_STEPS_PER_HEIGHT
+    /* The curved march searches chords, each a part of the ray's drop through
+     * the shell (t is height dropped, d.z = -1): u_steps over the whole height,
+     * as the flat march spends them, not u_steps per chord. */
+    return max(int(ceil(float(u_steps) * max(t1 - t0, 0.0))), 1);
+#else
     return max(u_steps, 1);
+#endif
   }
   vec2 travel = abs(d.xy) * max(t1 - t0, 0.0) * vec2(textureSize(u_height, 0));
   float texels = max(travel.x, travel.y);

@@ -5,8 +5,7 @@
  * space when locked to the object's scale).  The face data layout is
  * core/curved_shell.py's (CURVED_FACE_TEXELS texels per face). */
 
-#define CURVED_FACE_TEXELS 16
-#define CURVED_FACES_PER_ROW 64
+/* CURVED_FACE_TEXELS, CURVED_FACES_PER_ROW: defined by the assembler from core/curved_shell.py. */
 #define PATCH_QUAD 4
 /* Newton steps per chord point: from the neighbouring point's (s, t, d) the
  * iteration is quadratic, and 3 steps reach float32 round-off on every face
