@@ -38,6 +38,9 @@ void main()
   vec3 std_a = patch_affine_guess(f, x_a);
   patch_invert(f, x_a, std_a, NEWTON_STEPS_FIRST);
   vec3 tex_a = patch_tex(f, std_a);
+  /* Flip tangent / bitangent: the ray's motion across the surface mirrored
+   * about the point where it enters the face's polytope (flip_direction). */
+  vec3 flip_origin = tex_a;
   bool entered = false, hit = false;
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
@@ -45,7 +48,7 @@ void main()
     float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
     vec3 std_b = std_a;
     patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
-    vec3 tex_b = patch_tex(f, std_b);
+    vec3 tex_b = flip_origin + flip_direction(patch_tex(f, std_b) - flip_origin);
     int entry;
     vec2 part = chord_in_domain(f.kind, std_a.xy, std_b.xy, tex_a.z, tex_b.z, entry);
     if (part.x <= part.y) {

@@ -177,3 +177,17 @@ def test_camera_inside_a_curved_shell_sees_the_surface_from_its_polytopes_back_f
     error = np.abs(d - 0.0) / (surface.curved.d_range[1] - surface.curved.d_range[0])
     far_from_odd_texel = sample_bilinear(field, *patches.evaluate(surface.curved.patches, face, s, t).uv.T) > 0.4999
     assert np.quantile(error[far_from_odd_texel], 0.995) <= 0.002
+
+
+def test_flips_mirror_the_rays_motion_on_the_curved_march():
+    """Flip tangent / bitangent change the curved march's hits (the ray's motion across the surface is
+    mirrored about its entry into the face's polytope), and every flipped hit is finite."""
+    field = _field("bricks")
+    surface = synthetic.surface(meshes.uv_sphere(16, 8), field, scale=SCALE, model="AUTO")
+    view = synthetic.orbit_view(20.0, width=120, height=68, distance=3.6)
+    plain = offscreen.render([surface], view, MethodSettings(method_id="CELLS"))
+    flipped = offscreen.render([surface], view, MethodSettings(method_id="CELLS", flip_u=True, flip_v=True))
+    both = plain.mask & flipped.mask
+    moved = np.abs(plain.uv[both] - flipped.uv[both]).max(axis=1) * field.width
+    assert np.mean(moved > 0.5) > 0.05, "flipping should move hits on a grazing sphere"
+    assert np.isfinite(flipped.uv[flipped.mask]).all()
