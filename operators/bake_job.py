@@ -328,6 +328,11 @@ class BakeJob:
             "renderer": gpu.platform.renderer_get(), "blender": bpy.app.version_string,
             "fail_threshold": comparison.FAIL_THRESHOLD, "fail_percent": comparison.FAIL_PERCENT,
             "surfaces": [s.name for s in self.surfaces],
+            # How each surface is drawn: the flat march (every face affine) or Blender's curved surface
+            # face by face, with how many of its faces are curved (core/curved_shell.py).
+            "surface_models": {s.name: ({"model": "curved", **s.curved.stats()} if s.curved is not None
+                                        else {"model": "flat", "faces": s.shell.triangle_count})
+                               for s in self.surfaces},
             "ground_truth": {"triangles": self.gt.triangles, "levels": self.gt.levels,
                              "build_seconds": self.gt.build_seconds,
                              "time_ms": 1000 * statistics.median(gt_times),

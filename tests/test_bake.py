@@ -244,3 +244,34 @@ def test_bake_on_a_smooth_sphere_judges_methods_against_blenders_curved_surface(
         assert ref["uv_error_texels"]["p99"] <= 0.05
         assert ref["coverage"]["hole_rate"] <= 0.001
         assert row["vs_ground_truth"]["uv_error_texels"]["p99"] <= 1.0
+
+
+def test_the_report_says_which_surfaces_are_curved(addon, gpu_info, tmp_path):
+    """results.json names each surface's model: the flat plane keeps the flat march, a smooth sphere is
+    Blender's curved surface with all its faces curved."""
+    import json
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = demo_scenes.height_image("tiny", "smooth_noise", 32)
+    mat = demo_scenes.displacement_material("tiny", image, 0.1)
+    plane = demo_scenes._grid_object("tiny_plane", 1, 1, (4.0, 4.0), (1.0, 1.0))
+    plane.location = (0.0, 0.0, -1.2)
+    plane.data.materials.append(mat)
+    scene.collection.objects.link(plane)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=12, ring_count=6, radius=0.8)
+    bpy.ops.object.shade_smooth()
+    bpy.context.object.data.materials.append(mat)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.location = (0.0, -3.5, 1.2)
+    cam.rotation_euler = (np.radians(75.0), 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    out = tmp_path / "report"
+    assert cli.main(["bake", "--out", str(out), "--methods", "CELLS", "--resolution", "64x48", "--no-cycles",
+                     "--repeats", "1"]) == 0
+    models = json.loads((out / "results.json").read_text())["surface_models"]
+    by_model = {name.split(" / ")[0]: m for name, m in models.items()}
+    assert by_model["PD_demo_tiny_plane"]["model"] == "flat"
+    sphere = by_model["Sphere"]
+    assert sphere["model"] == "curved" and sphere["curved_faces"] == sphere["faces"] == 72
