@@ -97,8 +97,13 @@ void main()
   out_color = vec4(rgb, max(-(u_view * vec4(world, 1.0)).z, 1e-30));
   out_surface = vec4(p, t);
   out_position = vec4(world, v_tri);
-  out_normal = vec4(n_world, t_lo);
-  out_stats = vec4(st.fetches, st.iterations, used_interval, t_hi);
+  /* The ray origin itself (x in normal.w, y in stats.w), so the evaluation
+   * traces exactly the ray searched: rebuilt as p - t d it would be off by
+   * half an ulp of p, which on maps with unit steps between neighbouring
+   * texels moves a ridge's height by 1e-5 and flips hits.  stats.z >= 2 marks
+   * these pixels (the curved march writes 0 there and its own data in .w). */
+  out_normal = vec4(n_world, r.o.x);
+  out_stats = vec4(st.fetches, st.iterations, used_interval + 2.0, r.o.y);
   out_ray_dir = vec4(r.d, r.t_end);
 #else
   out_color = vec4(rgb, 1.0);

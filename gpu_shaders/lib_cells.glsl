@@ -33,7 +33,11 @@ bool ray_cell_hit(vec3 o, vec3 d, inout float t, float t_hi, inout SearchStats s
   float t_exit;
   ivec2 cell = ray_cell(o, d, t, t_exit);
   float th;
-  if (patch_hit(cell - ivec2(cell_offset_for_wrap()), o, d, t, min(t_exit, t_hi), st, th)) {
+  vec2 size = vec2(textureSize(u_height, 0));
+  float offset = cell_offset_for_wrap();
+  vec2 cd = d.xy * size;
+  vec2 dir_sign = vec2(cd.x >= 0.0 ? 1.0 : -1.0, cd.y >= 0.0 ? 1.0 : -1.0);
+  if (leaf_hit(cell, offset, o, d, o.xy * size - 0.5 + offset, cd, dir_sign, t, min(t_exit, t_hi), st, th)) {
     t = th;
     return true;
   }

@@ -8,6 +8,8 @@
  * boundary whatever its magnitude: 1e-4 cell, or a few float32 ulps of
  * |pc| when that is more (far from the origin, a fixed nudge would round to
  * nothing and a traversal would stall on the boundary). */
+#define LEAF_SLIVER_ULPS 4.0
+
 vec2 boundary_nudge(vec2 pc)
 {
   return max(vec2(1e-4), abs(pc) * 5e-7);
@@ -19,15 +21,23 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
   st.fetches += 1.0;
   ivec2 size = textureSize(u_height, 0);
   vec4 h = height_cell(c, size);
-  vec3 p = o + ta * d;
-  vec2 f0 = p.xy * vec2(size) - 0.5 - vec2(c);
+  /* The ray's point at ta relative to the cell, without forming the absolute
+   * cell coordinate first: o.xy * size - (c + 0.5) is exact for power-of-two
+   * sizes (and cancels exactly for any size near the cell), and the fused
+   * product adds the travel with one rounding of a number in [0, 1].  The
+   * absolute coordinate (hundreds of cells) would carry ulps of 3e-5 to 1e-4
+   * cell, which, where neighbouring texels differ by the whole range, moves
+   * the height by as much and turns a ray grazing a ridge at a cell edge into
+   * a hit (or a hit into a miss). */
   vec2 a = d.xy * vec2(size);
+  vec2 f0 = fma(vec2(ta), a, o.xy * vec2(size) - (vec2(c) + 0.5));
+  float z_ta = fma(ta, d.z, o.z);
   float e = h.x - h.y - h.z + h.w;
   float h0 = mix(mix(h.x, h.y, f0.x), mix(h.z, h.w, f0.x), f0.y);
   float h1 = (h.y - h.x) * a.x + (h.z - h.x) * a.y + e * (f0.x * a.y + f0.y * a.x);
   float h2 = e * a.x * a.y;
   /* f(s) = z(s) - h(s) = C + B s + A s^2 on s in [0, L]. */
-  float C = p.z - h0;
+  float C = z_ta - h0;
   float B = d.z - h1;
   float A = -h2;
   float L = max(tb - ta, 0.0);
@@ -63,4 +73,38 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
     return true;
   }
   return false;
+}
+
+/* Exact test of the leaf cell `cell` (cell space, as the walks index it) from
+ * t to t_end, with shared cell edges tested on both sides.  The walks pick a
+ * cell by nudging the point at t across the boundaries it is near
+ * (boundary_nudge), which is what keeps them moving; but a point the nudge
+ * carried across an axis the ray has not crossed yet (it left its last cell
+ * through the other axis, within the nudge of this one) still lies in the
+ * neighbour behind that edge.  Evaluating the leaf's patch there would
+ * extrapolate it past its edge: over a ridge between texels a whole range
+ * apart that raises the surface by up to twice the nudge and makes a grazing
+ * ray hit where it passes (or miss in a valley).  So the leaf is tested from
+ * where the ray enters it, and a sliver before that, when longer than
+ * rounding, against the neighbour it lies in. */
+bool leaf_hit(ivec2 cell, float offset, vec3 o, vec3 d, vec2 co, vec2 cd, vec2 dir_sign, float t, float t_end,
+              inout SearchStats st, out float t_hit)
+{
+  vec2 near_side = vec2(cell) + max(-dir_sign, 0.0);
+  vec2 t_near = vec2(abs(cd.x) > 1e-30 ? (near_side.x - co.x) / cd.x : -1e30,
+                     abs(cd.y) > 1e-30 ? (near_side.y - co.y) / cd.y : -1e30);
+  float t_enter = min(max(t_near.x, t_near.y), t_end);
+  if (t_enter > t) {
+    /* LEAF_SLIVER_ULPS float32 ulps of the travel in cells: shorter is rounding of t itself. */
+    float travel = t_enter * max(abs(cd.x), abs(cd.y));
+    if ((t_enter - t) * max(abs(cd.x), abs(cd.y)) > LEAF_SLIVER_ULPS * 1.2e-7 * travel + 1e-6) {
+      /* The neighbour across the near side of the axis entered last. */
+      ivec2 behind = cell - ivec2(t_near.x >= t_near.y ? dir_sign.x : 0.0, t_near.x >= t_near.y ? 0.0 : dir_sign.y);
+      if (patch_hit(behind - ivec2(offset), o, d, t, t_enter, st, t_hit)) {
+        return true;
+      }
+    }
+    t = t_enter;
+  }
+  return patch_hit(cell - ivec2(offset), o, d, t, t_end, st, t_hit);
 }

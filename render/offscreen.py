@@ -23,6 +23,9 @@ OUTPUT_FORMAT = "RGBA32F"
 # The lean passes draw colour only, as into the viewport's colour buffer (half float): a quarter of the
 # full outputs' bandwidth per pixel, and what the timings should pay.
 LEAN_FORMAT = "RGBA16F"
+# displace_frag.glsl writes used_interval + 2 in stats.z (the curved march writes 0): pixels at or above
+# this carry their ray origin's x, y in normal.w, stats.w.
+FLAT_ORIGIN_MARK = 2.0
 
 
 @dataclass
@@ -41,8 +44,8 @@ class RenderResult:
     fetches: np.ndarray  # (H, W) height fetches of pass 2
     iterations: np.ndarray  # (H, W) loop iterations of pass 2
     used_interval: np.ndarray  # (H, W) bool: pass 2 searched inside its block's interval
-    t_lo: np.ndarray  # (H, W) start of the pixel's search
-    t_hi: np.ndarray  # (H, W) end of the pixel's search
+    t_lo: np.ndarray  # (H, W) curved march: chords traced (0 on the flat march, whose buffer holds the ray origin)
+    t_hi: np.ndarray  # (H, W) curved march: end of the pixel's search (0 on the flat march)
     ray_origin: np.ndarray  # (H, W, 3) texture-space ray origin at the shell entry
     ray_dir: np.ndarray  # (H, W, 3) texture-space ray direction (d.z = -1 when descending)
     ray_end: np.ndarray  # (H, W) end of the full search (shell floor or UV domain exit)
@@ -114,11 +117,18 @@ def render(surfaces: list[Surface], view: View, settings: MethodSettings) -> Ren
     mask = color[..., 3] > 0.0
     map_id = np.where(mask, np.rint(position[..., 3]), -1).astype(np.int64)
     t = surface[..., 3]
+    # The flat march stores its ray origin's x, y exactly (displace_frag.glsl: stats.z >= 2); the curved
+    # march stores chords and the search's end there, and its origin is rebuilt from the hit.
+    flat = stats[..., 2] >= FLAT_ORIGIN_MARK - 0.5
+    rebuilt = surface[..., :3].astype(np.float64) - t[..., None].astype(np.float64) * ray_d[..., :3]
+    stored = np.stack([normal[..., 3], stats[..., 3], rebuilt[..., 2]], axis=-1)
+    ray_origin = np.where(flat[..., None], stored, rebuilt)
     result = RenderResult(
         color=color[..., :3], mask=mask, uv=surface[..., :2], height=surface[..., 2], t=t,
         position=position[..., :3], view_depth=color[..., 3], normal=normal[..., :3], map_id=map_id,
-        fetches=stats[..., 0], iterations=stats[..., 1], used_interval=stats[..., 2] > 0.5,
-        t_lo=normal[..., 3], t_hi=stats[..., 3], ray_origin=surface[..., :3] - t[..., None] * ray_d[..., :3],
+        fetches=stats[..., 0], iterations=stats[..., 1],
+        used_interval=np.where(flat, stats[..., 2] - FLAT_ORIGIN_MARK, stats[..., 2]) > 0.5,
+        t_lo=np.where(flat, 0.0, normal[..., 3]), t_hi=np.where(flat, 0.0, stats[..., 3]), ray_origin=ray_origin,
         ray_dir=ray_d[..., :3], ray_end=ray_d[..., 3], settings=settings,
     )
     if intervals is not None:

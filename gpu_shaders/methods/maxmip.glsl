@@ -56,7 +56,7 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
       continue;
     }
     float th;
-    if (patch_hit(ivec2(node) - ivec2(offset), o, d, t, t_exit, st, th)) {
+    if (leaf_hit(ivec2(node), offset, o, d, co, cd, dir_sign, t, t_exit, st, th)) {
       hit = true;
       return th;
     }
