@@ -12,6 +12,8 @@ import math
 import statistics
 from collections.abc import Iterable, Sequence
 
+import numpy as np
+
 SCHEMA = "pixel_displacement.bench/1"
 
 # The accuracy classes of the equal-error comparison (issue 4).  Holes are
@@ -285,3 +287,40 @@ def add_pom_ratios(records: list[dict], rows: list[dict]) -> None:
         for target in TARGETS:
             ms = pom.get((rec["scene"], target))
             rec[f"ratio_to_pom_{target}"] = rec["frame_ms"] / ms if ms else None
+
+
+# ---- Divergence: what SIMD groups pay ---------------------------------------------------------------------
+
+# Pixel groups that run in lock-step: 4 x 2 (llvmpipe's 8 lanes of 32 bits in a 256-bit vector) and 8 x 4
+# (a GPU warp or wave of 32).  A group runs its loop for as long as its slowest lane.
+SIMD_GROUPS: tuple[tuple[int, int], ...] = ((4, 2), (8, 4))
+
+
+def group_cost(values, mask, group: tuple[int, int]) -> float:
+    """Mean per covered pixel when every pixel of each `group` (width, height) pays its slowest covered lane.
+
+    `values` and `mask` are (H, W) arrays; groups are aligned to pixel (0, 0), as rasterisers tile the
+    screen.  Equal to the plain mean when all lanes of every group cost the same."""
+    gw, gh = group
+    h, w = mask.shape
+    ph, pw = -h % gh, -w % gw
+    v = np.pad(np.where(mask, values, -np.inf), ((0, ph), (0, pw)), constant_values=-np.inf)
+    m = np.pad(mask, ((0, ph), (0, pw)))
+    v = v.reshape(v.shape[0] // gh, gh, v.shape[1] // gw, gw)
+    m = m.reshape(m.shape[0] // gh, gh, m.shape[1] // gw, gw)
+    lanes = m.sum(axis=(1, 3))
+    slowest = v.max(axis=(1, 3))
+    n = int(lanes.sum())
+    return float((np.where(lanes > 0, slowest, 0.0) * lanes).sum() / n) if n else 0.0
+
+
+def divergence_metrics(fetches, iterations, mask) -> dict[str, float]:
+    """Per-pixel cost beyond the mean: slowest-lane cost of each SIMD group, p99 and max per pixel."""
+    out: dict[str, float] = {}
+    for name, values in (("fetches", fetches), ("iterations", iterations)):
+        sel = values[mask]
+        out[f"{name}_p99"] = float(np.percentile(sel, 99)) if sel.size else 0.0
+        out[f"{name}_max"] = float(sel.max()) if sel.size else 0.0
+        for gw, gh in SIMD_GROUPS:
+            out[f"{name}_slowest_lane_{gw}x{gh}"] = group_cost(values, mask, (gw, gh))
+    return out

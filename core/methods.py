@@ -69,13 +69,18 @@ METHODS: tuple[Method, ...] = (
     Method("MAXMIP", "Maximum mipmap traversal", "Quadtree traversal of a max pyramid with an exact leaf test "
            "(Tevs et al. 2008; Oh et al. 2006).", "maxmip", maps=(MAP_MINMAX_PYRAMID,), steps=256,
            exact=True, safe=True),
+    Method("CELLS_MAXMIP", "Cell walk, then max-mip", "The exact cell walk for the first cells of the range "
+           "(as many as max-mip needs fetches to reach its first leaf), then a max-mip traversal of the rest: "
+           "exact, the cheaper walk for short intervals and long ones alike.", "cells_maxmip",
+           maps=(MAP_MINMAX_PYRAMID, MAP_CELLS), steps=256, exact=True, safe=True),
 )
 
 METHODS_BY_ID: dict[str, Method] = {m.id: m for m in METHODS}
 
 # The interval grid accelerates an inner search.  These are the inner methods
 # it composes with; the default is listed first.
-INTERVAL_INNER_METHODS: tuple[str, ...] = ("CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP", "LINEAR")
+INTERVAL_INNER_METHODS: tuple[str, ...] = ("CELLS_MAXMIP", "CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP",
+                                           "LINEAR")
 
 # How pass 1 bounds each block's interval.
 INTERVAL_BOUNDS = (

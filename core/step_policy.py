@@ -105,7 +105,7 @@ def settings_for(material: Mapping, *, texture_size: tuple[int, int] = (1024, 10
     size = max(int(texture_size[0]), int(texture_size[1]), 1)
     travel_texels = max(float(max_travel_uv), 1e-6) * size
     density = density_for(search, target)
-    if search in {"MAXMIP", "CELLS"}:
+    if methods.method(search).exact:  # MAXMIP, CELLS, CELLS_MAXMIP
         # Exact walks size their budget per ray from the cells it crosses (in the shader); the cap
         # here only matters to the fallback paths.
         levels = math.ceil(math.log2(size)) + 1

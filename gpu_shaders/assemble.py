@@ -99,6 +99,12 @@ MAP_LIBRARIES = {
 }
 
 
+# Methods whose search calls another method's: that file comes first.
+METHOD_DEPENDENCIES = {"CELLS_MAXMIP": ("MAXMIP",)}
+# Inner methods whose pixels outside their block's interval (a whole-shell search) take another search.
+INTERVAL_FALLBACK = {"CELLS_MAXMIP": "MAXMIP"}
+
+
 @lru_cache(maxsize=None)
 def read(name: str) -> str:
     return (SHADER_DIR / name).read_text(encoding="utf-8")
@@ -122,6 +128,8 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
         out["PD_SEARCH"] = search_function(spec.method_id)
         if spec.interval:
             out["PD_INTERVAL"] = ""
+            if spec.method_id in INTERVAL_FALLBACK:
+                out["PD_INTERVAL_FALLBACK"] = search_function(INTERVAL_FALLBACK[spec.method_id])
         if spec.clip:
             out["PD_CLIP"] = ""
     if spec.pass_name == PASS_CURVED:
@@ -159,11 +167,12 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
         files.insert(files.index("lib_search.glsl"), "lib_cells.glsl")
     if spec.pass_name == PASS_CURVED:
         # Chords that do not descend take the exact cell walk, whatever the method.
-        for method_id in ("CELLS", spec.method_id):
+        for method_id in ("CELLS", *METHOD_DEPENDENCIES.get(spec.method_id, ()), spec.method_id):
             if method_file(method_id) not in files:
                 files.append(method_file(method_id))
         return files + ["lib_shading.glsl", "lib_clip.glsl", "lib_curved.glsl", "curved_frag.glsl"]
-    for method_id in ("CELLS", "BUMP", spec.method_id):  # exact walk for rays that do not descend; bump for the fade
+    # The exact walk for rays that do not descend; bump for the fade.
+    for method_id in ("CELLS", "BUMP", *METHOD_DEPENDENCIES.get(spec.method_id, ()), spec.method_id):
         if method_file(method_id) not in files:
             files.append(method_file(method_id))
     # lib_clip in every march permutation: its hit test reads u_clip_count, 0 without a clipping region.

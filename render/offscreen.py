@@ -128,7 +128,8 @@ def render(surfaces: list[Surface], view: View, settings: MethodSettings) -> Ren
         position=position[..., :3], view_depth=color[..., 3], normal=normal[..., :3], map_id=map_id,
         fetches=stats[..., 0], iterations=stats[..., 1],
         used_interval=np.where(flat, stats[..., 2] - FLAT_ORIGIN_MARK, stats[..., 2]) > 0.5,
-        t_lo=np.where(flat, 0.0, normal[..., 3]), t_hi=np.where(flat, 0.0, stats[..., 3]), ray_origin=ray_origin,
+        t_lo=np.where(flat, 0.0, normal[..., 3]), t_hi=np.where(flat, 0.0, stats[..., 3]),
+        ray_origin=ray_origin,
         ray_dir=ray_d[..., :3], ray_end=ray_d[..., 3], settings=settings,
     )
     if intervals is not None:

@@ -63,7 +63,9 @@ class View:
 @dataclass(frozen=True)
 class MethodSettings:
     method_id: str = "INTERVAL"  # a core.methods id, or INTERVAL for the interval grid
-    inner: str = "CELLS"  # the interval grid's inner search (exact cell walk: exact inside the interval)
+    # The interval grid's inner search: the cell walk for short intervals, max-mip for long ones (both exact;
+    # bench/inner_choice.py: 47% fewer fetches than the cell walk alone over the quick sweep's scenes).
+    inner: str = "CELLS_MAXMIP"
     bounds: str = "PYRAMID"  # the interval grid's pass 1: PYRAMID or NONE
     block: int = 4
     steps: int = 16  # linear steps (fixed) or their cap (auto); traversal budget for MAXMIP

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -168,3 +169,30 @@ def test_ladders_go_from_cheap_to_expensive_and_timing_candidates():
     assert sweep._candidates([10, 11, 12, 13, 14], [bad, bad, loose, loose, good]) == [12, 14]
     assert sweep._candidates([5, 6], [bad, bad]) == [6]  # never reached: the last rung
     assert sweep._candidates([7], [good]) == [7]
+
+
+def test_slowest_lane_cost_charges_each_group_its_slowest_covered_pixel():
+    values = np.zeros((4, 8))
+    values[0, 0] = 8.0  # one slow lane in the first 4x2 group
+    values[2:, 4:] = 3.0  # a uniform group
+    mask = np.ones((4, 8), dtype=bool)
+    mask[3, 7] = False  # an uncovered lane neither pays nor sets the cost
+    values[3, 7] = 100.0
+    covered = mask.sum()
+    assert analysis.group_cost(values, mask, (4, 2)) == pytest.approx((8.0 * 8 + 3.0 * 7) / covered)
+    # One 8x4 group over everything: every covered pixel pays the slowest covered one.
+    assert analysis.group_cost(values, mask, (8, 4)) == pytest.approx(8.0)
+    # Uniform lanes: the slowest lane is the mean; partial groups at the border are padded, not counted.
+    assert analysis.group_cost(np.full((5, 9), 2.0), np.ones((5, 9), dtype=bool), (4, 2)) == pytest.approx(2.0)
+
+
+def test_divergence_metrics_report_p99_max_and_both_group_sizes():
+    rng = np.random.default_rng(0)
+    fetches = rng.integers(1, 50, size=(16, 32)).astype(np.float64)
+    mask = rng.random((16, 32)) < 0.8
+    d = analysis.divergence_metrics(fetches, fetches / 2, mask)
+    assert d["fetches_max"] == fetches[mask].max()
+    assert d["fetches_p99"] == pytest.approx(np.percentile(fetches[mask], 99))
+    mean = fetches[mask].mean()
+    assert mean <= d["fetches_slowest_lane_4x2"] <= d["fetches_slowest_lane_8x4"] <= d["fetches_max"]
+    assert d["iterations_slowest_lane_8x4"] == pytest.approx(d["fetches_slowest_lane_8x4"] / 2)

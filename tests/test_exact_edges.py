@@ -45,6 +45,7 @@ EXACT_VARIANTS = {
     "MAXMIP": MethodSettings(method_id="MAXMIP"),
     "INTERVAL+CELLS": MethodSettings(method_id="INTERVAL", inner="CELLS"),
     "INTERVAL+MAXMIP": MethodSettings(method_id="INTERVAL", inner="MAXMIP"),
+    "INTERVAL+CELLS_MAXMIP": MethodSettings(method_id="INTERVAL", inner="CELLS_MAXMIP"),
 }
 
 # (map, elevation, azimuth): the views that showed wrong hits before the fix.
@@ -67,8 +68,9 @@ def _surface(name: str) -> Surface:
     field = heightfield.from_raw(MAPS[name](), "REPEAT")
     depth = 0.1
     shell = shell_mod.build_shell(shell_mod.grid_mesh(1, 1), np.eye(4), field.displacement_range(0.5, depth))
-    return Surface(name, shell, field, field.z_of_displacement(0.0, 0.5, depth), gpu_resources.shell_key(shell),
-                   gpu_resources.height_key(field), wrap_domain=shell.has_boundary)
+    base_z = field.z_of_displacement(0.0, 0.5, depth)
+    return Surface(name, shell, field, base_z, gpu_resources.shell_key(shell), gpu_resources.height_key(field),
+                   wrap_domain=shell.has_boundary)
 
 
 def _view(elevation: float, azimuth: float) -> View:
@@ -85,8 +87,9 @@ def test_exact_walks_are_watertight_at_cell_edges(gpu_info, map_name, elevation,
     m = ev.metrics
     both = ev.result.mask & ev.reference.mask
     errors = evaluate.uv_error_texels(ev.result.uv[both], ev.reference.uv[both], surface.field)
-    where = (f"{variant} on {map_name} at {elevation:g} deg, azimuth {azimuth:g}: holes {m['holes']} extra "
-             f"{m['extra']} wrong {m['wrong_hits']} of {m['reference_hits']}, uv max {m['uv_error_texels']['max']:.3g}")
+    where = (f"{variant} on {map_name} at {elevation:g} deg, azimuth {azimuth:g}: holes {m['holes']} "
+             f"extra {m['extra']} wrong {m['wrong_hits']} of {m['reference_hits']}, "
+             f"uv max {m['uv_error_texels']['max']:.3g}")
     assert m["reference_hits"] > 20000, where
     assert m["holes"] == 0 and m["extra"] == 0 and m["wrong_hits"] == 0, where
     assert np.percentile(errors, EXACT_FRACTION) <= EXACT_UV_TEXELS, where

@@ -29,6 +29,7 @@ def _variants() -> dict[str, MethodSettings]:
             steps = methods.method(inner).steps
             out[f"INTERVAL+{inner}/{bounds}"] = MethodSettings(method_id="INTERVAL", inner=inner, bounds=bounds,
                                                                steps=steps, refine=4)
+    out["INTERVAL+CELLS_MAXMIP/PYRAMID"] = MethodSettings(method_id="INTERVAL", inner="CELLS_MAXMIP", steps=256)
     return out
 
 
@@ -38,7 +39,8 @@ VARIANTS = _variants()
 # is a bug.  Measured on llvmpipe over every hard scene: 0 extra and 0 wrong hits, uv error at most
 # 4e-4 texel, height error < 1e-4; one hole in one scene (distant_minification: 1 of 678 pixels, a
 # ray whose exact hit is 0.2 texel before it leaves the UV domain at v = 1, 9 texels per pixel).
-EXACT_VARIANTS = ("MAXMIP", "CELLS", "INTERVAL+MAXMIP/PYRAMID", "INTERVAL+CELLS/PYRAMID")
+EXACT_VARIANTS = ("MAXMIP", "CELLS", "CELLS_MAXMIP", "INTERVAL+MAXMIP/PYRAMID", "INTERVAL+CELLS/PYRAMID",
+                  "INTERVAL+CELLS_MAXMIP/PYRAMID")
 EXACT_BOUND = {"hole_rate": 0.002, "extra_rate": 0.002, "wrong_hit_rate": 0.002, "uv_max": 0.01, "z_max": 1e-4}
 
 # The interval grid's PYRAMID bound must contain the exact hit height of every pixel that searched

@@ -37,7 +37,7 @@ CHANGED = {
 DEFAULTS = {
     "enabled": False,
     "method": "INTERVAL",
-    "interval_inner": "CELLS",
+    "interval_inner": "CELLS_MAXMIP",
     "interval_bounds": "PYRAMID",
     "block_size": "4",
     "quality_mode": "AUTO",

@@ -45,6 +45,8 @@ BOUNDS = {
     "INTERVAL:RELIEF": (10.0, 0.042, 0.003),
     "INTERVAL:CONE": (0.7, 0.01, 0.0),
     "INTERVAL:MAXMIP": EXACT,
+    "CELLS_MAXMIP": EXACT,
+    "INTERVAL:CELLS_MAXMIP": EXACT,
     "INTERVAL:SECANT:NONE": (10.0, 0.10, 0.003),  # the paper's variant: not conservative
 }
 
@@ -53,7 +55,7 @@ def settings_under_test() -> dict[str, MethodSettings]:
     out = {}
     for m in methods.METHODS:
         out[m.id] = MethodSettings(method_id=m.id, steps=m.steps or 16, refine=m.refine)
-    for inner in ("CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP"):
+    for inner in ("CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP", "CELLS_MAXMIP"):
         m = methods.method(inner)
         out[f"INTERVAL:{inner}"] = MethodSettings(method_id="INTERVAL", inner=inner, steps=m.steps or 16,
                                                   refine=m.refine)
@@ -106,7 +108,7 @@ def test_error_within_the_documented_bound(evaluations, key):
     print(f"\n{key}:\n  " + "\n  ".join(report))
 
 
-@pytest.mark.parametrize("inner", ["CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP"])
+@pytest.mark.parametrize("inner", ["CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP", "CELLS_MAXMIP"])
 def test_interval_grid_is_at_least_as_accurate_as_the_search_it_accelerates(evaluations, inner):
     """Same settings, same inner search, restricted to the block's interval: its error must not be
     worse than the full search's beyond a small tolerance (equal steps spread over a shorter range)."""
@@ -118,7 +120,8 @@ def test_interval_grid_is_at_least_as_accurate_as_the_search_it_accelerates(eval
         assert fast["hole_rate"] <= full["hole_rate"] * 1.1 + 0.001, scene
 
 
-@pytest.mark.parametrize("key", ["INTERVAL:CELLS", "INTERVAL:SECANT", "INTERVAL:MAXMIP", "INTERVAL:POM"])
+@pytest.mark.parametrize("key", ["INTERVAL:CELLS", "INTERVAL:SECANT", "INTERVAL:MAXMIP", "INTERVAL:POM",
+                                 "INTERVAL:CELLS_MAXMIP"])
 def test_interval_grid_is_conservative(evaluations, key):
     """Every pixel that searched inside its block's interval has its exact first hit inside it.
 
