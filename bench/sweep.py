@@ -44,6 +44,7 @@ FAMILIES: dict[str, MethodSettings] = {
     "INTERVAL+POM": MethodSettings(method_id="INTERVAL", inner="POM"),
     "INTERVAL+RELIEF": MethodSettings(method_id="INTERVAL", inner="RELIEF", refine=6),
     "INTERVAL+MAXMIP": MethodSettings(method_id="INTERVAL", inner="MAXMIP"),
+    "INTERVAL+CELLS_MAXMIP": MethodSettings(method_id="INTERVAL", inner="CELLS_MAXMIP"),
     "INTERVAL(NONE)+SECANT": MethodSettings(method_id="INTERVAL", inner="SECANT", bounds="NONE", refine=4),
 }
 
@@ -132,7 +133,7 @@ def ladders(family: str, full: bool) -> list[list[tuple[str, MethodSettings]]]:
     base = FAMILIES[family]
     search = base.search_method
     out = []
-    if search in ("MAXMIP", "CELLS"):
+    if search in ("MAXMIP", "CELLS", "CELLS_MAXMIP"):
         # Exact walks size their budget per ray: one setting, the product's default block size (a
         # ladder stops at its first rung reaching strict, and every block size is exact).
         return [[(f"block={base.block}" if base.uses_interval else "exact", base)]]
@@ -228,6 +229,8 @@ def _metrics(ev: accuracy.Evaluation, settings: MethodSettings) -> dict:
         "reference_hits": int(m["reference_hits"]), "finite": bool(m["finite"]),
         "interval_violation_rate": None, "pass1_fetch_share": None, "interval_use_rate": None,
     }
+    # Pass 2's counters only: pass 1 runs once per block, all of a block's lanes alike.
+    out.update(analysis.divergence_metrics(res.fetches, res.iterations, res.mask))
     if settings.uses_interval:
         out["interval_violation_rate"] = interval_violation_rate(ev, settings.block)
         total = float(res.fetches[res.mask].sum()) + float(res.block_fetches.sum())
