@@ -30,7 +30,7 @@ def default_settings() -> list[MethodSettings]:
     out = []
     for m in catalogue.METHODS:
         out.append(MethodSettings(method_id=m.id, steps=m.steps or 16, refine=m.refine))
-    for inner in ("CELLS", "SECANT", "MAXMIP"):
+    for inner in ("CELLS_MAXMIP", "CELLS", "SECANT", "MAXMIP"):
         m = catalogue.method(inner)
         out.append(MethodSettings(method_id="INTERVAL", inner=inner, steps=m.steps or 16, refine=m.refine))
     out.append(MethodSettings(method_id="INTERVAL", inner="SECANT", bounds="NONE", steps=16, refine=4))
