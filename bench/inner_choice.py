@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "inner_choice.json")
     parser.add_argument("--scenes", type=int, default=None, help="only the first N scenes")
+    parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=VARIANTS, help="only these")
     args = parser.parse_args(argv)
     sys.path.insert(0, os.fspath(ROOT / "bench"))
     from run import _import_package
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     for scene in scenes:
         surfs = sweep.surfaces(scene)
         v = sweep.view(scene, *cfg.accuracy_resolution)
-        for name in VARIANTS:
+        for name in args.variants:
             ev = accuracy.evaluate_view(surfs, v, settings[name])
             r, m = ev.result, ev.metrics
             n = max(int(r.mask.sum()), 1)
@@ -71,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     keys = ("fetches_per_pixel", "iterations_per_pixel", "fetches_slowest_lane_4x2_with_pass1",
             "fetches_slowest_lane_8x4_with_pass1", "iterations_slowest_lane_4x2", "fetches_p99", "fetches_max")
     summary = {}
-    for name in VARIANTS:
+    for name in args.variants:
         sel = [row for row in rows if row["variant"] == name]
         summary[name] = {key: {"total": sum(row[key] for row in sel),
                                "median": statistics.median(row[key] for row in sel)} for key in keys}
