@@ -36,12 +36,13 @@ def _variants() -> dict[str, MethodSettings]:
 VARIANTS = _variants()
 
 # Exact by construction (analytic leaf test, conservative bounds): any hole, extra hit or wrong hit
-# is a bug.  Measured on llvmpipe over every hard scene: 0 extra and 0 wrong hits, uv error at most
-# 4e-4 texel, height error < 1e-4; one hole in one scene (distant_minification: 1 of 678 pixels, a
-# ray whose exact hit is 0.2 texel before it leaves the UV domain at v = 1, 9 texels per pixel).
+# is a bug, so none is allowed.  Measured on llvmpipe over every hard scene: no hole, extra or wrong
+# hit, uv error at most 1e-3 texel, height error < 1e-4.  (distant_minification used to lose 1 of
+# 678 pixels, a ray whose exact hit is 0.2 texel before it leaves the UV domain, judged along a ray
+# rebuilt from the hit in float32; the march now stores its ray origin exactly.)
 EXACT_VARIANTS = ("MAXMIP", "CELLS", "CELLS_MAXMIP", "INTERVAL+MAXMIP/PYRAMID", "INTERVAL+CELLS/PYRAMID",
                   "INTERVAL+CELLS_MAXMIP/PYRAMID")
-EXACT_BOUND = {"hole_rate": 0.002, "extra_rate": 0.002, "wrong_hit_rate": 0.002, "uv_max": 0.01, "z_max": 1e-4}
+EXACT_BOUND = {"hole_rate": 0.0, "extra_rate": 0.0, "wrong_hit_rate": 0.0, "uv_max": 1e-3, "z_max": 1e-4}
 
 # The interval grid's PYRAMID bound must contain the exact hit height of every pixel that searched
 # inside it.  Pass 1 works in float32 on z in [0, 1]; measured violations were <= 0 (none).

@@ -62,8 +62,9 @@ def _check(surf, view, settings):
     where = (f"{settings.label()}: holes={m['holes']} extra={m['extra']} wrong={m['wrong_hits']} "
              f"of {m['reference_hits']}, uv={m['uv_error_texels']}")
     assert m["finite"], where
-    # The exact methods' documented bound (test_hard_scenes.EXACT_BOUND), counted in pixels with at
-    # least one pixel allowed, since a random view may show only a few hundred pixels.
+    # The exact methods' documented bound (test_hard_scenes.EXACT_BOUND: none), with one pixel allowed:
+    # random 0/1 cliffs at random angles can graze a ridge within float32 rounding of the travel, the
+    # residual the README states (Accuracy, "Cell edges": 1 to 2 pixels in 1.26 million).
     n = max(m["reference_hits"], 1)
     for key, count in (("hole_rate", "holes"), ("extra_rate", "extra"), ("wrong_hit_rate", "wrong_hits")):
         assert m[count] <= max(1, EXACT_BOUND[key] * n), where
