@@ -33,7 +33,13 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
   vec2 f0 = fma(vec2(ta), a, o.xy * vec2(size) - (vec2(c) + 0.5));
   float z_ta = fma(ta, d.z, o.z);
   float e = h.x - h.y - h.z + h.w;
-  float h0 = mix(mix(h.x, h.y, f0.x), mix(h.z, h.w, f0.x), f0.y);
+  /* The segment's ends come from rounded exit times, so they can lie a rounding (1e-6 cell) outside
+   * the cell.  There the patch would be extrapolated, and over a ridge between texels a range apart
+   * it rises above the edge that both neighbours share: a ray passing just above the ridge would hit
+   * it.  So the start height is taken at the edge, a root counts only inside the cell, and the end's
+   * sign is read at the edge; what lies past the edge is the neighbour's to test. */
+  vec2 f0_in = clamp(f0, 0.0, 1.0);
+  float h0 = mix(mix(h.x, h.y, f0_in.x), mix(h.z, h.w, f0_in.x), f0_in.y);
   float h1 = (h.y - h.x) * a.x + (h.z - h.x) * a.y + e * (f0.x * a.y + f0.y * a.x);
   float h2 = e * a.x * a.y;
   /* f(s) = z(s) - h(s) = C + B s + A s^2 on s in [0, L]. */
@@ -62,12 +68,14 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
       s = (lo >= 0.0) ? lo : hi;
     }
   }
-  if (s >= 0.0 && s <= L) {
+  vec2 f_s = f0 + s * a;
+  if (s >= 0.0 && s <= L && all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0)))) {
     t_hit = ta + s;
     return true;
   }
-  /* Rounding can lose a root that touches the far end: the sign decides. */
-  float f_end = C + L * (B + L * A);
+  /* Rounding can lose a root that touches the far end: the sign decides, at the end inside the cell. */
+  vec2 f1 = clamp(f0 + L * a, 0.0, 1.0);
+  float f_end = fma(L, d.z, z_ta) - mix(mix(h.x, h.y, f1.x), mix(h.z, h.w, f1.x), f1.y);
   if (f_end <= 0.0) {
     t_hit = tb;
     return true;

@@ -13,13 +13,13 @@ the very rays the shader searched (stored exactly, not rebuilt from the hit).
 
 Measured before the fix (cell coordinates formed absolutely, the leaf patch
 extrapolated across an edge the nudge had crossed early, the traced ray
-rebuilt as hit - t d in float32), on these views: 1 to 6 wrong hits of 2 to 23
-texels per view, every exact method alike; after: none.  Not yet without
-exception: over both maps at 10, 20, 30 and 60 degrees and azimuths -80, -90
-and -45 (1.26 million pixels per method) 1 cell-walk and 2 max-mip pixels
-still hit a ridge their ray passes 1e-7 to 9e-7 above (20 and 30 degrees,
-azimuth -80), the rounding of the travel t * d in cells (16 cells, ulp 2e-6)
-where the product is not fused.
+rebuilt as hit - t d in float32, a segment's rounded end past the cell's
+edge extrapolating the patch over the ridge), on these views: 1 to 6 wrong
+hits of 2 to 23 texels per view, every exact method alike; after: none.
+Over both maps at 10, 20, 30 and 60 degrees and azimuths -80, -90 and -45
+(1.26 million pixels per method) one pixel remains (20 degrees, azimuth -80,
+a ray entering through the shell's wall): it hits where its ray passes 9e-8
+above the surface, 1.5 float32 ulps of its height, as exact as float32 gets.
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ EXACT_VARIANTS = {
 VIEWS = [
     ("checker512x512", 10.0, -90.0),
     ("checker512x512", 20.0, -90.0),
+    ("checker512x512", 30.0, -80.0),  # max-mip's segment end past a ridge edge, fixed last
     ("checker512x512", 60.0, -45.0),
     ("checker1024x128", 20.0, -45.0),
     ("checker1024x128", 60.0, -80.0),

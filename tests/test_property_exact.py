@@ -64,7 +64,7 @@ def _check(surf, view, settings):
     assert m["finite"], where
     # The exact methods' documented bound (test_hard_scenes.EXACT_BOUND: none), with one pixel allowed:
     # random 0/1 cliffs at random angles can graze a ridge within float32 rounding of the travel, the
-    # residual the README states (Accuracy, "Cell edges": 1 to 2 pixels in 1.26 million).
+    # residual the README states (Accuracy, "Cell edges": 1 pixel in 1.26 million).
     n = max(m["reference_hits"], 1)
     for key, count in (("hole_rate", "holes"), ("extra_rate", "extra"), ("wrong_hit_rate", "wrong_hits")):
         assert m[count] <= max(1, EXACT_BOUND[key] * n), where
