@@ -61,6 +61,14 @@ void main()
     t = search_bump(o_search, r.d, 0.0, r.t_end, bracketed, st, hit);
   }
   else if (r.descending) {
+#ifdef PD_INTERVAL_FALLBACK
+    /* Outside its block's interval the search spans the whole shell: long, so the inner method's
+     * own choice for long ranges is taken at once. */
+    if (used_interval < 0.5) {
+      t = PD_INTERVAL_FALLBACK(o_search, r.d, t_lo, t_hi, bracketed, st, hit);
+    }
+    else
+#endif
     t = PD_SEARCH(o_search, r.d, t_lo, t_hi, bracketed, st, hit);
     if (fade > 0.0) {
       bool base_hit;
@@ -97,8 +105,13 @@ void main()
   out_color = vec4(rgb, max(-(u_view * vec4(world, 1.0)).z, 1e-30));
   out_surface = vec4(p, t);
   out_position = vec4(world, v_tri);
-  out_normal = vec4(n_world, t_lo);
-  out_stats = vec4(st.fetches, st.iterations, used_interval, t_hi);
+  /* The ray origin itself (x in normal.w, y in stats.w), so the evaluation
+   * traces exactly the ray searched: rebuilt as p - t d it would be off by
+   * half an ulp of p, which on maps with unit steps between neighbouring
+   * texels moves a ridge's height by 1e-5 and flips hits.  stats.z >= 2 marks
+   * these pixels (the curved march writes 0 there and its own data in .w). */
+  out_normal = vec4(n_world, r.o.x);
+  out_stats = vec4(st.fetches, st.iterations, used_interval + 2.0, r.o.y);
   out_ray_dir = vec4(r.d, r.t_end);
 #else
   out_color = vec4(rgb, 1.0);
