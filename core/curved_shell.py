@@ -23,6 +23,7 @@ Affine faces have c = 0 and take one chord, which is exact there.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +44,12 @@ CHORD_TOLERANCE_TEXELS = 0.1
 MAX_CHORDS = 32  # GLSL loop bound; 32 chords keep a 12x6 sphere's worst face within tolerance
 # The constant is measured on chords, not bounded; it is doubled for what the sample chords miss.
 CHORD_SAFETY = 2.0
+# The sample chords, as pairs of the 16 points chord_constants() lays out (8 hull corners, then the same
+# pulled halfway to the centre), and the Newton steps of their points (quadratic from the flat guess:
+# 5 reach float64 round-off on the faces MAX_CHORDS admits).
+SAMPLE_CHORDS = ((0, 4), (1, 5), (2, 6), (3, 7), (0, 2), (1, 3), (4, 6), (5, 7),
+                 (0, 6), (1, 7), (2, 4), (3, 5), (8, 14), (9, 15), (10, 12), (11, 13))
+CHORD_SAMPLE_NEWTON = 5
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,7 @@ class CurvedShell:
     affine: np.ndarray  # (F,) bool: faces whose single chord is exact
     chord_constant: np.ndarray  # (F,) sqrt(c) per unit length of displacement space
     bounds: tuple[tuple[float, float, float], tuple[float, float, float]]  # world AABB
+    hull: np.ndarray  # (F, 8, 3) the polytopes' corners in displacement space (moved() places them)
 
     @property
     def face_count(self) -> int:
@@ -83,17 +91,19 @@ def chord_constants(mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: floa
     if curved.size == 0:
         return out
     hull = patches.hull_vertices(planes[curved], mesh.kind[curved])  # (C, 8, 3)
-    # Sample chords: every pair of hull corners, and the same pairs pulled halfway to the face centre
-    # (chords that stay inside the volume).
+    # Sample chords through the hull (corners 0-3 on the top, 4-7 below them): the verticals, the top's
+    # and the bottom's diagonals, the space diagonals, and the space diagonals pulled halfway to the
+    # centre (chords that stay inside the volume).  Grazing and steep rays both bend most along these.
     centre = np.nanmean(hull, axis=1, keepdims=True)
     points = np.concatenate([hull, 0.5 * (hull + centre)], axis=1)  # (C, 16, 3)
-    i, j = np.triu_indices(points.shape[1], k=1)
+    i = np.array(SAMPLE_CHORDS)[:, 0]
+    j = np.array(SAMPLE_CHORDS)[:, 1]
     a, b = points[:, i], points[:, j]  # (C, P, 3)
     C, P = a.shape[0], a.shape[1]
     face = np.repeat(curved, P)
     tex = []
     for x in (a, 0.5 * (a + b), b):
-        s, t, d, ok = patches.invert(mesh, face, x.reshape(-1, 3))
+        s, t, d, ok = patches.invert(mesh, face, x.reshape(-1, 3), iterations=CHORD_SAMPLE_NEWTON)
         tx = _tex_point(mesh, face, s, t, d, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
         tex.append(np.where(ok[:, None], tx, np.nan))
     deviation = np.linalg.norm(0.5 * (tex[0] + tex[2]) - tex[1], axis=-1)
@@ -215,19 +225,6 @@ def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[
     affine = patches.affine_faces(mesh)
     chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine)
     hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
-    M = mesh.to_world
-    hull_world = hull @ M[:3, :3].T + M[:3, 3]
-    tri_idx = _polytope_triangles(hull, mesh.kind)
-    tris = np.take_along_axis(hull_world[:, None, :, :], tri_idx[..., None], axis=2)  # (F, 12, 3, 3)
-    # Wind every triangle counter-clockwise seen from outside its polytope (gl_FrontFacing).
-    centre = np.nanmean(hull_world, axis=1)[:, None, :]
-    normal = np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0])
-    inward = np.sum(normal * (tris.mean(axis=2) - centre), axis=-1) < 0
-    tris[inward] = tris[inward][:, [0, 2, 1]]
-    area = np.linalg.norm(normal, axis=-1)
-    keep = (area > 0) & np.isfinite(tris).all(axis=(2, 3))
-    position = tris[keep].reshape(-1, 3).astype(np.float32)
-    face_id = np.repeat(np.broadcast_to(np.arange(F)[:, None], keep.shape)[keep], 3).astype(np.float32)
 
     rows = max(-(-F // FACES_PER_ROW), 1)
     data = np.zeros((rows * FACES_PER_ROW, FACE_TEXELS, 4), dtype=np.float64)
@@ -241,12 +238,40 @@ def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[
     data[:F, 8, 3] = seam_edges(mesh)
     data[:F, 9:15] = planes
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
+    position, face_id, bounds = _placed(hull, mesh.kind, mesh.to_world)
+    return CurvedShell(patches=mesh, face_data=face_data, position=position, face_id=face_id,
+                       disp_from_world=np.linalg.inv(mesh.to_world), d_range=(float(d_lo), float(d_hi)),
+                       affine=affine, chord_constant=chord, bounds=bounds, hull=hull)
+
+
+def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
+    """The same shell under another object matrix (displacement in object space: everything in
+    displacement space stays, only the drawn polytopes and the world -> displacement map change)."""
+    M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
+    position, face_id, bounds = _placed(shell.hull, shell.patches.kind, M)
+    return dataclasses.replace(shell, patches=dataclasses.replace(shell.patches, to_world=M), position=position,
+                               face_id=face_id, bounds=bounds, disp_from_world=np.linalg.inv(M))
+
+
+def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
+    """(triangle positions, face ids, world bounds) of the polytopes under M, wound outward."""
+    F = hull.shape[0]
+    hull_world = hull @ M[:3, :3].T + M[:3, 3]
+    tri_idx = _polytope_triangles(hull, kind)
+    tris = np.take_along_axis(hull_world[:, None, :, :], tri_idx[..., None], axis=2)  # (F, 12, 3, 3)
+    # Wind every triangle counter-clockwise seen from outside its polytope (gl_FrontFacing).
+    centre = np.nanmean(hull_world, axis=1)[:, None, :] if F else np.zeros((0, 1, 3))
+    normal = np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0])
+    inward = np.sum(normal * (tris.mean(axis=2) - centre), axis=-1) < 0
+    tris[inward] = tris[inward][:, [0, 2, 1]]
+    area = np.linalg.norm(normal, axis=-1)
+    keep = (area > 0) & np.isfinite(tris).all(axis=(2, 3))
+    position = tris[keep].reshape(-1, 3).astype(np.float32)
+    face_id = np.repeat(np.broadcast_to(np.arange(F)[:, None], keep.shape)[keep], 3).astype(np.float32)
     finite = hull_world[np.isfinite(hull_world).all(axis=-1)]
     bounds = ((tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
               if finite.size else ((0.0,) * 3, (0.0,) * 3))
-    return CurvedShell(patches=mesh, face_data=face_data, position=position, face_id=face_id,
-                       disp_from_world=np.linalg.inv(M), d_range=(float(d_lo), float(d_hi)), affine=affine,
-                       chord_constant=chord, bounds=bounds)
+    return position, face_id, bounds
 
 
 def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[float, float],
@@ -276,4 +301,4 @@ def needs_curved_model(mesh: PatchMesh) -> bool:
 
 
 __all__ = ["CurvedShell", "FACE_TEXELS", "FACES_PER_ROW", "MAX_CHORDS", "QUAD", "build_curved_shell",
-           "chord_constants", "curved_shell_for", "needs_curved_model"]
+           "chord_constants", "curved_shell_for", "moved", "needs_curved_model"]

@@ -238,11 +238,23 @@ class PatchPoint:
 def evaluate(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray) -> PatchPoint:
     """The base surface, its unit normal and UV at (s, t) of each given face, with derivatives."""
     face = np.asarray(face, dtype=np.int64)
-    w, ws, wt = weights(mesh.kind[face], s, t)
-    Pc, Nc, UVc = mesh.position[face], mesh.normal[face], mesh.uv[face]
+    return _evaluate_corners(mesh.kind[face], _corners(mesh, face), s, t)
 
-    def mix(weights_, corners):
-        return np.einsum("...k,...kc->...c", weights_, corners)
+
+def _corners(mesh: PatchMesh, face: np.ndarray) -> tuple:
+    """Each face's corner positions, normals and UVs as 4 contiguous arrays apiece (corner-major)."""
+    return tuple(tuple(np.ascontiguousarray(a[face][..., k, :]) for k in range(4))
+                 for a in (mesh.position, mesh.normal, mesh.uv))
+
+
+def _evaluate_corners(kind: np.ndarray, corners: tuple, s: np.ndarray, t: np.ndarray) -> PatchPoint:
+    w, ws, wt = weights(kind, s, t)
+    Pc, Nc, UVc = corners
+
+    def mix(weights_, c):
+        # Four terms by hand over contiguous corner arrays: faster than einsum for so short a contraction.
+        return (weights_[..., 0:1] * c[0] + weights_[..., 1:2] * c[1] + weights_[..., 2:3] * c[2]
+                + weights_[..., 3:4] * c[3])
 
     N = mix(w, Nc)
     length = np.linalg.norm(N, axis=-1, keepdims=True)
@@ -254,6 +266,18 @@ def evaluate(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray) ->
         dn.append((dN - n * np.sum(n * dN, axis=-1, keepdims=True)) / length)
     return PatchPoint(position=mix(w, Pc), normal=n, uv=mix(w, UVc), dP=(mix(ws, Pc), mix(wt, Pc)),
                       dn=(dn[0], dn[1]), duv=(mix(ws, UVc), mix(wt, UVc)))
+
+
+def _solve3(a: np.ndarray, b: np.ndarray, c: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """x with [a b c] x = r for (N, 3) columns a, b, c (Cramer's rule); 0 where the matrix is singular."""
+    bc = np.cross(b, c)
+    det = np.sum(a * bc, axis=-1)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    x0 = np.sum(r * bc, axis=-1)
+    x1 = np.sum(a * np.cross(r, c), axis=-1)
+    x2 = np.sum(a * np.cross(b, r), axis=-1)
+    return np.stack([x0, x1, x2], axis=-1) * inv[:, None]
 
 
 def displaced_point(mesh: PatchMesh, face, s, t, d) -> np.ndarray:
@@ -309,17 +333,13 @@ def invert(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, *, iterations: int 
     x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
     s, t, d = _affine_guess(mesh, face, x) if guess is None else (np.array(g, dtype=np.float64) for g in guess)
     size = np.linalg.norm(mesh.position[face].max(axis=1) - mesh.position[face].min(axis=1), axis=-1)
-    residual = np.full(x.shape[0], np.inf)
+    kind, corners = mesh.kind[face], _corners(mesh, face)  # gathered once for every iteration
     for _ in range(iterations):
-        pt = evaluate(mesh, face, s, t)
+        pt = _evaluate_corners(kind, corners, s, t)
         r = x - (pt.position + pt.normal * d[:, None])
-        residual = np.linalg.norm(r, axis=-1)
-        J = np.stack([pt.dP[0] + pt.dn[0] * d[:, None], pt.dP[1] + pt.dn[1] * d[:, None], pt.normal], axis=-1)
-        ok = np.abs(np.linalg.det(J)) > 1e-300
-        J = np.where(ok[:, None, None], J, np.eye(3))
-        delta = np.linalg.solve(J, r[..., None])[..., 0]
+        delta = _solve3(pt.dP[0] + pt.dn[0] * d[:, None], pt.dP[1] + pt.dn[1] * d[:, None], pt.normal, r)
         s, t, d = s + delta[:, 0], t + delta[:, 1], d + delta[:, 2]
-    pt = evaluate(mesh, face, s, t)
+    pt = _evaluate_corners(kind, corners, s, t)
     residual = np.linalg.norm(x - (pt.position + pt.normal * d[:, None]), axis=-1)
     return s, t, d, residual <= 1e-9 * np.maximum(size, 1e-30)
 

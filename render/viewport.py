@@ -40,9 +40,8 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import step_policy
+from ..core import curved_shell, step_policy
 from ..core.heightfield import HeightField
-from ..core.curved_shell import curved_shell_for
 from ..core.shell import MeshArrays, build_shell
 from . import debug_views, gpu_resources, passes, scene_reading, shaders
 from .passes import MethodSettings, Surface, View
@@ -110,6 +109,10 @@ class _Entry:
     albedo: np.ndarray | None = None
     albedo_key: str = ""
     corners: np.ndarray | None = None  # (8, 4) homogeneous world corners of the shell's bounding box
+    # The curved shell and what it was built from (mesh arrays, source signature, lock): a move only
+    # places its polytopes again (curved_shell.moved), as the flat shell rebuilds only its world arrays.
+    curved: object = None
+    curved_basis: tuple = ()
     debug_view: str = "SHADED"
     problems: list = field(default_factory=list)
     error: str = ""
@@ -322,9 +325,17 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
         return
     shell = _build_shell(entry, pg)
     field_ = entry.height
-    curved = curved_shell_for(entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
-                              (field_.width, field_.height), field=field_,
-                              lock_to_object_scale=entry.src.object_space and pg.lock_to_object_scale)
+    lock = entry.src.object_space and pg.lock_to_object_scale
+    # The arrays themselves (held, so compared by identity), the source signature, the lock, the height.
+    basis = (entry.arrays, entry.signature, lock, gpu_resources.height_key(field_))
+    same = bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
+    if lock and entry.curved is not None and same:
+        curved = curved_shell.moved(entry.curved, entry.matrix)
+    else:
+        curved = curved_shell.curved_shell_for(
+            entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
+            (field_.width, field_.height), field=field_, lock_to_object_scale=lock)
+    entry.curved, entry.curved_basis = curved, basis
     entry.surface = Surface(
         name=entry.where, shell=shell, field=field_,
         base_z=field_.z_of_displacement(0.0, entry.src.midlevel, entry.src.scale),

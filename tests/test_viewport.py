@@ -253,3 +253,33 @@ def test_a_smooth_sphere_draws_with_the_curved_march(scene):
     both = mask & expected.mask
     assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
     target.free()
+
+
+def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(scene):
+    """A transform-only change keeps the curved shell's face data (chord constants, planes) and only
+    places its polytopes again; what is drawn follows the object."""
+    plane, mat, _ = make_scene()
+    bpy.data.objects.remove(plane)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=0.8)
+    sphere = bpy.context.object
+    bpy.ops.object.shade_smooth()
+    sphere.data.materials.append(mat)
+    view, depsgraph = view_for(make_camera())
+    target = offscreen_target()
+    viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
+    before = next(e for e in viewport._state.entries.values() if e.curved is not None)
+    first = before.curved
+    sphere.location.x += 0.3
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph.update()
+    target.free()
+    target = offscreen_target()  # a cleared frame
+    viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
+    after = next(e for e in viewport._state.entries.values() if e.curved is not None).curved
+    assert after is not first and after.face_data is first.face_data  # placed again, not rebuilt
+    assert after.bounds[0][0] == pytest.approx(first.bounds[0][0] + 0.3, abs=1e-6)
+    read = scene_reading.read_surfaces(depsgraph)
+    got = read_color(target)
+    expected = offscreen.render(read.surfaces, view, viewport.settings_from_material(mat, read.surfaces[0]))
+    assert np.mean((got[..., 3] > 0) != expected.mask) < 0.002
+    target.free()
