@@ -42,8 +42,8 @@ FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below
 CHORD_TOLERANCE_Z = 1e-3
 CHORD_TOLERANCE_TEXELS = 0.1
 MAX_CHORDS = 32  # GLSL loop bound; 32 chords keep a 12x6 sphere's worst face within tolerance
-# The constant is measured on chords, not bounded; it is doubled for what the sample chords miss.
-CHORD_SAFETY = 2.0
+# The constant is measured on 16 sample chords, not bounded; it is quadrupled (chords x2) for what they miss.
+CHORD_SAFETY = 4.0
 # The sample chords, as pairs of the 16 points chord_constants() lays out (8 hull corners, then the same
 # pulled halfway to the centre), and the Newton steps of their points (quadratic from the flat guess:
 # 5 reach float64 round-off on the faces MAX_CHORDS admits).
