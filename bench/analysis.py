@@ -25,7 +25,7 @@ TARGETS: dict[str, dict[str, float]] = {
 }
 
 # Which family the targets compare the default against.
-DEFAULT_FAMILY = "INTERVAL+CELLS"
+DEFAULT_FAMILY = "INTERVAL+CELLS_MAXMIP"  # MethodSettings() and the panel's default
 POM_FAMILY = "POM"
 NO_PREPROCESSING_FAMILIES = ("POM", "RELIEF", "SECANT", "CELLS")
 MAXMIP_FAMILY = "MAXMIP"
