@@ -34,8 +34,8 @@ def scene_records(scene: str, default_ms: float, pom_ms: float) -> list[dict]:
         rec(scene, "POM", "steps=64", pom_ms, 0.01, fetches=60),  # strict
         rec(scene, "SECANT", "steps=16", pom_ms * 0.8, 0.02, fetches=30),
         rec(scene, "MAXMIP", "budget=256", default_ms * 1.2, 0.001, fetches=20),
-        rec(scene, "INTERVAL+CELLS", "steps=2", default_ms, 0.002, fetches=2.5),
-        rec(scene, "INTERVAL+CELLS", "steps=8", default_ms * 3, 0.001, fetches=6),
+        rec(scene, analysis.DEFAULT_FAMILY, "steps=2", default_ms, 0.002, fetches=2.5),
+        rec(scene, analysis.DEFAULT_FAMILY, "steps=8", default_ms * 3, 0.001, fetches=6),
     ]
 
 
@@ -87,8 +87,8 @@ def test_equal_error_rows_and_ratios_to_pom():
     assert ("loose", "PLAIN") not in by  # the baseline is not a contender
     assert by[("strict", "POM")]["setting"] == "steps=64" and by[("strict", "POM")]["ratio_to_pom"] == 1.0
     assert by[("loose", "POM")]["setting"] == "steps=8"
-    assert by[("strict", "INTERVAL+CELLS")]["ratio_to_pom"] == pytest.approx(10.0 / 40.0)
-    assert by[("loose", "INTERVAL+CELLS")]["ratio_to_pom"] == pytest.approx(10.0 / 20.0)
+    assert by[("strict", analysis.DEFAULT_FAMILY)]["ratio_to_pom"] == pytest.approx(10.0 / 40.0)
+    assert by[("loose", analysis.DEFAULT_FAMILY)]["ratio_to_pom"] == pytest.approx(10.0 / 20.0)
     analysis.add_pom_ratios(records, rows)
     assert records[-1]["ratio_to_pom_strict"] == pytest.approx(30.0 / 40.0)
 
@@ -107,7 +107,7 @@ def test_target_checks_met_and_missed():
 
 
 def test_target_missed_where_the_default_does_not_reach_the_accuracy():
-    records = [r for r in scene_records("a", 10.0, 40.0) if r["family"] != "INTERVAL+CELLS"]
+    records = [r for r in scene_records("a", 10.0, 40.0) if r["family"] != analysis.DEFAULT_FAMILY]
     records += scene_records("b", 10.0, 80.0)
     check = analysis.target_checks(analysis.equal_error_rows(records))[0]
     assert check["default_missing"] == ["a"] and not check["met"]
@@ -143,9 +143,9 @@ def test_readme_table_is_generated_from_the_results_alone():
     assert "llvmpipe" in table and "do not edit by hand" in table
     lines = table.splitlines()
     strict_start = next(i for i, line in enumerate(lines) if line.startswith("**strict**"))
-    default_row = next(line for line in lines[strict_start:] if line.startswith("| INTERVAL+CELLS |"))
+    default_row = next(line for line in lines[strict_start:] if line.startswith(f"| {analysis.DEFAULT_FAMILY} |"))
     # Two scenes, default at 10 ms against POM's 40 and 80 ms: median ratio 0.1875; plain draw 10 ms: 1.00.
-    assert default_row == "| INTERVAL+CELLS | 2/2 | 0.19 | 1.00 | 2.5 |"
+    assert default_row == f"| {analysis.DEFAULT_FAMILY} | 2/2 | 0.19 | 1.00 | 2.5 |"
     assert any("**missed**" in line for line in lines) and any("-> met" in line for line in lines)
     readme = "# Title\n\n## Benchmarks\n\n<!-- bench:begin -->\nold table\n<!-- bench:end -->\n\n## Layout\n"
     new = analysis.replace_between_markers(readme, table)
