@@ -62,8 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _import_package()
     from pixel_displacement.core import heightfield, height_maps, meshes
+    from pixel_displacement.core.records import MethodSettings
     from pixel_displacement.render import gpu_context, offscreen, synthetic
-    from pixel_displacement.render.passes import MethodSettings
 
     info = gpu_context.ensure_gpu_context()
     scenes = {

@@ -22,8 +22,8 @@ pkgroot.ensure()
 import bpy  # noqa: E402,F401  (loads Blender's gpu module)
 
 from pixel_displacement.core import methods as catalogue  # noqa: E402
+from pixel_displacement.core.records import MethodSettings  # noqa: E402
 from pixel_displacement.render import accuracy, gpu_context, synthetic  # noqa: E402
-from pixel_displacement.render.passes import MethodSettings  # noqa: E402
 
 
 def default_settings() -> list[MethodSettings]:

@@ -200,10 +200,10 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
     from gpu_extras.batch import batch_for_shader
 
-    from pixel_displacement.core import camera, height_maps, heightfield
+    from pixel_displacement.core import camera, height_maps, heightfield, records
     from pixel_displacement.core import shell as shell_mod
+    from pixel_displacement.core.records import MethodSettings, Surface, View
     from pixel_displacement.render import gpu_context, gpu_resources, offscreen, passes
-    from pixel_displacement.render.passes import MethodSettings, Surface, View
 
     gpu_context.ensure_gpu_context()
     if args.small:
@@ -242,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         field = heightfield.from_raw(raw, "REPEAT")
         shell = shell_mod.build_shell(shell_mod.grid_mesh(1, 1), np.eye(4), field.displacement_range(0.5, depth_scale))
         surf = Surface(map_name, shell, field, field.z_of_displacement(0.0, 0.5, depth_scale),
-                       gpu_resources.shell_key(shell), gpu_resources.height_key(field), wrap_domain=shell.has_boundary)
+                       records.shell_key(shell), records.height_key(field), wrap_domain=shell.has_boundary)
         tex = gpu_resources.float_texture(field.normalized, "R32F")  # hardware filtered (linear, repeat)
         tex.filter_mode(True)
         tex.extend_mode("REPEAT")

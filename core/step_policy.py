@@ -3,7 +3,7 @@
 
 Pure Python (no bpy).  ``settings_for`` maps a material's settings (a plain
 mapping with the PropertyGroup's field names) to the fields of
-``render.passes.MethodSettings``.
+``core.records.MethodSettings``.
 
 The model, in texels of the height map (what the error target is in):
 

@@ -26,8 +26,8 @@ import numpy as np
 
 from ..core import comparison, displaced_mesh, evaluate, images, report
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
+from ..core.records import MethodSettings, View
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
-from ..render.passes import MethodSettings, View
 
 STEP_HEATMAP_UNIT = "fetches"
 

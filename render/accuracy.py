@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import evaluate
+from ..core.records import MethodSettings, Surface, View
 from . import offscreen
-from .passes import MethodSettings, Surface, View
 
 
 @dataclass

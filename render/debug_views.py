@@ -25,9 +25,9 @@ import numpy as np
 from gpu_extras.batch import batch_for_shader
 
 from ..core import evaluate
+from ..core.records import MethodSettings, Surface, View
 from ..gpu_shaders import assemble
 from . import accuracy, offscreen, passes, shaders
-from .passes import MethodSettings, Surface, View
 
 DEBUG_MODES = {"STEPS": 0, "INTERVALS": 1, "DEPTH": 2, "ERROR": 3}
 # Fixed legend scales (the top of the ramp), so colours compare across frames and objects.

@@ -10,7 +10,6 @@ drops everything (unregister, file load).  Nothing is created at import.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import dataclass, field
 
@@ -20,18 +19,9 @@ from gpu_extras.batch import batch_for_shader
 
 from ..core import methods as method_catalogue
 from ..core.heightfield import HeightField
+from ..core.records import curved_key, fingerprint, height_key, shell_key  # noqa: F401 (re-exported)
 from ..core.shell import Shell
 from . import shaders
-
-
-def fingerprint(*arrays: np.ndarray, extra: str = "") -> str:
-    h = hashlib.blake2b(digest_size=12)
-    for a in arrays:
-        a = np.ascontiguousarray(a)
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    h.update(extra.encode())
-    return h.hexdigest()
 
 
 def float_texture(data: np.ndarray, fmt: str) -> gpu.types.GPUTexture:
@@ -55,10 +45,6 @@ _heights: dict[str, HeightResources] = {}
 _batches: dict[tuple[str, str], gpu.types.GPUBatch] = {}
 _textures: dict[str, gpu.types.GPUTexture] = {}
 _used: set = set()
-
-
-def height_key(field_: HeightField) -> str:
-    return fingerprint(field_.normalized, extra=field_.wrap)
 
 
 def _build_map(field_: HeightField, map_name: str) -> tuple[tuple, float, int, tuple | None]:
@@ -124,10 +110,6 @@ def height_resources(field_: HeightField, key: str, maps: tuple[str, ...] = ()) 
     return res
 
 
-def shell_key(shell: Shell) -> str:
-    return fingerprint(shell.position, shell.tex_from_world, shell.tri_id, shell.floor)
-
-
 def shell_batch(shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key: str,
                 floor: bool = True) -> gpu.types.GPUBatch:
     """The shell's triangle batch for one shader; `key_` identifies the shell (see shell_key).  Without
@@ -169,10 +151,6 @@ def curved_batch(curved, key_: str, shader: gpu.types.GPUShader, shader_key: str
         _batches[key] = batch
     _used.add(("batch", key))
     return batch
-
-
-def curved_key(curved) -> str:
-    return fingerprint(curved.position, curved.face_data, extra=repr(curved.d_range))
 
 
 def image_texture(key: str, pixels: np.ndarray) -> gpu.types.GPUTexture:

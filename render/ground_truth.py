@@ -23,10 +23,10 @@ import numpy as np
 from gpu_extras.batch import batch_for_shader
 
 from ..core import displaced_mesh, patches
+from ..core.records import MethodSettings, Surface, View
 from ..core.shell import MeshArrays
 from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
 from . import gpu_resources, offscreen, passes, shaders
-from .passes import MethodSettings, Surface, View
 
 DEFAULT_MAX_TRIANGLES = 6_000_000  # ~250 MiB of vertex data: fits a software rasteriser's memory comfortably
 DEFAULT_MAX_LEVEL = 512

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import gpu
 import numpy as np
 
+from ..core.records import MethodSettings, Surface, View
 from . import gpu_resources, passes, shaders
-from .passes import MethodSettings, Surface, View
 
 OUTPUT_FORMAT = "RGBA32F"
 # The lean passes draw colour only, as into the viewport's colour buffer (half float): a quarter of the

@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The two passes, drawn into whatever framebuffer the caller binds.
 
-Data flows one way: scene reading builds :class:`Surface` records (pure numpy
-data), the caller gives a :class:`View` and :class:`MethodSettings`, and this
+Data flows one way: scene reading builds ``Surface`` records (core/records.py,
+pure numpy data), the caller gives a ``View`` and ``MethodSettings``, and this
 module binds shaders, resources and uniforms and draws.  The offscreen API,
 the viewport and the benchmark all draw through ``draw_interval_pass`` and
 ``draw_march_pass``.
@@ -10,91 +10,19 @@ the viewport and the benchmark all draw through ``draw_interval_pass`` and
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import gpu
 import numpy as np
 
 from ..core import camera
 from ..core import methods as method_catalogue
-from ..core.curved_shell import CurvedShell
-from ..core.heightfield import HeightField
-from ..core.shell import Shell
+from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
 from . import gpu_resources, shaders
 
 WRAP_CODES = {"REPEAT": 0, "EXTEND": 1, "CLIP": 1}
 FLAG_SILHOUETTES, FLAG_SHADOW, FLAG_FLIP_U, FLAG_FLIP_V, FLAG_ALBEDO, FLAG_AUTO_STEPS = 1, 2, 4, 8, 16, 32
-
-
-@dataclass(frozen=True)
-class Surface:
-    """One object's displaced surface, ready to draw: geometry, height field, and their cache keys."""
-
-    name: str
-    shell: Shell
-    field: HeightField
-    base_z: float  # texture-space z of displacement 0 (bump mapping's surface)
-    shell_key: str
-    height_key: str
-    albedo: np.ndarray | None = None  # (H, W, 4) float32 base colour, row 0 at the bottom
-    albedo_key: str = ""
-    wrap_domain: bool = True  # the mesh ends where its UVs end (an open mesh): rays leaving the domain miss
-    # Blender's curved surface (core/curved_shell.py) when some face is not affine: then the march is
-    # drawn face by face from it, and the flat shell only serves culling and pass 1 is skipped.
-    curved: CurvedShell | None = None
-    curved_key: str = ""
-
-
-@dataclass(frozen=True)
-class View:
-    view_matrix: np.ndarray  # (4, 4) world -> view
-    projection: np.ndarray  # (4, 4) view -> clip (OpenGL convention)
-    width: int
-    height: int
-    # World-space planes (a, b, c, d) of a clipping region (Alt+B), inside where a x + b y + c z + d >= 0.
-    clip_planes: tuple = ()
-
-    @property
-    def view_projection(self) -> np.ndarray:
-        return np.asarray(self.projection, dtype=np.float64) @ np.asarray(self.view_matrix, dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class MethodSettings:
-    method_id: str = "INTERVAL"  # a core.methods id, or INTERVAL for the interval grid
-    inner: str = "CELLS"  # the interval grid's inner search (exact cell walk: exact inside the interval)
-    bounds: str = "PYRAMID"  # the interval grid's pass 1: PYRAMID or NONE
-    block: int = 4
-    steps: int = 16  # linear steps (fixed) or their cap (auto); traversal budget for MAXMIP
-    refine: int = 4
-    auto_steps: bool = False
-    step_density: float = 1.0  # linear steps per texel of travel when auto_steps
-    max_slabs: int = 64  # interval pass 1's budget per block
-    silhouettes: bool = True
-    shadow: bool = False
-    shadow_steps: int = 16
-    flip_u: bool = False
-    flip_v: bool = False
-    light_dir: tuple[float, float, float] = (0.35, -0.45, 0.82)
-    fade_distance: float = 0.0  # past this view distance the relief fades to normal mapping (0: never)
-
-    @property
-    def uses_interval(self) -> bool:
-        return self.method_id == "INTERVAL"
-
-    @property
-    def search_method(self) -> str:
-        return self.inner if self.uses_interval else self.method_id
-
-    def label(self) -> str:
-        if self.uses_interval:
-            bounds = "" if self.bounds == "PYRAMID" else ", no preprocessing"
-            return f"Interval grid {self.block}x{self.block} + {method_catalogue.method(self.inner).label}{bounds}"
-        return method_catalogue.method(self.method_id).label
-
-    def with_(self, **changes) -> "MethodSettings":
-        return replace(self, **changes)
 
 
 @dataclass

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Scene reading: Blender data in, plain numpy records (passes.Surface) out.
+"""Scene reading: Blender data in, plain numpy records (core/records.Surface) out.
 
 This is the only module that walks materials, node trees, images and meshes.
 It never changes them.  Every problem becomes a :class:`Problem` with a
@@ -14,19 +14,12 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..core import heightfield
+from ..core import heightfield, records
 from ..core.curved_shell import curved_shell_for
+from ..core.records import Problem, Surface, View
 from ..core.shell import MeshArrays, build_shell
-from . import gpu_resources
-from .passes import Surface, View
 
 SUPPORTED_EXTENSIONS = {"REPEAT": "REPEAT", "EXTEND": "EXTEND", "CLIP": "CLIP"}
-
-
-@dataclass(frozen=True)
-class Problem:
-    severity: str  # "ERROR": the surface is not drawn; "WARNING": drawn, but differs from Blender
-    message: str
 
 
 @dataclass
@@ -322,12 +315,12 @@ def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_
     if src.albedo_image is not None:
         albedo, _ = image_pixels(src.albedo_image)
         if albedo is not None:
-            albedo_key = gpu_resources.fingerprint(albedo)
+            albedo_key = records.fingerprint(albedo)
     return Surface(
         name=name, shell=shell, field=field_, base_z=field_.z_of_displacement(0.0, src.midlevel, src.scale),
-        shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
+        shell_key=records.shell_key(shell), height_key=records.height_key(field_),
         albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=gpu_resources.curved_key(curved) if curved is not None else "",
+        curved_key=records.curved_key(curved) if curved is not None else "",
     )
 
 

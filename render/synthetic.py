@@ -11,9 +11,8 @@ import numpy as np
 
 from ..core import camera, heightfield, height_maps
 from ..core.curved_shell import curved_shell_for
+from ..core.records import Surface, View, curved_key, height_key, shell_key
 from ..core.shell import MeshArrays, build_shell, grid_mesh
-from . import gpu_resources
-from .passes import Surface, View
 
 
 def surface(mesh: MeshArrays, field: heightfield.HeightField, *, midlevel: float = 0.5, scale: float = 0.1,
@@ -28,9 +27,9 @@ def surface(mesh: MeshArrays, field: heightfield.HeightField, *, midlevel: float
                               lock_to_object_scale=lock_to_object_scale, model=model)
     return Surface(
         name=name, shell=shell, field=field, base_z=field.z_of_displacement(0.0, midlevel, scale),
-        shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field),
+        shell_key=shell_key(shell), height_key=height_key(field),
         wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=gpu_resources.curved_key(curved) if curved is not None else "",
+        curved_key=curved_key(curved) if curved is not None else "",
     )
 
 

@@ -40,12 +40,12 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import step_policy
+from ..core import records, step_policy
 from ..core.heightfield import HeightField
 from ..core.curved_shell import curved_shell_for
+from ..core.records import MethodSettings, Surface, View
 from ..core.shell import MeshArrays, build_shell
 from . import debug_views, gpu_resources, passes, scene_reading, shaders
-from .passes import MethodSettings, Surface, View
 
 # Settings fields read per frame into the material signature.
 _SETTING_NAMES = (
@@ -292,7 +292,7 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
         entry.albedo, entry.albedo_key = None, ""
         if src.albedo_image is not None:
             entry.albedo, _ = scene_reading.image_pixels(src.albedo_image)
-            entry.albedo_key = gpu_resources.fingerprint(entry.albedo) if entry.albedo is not None else ""
+            entry.albedo_key = records.fingerprint(entry.albedo) if entry.albedo is not None else ""
         if src.ok:
             entry.height, field_problems = scene_reading.read_height_field(src, pg.invert_height)
             entry.problems.extend(field_problems)
@@ -328,9 +328,9 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
     entry.surface = Surface(
         name=entry.where, shell=shell, field=field_,
         base_z=field_.z_of_displacement(0.0, entry.src.midlevel, entry.src.scale),
-        shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
+        shell_key=records.shell_key(shell), height_key=records.height_key(field_),
         albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=gpu_resources.curved_key(curved) if curved is not None else "")
+        curved_key=records.curved_key(curved) if curved is not None else "")
     entry.settings = settings_from_material(mat, entry.surface)
     entry.debug_view = pg.debug_view
     lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)

@@ -15,11 +15,10 @@ from typing import Callable
 
 import numpy as np
 
-from pixel_displacement.core import camera, height_maps, heightfield
+from pixel_displacement.core import camera, height_maps, heightfield, records
 from pixel_displacement.core import shell as shell_mod
+from pixel_displacement.core.records import Surface, View
 from pixel_displacement.core.shell import MeshArrays
-from pixel_displacement.render import gpu_resources
-from pixel_displacement.render.passes import Surface, View
 
 WIDTH, HEIGHT = 64, 48
 
@@ -41,8 +40,8 @@ def surface(name: str, mesh: MeshArrays, raw: np.ndarray, *, wrap: str = "REPEAT
     field_ = heightfield.from_raw(raw, wrap, scale=scale)
     matrix = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
     shell = shell_mod.build_shell(mesh, matrix, field_.displacement_range(midlevel, scale), lock_to_object_scale=lock)
-    return Surface(name, shell, field_, field_.z_of_displacement(0.0, midlevel, scale), gpu_resources.shell_key(shell),
-                   gpu_resources.height_key(field_), wrap_domain=shell.has_boundary)
+    return Surface(name, shell, field_, field_.z_of_displacement(0.0, midlevel, scale), records.shell_key(shell),
+                   records.height_key(field_), wrap_domain=shell.has_boundary)
 
 
 def orbit_view(distance: float = 2.6, elevation: float = 35.0, azimuth: float = -70.0, *, target=(0.0, 0.0, 0.0),

@@ -24,9 +24,9 @@ import pytest
 
 from pixel_displacement import cli
 from pixel_displacement.core import camera, methods
+from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.render import accuracy, gpu_resources, offscreen, panel_messages, scene_reading, shaders, \
     viewport
-from pixel_displacement.render.passes import MethodSettings, View
 
 W, H = 64, 48
 COLLECTIONS = ("objects", "meshes", "materials", "images", "node_groups", "cameras", "textures")

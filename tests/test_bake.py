@@ -10,12 +10,20 @@ import numpy as np
 import pytest
 
 from pixel_displacement import cli
-from pixel_displacement.core import comparison, displaced_mesh, evaluate, height_maps, heightfield, metrics
+from pixel_displacement.core import (
+    comparison,
+    displaced_mesh,
+    evaluate,
+    height_maps,
+    heightfield,
+    metrics,
+    records,
+)
 from pixel_displacement.core import camera as camera_mod
 from pixel_displacement.core import shell as shell_mod
+from pixel_displacement.core.records import MethodSettings, Surface, View
 from pixel_displacement.operators import demo_scenes
-from pixel_displacement.render import accuracy, ground_truth, gpu_resources, offscreen
-from pixel_displacement.render.passes import MethodSettings, Surface, View
+from pixel_displacement.render import accuracy, ground_truth, offscreen
 
 pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m compat)
 
@@ -24,8 +32,8 @@ def _plane(field_, scale=0.1):
     mesh = shell_mod.grid_mesh(1, 1)
     rng = field_.displacement_range(0.5, scale)
     shell = shell_mod.build_shell(mesh, np.eye(4), rng)
-    surf = Surface("plane", shell, field_, field_.z_of_displacement(0, 0.5, scale), gpu_resources.shell_key(shell),
-                   gpu_resources.height_key(field_), wrap_domain=shell.has_boundary)
+    surf = Surface("plane", shell, field_, field_.z_of_displacement(0, 0.5, scale), records.shell_key(shell),
+                   records.height_key(field_), wrap_domain=shell.has_boundary)
     return surf, ground_truth.GroundTruthSource(surf, mesh, np.eye(4), rng)
 
 

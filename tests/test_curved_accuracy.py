@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from pixel_displacement.core import curved_reference, heightfield, height_maps, meshes, metrics
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import offscreen, synthetic
-from pixel_displacement.render.passes import MethodSettings
 
 pytestmark = pytest.mark.usefixtures("gpu_info")
 

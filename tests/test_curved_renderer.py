@@ -16,9 +16,9 @@ import pytest
 
 from pixel_displacement.core import curved_shell, heightfield, height_maps, meshes, patches
 from pixel_displacement.core.heightfield import sample_bilinear
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.render import offscreen, synthetic
-from pixel_displacement.render.passes import MethodSettings
 
 pytestmark = [pytest.mark.usefixtures("gpu_info"), pytest.mark.compat]
 
@@ -161,7 +161,7 @@ def test_camera_inside_a_curved_shell_sees_the_surface_from_its_polytopes_back_f
     """A camera 0.045 above a smooth sphere (inside its shell, thickness 0.1): rays start inside face
     polytopes, whose back faces start them (no conservative depth there); the hits still lie on the surface."""
     from pixel_displacement.core import camera
-    from pixel_displacement.render.passes import View
+    from pixel_displacement.core.records import View
 
     raw = np.full((32, 32), 0.5)
     raw[0, 0] = 0.0

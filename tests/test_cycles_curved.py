@@ -34,9 +34,9 @@ import pytest
 from mathutils import Vector
 
 from pixel_displacement.core import cycles_compare, height_maps, meshes
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import MeshArrays
 from pixel_displacement.render import ground_truth, offscreen, scene_reading
-from pixel_displacement.render.passes import MethodSettings
 
 WIDTH, HEIGHT = 480, 270
 IMAGE_SIZE = 128

@@ -16,8 +16,8 @@ import pytest
 import hard_scenes
 from pixel_displacement.core import methods, rays
 from pixel_displacement.core import camera as camera_mod
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy
-from pixel_displacement.render.passes import MethodSettings
 
 pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m compat)
 

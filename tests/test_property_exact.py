@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 import hypothesis_profiles  # noqa: F401  (loads the ci/long profile)
 from hard_scenes import orbit_view, surface
 from pixel_displacement.core import shell as shell_mod
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy
-from pixel_displacement.render.passes import MethodSettings
 from test_hard_scenes import EXACT_BOUND, INTERVAL_Z_TOLERANCE, interval_violation
 
 W, H = 48, 36

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from pixel_displacement.core import camera, evaluate
+from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.render import accuracy, offscreen, synthetic
-from pixel_displacement.render.passes import MethodSettings, View
 
 pytestmark = pytest.mark.compat
 

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from pixel_displacement.core import camera, evaluate, heightfield, methods, rays
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy, offscreen, synthetic
-from pixel_displacement.render.passes import MethodSettings
 
 pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m compat)
 

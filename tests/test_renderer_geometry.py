@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from pixel_displacement.core import camera, heightfield, height_maps, rays
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.render import accuracy, offscreen, synthetic
-from pixel_displacement.render.passes import MethodSettings
 
 # Blender 4.5 runs these too (make test: -m compat): the renderer's geometry is version-independent.
 pytestmark = pytest.mark.compat

@@ -17,7 +17,7 @@ from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_
 
 from pixel_displacement.gpu_shaders import assemble
 from pixel_displacement.render import offscreen, shaders, synthetic, viewport
-from pixel_displacement.render.passes import MethodSettings, View
+from pixel_displacement.core.records import MethodSettings, View
 
 pytestmark = pytest.mark.compat
 
