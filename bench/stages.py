@@ -200,9 +200,10 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
     from gpu_extras.batch import batch_for_shader
 
-    from pixel_displacement.core import camera, height_maps, heightfield, records
+    from pixel_displacement.core import camera, height_maps, heightfield
     from pixel_displacement.core import shell as shell_mod
     from pixel_displacement.core.records import MethodSettings, Surface, View
+    from pixel_displacement.core.surfaces import build_surface
     from pixel_displacement.render import gpu_context, gpu_resources, offscreen, passes
 
     gpu_context.ensure_gpu_context()
@@ -240,9 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     def surface_of(map_name: str) -> tuple[Surface, "gpu.types.GPUTexture"]:
         raw = height_maps.make(map_name, size)
         field = heightfield.from_raw(raw, "REPEAT")
-        shell = shell_mod.build_shell(shell_mod.grid_mesh(1, 1), np.eye(4), field.displacement_range(0.5, depth_scale))
-        surf = Surface(map_name, shell, field, field.z_of_displacement(0.0, 0.5, depth_scale),
-                       records.shell_key(shell), records.height_key(field), wrap_domain=shell.has_boundary)
+        surf, _ = build_surface(map_name, shell_mod.grid_mesh(1, 1), np.eye(4), field, midlevel=0.5,
+                                scale=depth_scale, model="FACETED")
         tex = gpu_resources.float_texture(field.normalized, "R32F")  # hardware filtered (linear, repeat)
         tex.filter_mode(True)
         tex.extend_mode("REPEAT")

@@ -5,7 +5,8 @@ Pure data (numpy and dataclasses, no bpy, no gpu), so that building a scene
 (scene reading, ``render/synthetic.py``, the bake) needs no draw layer, as
 glTF-Blender-IO keeps its data classes in ``io/com/``:
 
-* :class:`Surface`: one object's displaced surface, ready to draw;
+* :class:`Surface`: one object's displaced surface, ready to draw (what
+  ``core/surfaces.build_surface`` returns), with the base mesh it came from;
 * :class:`View`: a camera (matrices and pixel size, optional clipping planes);
 * :class:`MethodSettings`: which search draws it, and its budgets;
 * :class:`Problem`: something an artist can act on (an error or a warning);
@@ -23,7 +24,7 @@ import numpy as np
 from . import methods as method_catalogue
 from .curved_shell import CurvedShell
 from .heightfield import HeightField
-from .shell import Shell
+from .shell import MeshArrays, Shell
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,12 @@ class Surface:
     # drawn face by face from it, and the flat shell only serves culling and pass 1 is skipped.
     curved: CurvedShell | None = None
     curved_key: str = ""
+    # What it was built from (core/surfaces.build_surface): the ground truth dices this base mesh, so it
+    # reads no scene data of its own.  None on a Surface assembled by hand from a shell alone.
+    mesh: MeshArrays | None = None
+    matrix_world: np.ndarray | None = None  # (4, 4) object -> world
+    displacement_range: tuple[float, float] = (0.0, 0.0)  # object-space displacement at z = 0 and z = 1
+    lock_to_object_scale: bool = True  # the displacement scales with the object (Object space)
 
 
 @dataclass(frozen=True)

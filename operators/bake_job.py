@@ -202,7 +202,7 @@ class BakeJob:
                                   float(np.median(np.linalg.norm(s.shell.map_world_from_tex[:, :, 2], axis=1))))
                       for s in self.surfaces]
         self.world_from_tex = np.concatenate([s.shell.map_world_from_tex for s in self.surfaces])
-        self.sources = ground_truth.ground_truth_sources(self.depsgraph, self.surfaces, self.objects)
+        self.sources = ground_truth.ground_truth_sources(self.surfaces)
 
     def _build_ground_truth(self, share: float) -> Iterator[tuple[float, str]]:
         """The subdivided mesh in chunks: a step per chunk, so Esc and Ctrl-C stop it part way."""

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Ground truth A: the subdivided, displaced mesh rasterised into the march pass's buffers.
 
-    sources = ground_truth_sources(depsgraph, scene_read)        # or GroundTruthSource(...) by hand
+    sources = ground_truth_sources(scene_read.surfaces)          # or GroundTruthSource(...) by hand
     gt = build_ground_truth(sources, view, max_triangles=6_000_000)
     result = render_ground_truth(gt, view)                        # offscreen.RenderResult
 
@@ -44,6 +44,15 @@ class GroundTruthSource:
     matrix_world: np.ndarray
     displacement_range: tuple[float, float]
     lock_to_object_scale: bool = True
+
+    @classmethod
+    def of(cls, surface: Surface) -> "GroundTruthSource":
+        """The source a Surface from core/surfaces.build_surface carries."""
+        if surface.mesh is None:
+            raise ValueError(f"{surface.name}: the surface keeps no base mesh (built by hand from a shell)")
+        return cls(surface=surface, mesh=surface.mesh, matrix_world=surface.matrix_world,
+                   displacement_range=surface.displacement_range,
+                   lock_to_object_scale=surface.lock_to_object_scale)
 
 
 @dataclass
@@ -230,31 +239,9 @@ def time_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings | No
     return times
 
 
-# ---- From a Blender scene ----------------------------------------------------------------------
+# ---- From the surfaces ---------------------------------------------------------------------------
 
-def ground_truth_sources(depsgraph, surfaces: list[Surface], objects=None) -> list[GroundTruthSource]:
-    """The base meshes of surfaces read by scene_reading.read_surfaces (same objects, same order)."""
-    from . import scene_reading
-
-    by_name = {s.name: s for s in surfaces}
-    sources = []
-    candidates = objects if objects is not None else [o for o in depsgraph.scene.objects if o.visible_get()]
-    for obj in candidates:
-        if obj.type != "MESH":
-            continue
-        obj_eval = obj.evaluated_get(depsgraph)
-        for index, mat in scene_reading.enabled_material_slots(obj):
-            surface = by_name.get(f"{obj.name} / {mat.name}")
-            if surface is None:
-                continue
-            src = scene_reading.read_height_source(mat)
-            arrays, message = scene_reading.mesh_arrays(obj_eval.data, src.uv_map,
-                                                        index if len(obj.material_slots) > 1 else None)
-            if arrays is None:
-                raise ValueError(f"{surface.name}: {message}")
-            settings = mat.pixel_displacement
-            sources.append(GroundTruthSource(
-                surface=surface, mesh=arrays, matrix_world=np.array(obj_eval.matrix_world),
-                displacement_range=surface.field.displacement_range(src.midlevel, src.scale),
-                lock_to_object_scale=src.object_space and settings.lock_to_object_scale))
-    return sources
+def ground_truth_sources(surfaces: list[Surface]) -> list[GroundTruthSource]:
+    """The base mesh each surface was built from (core/surfaces.build_surface keeps it): no scene data
+    is read again, so the truth dices exactly the mesh, matrix and range the preview draws."""
+    return [GroundTruthSource.of(surface) for surface in surfaces]

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..core import heightfield, records
-from ..core.curved_shell import curved_shell_for
+from ..core import heightfield
 from ..core.records import Problem, Surface, View
-from ..core.shell import MeshArrays, build_shell
+from ..core.shell import MeshArrays
+from ..core.surfaces import build_surface
 
 SUPPORTED_EXTENSIONS = {"REPEAT": "REPEAT", "EXTEND": "EXTEND", "CLIP": "CLIP"}
 
@@ -287,15 +287,11 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
                 if arrays is None:
                     problems.append(Problem("ERROR", message))
                 elif field_ is not None:
-                    surface = make_surface(where, arrays, np.array(obj_eval.matrix_world), field_, src,
-                                           lock_to_object_scale=src.object_space and settings.lock_to_object_scale,
-                                           id_offset=id_offset)
-                    if surface.shell.dropped_triangles:
-                        problems.append(Problem("WARNING", f"{surface.shell.dropped_triangles} triangles with no "
-                                                "area or no UV area are not displaced."))
-                    if surface.shell.triangle_count == 0:
-                        problems.append(Problem("ERROR", "No triangle has both area and UV area."))
-                        surface = None
+                    surface, built_problems = make_surface(
+                        where, arrays, np.array(obj_eval.matrix_world), field_, src,
+                        lock_to_object_scale=src.object_space and settings.lock_to_object_scale,
+                        id_offset=id_offset)
+                    problems.extend(built_problems)
             if surface is not None:
                 result.surfaces.append(surface)
                 id_offset += surface.shell.map_count
@@ -305,23 +301,12 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
 
 
 def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_: heightfield.HeightField,
-                 src: HeightSource, *, lock_to_object_scale: bool = True, id_offset: int = 0) -> Surface:
-    lo_hi = field_.displacement_range(src.midlevel, src.scale)
-    shell = build_shell(arrays, matrix_world, lo_hi, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
-    curved = curved_shell_for(arrays, matrix_world, lo_hi, (field_.width, field_.height), field=field_,
-                              lock_to_object_scale=lock_to_object_scale)
-    albedo = None
-    albedo_key = ""
-    if src.albedo_image is not None:
-        albedo, _ = image_pixels(src.albedo_image)
-        if albedo is not None:
-            albedo_key = records.fingerprint(albedo)
-    return Surface(
-        name=name, shell=shell, field=field_, base_z=field_.z_of_displacement(0.0, src.midlevel, src.scale),
-        shell_key=records.shell_key(shell), height_key=records.height_key(field_),
-        albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=records.curved_key(curved) if curved is not None else "",
-    )
+                 src: HeightSource, *, lock_to_object_scale: bool = True,
+                 id_offset: int = 0) -> tuple[Surface | None, list[Problem]]:
+    """core.surfaces.build_surface with the height source's midlevel, scale and albedo image."""
+    albedo = image_pixels(src.albedo_image)[0] if src.albedo_image is not None else None
+    return build_surface(name, arrays, matrix_world, field_, midlevel=src.midlevel, scale=src.scale,
+                         lock_to_object_scale=lock_to_object_scale, id_offset=id_offset, albedo=albedo)
 
 
 def camera_view(depsgraph, camera_obj: bpy.types.Object, width: int, height: int) -> View:

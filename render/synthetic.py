@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import camera, heightfield, height_maps
-from ..core.curved_shell import curved_shell_for
-from ..core.records import Surface, View, curved_key, height_key, shell_key
-from ..core.shell import MeshArrays, build_shell, grid_mesh
+from ..core.records import Surface, View
+from ..core.shell import MeshArrays, grid_mesh
+from ..core.surfaces import build_surface
 
 
 def surface(mesh: MeshArrays, field: heightfield.HeightField, *, midlevel: float = 0.5, scale: float = 0.1,
@@ -20,17 +20,13 @@ def surface(mesh: MeshArrays, field: heightfield.HeightField, *, midlevel: float
             id_offset: int = 0, model: str = "FACETED") -> Surface:
     """``model``: see core.curved_shell.curved_shell_for.  Synthetic scenes default to the per-triangle
     (FACETED) model the search-accuracy tests are stated on; scene reading uses AUTO, Blender's surface."""
-    matrix_world = np.eye(4) if matrix_world is None else np.asarray(matrix_world, dtype=np.float64)
-    d_range = field.displacement_range(midlevel, scale)
-    shell = build_shell(mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
-    curved = curved_shell_for(mesh, matrix_world, d_range, (field.width, field.height), field=field,
-                              lock_to_object_scale=lock_to_object_scale, model=model)
-    return Surface(
-        name=name, shell=shell, field=field, base_z=field.z_of_displacement(0.0, midlevel, scale),
-        shell_key=shell_key(shell), height_key=height_key(field),
-        wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=curved_key(curved) if curved is not None else "",
-    )
+    matrix_world = np.eye(4) if matrix_world is None else matrix_world
+    built, problems = build_surface(name, mesh, matrix_world, field, midlevel=midlevel, scale=scale,
+                                    lock_to_object_scale=lock_to_object_scale, id_offset=id_offset,
+                                    model=model)
+    if built is None:
+        raise ValueError("; ".join(p.message for p in problems))
+    return built
 
 
 def plane(height_map: str | np.ndarray = "rock_noise", size: int = 256, *, wrap: str = "REPEAT",

@@ -42,9 +42,9 @@ import numpy as np
 
 from ..core import records, step_policy
 from ..core.heightfield import HeightField
-from ..core.curved_shell import curved_shell_for
 from ..core.records import MethodSettings, Surface, View
-from ..core.shell import MeshArrays, build_shell
+from ..core.shell import MeshArrays
+from ..core.surfaces import build_surface
 from . import debug_views, gpu_resources, passes, scene_reading, shaders
 
 # Settings fields read per frame into the material signature.
@@ -254,21 +254,20 @@ def _allocate_ids(count: int) -> int:
     return offset
 
 
-def _build_shell(entry: _Entry, settings_pg):
-    src, field_ = entry.src, entry.height
-    lock = src.object_space and settings_pg.lock_to_object_scale
-    lo_hi = field_.displacement_range(src.midlevel, src.scale)
+def _build_surface(entry: _Entry, settings_pg) -> Surface:
+    src = entry.src
     # Allocate ids for every input triangle (an upper bound of those kept): one build, not two.
     offset = _allocate_ids(int(len(entry.arrays.tri_loops)))
-    shell = build_shell(entry.arrays, entry.matrix, lo_hi, lock_to_object_scale=lock, id_offset=offset)
-    if shell.triangle_count == 0:
-        raise ValueError("No triangle has both area and UV area.")
-    if shell.dropped_triangles:
-        problem = scene_reading.Problem(
-            "WARNING", f"{shell.dropped_triangles} triangles with no area or no UV area are not displaced.")
+    surface, problems = build_surface(
+        entry.where, entry.arrays, entry.matrix, entry.height, midlevel=src.midlevel, scale=src.scale,
+        lock_to_object_scale=src.object_space and settings_pg.lock_to_object_scale, id_offset=offset,
+        albedo=entry.albedo, albedo_key_=entry.albedo_key)
+    for problem in problems:
+        if problem.severity == "ERROR":
+            raise ValueError(problem.message)
         if problem not in entry.problems:  # once, not once per transform rebuild
             entry.problems.append(problem)
-    return shell
+    return surface
 
 
 def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material, depsgraph,
@@ -292,7 +291,7 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
         entry.albedo, entry.albedo_key = None, ""
         if src.albedo_image is not None:
             entry.albedo, _ = scene_reading.image_pixels(src.albedo_image)
-            entry.albedo_key = records.fingerprint(entry.albedo) if entry.albedo is not None else ""
+            entry.albedo_key = records.albedo_key(entry.albedo)
         if src.ok:
             entry.height, field_problems = scene_reading.read_height_field(src, pg.invert_height)
             entry.problems.extend(field_problems)
@@ -320,17 +319,8 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
     _state.errors.pop(entry.where, None)
     if entry.height is None or entry.arrays is None:
         return
-    shell = _build_shell(entry, pg)
-    field_ = entry.height
-    curved = curved_shell_for(entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
-                              (field_.width, field_.height), field=field_,
-                              lock_to_object_scale=entry.src.object_space and pg.lock_to_object_scale)
-    entry.surface = Surface(
-        name=entry.where, shell=shell, field=field_,
-        base_z=field_.z_of_displacement(0.0, entry.src.midlevel, entry.src.scale),
-        shell_key=records.shell_key(shell), height_key=records.height_key(field_),
-        albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=records.curved_key(curved) if curved is not None else "")
+    entry.surface = _build_surface(entry, pg)
+    shell, curved = entry.surface.shell, entry.surface.curved
     entry.settings = settings_from_material(mat, entry.surface)
     entry.debug_view = pg.debug_view
     lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)

@@ -15,10 +15,11 @@ from typing import Callable
 
 import numpy as np
 
-from pixel_displacement.core import camera, height_maps, heightfield, records
+from pixel_displacement.core import camera, height_maps, heightfield
 from pixel_displacement.core import shell as shell_mod
 from pixel_displacement.core.records import Surface, View
 from pixel_displacement.core.shell import MeshArrays
+from pixel_displacement.core.surfaces import build_surface
 
 WIDTH, HEIGHT = 64, 48
 
@@ -39,9 +40,10 @@ def surface(name: str, mesh: MeshArrays, raw: np.ndarray, *, wrap: str = "REPEAT
     """A Surface as scene reading builds one (displacement (h - midlevel) * scale, in object space)."""
     field_ = heightfield.from_raw(raw, wrap, scale=scale)
     matrix = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
-    shell = shell_mod.build_shell(mesh, matrix, field_.displacement_range(midlevel, scale), lock_to_object_scale=lock)
-    return Surface(name, shell, field_, field_.z_of_displacement(0.0, midlevel, scale), records.shell_key(shell),
-                   records.height_key(field_), wrap_domain=shell.has_boundary)
+    built, problems = build_surface(name, mesh, matrix, field_, midlevel=midlevel, scale=scale,
+                                    lock_to_object_scale=lock, model="FACETED")
+    assert built is not None, problems
+    return built
 
 
 def orbit_view(distance: float = 2.6, elevation: float = 35.0, azimuth: float = -70.0, *, target=(0.0, 0.0, 0.0),

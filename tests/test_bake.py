@@ -10,18 +10,11 @@ import numpy as np
 import pytest
 
 from pixel_displacement import cli
-from pixel_displacement.core import (
-    comparison,
-    displaced_mesh,
-    evaluate,
-    height_maps,
-    heightfield,
-    metrics,
-    records,
-)
+from pixel_displacement.core import comparison, displaced_mesh, evaluate, height_maps, heightfield, metrics
 from pixel_displacement.core import camera as camera_mod
 from pixel_displacement.core import shell as shell_mod
-from pixel_displacement.core.records import MethodSettings, Surface, View
+from pixel_displacement.core.records import MethodSettings, View
+from pixel_displacement.core.surfaces import build_surface
 from pixel_displacement.operators import demo_scenes
 from pixel_displacement.render import accuracy, ground_truth, offscreen
 
@@ -29,12 +22,9 @@ pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m com
 
 
 def _plane(field_, scale=0.1):
-    mesh = shell_mod.grid_mesh(1, 1)
-    rng = field_.displacement_range(0.5, scale)
-    shell = shell_mod.build_shell(mesh, np.eye(4), rng)
-    surf = Surface("plane", shell, field_, field_.z_of_displacement(0, 0.5, scale), records.shell_key(shell),
-                   records.height_key(field_), wrap_domain=shell.has_boundary)
-    return surf, ground_truth.GroundTruthSource(surf, mesh, np.eye(4), rng)
+    surf, _ = build_surface("plane", shell_mod.grid_mesh(1, 1), np.eye(4), field_, midlevel=0.5, scale=scale,
+                            model="FACETED")
+    return surf, ground_truth.GroundTruthSource.of(surf)
 
 
 VIEW = View(camera_mod.look_at(camera_mod.orbit_eye((0, 0, 0), 2.2, 35, -80), (0, 0, 0)),

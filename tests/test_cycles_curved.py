@@ -247,7 +247,7 @@ class Scene:
         assert read.surfaces and not read.errors(), read.messages()
         self.surfaces = read.surfaces
         # Read now: the next scene's factory reset removes this one's objects.
-        self.sources = ground_truth.ground_truth_sources(depsgraph, self.surfaces, [self.obj])
+        self.sources = ground_truth.ground_truth_sources(self.surfaces)
         self.view = scene_reading.camera_view(depsgraph, cam, WIDTH, HEIGHT)
         self.eye = np.array(cam.matrix_world.translation)
         field_ = self.surfaces[0].field

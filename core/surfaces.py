@@ -1,0 +1,60 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The one Surface builder: a base mesh, its object matrix and a height field in, a Surface out.
+
+Scene reading (the bake and the panel), the viewport's cache and the
+synthetic scenes of the tests and benchmarks all build their surfaces here,
+so what is measured is what is drawn: the flat shell (core/shell.py), the
+curved face polytopes where Blender's surface needs them (core/curved_shell.py),
+the cache keys, the texture-space z of the base surface, and the problems the
+mesh raises (said once, here).  The Surface keeps the base mesh it came from,
+which the ground truth dices (render/ground_truth.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .curved_shell import curved_shell_for
+from .heightfield import HeightField
+from .records import Problem, Surface, albedo_key, curved_key, height_key, shell_key
+from .shell import MeshArrays, build_shell
+
+NO_TRIANGLES = "No triangle has both area and UV area."
+
+
+def dropped_triangles_problem(count: int) -> Problem:
+    return Problem("WARNING", f"{count} triangles with no area or no UV area are not displaced.")
+
+
+def build_surface(name: str, mesh: MeshArrays, matrix_world, field: HeightField, *, midlevel: float,
+                  scale: float, lock_to_object_scale: bool = True, id_offset: int = 0,
+                  albedo: np.ndarray | None = None, albedo_key_: str | None = None,
+                  model: str = "AUTO") -> tuple[Surface | None, list[Problem]]:
+    """The Surface of ``mesh`` under ``matrix_world`` displaced by ``field`` ((h - midlevel) * scale).
+
+    Returns (None, problems) when no triangle can be displaced.  ``model``: see
+    core.curved_shell.curved_shell_for (AUTO: Blender's surface).  ``albedo_key_``
+    spares hashing an albedo whose key the caller keeps (None: hashed here).
+    """
+    matrix_world = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
+    d_range = field.displacement_range(midlevel, scale)
+    shell = build_shell(mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale,
+                        id_offset=id_offset)
+    problems = [dropped_triangles_problem(shell.dropped_triangles)] if shell.dropped_triangles else []
+    if shell.triangle_count == 0:
+        return None, [*problems, Problem("ERROR", NO_TRIANGLES)]
+    curved = curved_shell_for(mesh, matrix_world, d_range, (field.width, field.height), field=field,
+                              lock_to_object_scale=lock_to_object_scale, model=model)
+    surface = Surface(
+        name=name, shell=shell, field=field, base_z=field.z_of_displacement(0.0, midlevel, scale),
+        shell_key=shell_key(shell), height_key=height_key(field), albedo=albedo,
+        albedo_key=albedo_key(albedo) if albedo_key_ is None else albedo_key_,
+        wrap_domain=shell.has_boundary, curved=curved,
+        curved_key=curved_key(curved) if curved is not None else "",
+        mesh=mesh, matrix_world=matrix_world, displacement_range=d_range,
+        lock_to_object_scale=lock_to_object_scale,
+    )
+    return surface, problems
+
+
+__all__ = ["NO_TRIANGLES", "build_surface", "dropped_triangles_problem"]
