@@ -21,19 +21,16 @@ from ..render import scene_reading
 
 def height_source_socket(material: bpy.types.Material):
     """(Displacement node, the socket feeding its Height) or (None, message)."""
-    tree = material.node_tree
-    if tree is None:
+    chain = scene_reading.displacement_chain(material)
+    if chain.tree is None:
         return None, "The material has no node tree."
-    out = scene_reading._output_node(tree)
-    if out is None:
+    if chain.output is None:
         return None, "The material has no Material Output node."
-    disp, _ = scene_reading._linked_node(out.inputs.get("Displacement"))
-    if disp is None or disp.type != "DISPLACEMENT":
+    if not chain.from_displacement_node:
         return None, "The Material Output's Displacement does not come from a Displacement node."
-    node, socket = scene_reading._linked_node(disp.inputs["Height"])
-    if node is None:
+    if chain.height_node is None:
         return None, "The Displacement node's Height is not connected."
-    return (disp, socket), ""
+    return (chain.displacement, chain.height_socket), ""
 
 
 class _Restore:
@@ -156,7 +153,7 @@ class PIXELDISP_OT_bake_height(bpy.types.Operator):
         """In the copy only: Height source -> Emission -> Surface; an active Image Texture node as target."""
         tree = temp.node_tree
         (disp, socket), _ = height_source_socket(temp)
-        out = scene_reading._output_node(tree)
+        out = scene_reading.displacement_chain(temp).output
         emission = tree.nodes.new("ShaderNodeEmission")
         emission.inputs["Strength"].default_value = 1.0
         tree.links.new(socket, emission.inputs["Color"])

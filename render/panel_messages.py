@@ -48,17 +48,8 @@ class PanelState:
 
 def _height_is_procedural(material: bpy.types.Material) -> bool:
     """A Displacement node whose Height comes from anything but an Image Texture."""
-    tree = material.node_tree
-    if tree is None:
-        return False
-    out = scene_reading._output_node(tree)
-    if out is None:
-        return False
-    disp, _ = scene_reading._linked_node(out.inputs.get("Displacement"))
-    if disp is None or disp.type != "DISPLACEMENT":
-        return False
-    node, _ = scene_reading._linked_node(disp.inputs["Height"])
-    return node is not None and node.type != "TEX_IMAGE"
+    chain = scene_reading.displacement_chain(material)
+    return chain.height_node is not None and chain.height_node.type != "TEX_IMAGE"
 
 
 def _image_messages(image: bpy.types.Image) -> list[Message]:

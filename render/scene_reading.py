@@ -46,8 +46,10 @@ def _linked_node(socket):
         return None, None
     link = socket.links[0]
     node = link.from_node
-    # Reroutes are transparent.
-    while node.type == "REROUTE" and node.inputs[0].is_linked:
+    # Reroutes are transparent: one fed by nothing is nothing connected.
+    while node.type == "REROUTE":
+        if not node.inputs[0].is_linked:
+            return None, None
         link = node.inputs[0].links[0]
         node = link.from_node
     return node, link.from_socket
@@ -59,6 +61,39 @@ def _output_node(tree):
         if getattr(node, "is_active_output", False) and node.target in {"ALL", "CYCLES"}:
             return node
     return outputs[0] if outputs else None
+
+
+@dataclass(frozen=True)
+class DisplacementChain:
+    """The nodes from a material's output to its height, as linked (reroutes are skipped).
+
+    Each field is None from the first missing link on; ``height_node`` is only
+    looked for when ``displacement`` is a Displacement node."""
+
+    tree: bpy.types.NodeTree | None = None
+    output: bpy.types.Node | None = None  # the active Material Output (Cycles or All)
+    displacement: bpy.types.Node | None = None  # what feeds its Displacement input, whatever its type
+    height_node: bpy.types.Node | None = None  # what feeds the Displacement node's Height
+    height_socket: bpy.types.NodeSocket | None = None  # the output socket of that link
+
+    @property
+    def from_displacement_node(self) -> bool:
+        return self.displacement is not None and self.displacement.type == "DISPLACEMENT"
+
+
+def displacement_chain(material: bpy.types.Material) -> DisplacementChain:
+    """The one walk of the displacement node chain: scene reading, the panel and Bake Height use it."""
+    tree = material.node_tree
+    if tree is None:
+        return DisplacementChain()
+    out = _output_node(tree)
+    if out is None:
+        return DisplacementChain(tree)
+    disp, _ = _linked_node(out.inputs.get("Displacement"))
+    if disp is None or disp.type != "DISPLACEMENT":
+        return DisplacementChain(tree, out, disp)
+    node, socket = _linked_node(disp.inputs["Height"])
+    return DisplacementChain(tree, out, disp, node, socket)
 
 
 def _image_node_source(node, src: HeightSource, what: str) -> bpy.types.Image | None:
@@ -108,11 +143,11 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
     if tree is None:
         src.problems.append(Problem("ERROR", "The material does not use nodes: no Displacement node to read."))
         return src
-    out = _output_node(tree)
-    if out is None:
+    chain = displacement_chain(material)
+    if chain.output is None:
         src.problems.append(Problem("ERROR", "The material has no Material Output node."))
         return src
-    disp, _ = _linked_node(out.inputs.get("Displacement"))
+    disp = chain.displacement
     if disp is None:
         src.problems.append(Problem("ERROR", "Nothing is connected to the Material Output's Displacement."))
         return src
@@ -128,7 +163,7 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
                                         "only a constant can be previewed."))
     src.midlevel = float(disp.inputs["Midlevel"].default_value)
     src.scale = float(disp.inputs["Scale"].default_value)
-    height_node, height_socket = _linked_node(disp.inputs["Height"])
+    height_node, height_socket = chain.height_node, chain.height_socket
     if height_node is None:
         src.problems.append(Problem("ERROR", "The Displacement node's Height is not connected."))
         return src

@@ -116,6 +116,37 @@ def test_procedural_height_offers_the_bake(scene):
     assert any("Bake Height to Image" in t for t in texts(state, "ERROR"))
 
 
+def _reroute_before(tree, socket):
+    """Put a Reroute node on the link into ``socket``."""
+    link = socket.links[0]
+    reroute = tree.nodes.new("NodeReroute")
+    from_socket = link.from_socket
+    tree.links.remove(link)
+    tree.links.new(from_socket, reroute.inputs[0])
+    tree.links.new(reroute.outputs[0], socket)
+
+
+def test_the_displacement_chain_is_one_walk_through_reroutes_for_reading_the_panel_and_the_bake(scene):
+    from pixel_displacement.operators import bake_height
+    from pixel_displacement.render import scene_reading
+
+    mat = material("noise")
+    tree = mat.node_tree
+    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    disp = next(n for n in tree.nodes if n.type == "DISPLACEMENT")
+    _reroute_before(tree, out.inputs["Displacement"])
+    _reroute_before(tree, disp.inputs["Height"])
+    chain = scene_reading.displacement_chain(mat)
+    assert (chain.output, chain.displacement) == (out, disp) and chain.from_displacement_node
+    assert chain.height_node.type == "MATH" and chain.height_socket.node == chain.height_node
+    assert bake_height.height_source_socket(mat) == ((disp, chain.height_socket), "")
+    assert panel_messages.panel_state(mat, plane()).offer_bake
+    tree.links.remove(disp.inputs["Height"].links[0].from_node.inputs[0].links[0])  # the reroute's input
+    assert scene_reading.displacement_chain(mat).height_node is None
+    assert bake_height.height_source_socket(mat) == (None, "The Displacement node's Height is not connected.")
+    assert not panel_messages.panel_state(mat, plane()).offer_bake
+
+
 def test_unsupported_vector_input(scene):
     state = panel_messages.panel_state(material(vector="object"), plane())
     assert any("Vector input" in t for t in texts(state, "ERROR")), texts(state)
