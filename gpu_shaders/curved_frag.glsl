@@ -132,7 +132,7 @@ void main()
   float vis = light_visibility(vec3(tex_hit.xy - tile, tex_hit.z), light_tex, st);
   vec3 rgb = shade(n_world, tex_hit.xy, vis);
 #ifdef PD_FULL_OUTPUTS
-  out_color = vec4(rgb, max(-(u_view * vec4(world, 1.0)).z, 1e-30));
+  out_color = vec4(rgb, max(-(u_view * vec4(world, 1.0)).z, PD_TINY));
   out_surface = vec4(tex_hit, t_hit);
   out_position = vec4(world, u_curved.z);
   out_normal = vec4(n_world, float(chords));

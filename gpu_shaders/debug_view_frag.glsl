@@ -4,14 +4,15 @@
  * drawn only where the march pass found a hit, at the hit's depth, so the
  * rest of the scene hides it and is hidden by it as with the shaded view.
  *
- * Modes (DEBUG_MODES in debug_views.py):
- *   0 steps:     height fetches of pass 2 plus pass 1's amortised over its
- *                block, 0 .. u_scale;
- *   1 intervals: width z_near - z_far of the pixel's block (shell heights),
- *                0 .. u_scale; blocks pass 1 could not bound in FLAGGED;
- *   2 depth:     view depth, u_depth_range.x .. y;
- *   3 error:     uv error in texels against the exact hit, 0 .. u_scale; a
- *                hit where the exact ray has none in FLAGGED. */
+ * Modes (DEBUG_* #defines from gpu_shaders/interface.DEBUG_VIEWS):
+ *   DEBUG_STEPS:     height fetches of pass 2 plus pass 1's amortised over
+ *                    its block, 0 .. u_scale;
+ *   DEBUG_INTERVALS: width z_near - z_far of the pixel's block (shell
+ *                    heights), 0 .. u_scale; blocks pass 1 could not bound
+ *                    in FLAGGED;
+ *   DEBUG_DEPTH:     view depth, u_depth_range.x .. y;
+ *   DEBUG_ERROR:     uv error in texels against the exact hit, 0 .. u_scale; a
+ *                    hit where the exact ray has none in FLAGGED. */
 
 #define FLAGGED vec3(1.0, 0.0, 1.0) /* magenta: outside every ramp colour */
 
@@ -39,14 +40,14 @@ void main()
   vec3 rgb = vec3(0.5);
   ivec2 cell = px / max(u_block, 1);
   vec4 block = texelFetch(u_intervals, cell, 0);
-  if (u_mode == 0) {
+  if (u_mode == DEBUG_STEPS) {
     float fetches = texelFetch(u_stats, px, 0).x;
     if (u_block > 0 && block.w > 0.5) {
       fetches += texelFetch(u_block_stats, cell, 0).x / float(u_block * u_block);
     }
     rgb = ramp(fetches / u_scale);
   }
-  else if (u_mode == 1) {
+  else if (u_mode == DEBUG_INTERVALS) {
     if (u_block > 0) {
       rgb = block.w > 0.5 ? ramp((block.x - block.y) / u_scale) : FLAGGED;
       /* Darken each block's first row and column: the grid itself is visible. */
@@ -55,10 +56,10 @@ void main()
       }
     }
   }
-  else if (u_mode == 2) {
+  else if (u_mode == DEBUG_DEPTH) {
     rgb = ramp((color.a - u_depth_range.x) / max(u_depth_range.y - u_depth_range.x, 1e-12));
   }
-  else {
+  else { /* DEBUG_ERROR */
     float e = texelFetch(u_error, px, 0).x;
     rgb = e < 0.0 ? FLAGGED : ramp(e / u_scale);
   }

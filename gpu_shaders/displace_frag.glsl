@@ -94,7 +94,7 @@ void main()
 #ifdef PD_FULL_OUTPUTS
   /* Six attachments at most (Blender's limit): the ray origin is p - t d, and
    * alpha carries the view depth, which is > 0 on every hit. */
-  out_color = vec4(rgb, max(-(u_view * vec4(world, 1.0)).z, 1e-30));
+  out_color = vec4(rgb, max(-(u_view * vec4(world, 1.0)).z, PD_TINY));
   out_surface = vec4(p, t);
   out_position = vec4(world, v_tri);
   out_normal = vec4(n_world, t_lo);

@@ -35,7 +35,7 @@ vec2 beam_point(vec3 o, vec3 d, float z)
 /* Bounding box of the four corner rays between heights za and zb. */
 vec2 beam_box_min(vec3 o[4], vec3 d[4], float za, float zb)
 {
-  vec2 m = vec2(1e30);
+  vec2 m = vec2(PD_HUGE);
   for (int i = 0; i < 4; ++i) {
     m = min(m, min(beam_point(o[i], d[i], za), beam_point(o[i], d[i], zb)));
   }
@@ -44,7 +44,7 @@ vec2 beam_box_min(vec3 o[4], vec3 d[4], float za, float zb)
 
 vec2 beam_box_max(vec3 o[4], vec3 d[4], float za, float zb)
 {
-  vec2 m = vec2(-1e30);
+  vec2 m = vec2(-PD_HUGE);
   for (int i = 0; i < 4; ++i) {
     m = max(m, max(beam_point(o[i], d[i], za), beam_point(o[i], d[i], zb)));
   }

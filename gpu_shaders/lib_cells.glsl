@@ -21,8 +21,8 @@ ivec2 ray_cell(vec3 o, vec3 d, float t, out float t_exit)
   vec2 pc = co + t * cd;
   vec2 cell = floor(pc + dir_sign * boundary_nudge(pc));
   vec2 far_side = cell + max(dir_sign, 0.0);
-  vec2 t_side = vec2(abs(cd.x) > 1e-30 ? (far_side.x - co.x) / cd.x : 1e30,
-                     abs(cd.y) > 1e-30 ? (far_side.y - co.y) / cd.y : 1e30);
+  vec2 t_side = vec2(abs(cd.x) > PD_TINY ? (far_side.x - co.x) / cd.x : PD_HUGE,
+                     abs(cd.y) > PD_TINY ? (far_side.y - co.y) / cd.y : PD_HUGE);
   t_exit = max(min(t_side.x, t_side.y), t);
   return ivec2(cell);
 }

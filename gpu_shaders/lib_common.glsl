@@ -3,13 +3,10 @@
  * The interface (push constants, samplers, vertex inputs) is declared in
  * render/shaders.py next to these files, the way Blender's create-infos do. */
 
-/* ---- Configuration: bits of u_flags ---------------------------------- */
-#define FLAG_SILHOUETTES 1 /* rays that leave the UV domain are misses */
-#define FLAG_SHADOW 2      /* trace a shadow ray through the height field */
-#define FLAG_FLIP_U 4      /* flip the tangent (mirror the ray's u motion) */
-#define FLAG_FLIP_V 8      /* flip the bitangent */
-#define FLAG_ALBEDO 16     /* u_albedo holds the material's base-colour image */
-#define FLAG_AUTO_STEPS 32 /* step counts follow the ray's texel footprint */
+/* ---- Configuration ----------------------------------------------------
+ * The bits of u_flags (FLAG_*), the wrap codes (WRAP_*) and the sentinels
+ * PD_TINY (the smallest divisor) and PD_HUGE ("never") are #defines generated
+ * from gpu_shaders/interface.py, where each is declared once with its meaning. */
 
 bool flag_set(int bit)
 {
@@ -104,7 +101,7 @@ bool make_tex_ray(vec3 o, vec3 d, out TexRay r)
     r.t_end = max(o.z, 0.0);
   }
   else {
-    d /= max(length(d), 1e-30);
+    d /= max(length(d), PD_TINY);
     if (o.z > 1.0) {
       return false; /* above the shell and not coming down */
     }
@@ -114,7 +111,7 @@ bool make_tex_ray(vec3 o, vec3 d, out TexRay r)
   r.floor_end = r.descending;
   /* Clip against the UV domain (a rectangle, so once out the ray never returns). */
   if (flag_set(FLAG_SILHOUETTES)) {
-    vec2 inv = 1.0 / vec2(abs(d.x) > 1e-30 ? d.x : 1e-30, abs(d.y) > 1e-30 ? d.y : 1e-30);
+    vec2 inv = 1.0 / vec2(abs(d.x) > PD_TINY ? d.x : PD_TINY, abs(d.y) > PD_TINY ? d.y : PD_TINY);
     vec2 t0 = (u_uv_domain.xy - o.xy) * inv;
     vec2 t1 = (u_uv_domain.zw - o.xy) * inv;
     vec2 tmin = min(t0, t1), tmax = max(t0, t1);

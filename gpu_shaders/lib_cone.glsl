@@ -17,5 +17,5 @@ float cone_step(sampler2D cones, vec3 o, vec3 d, float t, inout SearchStats st)
   }
   float s_xy = length(d.xy * vec2(textureSize(u_height, 0)));
   float denom = s_xy - ra.x * d.z;
-  return denom > 0.0 ? ra.x * (z - ra.y) / denom : 1e30;
+  return denom > 0.0 ? ra.x * (z - ra.y) / denom : PD_HUGE;
 }

@@ -85,7 +85,7 @@ PatchPoint patch_eval(FacePatch f, vec2 st)
   patch_weights(f.kind, st, w, ws, wt);
   PatchPoint q;
   vec3 N = mix4(w, f.n);
-  float len = max(length(N), 1e-30);
+  float len = max(length(N), PD_TINY);
   q.n = N / len;
   vec3 dN_s = mix4(ws, f.n), dN_t = mix4(wt, f.n);
   q.dn_s = (dN_s - q.n * dot(q.n, dN_s)) / len;

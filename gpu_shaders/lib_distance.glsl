@@ -15,5 +15,5 @@ float distance_step(vec3 o, vec3 d, float t, inout SearchStats st)
   float dist = texelFetch(u_distance, v, 0).r;
   vec2 tex = vec2(textureSize(u_height, 0));
   float speed = length(vec3(d.xy * tex, d.z * u_map_params.x));
-  return dist / max(speed, 1e-30);
+  return dist / max(speed, PD_TINY);
 }

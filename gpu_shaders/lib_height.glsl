@@ -7,8 +7,8 @@
  * Blender's Python API can set it, else four texelFetch).
  * Conventions: core/heightfield.py. */
 
-#define WRAP_REPEAT 0
-#define WRAP_EXTEND 1 /* CLIP filters like EXTEND; the domain ends the surface */
+/* WRAP_REPEAT, WRAP_EXTEND (CLIP filters like EXTEND; the domain ends the
+ * surface): #defines from gpu_shaders/interface.WRAPS. */
 
 /* i mod n for any sign, with no integer division (slow where it is emulated,
  * as on llvmpipe; GLSL's % is undefined for negative operands anyway).  The

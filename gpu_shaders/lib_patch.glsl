@@ -36,7 +36,7 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
     return true;
   }
   float s = -1.0;
-  if (abs(A) * L <= 1e-7 * (abs(B) + abs(C) / max(L, 1e-30))) {
+  if (abs(A) * L <= 1e-7 * (abs(B) + abs(C) / max(L, PD_TINY))) {
     if (B < 0.0) {
       s = -C / B;
     }

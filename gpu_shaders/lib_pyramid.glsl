@@ -55,7 +55,7 @@ vec2 pyramid_range_n(vec2 uv_min, vec2 uv_max, int nodes, inout SearchStats st)
     st.fetches += 1.0;
     return texelFetch(u_pyramid_levels, ivec2(1, 1), 0).xy; /* the whole image */
   }
-  vec2 mm = vec2(1e30, -1e30);
+  vec2 mm = vec2(PD_HUGE, -PD_HUGE);
   for (int y = n0.y; y <= n1.y; ++y) {
     for (int x = n0.x; x <= n1.x; ++x) {
       vec2 v = pyramid_node(level, ivec2(x, y), st);

@@ -8,7 +8,7 @@ void main()
   vec3 n_world = normalize(v_normal);
   vec3 rgb = shade(n_world, v_uvz.xy, 1.0);
 #ifdef PD_FULL_OUTPUTS
-  out_color = vec4(rgb, max(-(u_view * vec4(v_world, 1.0)).z, 1e-30));
+  out_color = vec4(rgb, max(-(u_view * vec4(v_world, 1.0)).z, PD_TINY));
   out_surface = vec4(v_uvz, 0.0);
   out_position = vec4(v_world, v_tri);
   out_normal = vec4(n_world, 0.0);

@@ -27,9 +27,9 @@ from gpu_extras.batch import batch_for_shader
 from ..core import evaluate
 from ..core.records import MethodSettings, Surface, View
 from ..gpu_shaders import assemble
+from ..gpu_shaders.interface import DEBUG_MODES
 from . import accuracy, offscreen, passes, shaders
 
-DEBUG_MODES = {"STEPS": 0, "INTERVALS": 1, "DEPTH": 2, "ERROR": 3}
 # Fixed legend scales (the top of the ramp), so colours compare across frames and objects.
 STEPS_SCALE = 128.0  # height fetches per pixel
 INTERVAL_SCALE = 1.0  # interval width in shell heights (the whole shell)
@@ -111,6 +111,8 @@ def _shader():
         info.push_constant("INT", "u_block")
         info.fragment_out(0, "VEC4", "out_color")
         info.depth_write("ANY")
+        for name, value in shaders.INTERFACE_DEFINES.items():
+            info.define(name, value)
         info.vertex_source(assemble.read("debug_view_vert.glsl"))
         info.fragment_source(assemble.read("debug_view_frag.glsl"))
         try:

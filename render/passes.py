@@ -19,10 +19,8 @@ from ..core import camera
 from ..core import methods as method_catalogue
 from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
+from ..gpu_shaders.interface import FLAG, WRAP_CODES
 from . import gpu_resources, shaders
-
-WRAP_CODES = {"REPEAT": 0, "EXTEND": 1, "CLIP": 1}
-FLAG_SILHOUETTES, FLAG_SHADOW, FLAG_FLIP_U, FLAG_FLIP_V, FLAG_ALBEDO, FLAG_AUTO_STEPS = 1, 2, 4, 8, 16, 32
 
 
 @dataclass
@@ -75,20 +73,15 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
 
 
 def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
-    flags = 0
-    if settings.silhouettes and surface.wrap_domain:
-        flags |= FLAG_SILHOUETTES
-    if settings.shadow:
-        flags |= FLAG_SHADOW
-    if settings.flip_u:
-        flags |= FLAG_FLIP_U
-    if settings.flip_v:
-        flags |= FLAG_FLIP_V
-    if albedo:
-        flags |= FLAG_ALBEDO
-    if settings.auto_steps:
-        flags |= FLAG_AUTO_STEPS
-    return flags
+    on = {
+        "SILHOUETTES": settings.silhouettes and surface.wrap_domain,
+        "SHADOW": settings.shadow,
+        "FLIP_U": settings.flip_u,
+        "FLIP_V": settings.flip_v,
+        "ALBEDO": albedo,
+        "AUTO_STEPS": settings.auto_steps,
+    }
+    return sum(FLAG[name] for name, value in on.items() if value)
 
 
 # Specialise the shaders on the flags and wrap mode of each draw (ShaderSpec.flags / wrap).
@@ -104,18 +97,20 @@ def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict
 def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surface: Surface, ndc_scale, albedo: bool,
                  map_params=(0.0, 0.0, 0.0, 0.0)):
     light = np.asarray(settings.light_dir, dtype=np.float64)
-    data = shaders.pack_params(
-        frame.view_proj, frame.inv_view_proj, frame.view, frame.target, surface.shell.uv_domain,
-        (*(light / np.linalg.norm(light)), 0.0),
-        (ndc_scale[0], ndc_scale[1], float(settings.step_density), float(surface.base_z)),
-        map_params,
-        (_flags(settings, surface, albedo), WRAP_CODES[surface.field.wrap], max(int(settings.steps), 1),
-         max(int(settings.refine), 0)),
-        (max(int(settings.shadow_steps), 1), max(int(settings.block), 1), max(int(settings.max_slabs), 1), 0),
-        frame.clip_planes,
-        fade_distance=max(float(settings.fade_distance), 0.0),
-        ray_rows=surface_ray_rows(frame, surface),
-    )
+    data = shaders.pack_params({
+        "view_proj": frame.view_proj, "inv_view_proj": frame.inv_view_proj, "view": frame.view,
+        "target": frame.target, "uv_domain": surface.shell.uv_domain,
+        "light_dir": (*(light / np.linalg.norm(light)), 0.0),
+        "ndc_scale": ndc_scale, "step_density": float(settings.step_density), "base_z": float(surface.base_z),
+        "map_params": map_params,
+        "flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap],
+        "steps": max(int(settings.steps), 1), "refine": max(int(settings.refine), 0),
+        "shadow_steps": max(int(settings.shadow_steps), 1), "block": max(int(settings.block), 1),
+        "max_slabs": max(int(settings.max_slabs), 1),
+        "clip_planes": frame.clip_planes or None, "clip_count": len(frame.clip_planes),
+        "fade_distance": max(float(settings.fade_distance), 0.0),
+        "ray": surface_ray_rows(frame, surface),
+    })
     ubo = gpu.types.GPUUniformBuf(data)
     shader.uniform_block("pd", ubo)
     return ubo

@@ -12,7 +12,7 @@ from __future__ import annotations
 import gpu
 
 from ..core import methods as method_catalogue
-from ..gpu_shaders import assemble
+from ..gpu_shaders import assemble, interface
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
 
 # Whether a texture's wrap mode can be set from Python (Blender 5.x, not 4.5): the shaders then gather a
@@ -25,82 +25,14 @@ MARCH_OUTPUTS_LEAN = ("color",)
 INTERVAL_OUTPUTS = ("interval", "block_stats")
 IDS_OUTPUTS = ("ids",)
 
-# One uniform block per draw (std140: every member 16-byte aligned, so no
-# hidden padding; pack_params writes the same layout).  The #defines keep the
-# GLSL reading like plain uniforms.
-PARAMS_TYPEDEF = """
-struct PassParams {
-  mat4 view_proj;
-  mat4 inv_view_proj;
-  mat4 view;
-  vec4 target;
-  vec4 uv_domain;
-  vec4 light_dir;
-  vec4 misc;
-  vec4 map_params;
-  ivec4 ints0;
-  ivec4 ints1;
-  vec4 clip_planes[6];
-  ivec4 clip_count;
-  vec4 fade;
-  vec4 ray[6];
-};
-"""
-MAX_CLIP_PLANES = 6  # a clipping region (Alt+B) is a box: six planes
-PARAMS_DEFINES = {
-    "u_view_proj": "pd.view_proj",
-    "u_inv_view_proj": "pd.inv_view_proj",
-    "u_view": "pd.view",
-    "u_target": "pd.target",  # full-resolution width, height, 1/width, 1/height
-    "u_uv_domain": "pd.uv_domain",
-    "u_light_dir": "pd.light_dir",
-    "u_ndc_scale": "pd.misc.xy",
-    "u_step_density": "pd.misc.z",
-    "u_base_z": "pd.misc.w",
-    "u_map_params": "pd.map_params",  # x: the distance map's z scale (texels per unit z)
-    "u_flags": "pd.ints0.x",
-    "u_wrap": "pd.ints0.y",
-    "u_steps": "pd.ints0.z",
-    "u_refine": "pd.ints0.w",
-    "u_shadow_steps": "pd.ints1.x",
-    "u_block": "pd.ints1.y",
-    "u_max_slabs": "pd.ints1.z",
-    "u_clip_planes": "pd.clip_planes",  # world-space planes of the view's clipping region (lib_clip.glsl)
-    "u_clip_count": "pd.clip_count.x",
-    "u_fade_distance": "pd.fade.x",  # view distance where the relief has faded to normal mapping (0: never)
-    "u_ray": "pd.ray",  # the draw's pixel rays, affine in the pixel (core/camera.RaySetup.rows; camera_ray)
-}
-
-
-def pack_params(view_proj, inv_view_proj, view, target, uv_domain, light_dir, misc, map_params, ints0,
-                ints1, clip_planes=(), fade_distance: float = 0.0, ray_rows=None) -> bytes:
-    """The PassParams block as bytes, in std140 order (matrices column-major, as GLSL reads them)."""
-    import numpy as np
-
-    floats = np.concatenate([
-        np.asarray(view_proj, dtype=np.float32).T.reshape(-1),
-        np.asarray(inv_view_proj, dtype=np.float32).T.reshape(-1),
-        np.asarray(view, dtype=np.float32).T.reshape(-1),
-        np.asarray(target, dtype=np.float32), np.asarray(uv_domain, dtype=np.float32),
-        np.asarray(light_dir, dtype=np.float32), np.asarray(misc, dtype=np.float32),
-        np.asarray(map_params, dtype=np.float32),
-    ])
-    ints = np.asarray(list(ints0) + list(ints1), dtype=np.int32)
-    # vec4 arrays have a 16-byte stride in std140: six planes, unused ones zero, then their count.
-    planes = np.zeros((MAX_CLIP_PLANES, 4), dtype=np.float32)
-    count = min(len(clip_planes), MAX_CLIP_PLANES)
-    if count:
-        planes[:count] = np.asarray(clip_planes, dtype=np.float32).reshape(-1, 4)[:count]
-    clip_count = np.asarray([count, 0, 0, 0], dtype=np.int32)
-    fade = np.asarray([fade_distance, 0.0, 0.0, 0.0], dtype=np.float32)
-    # The ray set-up, formed in float64 (core/camera.ray_setup) and rounded once here: six vec4s.
-    ray = np.zeros((6, 4), dtype=np.float32)
-    if ray_rows is not None:
-        rows = np.asarray(ray_rows, dtype=np.float64)
-        ray[:, :3] = rows[:, :3]
-        ray[0, 3] = rows[0, 3] if rows.shape[1] > 3 else 0.0  # view depth the origins were moved past the near plane
-    return (floats.tobytes() + ints.tobytes() + planes.tobytes() + clip_count.tobytes() + fade.tobytes()
-            + ray.tobytes())
+# One uniform block per draw, generated from gpu_shaders/interface.PASS_PARAMS (std140, no hidden padding):
+# the struct, the u_* #defines that keep the GLSL reading like plain uniforms, and the packing.
+PARAMS_TYPEDEF = interface.params_typedef()
+PARAMS_DEFINES = interface.params_defines()
+MAX_CLIP_PLANES = interface.MAX_CLIP_PLANES
+pack_params = interface.pack_params
+# The flags, wrap codes, debug modes and sentinels, as #defines (declared once in gpu_shaders/interface.py).
+INTERFACE_DEFINES = interface.glsl_defines()
 
 
 MAP_SAMPLERS = {
@@ -187,7 +119,7 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         constants["u_wrap"] = f"({spec.wrap})"
     if GATHER:
         constants["PD_GATHER"] = ""
-    for name, value in {**PARAMS_DEFINES, **constants, **assemble.defines(spec)}.items():
+    for name, value in {**INTERFACE_DEFINES, **PARAMS_DEFINES, **constants, **assemble.defines(spec)}.items():
         info.define(name, value)
     info.vertex_source(assemble.vertex_source(spec))
     info.fragment_source(assemble.fragment_source(spec))

@@ -74,7 +74,7 @@ def test_clipped_by_view_planes_glsl_matches_numpy(gpu_info):
     info.typedef_source(shaders.PARAMS_TYPEDEF)
     info.uniform_buf(0, "PassParams", "pd")
     info.fragment_out(0, "VEC4", "out_color")
-    for name, value in shaders.PARAMS_DEFINES.items():
+    for name, value in {**shaders.INTERFACE_DEFINES, **shaders.PARAMS_DEFINES}.items():
         info.define(name, value)
     info.vertex_source("void main() { gl_Position = vec4(co, 0.0, 1.0); }")
     info.fragment_source(assemble.read("lib_clip.glsl") + """
@@ -91,8 +91,9 @@ void main() {
     slanted = (0.3, 0.5, -1.0, 0.1013)  # depends on z too; no grid point within float error of it
     eye = np.eye(4)
     for planes in ([], [PLANE], [PLANE, SECOND], [PLANE, SECOND, slanted]):
-        data = shaders.pack_params(eye, eye, eye, (size, size, 1 / size, 1 / size), (0, 0, 1, 1), (0, 0, 1, 0),
-                                   (1, 1, 1, 0), (0, 0, 0, 0), (0, 0, 1, 0), (1, 4, 1, 0), planes)
+        data = shaders.pack_params({"view_proj": eye, "inv_view_proj": eye, "view": eye,
+                                    "target": (size, size, 1 / size, 1 / size), "clip_planes": planes or None,
+                                    "clip_count": len(planes)})
         ubo = gpu.types.GPUUniformBuf(data)
         with fb.bind():
             fb.clear(color=(-1.0, 0.0, 0.0, 0.0))

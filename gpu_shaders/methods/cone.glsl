@@ -7,7 +7,7 @@ float search_cone(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inout 
 {
   float t = t_lo;
   /* Steps shorter than this (in t; ~1/1000 texel of travel) would crawl. */
-  float min_step = 1e-3 / max(length(d.xy * vec2(textureSize(u_height, 0))), 1e-30);
+  float min_step = 1e-3 / max(length(d.xy * vec2(textureSize(u_height, 0))), PD_TINY);
   for (int i = 0; i < u_steps; ++i) {
     st.iterations += 1.0;
     if (t >= t_hi) {

@@ -15,7 +15,7 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
   vec2 cd = d.xy * size;
   vec2 dir_sign = vec2(cd.x >= 0.0 ? 1.0 : -1.0, cd.y >= 0.0 ? 1.0 : -1.0);
   /* 1 / cd with zero components sent far away: they never bound a node. */
-  vec2 inv = vec2(abs(cd.x) > 1e-30 ? 1.0 / cd.x : 1e30, abs(cd.y) > 1e-30 ? 1.0 / cd.y : 1e30);
+  vec2 inv = vec2(abs(cd.x) > PD_TINY ? 1.0 / cd.x : PD_HUGE, abs(cd.y) > PD_TINY ? 1.0 / cd.y : PD_HUGE);
   int top = pyramid_top_level();
   /* Start at the level whose nodes match the range's travel: the whole
    * pyramid for the full shell, a few cells inside an interval-grid block. */
@@ -38,7 +38,7 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
     vec2 mm = pyramid_node(level, ivec2(node), st);
     vec2 far_side = (node + max(dir_sign, 0.0)) * scale;
     vec2 t_side = (far_side - co) * inv;
-    t_side = mix(t_side, vec2(1e30), lessThan(abs(cd), vec2(1e-30)));
+    t_side = mix(t_side, vec2(PD_HUGE), lessThan(abs(cd), vec2(PD_TINY)));
     float t_exit = min(min(t_side.x, t_side.y), t_hi);
     float t_top = o.z - mm.y; /* where the ray has dropped to the node's max */
     if (t_top > t_exit) {
