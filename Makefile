@@ -17,9 +17,13 @@ demo: env
 docs: env
 	$(PY52) tools/blender_cli.py bake --demo --out out/docs --docs docs
 
-# Whole suite on Blender 5.2 LTS, then the tests marked `compat` on Blender 4.5 LTS.
+# The pure tests first, in plain Python (PD_PURE_PYTHON=1: importing bpy or gpu fails), then the rest of the
+# suite on Blender 5.2 LTS, then the tests marked `compat` on Blender 4.5 LTS.
+PURE_TESTS := tests/core tests/test_layering.py
+
 test: env
-	$(PY52) -m pytest
+	PD_PURE_PYTHON=1 $(PY52) -m pytest $(PURE_TESTS)
+	$(PY52) -m pytest $(addprefix --ignore=,$(PURE_TESTS))
 	$(PY45) -m pytest -m compat
 
 # The extension zip, built and validated with Blender's own tool: build/package/.

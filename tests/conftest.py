@@ -5,11 +5,18 @@ The repository is imported as the package ``pixel_displacement`` through
 ``tools/pkgroot.py``, as Blender would import the installed extension.
 Blender's user folders point at a temporary directory, so the tests never
 read or write the preferences or extensions of the person running them.
+
+Nothing here imports bpy itself: the Blender tests import it, and the
+fixtures below only when used, so the pure tests (``tests/core``,
+``tests/test_layering.py``) run without Blender.  With ``PD_PURE_PYTHON=1``
+(``make test`` runs them so first) importing Blender's or the GPU's modules
+fails outright, which proves they need neither.
 """
 
 from __future__ import annotations
 
 import atexit
+import importlib.abc
 import os
 import shutil
 import sys
@@ -29,19 +36,37 @@ _USER_RESOURCES = tempfile.mkdtemp(prefix="pixel_displacement_user_")
 atexit.register(shutil.rmtree, _USER_RESOURCES, ignore_errors=True)
 os.environ["BLENDER_USER_RESOURCES"] = _USER_RESOURCES
 
-import bpy  # noqa: E402
+BLENDER_MODULES = ("bpy", "gpu", "gpu_extras", "mathutils", "bmesh", "blf", "bpy_extras")
 
-import pixel_displacement  # noqa: E402
-from pixel_displacement.render import gpu_context  # noqa: E402
+
+class _NoBlender(importlib.abc.MetaPathFinder):
+    """Refuses Blender's modules (PD_PURE_PYTHON=1): a pure test that reaches for them fails."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname.split(".")[0] in BLENDER_MODULES:
+            raise ImportError(f"{fullname} imported by a pure test (PD_PURE_PYTHON=1: no Blender, no GPU)")
+        return None
+
+
+PURE_PYTHON = os.environ.get("PD_PURE_PYTHON") == "1"
+if PURE_PYTHON:
+    assert not set(BLENDER_MODULES) & set(sys.modules), "Blender was imported before the pure tests started"
+    sys.meta_path.insert(0, _NoBlender())
+
+import pixel_displacement  # noqa: E402, F401  (the package, as Blender imports it; no bpy at import)
 
 
 def reset_factory_settings() -> None:
     """An empty scene and factory preferences, as a fresh Blender would start."""
+    import bpy
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
 @pytest.fixture(scope="session")
-def gpu_info() -> gpu_context.GPUInfo:
+def gpu_info():
+    from pixel_displacement.render import gpu_context
+
     try:
         return gpu_context.ensure_gpu_context()
     except gpu_context.GPUUnavailableError as error:
@@ -54,3 +79,8 @@ def addon():
     pixel_displacement.register()
     yield pixel_displacement
     pixel_displacement.unregister()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if PURE_PYTHON and set(BLENDER_MODULES) & set(sys.modules):  # pragma: no cover - the finder forbids it
+        session.exitstatus = 1
