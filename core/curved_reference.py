@@ -12,43 +12,64 @@ Semantics (the GPU curved tracer follows the same rules):
 * candidate (ray, face) pairs: the ray's slab interval [t_in, t_out] against the face's
   conservative bounding planes (``patches.face_planes``), clamped to t >= t_min;
 * a face's *domain* is (s, t) in the face's parameter domain, widened by
-  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1;
+  ``patches.DOMAIN_EPSILON`` so that neighbours overlap by a hair, and 0 <= z <= 1 (the floor
+  widened by ``Z_FLOOR_EPS`` so that a descending ray reaches z = 0 itself);
 * the face's hit is the first ray point in its domain with z <= h(uv), unless the ray's first
-  point in the domain is already under the surface (the ray came in through an interior wall
-  below the surface, where a nearer face holds its hit, or through the shell floor / an open
-  boundary under the sheet): then the face gives no hit, as the affine renderer does
-  (``core/rays.reference_hits``);
-* the ray's hit is the nearest face hit.
+  point in the domain is already under the surface, i.e. z < h(uv) and z < 1 - ``Z_TOP_EPS``
+  (the ray came in through an interior wall below the surface, where a nearer face holds its
+  hit, or through the shell floor / an open boundary under the sheet): then the face gives no
+  hit, as the affine renderer does (``core/rays.reference_hits``); a ray entering through the
+  top (z = 1) is never "under", even where h = 1;
+* seams (``stitch_seams``, on by default): where a UV seam gives two neighbouring faces different
+  heights along their shared edge, Cycles stitches the sheets together; here the step is a wall.
+  A face entered under its surface through one of its edges (not its floor or top) whose entry
+  point lies in a neighbouring face's domain above that neighbour's sheet is hit there (on the
+  wall, whose normal is spanned by the edge and the displacement direction).  Under the
+  neighbour's sheet too, the ray came from under the sheet: no hit; no neighbour (an open edge):
+  no hit.  The GPU's rule (any entry under the surface through a shared edge is a hit) agrees
+  except for rays that cross a shared edge under both sheets;
+* the ray's hit is the nearest face hit.  Faces whose inversion does not converge at a point
+  (far outside a strongly bent face) treat that point as outside their domain.
 
 Accuracy.  The curve is cut at its exact crossings of every domain boundary (each found on the
-true curve by regula falsi, ~1e-12 in the constraint), so where a face's trace starts and ends
-is exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced
-by chords, bisected until the exactly inverted midpoint of the curve lies within
+true curve by regula falsi to ~1e-13 in s, t or z), so where a face's trace starts and ends is
+exact, and neighbouring faces meet without a gap.  Between crossings the curve is replaced by
+chords, bisected until the exactly inverted midpoint of the curve lies within
 ``UV_TOLERANCE_TEXELS`` (1e-4 texel) in uv and ``Z_TOLERANCE`` (1e-6) in z of the chord's
-midpoint.  For a curve whose deviation from the chord is quadratic (any smooth curve, once the
-chord is short) the midpoint deviation is the chord's largest deviation, so the hit returned is
-the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of the true curve.
-Where the surface is crossed transversally the hit therefore moves by that much divided by the
-sine of the crossing angle in texture space; tangential (grazing) hits can move further, as
-for any finite-precision reference.
+midpoint, at the same ray parameter.  For a curve whose deviation from the chord is quadratic
+(any smooth curve, once the chord is short) the midpoint deviation is the chord's largest, so the
+hit returned is the exact first hit (float64 cell walk) of a path within 1e-4 texel / 1e-6 z of
+the true curve.  Where the surface is crossed transversally the hit moves by about that much
+divided by the sine of the crossing angle in texture space (tests: <= 1e-3 texel, p99 <= 2e-4,
+against a brute force); tangential (grazing) hits can move further, as for any finite-precision
+reference.  The bound is only needed where the curve can come near the surface: a chord whose
+curve provably stays above (or below) the height field over its uv box (min/max pyramid, with the
+curve taken to stay within ``CLEAR_SAFETY`` x its midpoint deviation of the chord) is not refined
+further; above the surface it cannot hit, below it its exact start node is the hit.  Those tests
+are only applied once the midpoint deviation is below ``CLEAR_MAX_UV`` / ``CLEAR_MAX_Z``, where the
+curve is close to quadratic.  Chords still over the tolerance after ``MAX_DEPTH`` bisections are
+counted in ``stats["unresolved"]``.
 
 Pure numpy; no bpy, no gpu.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dc_field
-from typing import Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 
 import numpy as np
 
 from . import camera, patches, pyramids, reference
 from .heightfield import HeightField, sample_bilinear
-from .patches import PatchMesh, QUAD
+from .patches import QUAD, PatchMesh
 
 UV_TOLERANCE_TEXELS = 1e-4  # largest chord midpoint deviation in uv, texels of the height image
 Z_TOLERANCE = 1e-6  # ... and in z (fractions of the shell's thickness)
-INITIAL_INTERVALS = 4  # uniform pieces of each slab interval before adaptive bisection
+# Uniform pieces of each slab interval before adaptive bisection: enough that no piece spans an
+# inflection of the curve whose midpoint happens to lie on its chord (a face is ~1/3 of its slab).
+INITIAL_INTERVALS = 8
 MAX_DEPTH = 22  # bisection levels per initial piece: 2^-22 of a face, far below any tolerance above
 WARM_NEWTON = 4  # Newton steps from a warm start (quadratic convergence: 1e-3 -> 1e-24)
 CROSSING_ITERATIONS = 8  # Illinois steps per domain crossing: near-linear constraints, ~1e-13 after 5
@@ -77,11 +98,17 @@ CLEAR_PAD_TEXELS = 1e-3
 CLEAR_PAD_Z = 1e-4
 CLEAR_MAX_UV = 0.5  # texels
 CLEAR_MAX_Z = 0.05
+# A seam candidate's neighbour holds the entry point when inside its domain to this much (s, t or z):
+# the entry node is within ~1e-13 of the entered face's edge, which the two faces share up to
+# float64 round-off of the positions, and the neighbour's own DOMAIN_EPSILON is included already.
+SEAM_TOL = 1e-9
 MIN_THICKNESS = 1e-6  # of the mesh's size, as core/shell.build_shell: a flat image still has a shell
 PAIR_CHUNK = 20000  # (ray, face) pairs processed at a time: bounds memory
-RAY_CHUNK = 2048  # rays per AABB cull block
+RAY_CHUNK = 2048  # rays per cull block ...
+CULL_ELEMENTS = 2_000_000  # ... and at most this many (ray, face) tests in one (~16 MB per array)
 
 _S, _T, _D, _U, _V, _Z, _OK = range(7)
+FINE, ABOVE, BELOW, UNRESOLVED = range(4)  # chord status
 
 
 @dataclass(frozen=True)
@@ -89,12 +116,16 @@ class CurvedHits:
     hit: np.ndarray  # (N,) bool
     t: np.ndarray  # (N,) world ray parameter (nan where missed)
     face: np.ndarray  # (N,) int64 patch index into the PatchMesh (-1 where missed)
-    st: np.ndarray  # (N, 2) patch parameters (s, t) of the hit
-    uv: np.ndarray  # (N, 2) (unwrapped) uv of the hit
-    z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit)
+    st: np.ndarray  # (N, 2) patch parameters (s, t) of the hit: the hit point inverted exactly
+    uv: np.ndarray  # (N, 2) (unwrapped) uv of the hit on its chord (within the chord bound of uv(st))
+    z: np.ndarray  # (N,) texture-space height of the hit, z <= h(uv) (z = h on a transversal hit,
+    #                z < h on a seam's wall)
     position: np.ndarray  # (N, 3) world position (the ray's point at t)
-    normal: np.ndarray  # (N, 3) world unit shading normal of the displaced surface, outward
-    stats: dict = dc_field(default_factory=dict)  # pairs, chords, unresolved chords
+    normal: np.ndarray  # (N, 3) world unit shading normal: normalize(dS/ds x dS/dt) with the height
+    #                     gradient, outward; on a seam's wall, the wall's, facing the ray
+    # pairs, skipped (entered after a nearer hit), chords, pieces (in-domain chord pieces),
+    # unresolved (chords over the tolerance after MAX_DEPTH), stitched (hits on seams' walls)
+    stats: dict = dc_field(default_factory=dict)
 
 
 def _thickness(mesh: PatchMesh, d_lo: float, d_hi: float) -> float:
@@ -126,10 +157,12 @@ def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: 
         return np.sum(a * b, axis=1)
 
     for it in range(iterations + 1):
-        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s), np.where(quad, s * t, t),
-             np.where(quad, (1 - s) * t, 0.0))
-        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0), np.where(quad, -t, 0.0))
-        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one), np.where(quad, 1 - s, 0.0))
+        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s),
+             np.where(quad, s * t, t), np.where(quad, (1 - s) * t, 0.0))
+        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0),
+              np.where(quad, -t, 0.0))
+        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one),
+              np.where(quad, 1 - s, 0.0))
         N = mix(*w, Nc)
         length = np.maximum(np.linalg.norm(N, axis=1), 1e-300)
         n = N / length[:, None]
@@ -210,14 +243,15 @@ def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.n
     dn = d / np.where(length > 0, length, 1.0)[:, None]
     cc = np.sum(centre * centre, axis=1)
     rays, faces = [], []
-    for start in range(0, o.shape[0], RAY_CHUNK):
-        oc, dc = o[start:start + RAY_CHUNK], dn[start:start + RAY_CHUNK]
+    chunk = max(1, min(RAY_CHUNK, CULL_ELEMENTS // max(F, 1)))  # bounded (rays x faces) blocks
+    for start in range(0, o.shape[0], chunk):
+        oc, dc = o[start:start + chunk], dn[start:start + chunk]
         proj = dc @ centre.T - np.sum(oc * dc, axis=1)[:, None]  # (R, F) along the ray, world units
         w2 = cc[None, :] - 2.0 * (oc @ centre.T) + np.sum(oc * oc, axis=1)[:, None]
         dist2 = np.maximum(w2 - proj * proj, 0.0)
         # Round-off of the expanded squares: ~1e-16 of |o|^2 + |c|^2; pad far more than that.
         pad = 1e-9 * (1.0 + cc[None, :] + np.sum(oc * oc, axis=1)[:, None])
-        tmin_world = t_min[start:start + RAY_CHUNK, None] * length[start:start + RAY_CHUNK, None]
+        tmin_world = t_min[start:start + chunk, None] * length[start:start + chunk, None]
         near = (dist2 <= radius[None, :] ** 2 + pad) & (proj + radius[None, :] >= tmin_world - pad)
         r, f = np.nonzero(near)
         rays.append(r + start)
@@ -254,8 +288,9 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
             z_tol: float):
     """Chords of each pair's texture-space curve over [t0, t1] (pairs given by their rays' o, d).
 
-    Returns (pair, tau_a, tau_b, state_a, state_b, above, unresolved): chords accurate to the
-    tolerances or clear of the surface (``above``: provably above it, so no hit), as yet uncut at
+    Returns (pair, tau_a, tau_b, state_a, state_b, status, unresolved): chords accurate to the
+    tolerances (status FINE) or clear of the surface (ABOVE: provably above it, so no hit; BELOW)
+    or still coarse after MAX_DEPTH bisections (UNRESOLVED), as yet uncut at
     domain boundaries, possibly outside the domain."""
     P = face.shape[0]
     scale_uv = np.array([field.width, field.height], dtype=np.float64)
@@ -314,7 +349,9 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
         done = ~drop & (fine | last | above | below)
         if last:
             unresolved += int((~drop & ~fine & ~above & ~below).sum())
-        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], above[done])):
+        status = np.where(fine, FINE, np.where(above, ABOVE, np.where(below, BELOW, UNRESOLVED)))
+        status = status.astype(np.int8)
+        for lst, val in zip(out, (pair[done], ta[done], tb[done], sa[done], sb[done], status[done])):
             lst.append(val)
         split = ~drop & ~done
         pair = np.concatenate([pair[split], pair[split]])
@@ -327,7 +364,7 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
                       face: np.ndarray, pair: np.ndarray, ta: np.ndarray, tb: np.ndarray, sa: np.ndarray,
                       sb: np.ndarray, flag: np.ndarray):
     """Split chords at their exact domain crossings and keep the pieces inside the domain (each
-    piece keeps its chord's ``flag``)."""
+    piece keeps its chord's ``flag``, and says which constraint its start crosses: -1 for none)."""
     M = pair.shape[0]
     kind = mesh.kind[face[pair]]
     ca, cb = _constraints(kind, sa), _constraints(kind, sb)
@@ -339,6 +376,7 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
     cross_r, cross_k = np.nonzero(((ca >= 0) != (cb >= 0)) & ~others_out)
     node_tau = np.full((M, 8), np.nan)
     node_st = np.zeros((M, 8, 7))
+    node_kind = np.full((M, 8), -1, dtype=np.int64)  # the constraint a node crosses, -1: a chord end
     node_tau[:, 0], node_st[:, 0] = ta, sa
     node_tau[:, 7], node_st[:, 7] = tb, sb
     if cross_r.size:
@@ -352,7 +390,6 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         oo, dd = o[pair[cross_r]], d[pair[cross_r]]
         true_lo, true_hi = flo.copy(), fhi.copy()  # unhalved values, to pick the better end
         side = np.zeros(cross_r.size, dtype=np.int8)
-        rows = np.arange(cross_r.size)
         for _ in range(CROSSING_ITERATIONS):
             # Rows whose better end is already at the boundary (to round-off) are done.
             act = np.nonzero(np.minimum(np.abs(true_lo), np.abs(true_hi)) > CROSSING_DONE)[0]
@@ -395,9 +432,11 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
         node_s = np.where(use_lo[:, None], lo_s, hi_s)
         node_tau[cross_r, 1 + cross_k] = node_t
         node_st[cross_r, 1 + cross_k] = node_s
+        node_kind[cross_r, 1 + cross_k] = cross_k
     order = np.argsort(np.where(np.isnan(node_tau), np.inf, node_tau), axis=1, kind="stable")
     node_tau = np.take_along_axis(node_tau, order, axis=1)
     node_st = np.take_along_axis(node_st, order[..., None], axis=1)
+    node_kind = np.take_along_axis(node_kind, order, axis=1)
     valid = ~np.isnan(node_tau)
     count = valid.sum(axis=1)
     # Pieces between consecutive valid nodes (valid nodes are first after the sort).
@@ -409,7 +448,65 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
     k2 = mesh.kind[face[pair[r]]]
     inside = ((_constraints(k2, pa_s) >= -CROSS_TOL).all(axis=1)
               & (_constraints(k2, pb_s) >= -CROSS_TOL).all(axis=1) & (pb_t >= pa_t))
-    return pair[r][inside], pa_t[inside], pb_t[inside], pa_s[inside], pb_s[inside], flag[r][inside]
+    return (pair[r][inside], pa_t[inside], pb_t[inside], pa_s[inside], pb_s[inside], flag[r][inside],
+            node_kind[r, jj][inside])
+
+
+def _seam_walls(mesh: PatchMesh, field: HeightField, d_lo: float, thickness: float, o: np.ndarray,
+                d: np.ndarray, ray: np.ndarray, face: np.ndarray, t0: np.ndarray, t1: np.ndarray,
+                cand_ray: np.ndarray, cand_face: np.ndarray, cand_tau: np.ndarray,
+                cand_state: np.ndarray) -> np.ndarray:
+    """Which candidates (a face entered under its surface through one of its edges) meet a seam's wall:
+    at the entry point some other face's domain holds the point (a neighbour across the edge) and the
+    point is above every such neighbour's sheet.  Under a neighbour's sheet too, the ray came from under
+    the sheet (the floor, an open edge): no wall.  No neighbour: an open edge, no wall."""
+    C = cand_ray.size
+    if C == 0:
+        return np.zeros(0, dtype=bool)
+    # All pairs of the candidates' rays whose slab holds the entry point, other than the entered face.
+    by_ray = np.argsort(ray, kind="stable")
+    ray_sorted = ray[by_ray]
+    lo = np.searchsorted(ray_sorted, cand_ray, side="left")
+    hi = np.searchsorted(ray_sorted, cand_ray, side="right")
+    counts = hi - lo
+    owner = np.repeat(np.arange(C), counts)
+    offset = np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    other = by_ray[lo[owner] + offset]
+    # The slab is conservative, so a face whose volume holds the point has it in its slab interval.
+    slack = 1e-9 * (1.0 + np.abs(cand_tau[owner]))
+    use = (face[other] != cand_face[owner]) & (t0[other] <= cand_tau[owner] + slack) & \
+        (t1[other] >= cand_tau[owner] - slack)
+    owner, other = owner[use], other[use]
+    near = np.zeros(C, dtype=bool)
+    under_any = np.zeros(C, dtype=bool)
+    if owner.size:
+        fo = face[other]
+        x = o[cand_ray[owner]] + cand_tau[owner, None] * d[cand_ray[owner]]
+        st = _states(mesh, d_lo, thickness, fo, x, None)
+        c = _constraints(mesh.kind[fo], st)
+        # In the neighbour's domain, with the same allowance as the entered face's crossing node (its
+        # sheet may sit at another height across a seam: any z of its shell counts).
+        inside = (c >= -SEAM_TOL).all(axis=1)
+        h = sample_bilinear(field, st[:, _U], st[:, _V])
+        np.logical_or.at(near, owner[inside], True)
+        np.logical_or.at(under_any, owner[inside], st[inside, _Z] < h[inside])
+    return near & ~under_any
+
+
+def _wall_normal(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray, edge: np.ndarray,
+                 direction_world: np.ndarray) -> np.ndarray:
+    """World unit normal of a seam's wall: spanned by the edge's tangent and the displacement direction,
+    facing the ray."""
+    pt = patches.evaluate(mesh, face, s, t)
+    quad = mesh.kind[face] == QUAD
+    # Constraints 0 (s = 0) and 2 (s = 1, or s + t = 1) run along t; 1 and 3 (t = 0, 1) along s.
+    along_t = (edge == 0) | (edge == 2)
+    tangent = np.where(along_t[:, None], pt.dP[1], pt.dP[0])
+    hyp = ~quad & (edge == 2)
+    tangent = np.where(hyp[:, None], pt.dP[1] - pt.dP[0], tangent)
+    n = np.cross(tangent, pt.normal) @ np.linalg.inv(np.asarray(mesh.to_world, dtype=np.float64)[:3, :3])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return n * np.where(np.sum(n * direction_world, axis=1) > 0, -1.0, 1.0)[:, None]
 
 
 def _height_and_gradient(field: HeightField, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -458,13 +555,15 @@ def surface_normal(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float
 
 def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, origin_world: np.ndarray,
                direction_world: np.ndarray, *, t_min: float | np.ndarray | None = None,
-               uv_tolerance: float = UV_TOLERANCE_TEXELS, z_tolerance: float = Z_TOLERANCE) -> CurvedHits:
+               uv_tolerance: float = UV_TOLERANCE_TEXELS, z_tolerance: float = Z_TOLERANCE,
+               stitch_seams: bool = True) -> CurvedHits:
     """First hits of world rays with the mesh's displaced surface (semantics: the module docstring).
 
     ``d_lo``, ``d_hi``: the displacement at z = 0 and z = 1 (``HeightField.displacement_range``).
     ``direction_world`` need not be unit; ``t`` is in its units, and since rays are moved into
     displacement space by the inverse of the affine ``mesh.to_world``, the same t there.
-    ``t_min`` (default 0): no hit before it.
+    ``t_min`` (default 0): no hit before it.  ``stitch_seams``: close the steps that UV seams leave
+    between neighbouring faces' sheets with walls, as Cycles stitches its patches (module docstring).
     """
     o_w = np.atleast_2d(np.asarray(origin_world, dtype=np.float64)).reshape(-1, 3)
     d_w = np.atleast_2d(np.asarray(direction_world, dtype=np.float64)).reshape(-1, 3)
@@ -483,32 +582,55 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
     best_face = np.full(N, -1, dtype=np.int64)
     best_uvz = np.full((N, 3), np.nan)
     best_guess = np.zeros((N, 7))
-    stats = {"pairs": 0, "chords": 0, "pieces": 0, "unresolved": 0}
+    stats = {"pairs": 0, "skipped": 0, "chords": 0, "pieces": 0, "unresolved": 0, "stitched": 0}
+    stitch: list[tuple[np.ndarray, ...]] = []
+    wall_edge = np.full(N, -1, dtype=np.int64)  # the constraint of a seam wall's edge, -1: the sheet
     if mesh.face_count and N:
         ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
         stats["pairs"] = int(ray.size)
+        # Each ray's pairs in the order it enters their slabs, and all rays' first pairs first: a
+        # pair entered after its ray's best hit so far cannot hold the nearest hit and is skipped
+        # (the far side of a closed mesh, mostly).
+        order = np.lexsort((t0, ray))
+        first_of_ray = np.ones(order.size, dtype=bool)
+        first_of_ray[1:] = ray[order][1:] != ray[order][:-1]
+        rank = np.arange(order.size) - np.maximum.accumulate(np.where(first_of_ray, np.arange(order.size), 0))
+        order = order[np.argsort(rank, kind="stable")]
+        ray, face, t0, t1 = ray[order], face[order], t0[order], t1[order]
+        stats["skipped"] = 0
         for start in range(0, ray.size, PAIR_CHUNK):
             sl = slice(start, start + PAIR_CHUNK)
-            r, f = ray[sl], face[sl]
+            open_ = t0[sl] <= best_t[ray[sl]]
+            stats["skipped"] += int((~open_).sum())
+            r, f, c0, c1 = ray[sl][open_], face[sl][open_], t0[sl][open_], t1[sl][open_]
+            if r.size == 0:
+                continue
             oo, dd = o[r], d[r]
-            pair, ta, tb, sa, sb, above, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
-                                                              t0[sl], t1[sl], uv_tolerance, z_tolerance)
+            pair, ta, tb, sa, sb, status, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
+                                                              c0, c1, uv_tolerance, z_tolerance)
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, above = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa,
-                                                            sb, above)
+            pair, ta, tb, sa, sb, status, entry = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair,
+                                                                    ta, tb, sa, sb, status)
+            above = status == ABOVE
             stats["pieces"] += int(pair.size)
             if pair.size == 0:
                 continue
             # The first piece of each pair: does the face's trace begin under the surface?
             order = np.lexsort((ta, pair))
-            pair, ta, tb, sa, sb, above = pair[order], ta[order], tb[order], sa[order], sb[order], above[order]
+            pair, ta, tb, sa, sb = pair[order], ta[order], tb[order], sa[order], sb[order]
+            above, entry = above[order], entry[order]
             first = np.ones(pair.size, dtype=bool)
             first[1:] = pair[1:] != pair[:-1]
             h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
             starts_under = first & (sa[:, _Z] < 1.0 - Z_TOP_EPS) & (sa[:, _Z] < h0)
             under_pair = np.zeros(f.size, dtype=bool)
             under_pair[pair[starts_under]] = True
+            if stitch_seams:
+                # Entered under the surface through an edge (s, t constraints 0-3): a seam's wall,
+                # if a neighbour's sheet there is below the ray (resolved once all pairs are known).
+                seam = np.nonzero(starts_under & (entry >= 0) & (entry <= 3))[0]
+                stitch.append((r[pair[seam]], f[pair[seam]], ta[seam], sa[seam], entry[seam]))
             # Pieces provably above the surface cannot hit: no need to walk them.
             live = ~under_pair[pair] & ~above
             pair, ta, tb, sa, sb = pair[live], ta[live], tb[live], sa[live], sb[live]
@@ -539,6 +661,25 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             w = np.clip(frac[sel], 0.0, 1.0)[:, None]
             best_guess[rays_hit] = sa[sel] + w * (sb[sel] - sa[sel])
 
+        if stitch:
+            sr, sf, st_tau, st_state, st_edge = (np.concatenate(x) for x in zip(*stitch))
+            walls = _seam_walls(mesh, field, d_lo, thickness, o, d, ray, face, t0, t1, sr, sf, st_tau,
+                                st_state)
+            nearer = walls & (st_tau < best_t[sr])
+            # Several candidates of one ray: the nearest.
+            sel = np.nonzero(nearer)[0]
+            sel = sel[np.lexsort((st_tau[sel], sr[sel]))]
+            keep = np.ones(sel.size, dtype=bool)
+            keep[1:] = sr[sel][1:] != sr[sel][:-1]
+            sel = sel[keep]
+            stats["stitched"] = int(sel.size)
+            rays_hit = sr[sel]
+            best_t[rays_hit] = st_tau[sel]
+            best_face[rays_hit] = sf[sel]
+            best_uvz[rays_hit] = st_state[sel][:, _U:_Z + 1]
+            best_guess[rays_hit] = st_state[sel]
+            wall_edge[rays_hit] = st_edge[sel]
+
     hit = np.isfinite(best_t)
     idx = np.nonzero(hit)[0]
     st = np.full((N, 2), np.nan)
@@ -549,9 +690,14 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
         exact = _states(mesh, d_lo, thickness, best_face[idx], x, best_guess[idx])
         st[idx] = exact[:, _S:_T + 1]
         normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
+        wall = wall_edge[idx] >= 0
+        if wall.any():
+            normal[idx[wall]] = _wall_normal(mesh, best_face[idx[wall]], exact[wall, _S], exact[wall, _T],
+                                             wall_edge[idx[wall]], d_w[idx[wall]])
         position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
     return CurvedHits(hit=hit, t=np.where(hit, best_t, np.nan), face=best_face, st=st,
-                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan), z=np.where(hit, best_uvz[:, 2], np.nan),
+                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),
+                      z=np.where(hit, best_uvz[:, 2], np.nan),
                       position=position, normal=normal, stats=stats)
 
 
@@ -575,6 +721,7 @@ class CurvedView:
     z: np.ndarray  # (H, W)
     depth: np.ndarray  # (H, W) view-space depth (distance along the view axis, -z_view), nan where missed
     face: np.ndarray  # (H, W) int64 patch index in its surface's PatchMesh, -1 where missed
+    polygon: np.ndarray  # (H, W) int64 the Blender polygon of that patch (PatchMesh.source_face), -1
     surface_index: np.ndarray  # (H, W) int64, -1 where missed
     position: np.ndarray  # (H, W, 3) world
     normal: np.ndarray  # (H, W, 3) world unit shading normal
@@ -595,6 +742,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     uv = np.full((n, 2), np.nan)
     z = np.full(n, np.nan)
     face = np.full(n, -1, dtype=np.int64)
+    polygon = np.full(n, -1, dtype=np.int64)
     which = np.full(n, -1, dtype=np.int64)
     position = np.full((n, 3), np.nan)
     normal = np.full((n, 3), np.nan)
@@ -603,6 +751,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
         better = h.hit & (h.t < t)
         t[better] = h.t[better]
         uv[better], z[better], face[better] = h.uv[better], h.z[better], h.face[better]
+        polygon[better] = surf.mesh.source_face[h.face[better]]
         position[better], normal[better] = h.position[better], h.normal[better]
         which[better] = index
     mask = np.isfinite(t)
@@ -610,6 +759,7 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     depth = np.where(mask, -view_pos[:, 2], np.nan)
     shape = (height, width)
     return CurvedView(mask=mask.reshape(shape), uv=uv.reshape(shape + (2,)), z=z.reshape(shape),
-                      depth=depth.reshape(shape), face=face.reshape(shape), surface_index=which.reshape(shape),
+                      depth=depth.reshape(shape), face=face.reshape(shape),
+                      polygon=polygon.reshape(shape), surface_index=which.reshape(shape),
                       position=position.reshape(shape + (3,)), normal=normal.reshape(shape + (3,)),
                       t=np.where(mask, t, np.nan).reshape(shape))

@@ -24,7 +24,7 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import comparison, displaced_mesh, evaluate, images, report
+from ..core import comparison, curved_reference, displaced_mesh, evaluate, images, report
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
 from ..core.records import MethodSettings, View
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
@@ -104,7 +104,6 @@ class BakeJob:
         self.results: dict = {}
         self.warnings: list[str] = []
         self.out_dir = Path(options.out_dir)
-        self._restore: list[tuple[bpy.types.Material, bool]] = []  # (material, enabled) to put back
 
     # ---- set-up ----------------------------------------------------------------------------
 
@@ -143,7 +142,7 @@ class BakeJob:
         return [o for o in visible if o.name in set(names)]
 
     def _enable_for_run(self) -> None:
-        """Choose the materials for this run only: every change is undone when the bake ends."""
+        """Choose the materials for this run only, through scene_reading's run choice (no data edited)."""
         names = set(self.options.materials)
         used = {s.material for o in self.objects for s in o.material_slots if s.material is not None}
         missing = sorted(names - {m.name for m in used})
@@ -151,18 +150,12 @@ class BakeJob:
             known = ", ".join(sorted(m.name for m in used)) or "none"
             raise BakeError(f"no material named {', '.join(map(repr, missing))} on the chosen objects; "
                             f"their materials: {known}")
+        choice = {}
         for mat in used:
             chosen = mat.name in names if names else True
-            enabled = chosen and (mat.pixel_displacement.enabled or (
+            choice[mat.name] = chosen and (mat.pixel_displacement.enabled or (
                 self.options.enable_preview and scene_reading.read_height_source(mat).image is not None))
-            if enabled != mat.pixel_displacement.enabled:
-                self._restore.append((mat, mat.pixel_displacement.enabled))
-                mat.pixel_displacement.enabled = enabled
-
-    def _undo_run_changes(self) -> None:
-        for mat, enabled in reversed(self._restore):
-            mat.pixel_displacement.enabled = enabled
-        self._restore.clear()
+        scene_reading.set_run_choice(choice)
 
     def _prepare(self) -> None:
         problems = self.options.problems()
@@ -231,7 +224,13 @@ class BakeJob:
 
     def _reference_for(self, result: offscreen.RenderResult) -> Buffers:
         """The reference traced in the map each pixel's method hit in (shell entry elsewhere)."""
-        ids = np.where(result.mask, result.map_id, self.shell_ids)
+        # Pixels the method hit on a curved surface take the curved reference; their map id names no
+        # texture-space map, so the flat part of the reference keeps the shell's own id there.
+        on_curved = np.zeros(result.mask.shape, dtype=bool)
+        for s in self.surfaces:
+            if s.curved is not None:
+                on_curved |= (result.map_id >= s.shell.id_offset) & (result.map_id < s.shell.id_offset + s.shell.map_count)
+        ids = np.where(result.mask & ~on_curved, result.map_id, self.shell_ids)
         differ = ids != self.shell_ids
         ref = self.ref
         if differ.any():
@@ -239,8 +238,35 @@ class BakeJob:
             ref = evaluate.ReferenceView(np.where(differ, extra.mask, ref.mask),
                                          np.where(differ[..., None], extra.uv, ref.uv),
                                          np.where(differ, extra.z, ref.z), ref.surface_index)
-        return comparison.reference_buffers(ref.mask, ref.uv, ref.z, np.where(ref.mask, ids, -1),
+        flat = comparison.reference_buffers(ref.mask, ref.uv, ref.z, np.where(ref.mask, ids, -1),
                                             self.world_from_tex, self.view.view_matrix)
+        return self._with_curved(flat)
+
+    def _curved_reference(self) -> curved_reference.CurvedView | None:
+        """The exact reference of the curved surfaces (core/curved_reference.py), once per view: it traces
+        Blender's surface face by face whatever the method, so every method shares it."""
+        curved = [(i, s) for i, s in enumerate(self.surfaces) if s.curved is not None]
+        if not curved:
+            return None
+        v = self.view
+        view = curved_reference.reference_view(
+            [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
+            v.view_matrix, v.projection, v.width, v.height)
+        offsets = np.array([s.shell.id_offset for _, s in curved])
+        view_ids = np.where(view.mask, offsets[np.maximum(view.surface_index, 0)], -1)
+        self.curved_ids = view_ids
+        return view
+
+    def _with_curved(self, flat: Buffers) -> Buffers:
+        """The nearest of the flat surfaces' and the curved surfaces' exact hits, per pixel."""
+        cv = self.curved_ref
+        if cv is None:
+            return flat
+        take = cv.mask & (~flat.mask | (np.nan_to_num(cv.depth, nan=np.inf) < flat.view_depth))
+        return Buffers(mask=flat.mask | cv.mask, uv=np.where(take[..., None], np.nan_to_num(cv.uv), flat.uv),
+                       height=np.where(take, np.nan_to_num(cv.z), flat.height),
+                       view_depth=np.where(take, np.nan_to_num(cv.depth), flat.view_depth),
+                       map_id=np.where(take, self.curved_ids, flat.map_id))
 
     # ---- steps -------------------------------------------------------------------------------
 
@@ -258,13 +284,14 @@ class BakeJob:
                 yield fraction, message
             complete = True
         finally:
-            self._undo_run_changes()
+            scene_reading.clear_run_choice()
             if not complete:
                 self._write_incomplete()
 
     def _write_incomplete(self) -> None:
-        if not self.out_dir.is_dir():
-            return
+        stale = any((self.out_dir / name).exists() for name in ("report.html", "results.json"))
+        if not self.out_dir.is_dir() or (self.last_step == "nothing" and not stale):
+            return  # refused before any work, and no earlier report to mistake for this one
         results = dict(self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings)
         try:
             report.write_results(self.out_dir, results)
@@ -278,12 +305,19 @@ class BakeJob:
         plan = self.options.plan
         total = len(plan) + 3 + (1 if self.options.cycles else 0)
         yield from self._build_ground_truth(1 / total)
-        yield 1 / total, f"ground truth mesh: {self.gt.describe()}"
+        capped = self.gt.coarser_than_asked()
+        note = "".join(f"; {name}: capped at level {c['level']}, the map needs {c['needed_level']} (see warnings)"
+                       for name, c in capped.items())
+        yield 1 / total, f"ground truth mesh: {self.gt.describe()}{note}"
 
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
         self.gt_result = gt_result
         self.shell_ids = offscreen.render_shell_ids(self.surfaces, self.view, MethodSettings())
         self.ref = self._reference(self.shell_ids)
+        started = time.perf_counter()
+        self.curved_ref = self._curved_reference()
+        if self.curved_ref is not None:
+            yield 1 / total, f"exact reference of the curved surfaces: {time.perf_counter() - started:.1f} s"
         gt_ref, _ = comparison.compare_buffers(_buffers(gt_result), self._reference_for(gt_result), self.infos)
         gt_times = ground_truth.time_ground_truth(self.gt, self.view, repeats=max(self.options.repeats // 2, 1))
         images.write_png(self.out_dir / "ground_truth.png", gt_result.color)

@@ -83,6 +83,7 @@ def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp
     assert cli.main(["bake", "--out", str(tmp_path), "--camera", "Plane", *FAST]) == 1
     err = capsys.readouterr().err
     assert "'Plane' is a Mesh object, not a camera" in err and "cameras: cam" in err
+    assert not (tmp_path / "report.html").exists()  # refused before any work: no report, not even an incomplete one
 
 
 def test_zero_cycles_samples_skips_cycles_as_the_operator_does(addon, gpu_info, tmp_path, capsys):
@@ -201,9 +202,12 @@ def test_the_cycles_reference_states_what_it_changed_on_its_copies(addon, gpu_in
     mat = bpy.data.materials[0]
     mat.displacement_method = "BUMP"
     before = _snapshot()
+    handlers = (len(bpy.app.handlers.render_cancel), len(bpy.app.handlers.render_complete))
     fast = [a for a in FAST if a != "--no-cycles"]
     assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "1"]) == 0, capsys.readouterr().err
     assert _snapshot() == before and mat.displacement_method == "BUMP"
+    # The handlers that tell a finished render from a cancelled one are gone again.
+    assert (len(bpy.app.handlers.render_cancel), len(bpy.app.handlers.render_complete)) == handlers
     cycles = json.loads((tmp_path / "results.json").read_text())["cycles"]
     assert f"copy of material {mat.name!r}: Displacement method Bump Only -> Displacement Only" in \
         cycles["changed_on_copies"]
@@ -275,16 +279,19 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(ad
     out = capsys.readouterr().out
     assert "Bake Comparison: [100.0%] report written" in out and out.count("Bake Comparison: [") >= 4
     loaded = [im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]
-    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)"}
+    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)",
+                                          "PD Bump / normal only (no search) error"}
     assert all(im.size[0] > 0 for im in loaded)
     px = np.empty(64, np.float32)
     mine.pixels.foreach_get(px)
     assert np.array_equal(px, theirs) and not mine.get(bake_comparison.IMAGE_OWNER)
     assert open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
+    with pytest.raises(RuntimeError, match="No report at"):  # an ERROR report raises in background mode
+        bpy.ops.pixel_displacement.open_report(filepath=str(tmp_path / "nope.html"))
     # A second bake reloads its own images rather than adding more.
     bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"}, cycles_samples=0,
                                                use_scene_resolution=False, width=48, height=32)
-    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 2
+    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 3
 
 
 def test_the_render_properties_hold_the_scene_wide_bake(addon):
@@ -296,3 +303,32 @@ def test_the_render_properties_hold_the_scene_wide_bake(addon):
     assert render_panel.PIXELDISP_PT_render.is_registered
     assert hasattr(bpy.types, "PIXEL_DISPLACEMENT_OT_open_report")
     assert hasattr(bpy.types, material_panel._COMPARISON)  # the material panel's shortcut is drawn
+
+
+def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_path):
+    """A real SIGINT to a real bake (the demo, long enough to be mid-way), not a simulated one."""
+    import os
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, os.fspath(repo / "tools" / "blender_cli.py"), "bake", "--demo",
+                             "--no-cycles", "--out", os.fspath(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.strip().endswith("texels") and "ground truth rendered" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        rest, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, "".join(lines) + rest + err
+    assert "interrupted" in err and "Traceback" not in err
+    assert json.loads((out / "results.json").read_text())["complete"] is False
+    assert "Incomplete bake" in (out / "report.html").read_text()
