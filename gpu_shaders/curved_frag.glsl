@@ -8,7 +8,6 @@
  * the nearest hit over faces and objects, so silhouettes and occlusion between
  * faces are right by construction. */
 
-#define MAX_CHORDS 32 /* core/curved_shell.MAX_CHORDS */
 /* A chord descends when its z falls by more than this fraction of its uv
  * length (the flat march's rule, make_tex_ray): below it the walk is exact. */
 #define DESCENT_SLOPE 1e-6
@@ -32,7 +31,7 @@ void main()
     discard;
   }
   t_in = max(t_in, 0.0);
-  int chords = clamp(int(ceil(length(d) * (t_out - t_in) * f.chord_constant)), 1, MAX_CHORDS);
+  int chords = clamp(int(ceil(length(d) * (t_out - t_in) * f.chord_constant)), 1, CURVED_MAX_CHORDS);
   float dt = (t_out - t_in) / float(chords);
 
   vec3 x_a = o + t_in * d;
@@ -42,7 +41,7 @@ void main()
   bool entered = false, hit = false;
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
-  for (int k = 0; k < MAX_CHORDS && k < chords && !hit; ++k) {
+  for (int k = 0; k < CURVED_MAX_CHORDS && k < chords && !hit; ++k) {
     float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
     vec3 std_b = std_a;
     patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
@@ -58,19 +57,20 @@ void main()
       bool wall_hit = false;
       if (!entered) {
         entered = true;
-        /* Entering this face under its surface: from the floor or past an open
-         * edge it is a miss (under the sheet, as on the flat march).  Through an
-         * edge shared with a neighbour the two surfaces meet there, up to a UV
-         * seam's step in height (which Cycles stitches across) and the chords'
-         * tolerance: the ray meets the surface at its entry. */
+        /* Entering this face under its surface: from the floor, past an open
+         * edge, or through an edge where the neighbour's sheet meets this one
+         * (same UVs) it is a miss: the ray was under the sheet already (a
+         * nearer face holds its hit, or it is under an open sheet, as on the flat
+         * march).  Through a UV seam the two sheets can stand at different
+         * heights; Cycles stitches the step, and the ray meets it at its entry. */
 #ifdef PD_BUMP_ONLY
         bool under = o_s.z < u_base_z;
 #else
         bool under = above_surface(o_s, st) < 0.0;
 #endif
         if (under) {
-          bool inner_edge = entry >= 0 && entry < 4 && (f.open_edges & (1 << entry)) == 0;
-          if (!inner_edge) {
+          bool seam = entry >= 0 && entry < 4 && (f.seam_edges & (1 << entry)) != 0;
+          if (!seam) {
             discard;
           }
           wall_hit = true;
