@@ -71,7 +71,7 @@ vec2 pyramid_range_n(vec2 uv_min, vec2 uv_max, int nodes, inout SearchStats st)
     vec2 d = texelFetch(u_pyramid, m1, 0).rg;
     return vec2(min(min(a.x, b.x), min(c.x, d.x)), max(max(a.y, b.y), max(c.y, d.y)));
   }
-  vec2 mm = vec2(1e30, -1e30);
+  vec2 mm = vec2(PD_HUGE, -PD_HUGE);
   for (int y = n0.y; y <= n1.y; ++y) {
     for (int x = n0.x; x <= n1.x; ++x) {
       st.fetches += 1.0;

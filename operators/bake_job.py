@@ -26,8 +26,8 @@ import numpy as np
 
 from ..core import comparison, curved_reference, displaced_mesh, evaluate, images, report
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
+from ..core.records import MethodSettings, View
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
-from ..render.passes import MethodSettings, View
 
 STEP_HEATMAP_UNIT = "fetches"
 
@@ -195,7 +195,7 @@ class BakeJob:
                                   float(np.median(np.linalg.norm(s.shell.map_world_from_tex[:, :, 2], axis=1))))
                       for s in self.surfaces]
         self.world_from_tex = np.concatenate([s.shell.map_world_from_tex for s in self.surfaces])
-        self.sources = ground_truth.ground_truth_sources(self.depsgraph, self.surfaces, self.objects)
+        self.sources = ground_truth.ground_truth_sources(self.surfaces)
 
     def _build_ground_truth(self, share: float) -> Iterator[tuple[float, str]]:
         """The subdivided mesh in chunks: a step per chunk, so Esc and Ctrl-C stop it part way."""

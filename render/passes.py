@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The two passes, drawn into whatever framebuffer the caller binds.
 
-Data flows one way: scene reading builds :class:`Surface` records (pure numpy
-data), the caller gives a :class:`View` and :class:`MethodSettings`, and this
+Data flows one way: scene reading builds ``Surface`` records (core/records.py,
+pure numpy data), the caller gives a ``View`` and ``MethodSettings``, and this
 module binds shaders, resources and uniforms and draws.  The offscreen API,
 the viewport and the benchmark all draw through ``draw_interval_pass`` and
 ``draw_march_pass``.
@@ -10,93 +10,17 @@ the viewport and the benchmark all draw through ``draw_interval_pass`` and
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import gpu
 import numpy as np
 
 from ..core import camera
 from ..core import methods as method_catalogue
-from ..core.curved_shell import CurvedShell
-from ..core.heightfield import HeightField
-from ..core.shell import Shell
+from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
+from ..gpu_shaders.interface import FLAG, WRAP_CODES
 from . import gpu_resources, shaders
-
-WRAP_CODES = {"REPEAT": 0, "EXTEND": 1, "CLIP": 1}
-FLAG_SILHOUETTES, FLAG_SHADOW, FLAG_FLIP_U, FLAG_FLIP_V, FLAG_ALBEDO, FLAG_AUTO_STEPS = 1, 2, 4, 8, 16, 32
-
-
-@dataclass(frozen=True)
-class Surface:
-    """One object's displaced surface, ready to draw: geometry, height field, and their cache keys."""
-
-    name: str
-    shell: Shell
-    field: HeightField
-    base_z: float  # texture-space z of displacement 0 (bump mapping's surface)
-    shell_key: str
-    height_key: str
-    albedo: np.ndarray | None = None  # (H, W, 4) float32 base colour, row 0 at the bottom
-    albedo_key: str = ""
-    wrap_domain: bool = True  # the mesh ends where its UVs end (an open mesh): rays leaving the domain miss
-    # Blender's curved surface (core/curved_shell.py) when some face is not affine: then the march is
-    # drawn face by face from it, and the flat shell only serves culling and pass 1 is skipped.
-    curved: CurvedShell | None = None
-    curved_key: str = ""
-
-
-@dataclass(frozen=True)
-class View:
-    view_matrix: np.ndarray  # (4, 4) world -> view
-    projection: np.ndarray  # (4, 4) view -> clip (OpenGL convention)
-    width: int
-    height: int
-    # World-space planes (a, b, c, d) of a clipping region (Alt+B), inside where a x + b y + c z + d >= 0.
-    clip_planes: tuple = ()
-
-    @property
-    def view_projection(self) -> np.ndarray:
-        return np.asarray(self.projection, dtype=np.float64) @ np.asarray(self.view_matrix, dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class MethodSettings:
-    method_id: str = "INTERVAL"  # a core.methods id, or INTERVAL for the interval grid
-    # The interval grid's inner search: the cell walk for short intervals, max-mip for long ones (both exact;
-    # bench/inner_choice.py: 47% fewer fetches than the cell walk alone over the quick sweep's scenes).
-    inner: str = "CELLS_MAXMIP"
-    bounds: str = "PYRAMID"  # the interval grid's pass 1: PYRAMID or NONE
-    block: int = 4
-    steps: int = 16  # linear steps (fixed) or their cap (auto); traversal budget for MAXMIP
-    refine: int = 4
-    auto_steps: bool = False
-    step_density: float = 1.0  # linear steps per texel of travel when auto_steps
-    max_slabs: int = 64  # interval pass 1's budget per block
-    silhouettes: bool = True
-    shadow: bool = False
-    shadow_steps: int = 16
-    flip_u: bool = False
-    flip_v: bool = False
-    light_dir: tuple[float, float, float] = (0.35, -0.45, 0.82)
-    fade_distance: float = 0.0  # past this view distance the relief fades to normal mapping (0: never)
-
-    @property
-    def uses_interval(self) -> bool:
-        return self.method_id == "INTERVAL"
-
-    @property
-    def search_method(self) -> str:
-        return self.inner if self.uses_interval else self.method_id
-
-    def label(self) -> str:
-        if self.uses_interval:
-            bounds = "" if self.bounds == "PYRAMID" else ", no preprocessing"
-            return f"Interval grid {self.block}x{self.block} + {method_catalogue.method(self.inner).label}{bounds}"
-        return method_catalogue.method(self.method_id).label
-
-    def with_(self, **changes) -> "MethodSettings":
-        return replace(self, **changes)
 
 
 @dataclass
@@ -151,20 +75,15 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
 
 
 def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
-    flags = 0
-    if settings.silhouettes and surface.wrap_domain:
-        flags |= FLAG_SILHOUETTES
-    if settings.shadow:
-        flags |= FLAG_SHADOW
-    if settings.flip_u:
-        flags |= FLAG_FLIP_U
-    if settings.flip_v:
-        flags |= FLAG_FLIP_V
-    if albedo:
-        flags |= FLAG_ALBEDO
-    if settings.auto_steps:
-        flags |= FLAG_AUTO_STEPS
-    return flags
+    on = {
+        "SILHOUETTES": settings.silhouettes and surface.wrap_domain,
+        "SHADOW": settings.shadow,
+        "FLIP_U": settings.flip_u,
+        "FLIP_V": settings.flip_v,
+        "ALBEDO": albedo,
+        "AUTO_STEPS": settings.auto_steps,
+    }
+    return sum(FLAG[name] for name, value in on.items() if value)
 
 
 # Specialise the shaders on the flags and wrap mode of each draw (ShaderSpec.flags / wrap).
@@ -180,18 +99,20 @@ def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict
 def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surface: Surface, ndc_scale, albedo: bool,
                  map_params=(0.0, 0.0, 0.0, 0.0)):
     light = np.asarray(settings.light_dir, dtype=np.float64)
-    data = shaders.pack_params(
-        frame.view_proj, frame.inv_view_proj, frame.view, frame.target, surface.shell.uv_domain,
-        (*(light / np.linalg.norm(light)), 0.0),
-        (ndc_scale[0], ndc_scale[1], float(settings.step_density), float(surface.base_z)),
-        map_params,
-        (_flags(settings, surface, albedo), WRAP_CODES[surface.field.wrap], max(int(settings.steps), 1),
-         max(int(settings.refine), 0)),
-        (max(int(settings.shadow_steps), 1), max(int(settings.block), 1), max(int(settings.max_slabs), 1), 0),
-        frame.clip_planes,
-        fade_distance=max(float(settings.fade_distance), 0.0),
-        ray_rows=surface_ray_rows(frame, surface),
-    )
+    data = shaders.pack_params({
+        "view_proj": frame.view_proj, "inv_view_proj": frame.inv_view_proj, "view": frame.view,
+        "target": frame.target, "uv_domain": surface.shell.uv_domain,
+        "light_dir": (*(light / np.linalg.norm(light)), 0.0),
+        "ndc_scale": ndc_scale, "step_density": float(settings.step_density), "base_z": float(surface.base_z),
+        "map_params": map_params,
+        "flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap],
+        "steps": max(int(settings.steps), 1), "refine": max(int(settings.refine), 0),
+        "shadow_steps": max(int(settings.shadow_steps), 1), "block": max(int(settings.block), 1),
+        "max_slabs": max(int(settings.max_slabs), 1),
+        "clip_planes": frame.clip_planes or None, "clip_count": len(frame.clip_planes),
+        "fade_distance": max(float(settings.fade_distance), 0.0),
+        "ray": surface_ray_rows(frame, surface),
+    })
     ubo = gpu.types.GPUUniformBuf(data)
     shader.uniform_block("pd", ubo)
     return ubo

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Scene reading: Blender data in, plain numpy records (passes.Surface) out.
+"""Scene reading: Blender data in, plain numpy records (core/records.Surface) out.
 
 This is the only module that walks materials, node trees, images and meshes.
 It never changes them.  Every problem becomes a :class:`Problem` with a
@@ -15,18 +15,11 @@ import bpy
 import numpy as np
 
 from ..core import heightfield
-from ..core.curved_shell import curved_shell_for
-from ..core.shell import MeshArrays, build_shell
-from . import gpu_resources
-from .passes import Surface, View
+from ..core.records import Problem, Surface, View
+from ..core.shell import MeshArrays
+from ..core.surfaces import build_surface
 
 SUPPORTED_EXTENSIONS = {"REPEAT": "REPEAT", "EXTEND": "EXTEND", "CLIP": "CLIP"}
-
-
-@dataclass(frozen=True)
-class Problem:
-    severity: str  # "ERROR": the surface is not drawn; "WARNING": drawn, but differs from Blender
-    message: str
 
 
 @dataclass
@@ -53,8 +46,10 @@ def _linked_node(socket):
         return None, None
     link = socket.links[0]
     node = link.from_node
-    # Reroutes are transparent.
-    while node.type == "REROUTE" and node.inputs[0].is_linked:
+    # Reroutes are transparent: one fed by nothing is nothing connected.
+    while node.type == "REROUTE":
+        if not node.inputs[0].is_linked:
+            return None, None
         link = node.inputs[0].links[0]
         node = link.from_node
     return node, link.from_socket
@@ -66,6 +61,39 @@ def _output_node(tree):
         if getattr(node, "is_active_output", False) and node.target in {"ALL", "CYCLES"}:
             return node
     return outputs[0] if outputs else None
+
+
+@dataclass(frozen=True)
+class DisplacementChain:
+    """The nodes from a material's output to its height, as linked (reroutes are skipped).
+
+    Each field is None from the first missing link on; ``height_node`` is only
+    looked for when ``displacement`` is a Displacement node."""
+
+    tree: bpy.types.NodeTree | None = None
+    output: bpy.types.Node | None = None  # the active Material Output (Cycles or All)
+    displacement: bpy.types.Node | None = None  # what feeds its Displacement input, whatever its type
+    height_node: bpy.types.Node | None = None  # what feeds the Displacement node's Height
+    height_socket: bpy.types.NodeSocket | None = None  # the output socket of that link
+
+    @property
+    def from_displacement_node(self) -> bool:
+        return self.displacement is not None and self.displacement.type == "DISPLACEMENT"
+
+
+def displacement_chain(material: bpy.types.Material) -> DisplacementChain:
+    """The one walk of the displacement node chain: scene reading, the panel and Bake Height use it."""
+    tree = material.node_tree
+    if tree is None:
+        return DisplacementChain()
+    out = _output_node(tree)
+    if out is None:
+        return DisplacementChain(tree)
+    disp, _ = _linked_node(out.inputs.get("Displacement"))
+    if disp is None or disp.type != "DISPLACEMENT":
+        return DisplacementChain(tree, out, disp)
+    node, socket = _linked_node(disp.inputs["Height"])
+    return DisplacementChain(tree, out, disp, node, socket)
 
 
 def _image_node_source(node, src: HeightSource, what: str) -> bpy.types.Image | None:
@@ -115,11 +143,11 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
     if tree is None:
         src.problems.append(Problem("ERROR", "The material does not use nodes: no Displacement node to read."))
         return src
-    out = _output_node(tree)
-    if out is None:
+    chain = displacement_chain(material)
+    if chain.output is None:
         src.problems.append(Problem("ERROR", "The material has no Material Output node."))
         return src
-    disp, _ = _linked_node(out.inputs.get("Displacement"))
+    disp = chain.displacement
     if disp is None:
         src.problems.append(Problem("ERROR", "Nothing is connected to the Material Output's Displacement."))
         return src
@@ -135,7 +163,7 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
                                         "only a constant can be previewed."))
     src.midlevel = float(disp.inputs["Midlevel"].default_value)
     src.scale = float(disp.inputs["Scale"].default_value)
-    height_node, height_socket = _linked_node(disp.inputs["Height"])
+    height_node, height_socket = chain.height_node, chain.height_socket
     if height_node is None:
         src.problems.append(Problem("ERROR", "The Displacement node's Height is not connected."))
         return src
@@ -314,15 +342,11 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
                 if arrays is None:
                     problems.append(Problem("ERROR", message))
                 elif field_ is not None:
-                    surface = make_surface(where, arrays, np.array(obj_eval.matrix_world), field_, src,
-                                           lock_to_object_scale=src.object_space and settings.lock_to_object_scale,
-                                           id_offset=id_offset)
-                    if surface.shell.dropped_triangles:
-                        problems.append(Problem("WARNING", f"{surface.shell.dropped_triangles} triangles with no "
-                                                "area or no UV area are not displaced."))
-                    if surface.shell.triangle_count == 0:
-                        problems.append(Problem("ERROR", "No triangle has both area and UV area."))
-                        surface = None
+                    surface, built_problems = make_surface(
+                        where, arrays, np.array(obj_eval.matrix_world), field_, src,
+                        lock_to_object_scale=src.object_space and settings.lock_to_object_scale,
+                        id_offset=id_offset)
+                    problems.extend(built_problems)
             if surface is not None:
                 result.surfaces.append(surface)
                 id_offset += surface.shell.map_count
@@ -332,23 +356,12 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
 
 
 def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_: heightfield.HeightField,
-                 src: HeightSource, *, lock_to_object_scale: bool = True, id_offset: int = 0) -> Surface:
-    lo_hi = field_.displacement_range(src.midlevel, src.scale)
-    shell = build_shell(arrays, matrix_world, lo_hi, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset)
-    curved = curved_shell_for(arrays, matrix_world, lo_hi, (field_.width, field_.height), field=field_,
-                              lock_to_object_scale=lock_to_object_scale)
-    albedo = None
-    albedo_key = ""
-    if src.albedo_image is not None:
-        albedo, _ = image_pixels(src.albedo_image)
-        if albedo is not None:
-            albedo_key = gpu_resources.fingerprint(albedo)
-    return Surface(
-        name=name, shell=shell, field=field_, base_z=field_.z_of_displacement(0.0, src.midlevel, src.scale),
-        shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
-        albedo=albedo, albedo_key=albedo_key, wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=gpu_resources.curved_key(curved) if curved is not None else "",
-    )
+                 src: HeightSource, *, lock_to_object_scale: bool = True,
+                 id_offset: int = 0) -> tuple[Surface | None, list[Problem]]:
+    """core.surfaces.build_surface with the height source's midlevel, scale and albedo image."""
+    albedo = image_pixels(src.albedo_image)[0] if src.albedo_image is not None else None
+    return build_surface(name, arrays, matrix_world, field_, midlevel=src.midlevel, scale=src.scale,
+                         lock_to_object_scale=lock_to_object_scale, id_offset=id_offset, albedo=albedo)
 
 
 def camera_view(depsgraph, camera_obj: bpy.types.Object, width: int, height: int) -> View:

@@ -40,11 +40,12 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import curved_shell, step_policy
+from ..core import records, step_policy
 from ..core.heightfield import HeightField
-from ..core.shell import MeshArrays, build_shell
+from ..core.records import MethodSettings, Surface, View
+from ..core.shell import MeshArrays
+from ..core.surfaces import build_surface
 from . import debug_views, gpu_resources, passes, scene_reading, shaders
-from .passes import MethodSettings, Surface, View
 
 # Settings fields read per frame into the material signature.
 _SETTING_NAMES = (
@@ -257,21 +258,27 @@ def _allocate_ids(count: int) -> int:
     return offset
 
 
-def _build_shell(entry: _Entry, settings_pg):
-    src, field_ = entry.src, entry.height
-    lock = src.object_space and settings_pg.lock_to_object_scale
-    lo_hi = field_.displacement_range(src.midlevel, src.scale)
+def _build_surface(entry: _Entry, settings_pg) -> Surface:
+    src = entry.src
     # Allocate ids for every input triangle (an upper bound of those kept): one build, not two.
     offset = _allocate_ids(int(len(entry.arrays.tri_loops)))
-    shell = build_shell(entry.arrays, entry.matrix, lo_hi, lock_to_object_scale=lock, id_offset=offset)
-    if shell.triangle_count == 0:
-        raise ValueError("No triangle has both area and UV area.")
-    if shell.dropped_triangles:
-        problem = scene_reading.Problem(
-            "WARNING", f"{shell.dropped_triangles} triangles with no area or no UV area are not displaced.")
+    lock = src.object_space and settings_pg.lock_to_object_scale
+    # A move keeps the curved shell's face data: same arrays (held, compared by identity), source
+    # signature, lock and height; build_surface then only places its polytopes again.
+    basis = (entry.arrays, entry.signature, lock, gpu_resources.height_key(entry.height))
+    same = bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
+    surface, problems = build_surface(
+        entry.where, entry.arrays, entry.matrix, entry.height, midlevel=src.midlevel, scale=src.scale,
+        lock_to_object_scale=lock, id_offset=offset, albedo=entry.albedo, albedo_key_=entry.albedo_key,
+        curved_from=entry.curved if same else None)
+    entry.curved = surface.curved if surface is not None else None
+    entry.curved_basis = basis
+    for problem in problems:
+        if problem.severity == "ERROR":
+            raise ValueError(problem.message)
         if problem not in entry.problems:  # once, not once per transform rebuild
             entry.problems.append(problem)
-    return shell
+    return surface
 
 
 def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material, depsgraph,
@@ -295,7 +302,7 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
         entry.albedo, entry.albedo_key = None, ""
         if src.albedo_image is not None:
             entry.albedo, _ = scene_reading.image_pixels(src.albedo_image)
-            entry.albedo_key = gpu_resources.fingerprint(entry.albedo) if entry.albedo is not None else ""
+            entry.albedo_key = records.albedo_key(entry.albedo)
         if src.ok:
             entry.height, field_problems = scene_reading.read_height_field(src, pg.invert_height)
             entry.problems.extend(field_problems)
@@ -323,25 +330,8 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
     _state.errors.pop(entry.where, None)
     if entry.height is None or entry.arrays is None:
         return
-    shell = _build_shell(entry, pg)
-    field_ = entry.height
-    lock = entry.src.object_space and pg.lock_to_object_scale
-    # The arrays themselves (held, so compared by identity), the source signature, the lock, the height.
-    basis = (entry.arrays, entry.signature, lock, gpu_resources.height_key(field_))
-    same = bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
-    if lock and entry.curved is not None and same:
-        curved = curved_shell.moved(entry.curved, entry.matrix)
-    else:
-        curved = curved_shell.curved_shell_for(
-            entry.arrays, entry.matrix, field_.displacement_range(entry.src.midlevel, entry.src.scale),
-            (field_.width, field_.height), field=field_, lock_to_object_scale=lock)
-    entry.curved, entry.curved_basis = curved, basis
-    entry.surface = Surface(
-        name=entry.where, shell=shell, field=field_,
-        base_z=field_.z_of_displacement(0.0, entry.src.midlevel, entry.src.scale),
-        shell_key=gpu_resources.shell_key(shell), height_key=gpu_resources.height_key(field_),
-        albedo=entry.albedo, albedo_key=entry.albedo_key, wrap_domain=shell.has_boundary, curved=curved,
-        curved_key=gpu_resources.curved_key(curved) if curved is not None else "")
+    entry.surface = _build_surface(entry, pg)
+    shell, curved = entry.surface.shell, entry.surface.curved
     entry.settings = settings_from_material(mat, entry.surface)
     entry.debug_view = pg.debug_view
     lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)

@@ -34,9 +34,9 @@ import pytest
 from mathutils import Vector
 
 from pixel_displacement.core import cycles_compare, height_maps, meshes
+from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import MeshArrays
 from pixel_displacement.render import ground_truth, offscreen, scene_reading
-from pixel_displacement.render.passes import MethodSettings
 
 WIDTH, HEIGHT = 480, 270
 IMAGE_SIZE = 128
@@ -247,7 +247,7 @@ class Scene:
         assert read.surfaces and not read.errors(), read.messages()
         self.surfaces = read.surfaces
         # Read now: the next scene's factory reset removes this one's objects.
-        self.sources = ground_truth.ground_truth_sources(depsgraph, self.surfaces, [self.obj])
+        self.sources = ground_truth.ground_truth_sources(self.surfaces)
         self.view = scene_reading.camera_view(depsgraph, cam, WIDTH, HEIGHT)
         self.eye = np.array(cam.matrix_world.translation)
         field_ = self.surfaces[0].field
