@@ -322,7 +322,10 @@ def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_pat
     out = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, os.fspath(repo / "tools" / "blender_cli.py"), "bake", "--demo",
                              "--methods", "BUMP", "--cycles-samples", "24", "--out", os.fspath(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            # A shell that starts the suite in the background ignores SIGINT, and a child
+                            # inherits that: restore Ctrl-C's default, as a terminal's foreground job has it.
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         lines = []
         for line in proc.stdout:
