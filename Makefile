@@ -4,7 +4,7 @@
 PY52 := .venv-5.2/bin/python
 PY45 := .venv-4.5/bin/python
 
-.PHONY: env demo docs test package bench bench-full bench-stages accuracy
+.PHONY: env demo docs test lint package bench bench-full bench-stages accuracy
 
 env:
 	bash tools/setup_env.sh
@@ -21,10 +21,15 @@ docs: env
 # suite on Blender 5.2 LTS, then the tests marked `compat` on Blender 4.5 LTS.
 PURE_TESTS := tests/core tests/test_layering.py
 
-test: env
+test: env lint
 	PD_PURE_PYTHON=1 $(PY52) -m pytest $(PURE_TESTS)
 	$(PY52) -m pytest $(addprefix --ignore=,$(PURE_TESTS))
 	$(PY45) -m pytest -m compat
+
+# Formatting and lint (ruff, configured in pyproject.toml); make test runs it first.
+lint: env
+	$(PY52) -m ruff format --check .
+	$(PY52) -m ruff check .
 
 # The extension zip, built and validated with Blender's own tool: build/package/.
 package: env

@@ -44,9 +44,9 @@ def _add_info_arguments(parser: argparse.ArgumentParser) -> None:
 def _run_info(args: argparse.Namespace) -> int:
     """Print the GPU context and the versions this add-on runs with."""
     del args
-    from .render.gpu_context import ensure_gpu_context
-
     import numpy
+
+    from .render.gpu_context import ensure_gpu_context
 
     try:
         import OpenImageIO

@@ -14,15 +14,20 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 
 from .core import methods
 
-_SMALL_WORDS = frozenset({"a", "an", "and", "or", "of", "to", "vs", "per", "the", "in", "on", "at", "by", "with"})
+_SMALL_WORDS = frozenset(
+    {"a", "an", "and", "or", "of", "to", "vs", "per", "the", "in", "on", "at", "by", "with"}
+)
 
 
 def title_case(text: str) -> str:
     """A label in Blender's UI style ("Parallax Occlusion Mapping"); the catalogue keeps the README's spelling."""
+
     def word(w: str, first: bool) -> str:
         if not first and w in _SMALL_WORDS:
             return w
-        return "/".join(p[:1].upper() + p[1:] if p[:1] != "(" else "(" + p[1:2].upper() + p[2:] for p in w.split("/"))
+        return "/".join(
+            p[:1].upper() + p[1:] if p[:1] != "(" else "(" + p[1:2].upper() + p[2:] for p in w.split("/")
+        )
 
     return " ".join(word(w, i == 0) for i, w in enumerate(text.split(" ")))
 
@@ -30,9 +35,12 @@ def title_case(text: str) -> str:
 # Enum items are (identifier, label, description) triples.  Blender keeps only
 # a reference to the list, so build them once, at import, and keep them alive.
 _METHOD_ITEMS = [
-    ("INTERVAL", "Interval Grid",
-     "Screen-space depth interval grid (Judnich & Ling 2013): a coarse pass bounds each block's "
-     "first hit, then the inner method searches only that interval. One extra pass, far fewer steps"),
+    (
+        "INTERVAL",
+        "Interval Grid",
+        "Screen-space depth interval grid (Judnich & Ling 2013): a coarse pass bounds each block's "
+        "first hit, then the inner method searches only that interval. One extra pass, far fewer steps",
+    ),
 ] + [(m.id, title_case(m.label), m.description) for m in methods.METHODS]
 
 _INNER_ITEMS = [
@@ -40,13 +48,17 @@ _INNER_ITEMS = [
     for m in (methods.method(method_id) for method_id in methods.INTERVAL_INNER_METHODS)
 ]
 
-_BOUNDS_ITEMS = [(bounds_id, title_case(label), description)
-                 for bounds_id, label, description in methods.INTERVAL_BOUNDS]
+_BOUNDS_ITEMS = [
+    (bounds_id, title_case(label), description) for bounds_id, label, description in methods.INTERVAL_BOUNDS
+]
 
 _BLOCK_ITEMS = [
-    (str(size), f"{size} × {size}",
-     f"One interval per {size} × {size} pixel block: larger blocks make the coarse pass cheaper "
-     "but the intervals looser, so the inner search takes more steps")
+    (
+        str(size),
+        f"{size} × {size}",
+        f"One interval per {size} × {size} pixel block: larger blocks make the coarse pass cheaper "
+        "but the intervals looser, so the inner search takes more steps",
+    )
     for size in methods.BLOCK_SIZES
 ]
 
@@ -94,11 +106,17 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         name="Quality",
         description="How the number of search steps is chosen",
         items=[
-            ("AUTO", "Error Target",
-             "Choose steps per pixel from the view so the error stays under the target: "
-             "grazing views cost more steps, head-on views fewer"),
-            ("FIXED", "Fixed Steps",
-             "The same step counts for every pixel: predictable cost, error grows at grazing angles"),
+            (
+                "AUTO",
+                "Error Target",
+                "Choose steps per pixel from the view so the error stays under the target: "
+                "grazing views cost more steps, head-on views fewer",
+            ),
+            (
+                "FIXED",
+                "Fixed Steps",
+                "The same step counts for every pixel: predictable cost, error grows at grazing angles",
+            ),
         ],
         default="AUTO",
     )
@@ -130,11 +148,17 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         name="Height Source",
         description="Where the height comes from",
         items=[
-            ("NODE", "Displacement Node",
-             "Follow the image plugged into the material output's Displacement node, "
-             "with its scale and midlevel: what Cycles would displace"),
-            ("IMAGE", "Image",
-             "Use the image below with the scale and midlevel set here, whatever the node tree says"),
+            (
+                "NODE",
+                "Displacement Node",
+                "Follow the image plugged into the material output's Displacement node, "
+                "with its scale and midlevel: what Cycles would displace",
+            ),
+            (
+                "IMAGE",
+                "Image",
+                "Use the image below with the scale and midlevel set here, whatever the node tree says",
+            ),
         ],
         default="NODE",
     )
@@ -213,8 +237,11 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
             ("STEPS", "Steps Heatmap", "Search steps taken per pixel, as a heat map"),
             ("INTERVALS", "Interval Grid", "Each block's depth interval from the coarse pass"),
             ("DEPTH", "Depth", "Depth of the found hit"),
-            ("ERROR", "Error vs Exact Reference",
-             "Distance to the exact intersection; runs the exact reference per pixel, so it is slow"),
+            (
+                "ERROR",
+                "Error vs Exact Reference",
+                "Distance to the exact intersection; runs the exact reference per pixel, so it is slow",
+            ),
         ],
         default="SHADED",
     )

@@ -81,8 +81,10 @@ def validate(doc: dict) -> list[str]:
                 if key not in row:
                     problems.append(f"{section}[{i}].{key}: missing")
                 elif not isinstance(row[key], types) or isinstance(row[key], bool):
-                    problems.append(f"{section}[{i}].{key}: {type(row[key]).__name__}, expected "
-                                    + "/".join(t.__name__ for t in types))
+                    problems.append(
+                        f"{section}[{i}].{key}: {type(row[key]).__name__}, expected "
+                        + "/".join(t.__name__ for t in types)
+                    )
                 elif isinstance(row[key], float) and not math.isfinite(row[key]):
                     problems.append(f"{section}[{i}].{key}: not finite")
     return problems
@@ -91,9 +93,11 @@ def validate(doc: dict) -> list[str]:
 def meets(record: dict, target: str) -> bool:
     """The record's accuracy reaches the named class of TARGETS."""
     bound = TARGETS[target]
-    return (record["uv_error_p99"] <= bound["p99_texels"]
-            and record["wrong_hit_rate"] < bound["wrong_hit_rate"]
-            and record["hole_rate"] < bound["hole_rate"])
+    return (
+        record["uv_error_p99"] <= bound["p99_texels"]
+        and record["wrong_hit_rate"] < bound["wrong_hit_rate"]
+        and record["hole_rate"] < bound["hole_rate"]
+    )
 
 
 def cheapest(records: Iterable[dict], target: str) -> dict | None:
@@ -137,16 +141,24 @@ def equal_error_rows(records: list[dict]) -> list[dict]:
                 c = chosen[family]
                 if c is None:
                     continue
-                rows.append({
-                    "scene": scene, "target": target, "family": family, "method": c["method"],
-                    "setting": c["setting"], "frame_ms": c["frame_ms"],
-                    "ratio_to_pom": c["frame_ms"] / pom["frame_ms"] if pom else None,
-                    "ratio_to_plain": c["ratio_to_plain"], "fetches_per_pixel": c["fetches_per_pixel"],
-                    "pom_fetches_per_pixel": pom["fetches_per_pixel"] if pom else None,
-                    "uv_error_p99": c["uv_error_p99"], "wrong_hit_rate": c["wrong_hit_rate"],
-                    "hole_rate": c["hole_rate"],
-                    "interval_violation_rate": c.get("interval_violation_rate"),
-                })
+                rows.append(
+                    {
+                        "scene": scene,
+                        "target": target,
+                        "family": family,
+                        "method": c["method"],
+                        "setting": c["setting"],
+                        "frame_ms": c["frame_ms"],
+                        "ratio_to_pom": c["frame_ms"] / pom["frame_ms"] if pom else None,
+                        "ratio_to_plain": c["ratio_to_plain"],
+                        "fetches_per_pixel": c["fetches_per_pixel"],
+                        "pom_fetches_per_pixel": pom["fetches_per_pixel"] if pom else None,
+                        "uv_error_p99": c["uv_error_p99"],
+                        "wrong_hit_rate": c["wrong_hit_rate"],
+                        "hole_rate": c["hole_rate"],
+                        "interval_violation_rate": c.get("interval_violation_rate"),
+                    }
+                )
     return rows
 
 
@@ -190,19 +202,48 @@ def target_checks(rows: list[dict]) -> list[dict]:
         worst = min(values) if values else None
         figure = med if stat == "median" else worst
         met = figure is not None and figure >= bound and not dmiss
-        checks.append({"name": name, "target": target, "against": list(others), "statistic": stat,
-                       "bound": bound, "value": figure, "median": med, "min": worst, "scenes": len(values),
-                       "default_missing": dmiss, "other_missing": omiss, "met": bool(met)})
+        checks.append(
+            {
+                "name": name,
+                "target": target,
+                "against": list(others),
+                "statistic": stat,
+                "bound": bound,
+                "value": figure,
+                "median": med,
+                "min": worst,
+                "scenes": len(values),
+                "default_missing": dmiss,
+                "other_missing": omiss,
+                "met": bool(met),
+            }
+        )
 
-    add("strict: default >= 5x faster than the best no-preprocessing method (median)", "strict",
-        NO_PREPROCESSING_FAMILIES, "median", 5.0)
-    add("strict: default >= 10x fewer fetches than the best no-preprocessing method (median)", "strict",
-        NO_PREPROCESSING_FAMILIES, "median", 10.0, fetches=True)
+    add(
+        "strict: default >= 5x faster than the best no-preprocessing method (median)",
+        "strict",
+        NO_PREPROCESSING_FAMILIES,
+        "median",
+        5.0,
+    )
+    add(
+        "strict: default >= 10x fewer fetches than the best no-preprocessing method (median)",
+        "strict",
+        NO_PREPROCESSING_FAMILIES,
+        "median",
+        10.0,
+        fetches=True,
+    )
     add("loose: default >= 1.5x faster than POM (median)", "loose", (POM_FAMILY,), "median", 1.5)
     add("loose: default never slower than POM (every scene)", "loose", (POM_FAMILY,), "min", 1.0)
     for target in TARGETS:
-        add(f"{target}: default no slower than max-mip alone (every scene)", target, (MAXMIP_FAMILY,),
-            "min", 1.0)
+        add(
+            f"{target}: default no slower than max-mip alone (every scene)",
+            target,
+            (MAXMIP_FAMILY,),
+            "min",
+            1.0,
+        )
     return checks
 
 
@@ -225,9 +266,12 @@ def readme_table(doc: dict) -> str:
         f"({doc.get('mode', '?')} sweep, {doc.get('created', '?')}); do not edit by hand.",
         "",
         f"Backend: {machine['backend']}, renderer: {machine['renderer']}, {machine['version']}. "
-        + ("These figures come from llvmpipe (Mesa's software rasteriser on the CPU), not a GPU: ratios, "
-           "not milliseconds, are what carries over, and even they only roughly."
-           if "llvmpipe" in machine["renderer"] else ""),
+        + (
+            "These figures come from llvmpipe (Mesa's software rasteriser on the CPU), not a GPU: ratios, "
+            "not milliseconds, are what carries over, and even they only roughly."
+            if "llvmpipe" in machine["renderer"]
+            else ""
+        ),
         "",
         f"Timed at {timed[0]}x{timed[1]}; accuracy at {judged[0]}x{judged[1]} of the same views; "
         f"{len(scenes)} scenes (height map / mesh / camera elevation). "
@@ -253,7 +297,8 @@ def readme_table(doc: dict) -> str:
             lines.append(
                 f"| {family} | {len(fr)}/{len(scenes)} | {_fmt(_median(to_pom))} | "
                 f"{_fmt(_median([r['ratio_to_plain'] for r in fr]))} | "
-                f"{_fmt(_median([r['fetches_per_pixel'] for r in fr]), 1)} |")
+                f"{_fmt(_median([r['fetches_per_pixel'] for r in fr]), 1)} |"
+            )
         lines.append("")
     lines += ["Targets (issue 4):", ""]
     for c in doc.get("targets", []):
@@ -263,8 +308,10 @@ def readme_table(doc: dict) -> str:
             extra.append(f"default did not reach the accuracy on {len(c['default_missing'])} scene(s)")
         if c["other_missing"]:
             extra.append(f"{'/'.join(c['against'])} did not reach it on {len(c['other_missing'])} scene(s)")
-        lines.append(f"- {c['name']}: {_fmt(c['value'])} over {c['scenes']} scene(s) -> {verdict}"
-                     + (f" ({'; '.join(extra)})" if extra else ""))
+        lines.append(
+            f"- {c['name']}: {_fmt(c['value'])} over {c['scenes']} scene(s) -> {verdict}"
+            + (f" ({'; '.join(extra)})" if extra else "")
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -47,8 +47,10 @@ def _overdraw(curved, view, mask_pixels: int) -> float:
     ndc = p[:, :2] / p[:, 3:4]
     xy = (ndc * 0.5 + 0.5) * np.array([view.width, view.height])
     tri = xy.reshape(-1, 3, 2)
-    area = 0.5 * ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
-                  - (tri[:, 2, 0] - tri[:, 0, 0]) * (tri[:, 1, 1] - tri[:, 0, 1]))
+    area = 0.5 * (
+        (tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
+        - (tri[:, 2, 0] - tri[:, 0, 0]) * (tri[:, 1, 1] - tri[:, 0, 1])
+    )
     in_front = (p[:, 3].reshape(-1, 3) > 0).all(axis=1)
     return float(area[(area > 0) & in_front].sum() / max(mask_pixels, 1))
 
@@ -61,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, default=540)
     args = parser.parse_args(argv)
     _import_package()
-    from pixel_displacement.core import heightfield, height_maps, meshes
+    from pixel_displacement.core import height_maps, heightfield, meshes
     from pixel_displacement.core.records import MethodSettings
     from pixel_displacement.render import gpu_context, offscreen, synthetic
 
@@ -78,7 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         faceted = synthetic.surface(mesh, field, scale=0.1, model="FACETED")
         for elevation in (60.0, 20.0):
             view = synthetic.orbit_view(elevation, width=args.width, height=args.height, distance=3.6)
-            small = synthetic.orbit_view(elevation, width=args.width // 2, height=args.height // 2, distance=3.6)
+            small = synthetic.orbit_view(
+                elevation, width=args.width // 2, height=args.height // 2, distance=3.6
+            )
             for method in ("CELLS", "MAXMIP", "POM"):
                 settings = MethodSettings(method_id=method)
                 times = {"curved": [], "faceted": []}
@@ -88,23 +92,39 @@ def main(argv: list[str] | None = None) -> int:
                 counters = {}
                 for key, surface in (("curved", curved), ("faceted", faceted)):
                     r = offscreen.render([surface], small, settings)
-                    counters[key] = {"coverage": float(r.mask.mean()), "fetches_per_pixel": r.fetches_per_pixel(),
-                                     "iterations_per_pixel": float(r.iterations[r.mask].mean())}
+                    counters[key] = {
+                        "coverage": float(r.mask.mean()),
+                        "fetches_per_pixel": r.fetches_per_pixel(),
+                        "iterations_per_pixel": float(r.iterations[r.mask].mean()),
+                    }
                     if key == "curved":
                         counters[key]["chords_per_pixel"] = float(r.t_lo[r.mask].mean())
                         counters[key]["overdraw"] = _overdraw(surface.curved, small, int(r.mask.sum()))
-                row = {"scene": name, "elevation": elevation, "method": method,
-                       "time_ratio_curved_over_faceted": statistics.median(times["curved"])
-                       / statistics.median(times["faceted"]),
-                       "curved": counters["curved"], "faceted": counters["faceted"],
-                       "faces": curved.curved.stats()}
+                row = {
+                    "scene": name,
+                    "elevation": elevation,
+                    "method": method,
+                    "time_ratio_curved_over_faceted": statistics.median(times["curved"])
+                    / statistics.median(times["faceted"]),
+                    "curved": counters["curved"],
+                    "faceted": counters["faceted"],
+                    "faces": curved.curved.stats(),
+                }
                 rows.append(row)
-                print(f"{name} {elevation:.0f}deg {method}: time x{row['time_ratio_curved_over_faceted']:.2f}, "
-                      f"fetches {counters['curved']['fetches_per_pixel']:.1f} vs {counters['faceted']['fetches_per_pixel']:.1f}, "
-                      f"chords {counters['curved']['chords_per_pixel']:.2f}, overdraw {counters['curved']['overdraw']:.2f}",
-                      flush=True)
-    out = {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "backend": info.backend,
-           "renderer": info.renderer, "resolution": [args.width, args.height], "repeats": args.repeats, "rows": rows}
+                print(
+                    f"{name} {elevation:.0f}deg {method}: time x{row['time_ratio_curved_over_faceted']:.2f}, "
+                    f"fetches {counters['curved']['fetches_per_pixel']:.1f} vs {counters['faceted']['fetches_per_pixel']:.1f}, "
+                    f"chords {counters['curved']['chords_per_pixel']:.2f}, overdraw {counters['curved']['overdraw']:.2f}",
+                    flush=True,
+                )
+    out = {
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "backend": info.backend,
+        "renderer": info.renderer,
+        "resolution": [args.width, args.height],
+        "repeats": args.repeats,
+        "rows": rows,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")

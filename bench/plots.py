@@ -11,8 +11,11 @@ from . import analysis
 
 def scene_points(doc: dict, scene: str) -> list[dict]:
     """The timed settings of one scene as the plot's points (x: frame time, y: p99 uv error)."""
-    return [{"method": r["family"], "setting": r["setting"], "time_ms": r["frame_ms"],
-             "error": r["uv_error_p99"]} for r in doc["records"] if r["scene"] == scene]
+    return [
+        {"method": r["family"], "setting": r["setting"], "time_ms": r["frame_ms"], "error": r["uv_error_p99"]}
+        for r in doc["records"]
+        if r["scene"] == scene
+    ]
 
 
 def slug(scene: str) -> str:
@@ -33,6 +36,8 @@ def write_scene_plots(doc: dict, out_dir: Path) -> list[Path]:
         path = out_dir / f"{slug(scene)}.svg"
         path.write_text(svg + "\n")
         paths.append(path)
-        doc.setdefault("plots", {})[scene] = {"file": path.name, "pareto_front": [
-            f"{points[i]['method']} {points[i]['setting']}" for i in front]}
+        doc.setdefault("plots", {})[scene] = {
+            "file": path.name,
+            "pareto_front": [f"{points[i]['method']} {points[i]['setting']}" for i in front],
+        }
     return paths

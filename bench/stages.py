@@ -188,11 +188,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--small", action="store_true", help="3 scenes at 480x270 (a smoke run)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "stages.json")
-    parser.add_argument("--elevations", type=float, nargs="*", default=None,
-                        help="camera elevations (default 60 30 10)")
+    parser.add_argument(
+        "--elevations", type=float, nargs="*", default=None, help="camera elevations (default 60 30 10)"
+    )
     parser.add_argument("--readme", action="store_true", help="regenerate the README's stage table")
-    parser.add_argument("--undo", choices=sorted(UNDO), default=None,
-                        help="undo one saving of issue 15 (each is measured by undoing it alone)")
+    parser.add_argument(
+        "--undo",
+        choices=sorted(UNDO),
+        default=None,
+        help="undo one saving of issue 15 (each is measured by undoing it alone)",
+    )
     args = parser.parse_args(argv)
     _import_package()
     if args.undo:
@@ -200,7 +205,6 @@ def main(argv: list[str] | None = None) -> int:
     import gpu
     import numpy as np
     from gpu_extras.batch import batch_for_shader
-
     from pixel_displacement.core import camera, height_maps, heightfield
     from pixel_displacement.core import shell as shell_mod
     from pixel_displacement.core.records import MethodSettings, Surface, View
@@ -233,18 +237,29 @@ def main(argv: list[str] | None = None) -> int:
         return gpu.shader.create_from_info(info)
 
     floor_shader = make_shader(FLOOR_FRAG, [("MAT4", "u_view_proj")])
-    textbook_shader = make_shader(TEXTBOOK_FRAG, [("MAT4", "u_view_proj"), ("VEC4", "u_eye"),
-                                                  ("VEC4", "u_layers"), ("FLOAT", "u_depth_scale")])
+    textbook_shader = make_shader(
+        TEXTBOOK_FRAG,
+        [("MAT4", "u_view_proj"), ("VEC4", "u_eye"), ("VEC4", "u_layers"), ("FLOAT", "u_depth_scale")],
+    )
 
     # The 2 x 2 plane at displacement 0 (z = 0), UV 0..1: two triangles.
-    quad = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float32)
+    quad = np.array(
+        [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float32
+    )
     quad_uv = (quad[:, :2] + 1.0) / 2.0
 
     def surface_of(map_name: str) -> tuple[Surface, "gpu.types.GPUTexture"]:
         raw = height_maps.make(map_name, size)
         field = heightfield.from_raw(raw, "REPEAT")
-        surf, _ = build_surface(map_name, shell_mod.grid_mesh(1, 1), np.eye(4), field, midlevel=0.5,
-                                scale=depth_scale, model="FACETED")
+        surf, _ = build_surface(
+            map_name,
+            shell_mod.grid_mesh(1, 1),
+            np.eye(4),
+            field,
+            midlevel=0.5,
+            scale=depth_scale,
+            model="FACETED",
+        )
         tex = gpu_resources.float_texture(field.normalized, "R32F")  # hardware filtered (linear, repeat)
         tex.filter_mode(True)
         tex.extend_mode("REPEAT")
@@ -269,6 +284,7 @@ def main(argv: list[str] | None = None) -> int:
                 shader.uniform_float(name, value)
             shader.uniform_sampler("u_tex", tex)
             batch.draw(shader)
+
         return draw
 
     def timed(draws: dict, repeats: int) -> dict[str, float]:
@@ -298,9 +314,18 @@ def main(argv: list[str] | None = None) -> int:
                 return lambda: offscreen.time_frames([surf], view, settings, repeats=1, warmup=0)
 
             def textbook(lo: int, hi: int, relief: bool):
-                return lambda: frame(base_mesh_draw(textbook_shader, view, tex, {
-                    "u_eye": eye4, "u_layers": (float(lo), float(hi), 1.0 if relief else 0.0, 0.0),
-                    "u_depth_scale": depth_scale / 2.0}))
+                return lambda: frame(
+                    base_mesh_draw(
+                        textbook_shader,
+                        view,
+                        tex,
+                        {
+                            "u_eye": eye4,
+                            "u_layers": (float(lo), float(hi), 1.0 if relief else 0.0, 0.0),
+                            "u_depth_scale": depth_scale / 2.0,
+                        },
+                    )
+                )
 
             draws = {
                 "target+clear": lambda: frame(lambda: None),
@@ -308,7 +333,8 @@ def main(argv: list[str] | None = None) -> int:
                 "shell raster": lambda: frame(lambda: passes.draw_ids_pass([surf], view, MethodSettings())),
                 "PLAIN": method(MethodSettings(method_id="BUMP", shadow=False)),
                 "pass 1": lambda: offscreen._sync_read(
-                    offscreen._run_interval_pass([surf], view, MethodSettings())[0]),
+                    offscreen._run_interval_pass([surf], view, MethodSettings())[0]
+                ),
                 "default": method(MethodSettings()),
                 "MAXMIP": method(MethodSettings(method_id="MAXMIP")),
                 "POM game": method(MethodSettings(method_id="POM", steps=pom_layers)),
@@ -324,25 +350,49 @@ def main(argv: list[str] | None = None) -> int:
             # What each drawn setting computed (hit buffers, full outputs), hashed: undoing a saving must
             # leave these bit-identical (compare the digests of two runs).
             digests = {}
-            for name, settings in (("PLAIN", MethodSettings(method_id="BUMP", shadow=False)),
-                                   ("default", MethodSettings()), ("MAXMIP", MethodSettings(method_id="MAXMIP")),
-                                   ("POM game", MethodSettings(method_id="POM", steps=pom_layers))):
+            for name, settings in (
+                ("PLAIN", MethodSettings(method_id="BUMP", shadow=False)),
+                ("default", MethodSettings()),
+                ("MAXMIP", MethodSettings(method_id="MAXMIP")),
+                ("POM game", MethodSettings(method_id="POM", steps=pom_layers)),
+            ):
                 r = offscreen.render([surf], view, settings)
-                digests[name] = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in (
-                    r.mask, r.uv, r.height, r.color, r.normal))).hexdigest()[:16]
+                digests[name] = hashlib.sha256(
+                    b"".join(
+                        np.ascontiguousarray(a).tobytes() for a in (r.mask, r.uv, r.height, r.color, r.normal)
+                    )
+                ).hexdigest()[:16]
             floor_ms = ms["floor"]
-            row = {"map": map_name, "map_size": size, "elevation_deg": elevation, "pom_layers": pom_layers,
-                   "relief_layers": relief_layers, "digests": digests, "ms": ms,
-                   "per_floor": {k: v / floor_ms for k, v in ms.items()}}
+            row = {
+                "map": map_name,
+                "map_size": size,
+                "elevation_deg": elevation,
+                "pom_layers": pom_layers,
+                "relief_layers": relief_layers,
+                "digests": digests,
+                "ms": ms,
+                "per_floor": {k: v / floor_ms for k, v in ms.items()},
+            }
             scenes.append(row)
-            print(f"{map_name} {elevation:g}deg: " + ", ".join(f"{k} {v:.2f}" for k, v in row["per_floor"].items()),
-                  file=sys.stderr, flush=True)
-    doc = {"created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "resolution": list(res),
-           "undo": args.undo,
-           "repeats": args.repeats, "machine": {"backend": gpu.platform.backend_type_get(),
-                                               "renderer": gpu.platform.renderer_get(),
-                                               "version": gpu.platform.version_get()},
-           "scenes": scenes, "seconds": time.perf_counter() - started}
+            print(
+                f"{map_name} {elevation:g}deg: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in row["per_floor"].items()),
+                file=sys.stderr,
+                flush=True,
+            )
+    doc = {
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "resolution": list(res),
+        "undo": args.undo,
+        "repeats": args.repeats,
+        "machine": {
+            "backend": gpu.platform.backend_type_get(),
+            "renderer": gpu.platform.renderer_get(),
+            "version": gpu.platform.version_get(),
+        },
+        "scenes": scenes,
+        "seconds": time.perf_counter() - started,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     print(table(doc))
@@ -357,9 +407,11 @@ def update_readme(path: Path, doc: dict, source: str) -> None:
     begin, end = "<!-- stages:begin -->", "<!-- stages:end -->"
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
-    body = (f"Generated by `bench/stages.py --readme` from `{source}` ({doc['created']}); do not edit by hand. "
-            f"Backend: {doc['machine']['backend']}, {doc['machine']['renderer']}, {doc['machine']['version']} "
-            "(Mesa's software rasteriser on the CPU: no GPU was lent to this work).\n\n" + table(doc))
+    body = (
+        f"Generated by `bench/stages.py --readme` from `{source}` ({doc['created']}); do not edit by hand. "
+        f"Backend: {doc['machine']['backend']}, {doc['machine']['renderer']}, {doc['machine']['version']} "
+        "(Mesa's software rasteriser on the CPU: no GPU was lent to this work).\n\n" + table(doc)
+    )
     path.write_text(head + begin + "\n" + body + "\n" + end + tail, encoding="utf-8")
 
 
@@ -369,9 +421,13 @@ def table(doc: dict) -> str:
 
     keys = list(doc["scenes"][0]["per_floor"])
     floor_ms = st.median(s["ms"]["floor"] for s in doc["scenes"])
-    lines = [f"Medians over {len(doc['scenes'])} scenes (time / floor; floor = {floor_ms:.2f} ms at "
-             f"{doc['resolution'][0]}x{doc['resolution'][1]}), {doc['machine']['renderer']}:", "",
-             "| stage | time / floor | min | max |", "|---|---:|---:|---:|"]
+    lines = [
+        f"Medians over {len(doc['scenes'])} scenes (time / floor; floor = {floor_ms:.2f} ms at "
+        f"{doc['resolution'][0]}x{doc['resolution'][1]}), {doc['machine']['renderer']}:",
+        "",
+        "| stage | time / floor | min | max |",
+        "|---|---:|---:|---:|",
+    ]
     derived = {
         "ray set-up + sample + normal + shading (PLAIN - shell raster)": ("PLAIN", "shell raster"),
         "the default's cell walk (default - pass 1 - PLAIN)": ("default", "pass 1", "PLAIN"),
@@ -382,9 +438,12 @@ def table(doc: dict) -> str:
     for label, (first, *rest) in derived.items():
         vals = [s["per_floor"][first] - sum(s["per_floor"][r] for r in rest) for s in doc["scenes"]]
         lines.append(f"| *{label}* | {st.median(vals):.2f} | {min(vals):.2f} | {max(vals):.2f} |")
-    lines += ["", f"Per-layer cost, project POM / textbook loop: {per_layer_ratio(doc):.2f} (the time 24 more "
-              "layers add, 8 -> 32, summed over the scenes: both loops stop at the crossing, so this is the cost "
-              "of the layers they take, as a game pays it)"]
+    lines += [
+        "",
+        f"Per-layer cost, project POM / textbook loop: {per_layer_ratio(doc):.2f} (the time 24 more "
+        "layers add, 8 -> 32, summed over the scenes: both loops stop at the crossing, so this is the cost "
+        "of the layers they take, as a game pays it)",
+    ]
     return "\n".join(lines)
 
 

@@ -98,20 +98,41 @@ ISSUE4_MAP_SIZE = 1024
 
 
 def issue4_scenes(elevations, meshes) -> tuple[Scene, ...]:
-    return tuple(Scene(m, ISSUE4_MAP_SIZE, mesh=mesh, elevation=e) for m in ("smooth_noise", "bricks", "spikes")
-                 for mesh in meshes for e in elevations)
+    return tuple(
+        Scene(m, ISSUE4_MAP_SIZE, mesh=mesh, elevation=e)
+        for m in ("smooth_noise", "bricks", "spikes")
+        for mesh in meshes
+        for e in elevations
+    )
 
 
 def quick_config() -> Config:
     # Timed at 960 x 540, not 1080p: on 2 cores with llvmpipe a 1080p quick sweep takes well over ten minutes.
-    scenes = issue4_scenes((60.0, 30.0, 10.0), ("plane",)) + tuple(
-        Scene(m, ISSUE4_MAP_SIZE, mesh="curved", elevation=30.0) for m in ("smooth_noise", "bricks", "spikes")) + (
-        Scene("checker", 256, group="sweep", map_arg=64),
-        Scene("rock_noise", 256, elevation=5.0, group="sweep"),
+    scenes = (
+        issue4_scenes((60.0, 30.0, 10.0), ("plane",))
+        + tuple(
+            Scene(m, ISSUE4_MAP_SIZE, mesh="curved", elevation=30.0)
+            for m in ("smooth_noise", "bricks", "spikes")
+        )
+        + (
+            Scene("checker", 256, group="sweep", map_arg=64),
+            Scene("rock_noise", 256, elevation=5.0, group="sweep"),
+        )
     )
-    return Config("quick", (960, 540), 2, repeats=3, warmup=1, scenes=scenes,
-                  scaling_resolutions=(), scaling_sizes=(256, 1024), scaling_depths=(),
-                  scaling_elevations=(), full_ladders=False, time_all=False)
+    return Config(
+        "quick",
+        (960, 540),
+        2,
+        repeats=3,
+        warmup=1,
+        scenes=scenes,
+        scaling_resolutions=(),
+        scaling_sizes=(256, 1024),
+        scaling_depths=(),
+        scaling_elevations=(),
+        full_ladders=False,
+        time_all=False,
+    )
 
 
 def full_config() -> Config:
@@ -122,10 +143,20 @@ def full_config() -> Config:
         Scene("checker", 256, group="sweep", map_arg=64),
         Scene("rock_noise", 256, elevation=5.0, group="sweep"),
     )
-    return Config("full", (1920, 1080), 2, repeats=5, warmup=1, scenes=scenes,
-                  scaling_resolutions=((1280, 720), (1920, 1080), (3840, 2160)),
-                  scaling_sizes=(256, 512, 1024, 2048, 4096), scaling_depths=(0.05, 0.1, 0.2),
-                  scaling_elevations=(60.0, 30.0, 10.0, 5.0), full_ladders=True, time_all=True)
+    return Config(
+        "full",
+        (1920, 1080),
+        2,
+        repeats=5,
+        warmup=1,
+        scenes=scenes,
+        scaling_resolutions=((1280, 720), (1920, 1080), (3840, 2160)),
+        scaling_sizes=(256, 512, 1024, 2048, 4096),
+        scaling_depths=(0.05, 0.1, 0.2),
+        scaling_elevations=(60.0, 30.0, 10.0, 5.0),
+        full_ladders=True,
+        time_all=True,
+    )
 
 
 def ladders(family: str, full: bool) -> list[list[tuple[str, MethodSettings]]]:
@@ -143,8 +174,12 @@ def ladders(family: str, full: bool) -> list[list[tuple[str, MethodSettings]]]:
         steps = (1, 2, 4, 8, 16, 32, 64, 128, 256)
         out.append([(f"steps={s}{r}", base.with_(steps=s, refine=refine)) for s in steps])
         densities = (0.25, 0.5, 1.0, 2.0)
-        out.append([(f"auto={d:g}{r}", base.with_(auto_steps=True, step_density=d, steps=1024, refine=refine))
-                    for d in densities])
+        out.append(
+            [
+                (f"auto={d:g}{r}", base.with_(auto_steps=True, step_density=d, steps=1024, refine=refine))
+                for d in densities
+            ]
+        )
     return out
 
 
@@ -175,25 +210,44 @@ def surfaces(scene: Scene) -> list[Surface]:
         mesh = shell_mod.grid_mesh(24, 24, height_fn=_bend)
     midlevel = 0.5
     shell = shell_mod.build_shell(mesh, np.eye(4), field.displacement_range(midlevel, scene.depth))
-    return [Surface(scene.name, shell, field, field.z_of_displacement(0.0, midlevel, scene.depth),
-                    gpu_resources.shell_key(shell), gpu_resources.height_key(field),
-                    wrap_domain=shell.has_boundary)]
+    return [
+        Surface(
+            scene.name,
+            shell,
+            field,
+            field.z_of_displacement(0.0, midlevel, scene.depth),
+            gpu_resources.shell_key(shell),
+            gpu_resources.height_key(field),
+            wrap_domain=shell.has_boundary,
+        )
+    ]
 
 
 def view(scene: Scene, width: int, height: int) -> View:
     eye = camera.orbit_eye((0.0, 0.0, 0.0), 2.2, scene.elevation, -80.0)
-    return View(camera.look_at(eye, (0.0, 0.0, 0.0)), camera.perspective(45.0, width / height, 0.1, 100.0),
-                width, height)
+    return View(
+        camera.look_at(eye, (0.0, 0.0, 0.0)),
+        camera.perspective(45.0, width / height, 0.1, 100.0),
+        width,
+        height,
+    )
 
 
 def machine() -> dict:
     import bpy
     import gpu
 
-    return {"backend": gpu.platform.backend_type_get(), "renderer": gpu.platform.renderer_get(),
-            "version": gpu.platform.version_get(), "vendor": gpu.platform.vendor_get(),
-            "blender": bpy.app.version_string, "python": platform.python_version(), "numpy": np.__version__,
-            "cpu_count": os.cpu_count(), "platform": platform.platform()}
+    return {
+        "backend": gpu.platform.backend_type_get(),
+        "renderer": gpu.platform.renderer_get(),
+        "version": gpu.platform.version_get(),
+        "vendor": gpu.platform.vendor_get(),
+        "blender": bpy.app.version_string,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cpu_count": os.cpu_count(),
+        "platform": platform.platform(),
+    }
 
 
 def interval_violation_rate(ev: accuracy.Evaluation, block: int) -> float | None:
@@ -222,12 +276,19 @@ def _metrics(ev: accuracy.Evaluation, settings: MethodSettings) -> dict:
     out = {
         "fetches_per_pixel": float(m["fetches_per_pixel"]),
         "iterations_per_pixel": float(m["iterations_per_pixel"]),
-        "uv_error_mean": m["uv_error_texels"]["mean"], "uv_error_p99": m["uv_error_texels"]["p99"],
-        "uv_error_max": m["uv_error_texels"]["max"], "height_error_mean": m["height_error"]["mean"],
-        "height_error_p99": m["height_error"]["p99"], "hole_rate": float(m["hole_rate"]),
-        "extra_rate": float(m["extra_rate"]), "wrong_hit_rate": float(m["wrong_hit_rate"]),
-        "reference_hits": int(m["reference_hits"]), "finite": bool(m["finite"]),
-        "interval_violation_rate": None, "pass1_fetch_share": None, "interval_use_rate": None,
+        "uv_error_mean": m["uv_error_texels"]["mean"],
+        "uv_error_p99": m["uv_error_texels"]["p99"],
+        "uv_error_max": m["uv_error_texels"]["max"],
+        "height_error_mean": m["height_error"]["mean"],
+        "height_error_p99": m["height_error"]["p99"],
+        "hole_rate": float(m["hole_rate"]),
+        "extra_rate": float(m["extra_rate"]),
+        "wrong_hit_rate": float(m["wrong_hit_rate"]),
+        "reference_hits": int(m["reference_hits"]),
+        "finite": bool(m["finite"]),
+        "interval_violation_rate": None,
+        "pass1_fetch_share": None,
+        "interval_use_rate": None,
     }
     # Pass 2's counters only: pass 1 runs once per block, all of a block's lanes alike.
     out.update(analysis.divergence_metrics(res.fetches, res.iterations, res.mask))
@@ -245,8 +306,9 @@ def _settings_dict(s: MethodSettings) -> dict:
     return d
 
 
-def time_interleaved(surfs: list[Surface], v: View, settings: list[MethodSettings], repeats: int,
-                     warmup: int) -> list[list[float]]:
+def time_interleaved(
+    surfs: list[Surface], v: View, settings: list[MethodSettings], repeats: int, warmup: int
+) -> list[list[float]]:
     """Seconds per frame of each setting, measured in rounds that visit every setting once."""
     for s in settings:
         offscreen.time_frames(surfs, v, s, repeats=0, warmup=warmup)
@@ -291,20 +353,40 @@ def run_scene(scene: Scene, cfg: Config, families: list[str], info: dict) -> lis
     records = []
     for (family, label, s, m), t in zip([judged[i] for i in timed], times):
         ms = statistics.median(t) * 1000.0
-        records.append({
-            "scene": scene.name, "group": scene.group, "map": scene.map_name, "map_size": scene.map_size,
-            "mesh": scene.mesh, "elevation_deg": scene.elevation, "depth": scene.depth,
-            "family": family, "method": s.label(), "setting": label, "settings": _settings_dict(s),
-            "frame_ms": ms, "frame_ms_all": [x * 1000.0 for x in t], "plain_ms": plain_ms,
-            "ratio_to_plain": ms / plain_ms, **m,
-            "meets_loose": analysis.meets(m, "loose"), "meets_strict": analysis.meets(m, "strict"),
-            "backend": info["backend"], "renderer": info["renderer"],
-        })
-    untimed = [{"scene": scene.name, "family": f, "method": s.label(), "setting": label, **m}
-               for i, (f, label, s, m) in enumerate(judged) if i not in set(timed)]
-    log(f"  {scene.name}: {len(judged)} settings judged, {len(timed)} timed, reference {ref_s:.1f} s, "
+        records.append(
+            {
+                "scene": scene.name,
+                "group": scene.group,
+                "map": scene.map_name,
+                "map_size": scene.map_size,
+                "mesh": scene.mesh,
+                "elevation_deg": scene.elevation,
+                "depth": scene.depth,
+                "family": family,
+                "method": s.label(),
+                "setting": label,
+                "settings": _settings_dict(s),
+                "frame_ms": ms,
+                "frame_ms_all": [x * 1000.0 for x in t],
+                "plain_ms": plain_ms,
+                "ratio_to_plain": ms / plain_ms,
+                **m,
+                "meets_loose": analysis.meets(m, "loose"),
+                "meets_strict": analysis.meets(m, "strict"),
+                "backend": info["backend"],
+                "renderer": info["renderer"],
+            }
+        )
+    untimed = [
+        {"scene": scene.name, "family": f, "method": s.label(), "setting": label, **m}
+        for i, (f, label, s, m) in enumerate(judged)
+        if i not in set(timed)
+    ]
+    log(
+        f"  {scene.name}: {len(judged)} settings judged, {len(timed)} timed, reference {ref_s:.1f} s, "
         f"judging {eval_s:.1f} s, "
-        f"timing {time.perf_counter() - start - eval_s:.1f} s")
+        f"timing {time.perf_counter() - start - eval_s:.1f} s"
+    )
     return records, untimed
 
 
@@ -332,15 +414,29 @@ def preprocessing(cfg: Config) -> list[dict]:
             start = time.perf_counter()
             pyr = pyramids.build_minmax_pyramid(field)
             runs.append(time.perf_counter() - start)
-        out.append({"map": "rock_noise", "map_size": size, "map_kind": "minmax_pyramid",
-                    "used_by": ["MAXMIP", "INTERVAL (bounds PYRAMID)"],
-                    "build_ms": statistics.median(runs) * 1e3,
-                    "nbytes": int(pyr.atlas.nbytes), "height_texture_nbytes": int(field.normalized.nbytes),
-                    "where": "numpy on the CPU, then one upload (render.gpu_resources)"})
+        out.append(
+            {
+                "map": "rock_noise",
+                "map_size": size,
+                "map_kind": "minmax_pyramid",
+                "used_by": ["MAXMIP", "INTERVAL (bounds PYRAMID)"],
+                "build_ms": statistics.median(runs) * 1e3,
+                "nbytes": int(pyr.atlas.nbytes),
+                "height_texture_nbytes": int(field.normalized.nbytes),
+                "where": "numpy on the CPU, then one upload (render.gpu_resources)",
+            }
+        )
     for key, res in gpu_resources._heights.items():  # what the run actually built and uploaded
         for name in res.maps:
-            out.append({"height_key": key, "map_kind": name, "build_ms": res.build_seconds[name] * 1e3,
-                        "nbytes": res.nbytes[name], "where": "render.gpu_resources.height_resources"})
+            out.append(
+                {
+                    "height_key": key,
+                    "map_kind": name,
+                    "build_ms": res.build_seconds[name] * 1e3,
+                    "nbytes": res.nbytes[name],
+                    "where": "render.gpu_resources.height_resources",
+                }
+            )
     return out
 
 
@@ -349,12 +445,17 @@ def scaling(cfg: Config, chosen: dict[str, MethodSettings], info: dict) -> list[
     base = Scene("rock_noise", 256, group="scaling")
     cases = [("resolution", r, base, r) for r in cfg.scaling_resolutions]
     # Each axis through the base scene; in the quick sweep map size alone.
-    cases += [("map_size", n, Scene("rock_noise", n, group="scaling"), cfg.resolution)
-              for n in cfg.scaling_sizes]
-    cases += [("depth", d, Scene("rock_noise", 256, depth=d, group="scaling"), cfg.resolution)
-              for d in cfg.scaling_depths]
-    cases += [("elevation", e, Scene("rock_noise", 256, elevation=e, group="scaling"), cfg.resolution)
-              for e in cfg.scaling_elevations]
+    cases += [
+        ("map_size", n, Scene("rock_noise", n, group="scaling"), cfg.resolution) for n in cfg.scaling_sizes
+    ]
+    cases += [
+        ("depth", d, Scene("rock_noise", 256, depth=d, group="scaling"), cfg.resolution)
+        for d in cfg.scaling_depths
+    ]
+    cases += [
+        ("elevation", e, Scene("rock_noise", 256, elevation=e, group="scaling"), cfg.resolution)
+        for e in cfg.scaling_elevations
+    ]
     out = []
     names = [analysis.PLAIN_FAMILY] + list(chosen)
     settings = [PLAIN] + list(chosen.values())
@@ -369,16 +470,27 @@ def scaling(cfg: Config, chosen: dict[str, MethodSettings], info: dict) -> list[
             n = max(int(res.mask.sum()), 1)
             pass1 = float(res.block_fetches.sum()) if res.block_fetches is not None else 0.0
             total = float(res.fetches[res.mask].sum()) + pass1
-            out.append({"variable": variable, "value": list(value) if isinstance(value, tuple) else value,
-                        "scene": scene.name, "resolution": [w, h], "family": name, "method": s.label(),
-                        "settings": _settings_dict(s), "frame_ms": statistics.median(t) * 1000.0,
-                        "ratio_to_plain": statistics.median(t) * 1000.0 / plain_ms,
-                        "fetches_per_pixel": total / n,
-                        "iterations_per_pixel": float(res.iterations[res.mask].sum()) / n,
-                        "pass1_fetches_per_pixel": pass1 / n,
-                        "pass1_fetch_share": pass1 / total if total else 0.0,
-                        "block": s.block if s.uses_interval else None, "covered_pixels": int(res.mask.sum()),
-                        "backend": info["backend"], "renderer": info["renderer"]})
+            out.append(
+                {
+                    "variable": variable,
+                    "value": list(value) if isinstance(value, tuple) else value,
+                    "scene": scene.name,
+                    "resolution": [w, h],
+                    "family": name,
+                    "method": s.label(),
+                    "settings": _settings_dict(s),
+                    "frame_ms": statistics.median(t) * 1000.0,
+                    "ratio_to_plain": statistics.median(t) * 1000.0 / plain_ms,
+                    "fetches_per_pixel": total / n,
+                    "iterations_per_pixel": float(res.iterations[res.mask].sum()) / n,
+                    "pass1_fetches_per_pixel": pass1 / n,
+                    "pass1_fetch_share": pass1 / total if total else 0.0,
+                    "block": s.block if s.uses_interval else None,
+                    "covered_pixels": int(res.mask.sum()),
+                    "backend": info["backend"],
+                    "renderer": info["renderer"],
+                }
+            )
         log(f"  scaling {variable}={value}: done")
     return out
 
@@ -409,16 +521,23 @@ def run(cfg: Config, families: list[str] | None = None) -> dict:
             chosen[family] = MethodSettings(**fields)
     scale = scaling(cfg, chosen, info)
     doc = {
-        "schema": analysis.SCHEMA, "mode": cfg.mode,
+        "schema": analysis.SCHEMA,
+        "mode": cfg.mode,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "machine": info,
-        "config": {"resolution": list(cfg.resolution), "accuracy_resolution": list(cfg.accuracy_resolution),
-                   "repeats": cfg.repeats, "warmup": cfg.warmup, "families": families,
-                   "scenes": [asdict(s) | {"name": s.name} for s in cfg.scenes],
-                   "plain": _settings_dict(PLAIN), "targets": analysis.TARGETS,
-                   "interval_tolerance": INTERVAL_TOLERANCE,
-                   "camera": "orbit 2.2 from the origin, azimuth -80, "
-                   "fov 45; plane 2x2 with UV 0..1; curved = 24x24 grid bent by 0.35 sin(1.3x) cos(0.9y)"},
+        "config": {
+            "resolution": list(cfg.resolution),
+            "accuracy_resolution": list(cfg.accuracy_resolution),
+            "repeats": cfg.repeats,
+            "warmup": cfg.warmup,
+            "families": families,
+            "scenes": [asdict(s) | {"name": s.name} for s in cfg.scenes],
+            "plain": _settings_dict(PLAIN),
+            "targets": analysis.TARGETS,
+            "interval_tolerance": INTERVAL_TOLERANCE,
+            "camera": "orbit 2.2 from the origin, azimuth -80, "
+            "fov 45; plane 2x2 with UV 0..1; curved = 24x24 grid bent by 0.35 sin(1.3x) cos(0.9y)",
+        },
         "records": records,
         "equal_error": rows,
         "judged_untimed": judged_only,

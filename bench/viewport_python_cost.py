@@ -29,7 +29,6 @@ pkgroot.ensure()
 import bpy  # noqa: E402
 import gpu  # noqa: E402
 import numpy as np  # noqa: E402
-
 import pixel_displacement  # noqa: E402
 from pixel_displacement.core import camera, height_maps  # noqa: E402
 from pixel_displacement.render import gpu_context, gpu_resources, viewport  # noqa: E402
@@ -94,10 +93,15 @@ def measure(count: int, repeats: int) -> dict:
     target.texture_color.read()
     assert viewport.stats()["rebuilds"] == rebuilds, "an unchanged frame rebuilt something"
     target.free()
-    return {"objects": count, "drawn": drawn, "first_frame_ms": first * 1e3,
-            "frame_ms_median": statistics.median(frames) * 1e3,
-            "sync_ms_median": statistics.median(syncs) * 1e3,
-            "per_object_us": statistics.median(frames) * 1e6 / count, "repeats": repeats}
+    return {
+        "objects": count,
+        "drawn": drawn,
+        "first_frame_ms": first * 1e3,
+        "frame_ms_median": statistics.median(frames) * 1e3,
+        "sync_ms_median": statistics.median(syncs) * 1e3,
+        "per_object_us": statistics.median(frames) * 1e6 / count,
+        "repeats": repeats,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,9 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         pixel_displacement.unregister()
     for row in rows:
-        print(f"{row['objects']:4d} objects: {row['frame_ms_median']:7.3f} ms per frame "
-              f"(sync {row['sync_ms_median']:.3f} ms, {row['per_object_us']:.0f} us per object), "
-              f"first frame {row['first_frame_ms']:.0f} ms, drawn {row['drawn']}")
+        print(
+            f"{row['objects']:4d} objects: {row['frame_ms_median']:7.3f} ms per frame "
+            f"(sync {row['sync_ms_median']:.3f} ms, {row['per_object_us']:.0f} us per object), "
+            f"first frame {row['first_frame_ms']:.0f} ms, drawn {row['drawn']}"
+        )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"gpu": str(info), "target": [SIZE, SIZE], "rows": rows}, indent=2) + "\n")

@@ -75,23 +75,36 @@ class RaySetup:
     direction_dx: np.ndarray
     direction_dy: np.ndarray
     perspective: bool
-    near_depth: float  # view depth of the near plane (negative: behind the eye, as in Blender's ortho viewport)
+    near_depth: (
+        float  # view depth of the near plane (negative: behind the eye, as in Blender's ortho viewport)
+    )
     start_depth: float
 
     def rows(self) -> np.ndarray:
         """(6, 3): origin0, origin_dx, origin_dy, direction0, direction_dx, direction_dy."""
-        return np.stack([self.origin0, self.origin_dx, self.origin_dy,
-                         self.direction0, self.direction_dx, self.direction_dy])
+        return np.stack(
+            [
+                self.origin0,
+                self.origin_dx,
+                self.origin_dy,
+                self.direction0,
+                self.direction_dx,
+                self.direction_dy,
+            ]
+        )
 
     def at(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World-space (origin, direction) at pixel positions, in float64: shapes (..., 3)."""
         qx, qy = np.asarray(px, dtype=np.float64)[..., None], np.asarray(py, dtype=np.float64)[..., None]
-        return (self.origin0 + qx * self.origin_dx + qy * self.origin_dy,
-                self.direction0 + qx * self.direction_dx + qy * self.direction_dy)
+        return (
+            self.origin0 + qx * self.origin_dx + qy * self.origin_dy,
+            self.direction0 + qx * self.direction_dx + qy * self.direction_dy,
+        )
 
 
-def ray_setup(view_matrix: np.ndarray, projection: np.ndarray, width: int, height: int,
-              start_depth: float | None = None) -> RaySetup:
+def ray_setup(
+    view_matrix: np.ndarray, projection: np.ndarray, width: int, height: int, start_depth: float | None = None
+) -> RaySetup:
     """The view's pixel rays (see RaySetup), starting on the near plane or, with `start_depth`, at that view
     depth if it is further (a draw moves them up to just in front of its surface: a nearby origin)."""
     p = np.asarray(projection, dtype=np.float64)
@@ -127,9 +140,15 @@ def ray_setup(view_matrix: np.ndarray, projection: np.ndarray, width: int, heigh
     inv = np.linalg.inv(view)
     lin = inv[:3, :3]
     return RaySetup(
-        origin0=lin @ origin_v[0] + inv[:3, 3], origin_dx=lin @ origin_v[1], origin_dy=lin @ origin_v[2],
-        direction0=lin @ dirs_v[0], direction_dx=lin @ dirs_v[1], direction_dy=lin @ dirs_v[2],
-        perspective=perspective, near_depth=near_depth, start_depth=depth,
+        origin0=lin @ origin_v[0] + inv[:3, 3],
+        origin_dx=lin @ origin_v[1],
+        origin_dy=lin @ origin_v[2],
+        direction0=lin @ dirs_v[0],
+        direction_dx=lin @ dirs_v[1],
+        direction_dy=lin @ dirs_v[2],
+        perspective=perspective,
+        near_depth=near_depth,
+        start_depth=depth,
     )
 
 

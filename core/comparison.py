@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import metrics, step_policy
 from . import methods as method_catalogue
+from . import metrics, step_policy
 
 # Blender's render tests (tests/python/modules/render_report.py): a pixel fails above
 # 0.016 and an image fails when more than 1% of its pixels fail.
@@ -26,8 +26,10 @@ DIFF_SCALE = 16.0  # idiff -scale 16, as those tests magnify the difference imag
 # frame on llvmpipe (256² bricks plane at 30°; 16 steps: 52 ms); POM:100000 took 91 s.  Frames
 # much past a second are what GPU drivers' watchdogs kill.
 MAX_STEPS = step_policy.MAX_STEPS
-STEP_CAP_REASON = (f"more than {MAX_STEPS} steps makes a frame run past about a second, which GPU drivers "
-                   "abort (the panel stops at the same limit)")
+STEP_CAP_REASON = (
+    f"more than {MAX_STEPS} steps makes a frame run past about a second, which GPU drivers "
+    "abort (the panel stops at the same limit)"
+)
 
 
 @dataclass(frozen=True)
@@ -62,9 +64,14 @@ def default_plan() -> list[PlanEntry]:
     at two block sizes) and with a secant search at two step densities, the cheap approximate use.
     """
     plan = [PlanEntry("INTERVAL", f"exact, {b}x{b} blocks", {"inner": "CELLS", "block": b}) for b in (8, 4)]
-    plan += [PlanEntry("INTERVAL", f"{d:g} steps/texel", {"inner": "SECANT", "auto_steps": True, "steps": 512,
-                                                         "step_density": d})
-             for d in (0.5, 1.0)]
+    plan += [
+        PlanEntry(
+            "INTERVAL",
+            f"{d:g} steps/texel",
+            {"inner": "SECANT", "auto_steps": True, "steps": 512, "step_density": d},
+        )
+        for d in (0.5, 1.0)
+    ]
     plan += [PlanEntry("CELLS", "exact")]
     plan += _steps("POM", (8, 16, 32))
     plan += _steps("RELIEF", (8, 16, 32), refine=6)
@@ -91,8 +98,16 @@ def parse_methods(tokens: list[str]) -> list[PlanEntry]:
                 raise ValueError(f"unknown method {name!r}; known: {', '.join(sorted(known))}")
             if not value:
                 entries = [e for e in plan if e.method_id == name]
-                out += entries or [PlanEntry(name, "default", {"steps": max(method_catalogue.method(name).steps, 1),
-                                                                "refine": method_catalogue.method(name).refine})]
+                out += entries or [
+                    PlanEntry(
+                        name,
+                        "default",
+                        {
+                            "steps": max(method_catalogue.method(name).steps, 1),
+                            "refine": method_catalogue.method(name).refine,
+                        },
+                    )
+                ]
                 continue
             try:
                 number = float(value)
@@ -101,13 +116,19 @@ def parse_methods(tokens: list[str]) -> list[PlanEntry]:
             if name == "INTERVAL":
                 block = int(number)
                 if block not in method_catalogue.BLOCK_SIZES:
-                    raise ValueError(f"method setting {part!r}: INTERVAL:N takes a block size, one of "
-                                     f"{', '.join(map(str, method_catalogue.BLOCK_SIZES))}")
-                out.append(PlanEntry(name, f"exact, {block}x{block} blocks", {"inner": "CELLS", "block": block}))
+                    raise ValueError(
+                        f"method setting {part!r}: INTERVAL:N takes a block size, one of "
+                        f"{', '.join(map(str, method_catalogue.BLOCK_SIZES))}"
+                    )
+                out.append(
+                    PlanEntry(name, f"exact, {block}x{block} blocks", {"inner": "CELLS", "block": block})
+                )
             else:
                 if number != int(number) or not 1 <= number <= MAX_STEPS:
-                    raise ValueError(f"method setting {part!r}: steps must be a whole number from 1 to {MAX_STEPS}; "
-                                     f"{STEP_CAP_REASON}")
+                    raise ValueError(
+                        f"method setting {part!r}: steps must be a whole number from 1 to {MAX_STEPS}; "
+                        f"{STEP_CAP_REASON}"
+                    )
                 refine = method_catalogue.method(name).refine
                 out.append(PlanEntry(name, f"{int(number)} steps", {"steps": int(number), "refine": refine}))
     if not out:
@@ -116,6 +137,7 @@ def parse_methods(tokens: list[str]) -> list[PlanEntry]:
 
 
 # ---- Metrics -----------------------------------------------------------------------------------
+
 
 @dataclass
 class Buffers:
@@ -167,7 +189,9 @@ def _thickness_map(which: np.ndarray, surfaces: list[SurfaceInfo]) -> np.ndarray
 def compare_buffers(method: Buffers, truth: Buffers, surfaces: list[SurfaceInfo]) -> tuple[dict, np.ndarray]:
     """Every figure of `method` against `truth`, and the per-pixel uv error map (texels, nan off-surface)."""
     ids = truth.map_id if truth.map_id is not None else method.map_id
-    which = surface_of(np.where(truth.mask, ids, method.map_id if method.map_id is not None else ids), surfaces)
+    which = surface_of(
+        np.where(truth.mask, ids, method.map_id if method.map_id is not None else ids), surfaces
+    )
     both = method.mask & truth.mask
     uv_err = uv_error_map(method, truth, surfaces, which)
     depth = np.abs(method.view_depth.astype(np.float64) - truth.view_depth)
@@ -181,15 +205,23 @@ def compare_buffers(method: Buffers, truth: Buffers, surfaces: list[SurfaceInfo]
         "depth_error_relative": metrics.summarize(rel[both]),
     }
     if method.normal is not None and truth.normal is not None:
-        out["normal_error_deg"] = metrics.summarize(metrics.normal_angle_deg(method.normal, truth.normal)[both])
+        out["normal_error_deg"] = metrics.summarize(
+            metrics.normal_angle_deg(method.normal, truth.normal)[both]
+        )
     if method.color is not None and truth.color is not None:
         out["color_rmse"] = metrics.rmse(method.color, truth.color)
         out["color_psnr"] = metrics.psnr(method.color, truth.color)
     return out, uv_err
 
 
-def reference_buffers(ref_mask: np.ndarray, ref_uv: np.ndarray, ref_z: np.ndarray, ref_ids: np.ndarray,
-                      tri_world_from_tex: np.ndarray, view_matrix: np.ndarray) -> Buffers:
+def reference_buffers(
+    ref_mask: np.ndarray,
+    ref_uv: np.ndarray,
+    ref_z: np.ndarray,
+    ref_ids: np.ndarray,
+    tri_world_from_tex: np.ndarray,
+    view_matrix: np.ndarray,
+) -> Buffers:
     """The exact reference as Buffers: its world hit from the map it was traced in, then view depth."""
     mask = ref_mask & (ref_ids >= 0)
     depth = np.zeros(mask.shape)
@@ -199,8 +231,13 @@ def reference_buffers(ref_mask: np.ndarray, ref_uv: np.ndarray, ref_z: np.ndarra
         world = np.einsum("nij,nj->ni", rows[:, :, :3], p) + rows[:, :, 3]
         vm = np.asarray(view_matrix, dtype=np.float64)
         depth[mask] = -(world @ vm[2, :3] + vm[2, 3])
-    return Buffers(mask=mask, uv=np.nan_to_num(ref_uv), height=np.nan_to_num(ref_z), view_depth=depth,
-                   map_id=np.where(mask, ref_ids, -1))
+    return Buffers(
+        mask=mask,
+        uv=np.nan_to_num(ref_uv),
+        height=np.nan_to_num(ref_z),
+        view_depth=depth,
+        map_id=np.where(mask, ref_ids, -1),
+    )
 
 
 def pareto_front(points: list[dict], x: str = "time_ms", y: str = "error") -> list[int]:

@@ -118,7 +118,7 @@ def _box_ratio(cmax: np.ndarray, wrap: str, cap: float) -> np.ndarray:
     r = RING_RADIUS
     pad = r + 1
     while True:
-        size = 2 ** level
+        size = 2**level
         lv = np.pad(level_arr, pad, constant_values=-np.inf)  # out of range = no obstacle
         ny, nx = ys >> level, xs >> level
         my, mx = ys & (size - 1), xs & (size - 1)
@@ -148,8 +148,9 @@ def _shift(a: np.ndarray, dy: int, dx: int, wrap: str, fill: float) -> np.ndarra
         return np.roll(a, (-dy, -dx), axis=(0, 1))
     nv, nu = a.shape
     b = np.full(a.shape, fill, dtype=np.float64)
-    b[max(0, -dy):nv - max(0, dy), max(0, -dx):nu - max(0, dx)] = \
-        a[max(0, dy):nv - max(0, -dy), max(0, dx):nu - max(0, -dx)]
+    b[max(0, -dy) : nv - max(0, dy), max(0, -dx) : nu - max(0, dx)] = a[
+        max(0, dy) : nv - max(0, -dy), max(0, dx) : nu - max(0, -dx)
+    ]
     return b
 
 
@@ -173,9 +174,16 @@ def _adjacent_ratio(field: HeightField, cmax: np.ndarray, cap: float) -> np.ndar
     if field.wrap != "REPEAT":
         border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
     best = np.full(cmax.shape, cap)
-    shared = {(1, 0): np.maximum(h10, h11), (-1, 0): np.maximum(h00, h01),
-              (0, 1): np.maximum(h01, h11), (0, -1): np.maximum(h00, h10),
-              (1, 1): h11, (1, -1): h10, (-1, 1): h01, (-1, -1): h00}
+    shared = {
+        (1, 0): np.maximum(h10, h11),
+        (-1, 0): np.maximum(h00, h01),
+        (0, 1): np.maximum(h01, h11),
+        (0, -1): np.maximum(h00, h10),
+        (1, 1): h11,
+        (1, -1): h10,
+        (-1, 1): h01,
+        (-1, -1): h00,
+    }
     for (dx, dy), e in shared.items():
         m = _shift(cmax, dy, dx, field.wrap, -np.inf)
         if dx and dy:
@@ -214,8 +222,14 @@ def build_cone_map(field: HeightField) -> ConeMap:
     start = time.perf_counter()
     r, apex = conservative_ratios(field)
     data = np.stack([_round_down_f32(r), apex.astype(np.float32)], axis=-1)
-    return ConeMap(data=data, wrap=field.wrap, cells=(apex.shape[1], apex.shape[0]), relaxed=False,
-                   build_seconds=time.perf_counter() - start, nbytes=int(data.nbytes))
+    return ConeMap(
+        data=data,
+        wrap=field.wrap,
+        cells=(apex.shape[1], apex.shape[0]),
+        relaxed=False,
+        build_seconds=time.perf_counter() - start,
+        nbytes=int(data.nbytes),
+    )
 
 
 def cell_centres(n_texels: int, wrap: str) -> np.ndarray:
@@ -269,8 +283,12 @@ def build_relaxed_cone_map(field: HeightField, window: int = 6, step_texels: flo
         else:
             i0, i1 = np.clip(i0, 0, W - 1), np.clip(i0 + 1, 0, W - 1)
             j0, j1 = np.clip(j0, 0, H - 1), np.clip(j0 + 1, 0, H - 1)
-        return (h[j0, i0] * (1 - fx) * (1 - fy) + h[j0, i1] * fx * (1 - fy)
-                + h[j1, i0] * (1 - fx) * fy + h[j1, i1] * fx * fy)
+        return (
+            h[j0, i0] * (1 - fx) * (1 - fy)
+            + h[j0, i1] * fx * (1 - fy)
+            + h[j1, i0] * (1 - fx) * fy
+            + h[j1, i1] * fx * fy
+        )
 
     with np.errstate(divide="ignore"):
         best = np.where(apex < 1, window / (1 - apex), cap)
@@ -305,5 +323,11 @@ def build_relaxed_cone_map(field: HeightField, window: int = 6, step_texels: flo
                 live, dist = live[inside], nxt[inside]
     best = np.maximum(best.reshape(apex.shape), r_cons)
     data = np.stack([_round_down_f32(np.minimum(best, cap)), apex.astype(np.float32)], axis=-1)
-    return ConeMap(data=data, wrap=field.wrap, cells=(nu, nv), relaxed=True,
-                   build_seconds=time.perf_counter() - start, nbytes=int(data.nbytes))
+    return ConeMap(
+        data=data,
+        wrap=field.wrap,
+        cells=(nu, nv),
+        relaxed=True,
+        build_seconds=time.perf_counter() - start,
+        nbytes=int(data.nbytes),
+    )

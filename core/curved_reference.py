@@ -138,8 +138,15 @@ def _uv_of(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray) -> n
     return np.einsum("nk,nkc->nc", w, mesh.uv[face])
 
 
-def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: np.ndarray, d: np.ndarray,
-            iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _newton(
+    mesh: PatchMesh,
+    face: np.ndarray,
+    x: np.ndarray,
+    s: np.ndarray,
+    t: np.ndarray,
+    d: np.ndarray,
+    iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """patches.invert's Newton iteration (same equations, same convergence test) from a given
     start, written out per corner with Cramer's rule: the reference spends most of its time here."""
     Pc, Nc = mesh.position[face], mesh.normal[face]
@@ -150,19 +157,35 @@ def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: 
     one = np.ones_like(s)
 
     def mix(c0, c1, c2, c3, corners):
-        return (c0[:, None] * corners[0] + c1[:, None] * corners[1] + c2[:, None] * corners[2]
-                + c3[:, None] * corners[3])
+        return (
+            c0[:, None] * corners[0]
+            + c1[:, None] * corners[1]
+            + c2[:, None] * corners[2]
+            + c3[:, None] * corners[3]
+        )
 
     def dot(a, b):
         return np.sum(a * b, axis=1)
 
     for it in range(iterations + 1):
-        w = (np.where(quad, (1 - s) * (1 - t), 1 - s - t), np.where(quad, s * (1 - t), s),
-             np.where(quad, s * t, t), np.where(quad, (1 - s) * t, 0.0))
-        ws = (np.where(quad, t - 1, -one), np.where(quad, 1 - t, one), np.where(quad, t, 0.0),
-              np.where(quad, -t, 0.0))
-        wt = (np.where(quad, s - 1, -one), np.where(quad, -s, 0.0), np.where(quad, s, one),
-              np.where(quad, 1 - s, 0.0))
+        w = (
+            np.where(quad, (1 - s) * (1 - t), 1 - s - t),
+            np.where(quad, s * (1 - t), s),
+            np.where(quad, s * t, t),
+            np.where(quad, (1 - s) * t, 0.0),
+        )
+        ws = (
+            np.where(quad, t - 1, -one),
+            np.where(quad, 1 - t, one),
+            np.where(quad, t, 0.0),
+            np.where(quad, -t, 0.0),
+        )
+        wt = (
+            np.where(quad, s - 1, -one),
+            np.where(quad, -s, 0.0),
+            np.where(quad, s, one),
+            np.where(quad, 1 - s, 0.0),
+        )
         N = mix(*w, Nc)
         length = np.maximum(np.linalg.norm(N, axis=1), 1e-300)
         n = N / length[:, None]
@@ -185,8 +208,14 @@ def _newton(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, s: np.ndarray, t: 
     return s, t, d, np.linalg.norm(r, axis=1) <= 1e-9 * np.maximum(size, 1e-30)
 
 
-def _states(mesh: PatchMesh, d_lo: float, thickness: float, face: np.ndarray, x: np.ndarray,
-            guess: np.ndarray | None = None) -> np.ndarray:
+def _states(
+    mesh: PatchMesh,
+    d_lo: float,
+    thickness: float,
+    face: np.ndarray,
+    x: np.ndarray,
+    guess: np.ndarray | None = None,
+) -> np.ndarray:
     """(M, 7) [s, t, d, u, v, z, converged] of displacement-space points x on their faces."""
     if guess is None:
         s, t, d, ok = patches.invert(mesh, face, x)
@@ -221,8 +250,9 @@ def _constraints(kind: np.ndarray, st: np.ndarray) -> np.ndarray:
     return c
 
 
-def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.ndarray,
-                     t_min: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _candidate_pairs(
+    mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.ndarray, t_min: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(ray, face, t_in, t_out) of every pair whose slab interval is non-empty past t_min, culled
     first by each face's AABB of its bounding polytope (patches.hull_vertices)."""
     F = mesh.face_count
@@ -245,13 +275,13 @@ def _candidate_pairs(mesh: PatchMesh, planes: np.ndarray, o: np.ndarray, d: np.n
     rays, faces = [], []
     chunk = max(1, min(RAY_CHUNK, CULL_ELEMENTS // max(F, 1)))  # bounded (rays x faces) blocks
     for start in range(0, o.shape[0], chunk):
-        oc, dc = o[start:start + chunk], dn[start:start + chunk]
+        oc, dc = o[start : start + chunk], dn[start : start + chunk]
         proj = dc @ centre.T - np.sum(oc * dc, axis=1)[:, None]  # (R, F) along the ray, world units
         w2 = cc[None, :] - 2.0 * (oc @ centre.T) + np.sum(oc * oc, axis=1)[:, None]
         dist2 = np.maximum(w2 - proj * proj, 0.0)
         # Round-off of the expanded squares: ~1e-16 of |o|^2 + |c|^2; pad far more than that.
         pad = 1e-9 * (1.0 + cc[None, :] + np.sum(oc * oc, axis=1)[:, None])
-        tmin_world = t_min[start:start + chunk, None] * length[start:start + chunk, None]
+        tmin_world = t_min[start : start + chunk, None] * length[start : start + chunk, None]
         near = (dist2 <= radius[None, :] ** 2 + pad) & (proj + radius[None, :] >= tmin_world - pad)
         r, f = np.nonzero(near)
         rays.append(r + start)
@@ -283,9 +313,20 @@ def _point(o: np.ndarray, d: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return o + tau[:, None] * d
 
 
-def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_lo: float, thickness: float,
-            o: np.ndarray, d: np.ndarray, face: np.ndarray, t0: np.ndarray, t1: np.ndarray, uv_tol: float,
-            z_tol: float):
+def _chords(
+    mesh: PatchMesh,
+    field: HeightField,
+    pyr: pyramids.MinMaxPyramid,
+    d_lo: float,
+    thickness: float,
+    o: np.ndarray,
+    d: np.ndarray,
+    face: np.ndarray,
+    t0: np.ndarray,
+    t1: np.ndarray,
+    uv_tol: float,
+    z_tol: float,
+):
     """Chords of each pair's texture-space curve over [t0, t1] (pairs given by their rays' o, d).
 
     Returns (pair, tau_a, tau_b, state_a, state_b, status, unresolved): chords accurate to the
@@ -323,10 +364,10 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
         kind = mesh.kind[fm]
         ca, cm, cb = _constraints(kind, sa), _constraints(kind, sm), _constraints(kind, sb)
         all_ok = (sa[:, _OK] > 0.5) & (sm[:, _OK] > 0.5) & (sb[:, _OK] > 0.5)
-        err_uv = np.linalg.norm((sm[:, _U:_V + 1] - guess[:, _U:_V + 1]) * scale_uv, axis=1)
+        err_uv = np.linalg.norm((sm[:, _U : _V + 1] - guess[:, _U : _V + 1]) * scale_uv, axis=1)
         err_z = np.abs(sm[:, _Z] - guess[:, _Z])
         fine = all_ok & (err_uv <= uv_tol) & (err_z <= z_tol)
-        out_same = ((ca < 0) & (cm < 0) & (cb < 0))
+        out_same = (ca < 0) & (cm < 0) & (cb < 0)
         far = (out_same & ((ca < -FAR_OUTSIDE) & (cm < -FAR_OUTSIDE) & (cb < -FAR_OUTSIDE))).any(axis=1)
         not_ok = ~((sa[:, _OK] > 0.5) | (sm[:, _OK] > 0.5) | (sb[:, _OK] > 0.5))
         drop = far | (fine & out_same.any(axis=1)) | not_ok
@@ -339,10 +380,13 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
             trio = np.stack([sa[q], sm[q], sb[q]], axis=1)  # (q, 3, 7)
             pad_uv = CLEAR_SAFETY * err_uv[q] + CLEAR_PAD_TEXELS
             pad_z = CLEAR_SAFETY * err_z[q] + CLEAR_PAD_Z
-            h_lo, h_hi = pyramids.query_minmax(pyr, trio[:, :, _U].min(axis=1) - pad_uv / W,
-                                               trio[:, :, _V].min(axis=1) - pad_uv / H,
-                                               trio[:, :, _U].max(axis=1) + pad_uv / W,
-                                               trio[:, :, _V].max(axis=1) + pad_uv / H)
+            h_lo, h_hi = pyramids.query_minmax(
+                pyr,
+                trio[:, :, _U].min(axis=1) - pad_uv / W,
+                trio[:, :, _V].min(axis=1) - pad_uv / H,
+                trio[:, :, _U].max(axis=1) + pad_uv / W,
+                trio[:, :, _V].max(axis=1) + pad_uv / H,
+            )
             above[q] = trio[:, :, _Z].min(axis=1) - pad_z > h_hi
             below[q] = trio[:, :, _Z].max(axis=1) + pad_z < h_lo
         last = depth == MAX_DEPTH
@@ -360,9 +404,20 @@ def _chords(mesh: PatchMesh, field: HeightField, pyr: pyramids.MinMaxPyramid, d_
     return (*(np.concatenate(x) for x in out), unresolved)
 
 
-def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndarray, d: np.ndarray,
-                      face: np.ndarray, pair: np.ndarray, ta: np.ndarray, tb: np.ndarray, sa: np.ndarray,
-                      sb: np.ndarray, flag: np.ndarray):
+def _cut_at_crossings(
+    mesh: PatchMesh,
+    d_lo: float,
+    thickness: float,
+    o: np.ndarray,
+    d: np.ndarray,
+    face: np.ndarray,
+    pair: np.ndarray,
+    ta: np.ndarray,
+    tb: np.ndarray,
+    sa: np.ndarray,
+    sb: np.ndarray,
+    flag: np.ndarray,
+):
     """Split chords at their exact domain crossings and keep the pieces inside the domain (each
     piece keeps its chord's ``flag``, and says which constraint its start crosses: -1 for none)."""
     M = pair.shape[0]
@@ -446,16 +501,38 @@ def _cut_at_crossings(mesh: PatchMesh, d_lo: float, thickness: float, o: np.ndar
     pa_t, pb_t = node_tau[r, jj], node_tau[r, jj + 1]
     pa_s, pb_s = node_st[r, jj], node_st[r, jj + 1]
     k2 = mesh.kind[face[pair[r]]]
-    inside = ((_constraints(k2, pa_s) >= -CROSS_TOL).all(axis=1)
-              & (_constraints(k2, pb_s) >= -CROSS_TOL).all(axis=1) & (pb_t >= pa_t))
-    return (pair[r][inside], pa_t[inside], pb_t[inside], pa_s[inside], pb_s[inside], flag[r][inside],
-            node_kind[r, jj][inside])
+    inside = (
+        (_constraints(k2, pa_s) >= -CROSS_TOL).all(axis=1)
+        & (_constraints(k2, pb_s) >= -CROSS_TOL).all(axis=1)
+        & (pb_t >= pa_t)
+    )
+    return (
+        pair[r][inside],
+        pa_t[inside],
+        pb_t[inside],
+        pa_s[inside],
+        pb_s[inside],
+        flag[r][inside],
+        node_kind[r, jj][inside],
+    )
 
 
-def _seam_walls(mesh: PatchMesh, field: HeightField, d_lo: float, thickness: float, o: np.ndarray,
-                d: np.ndarray, ray: np.ndarray, face: np.ndarray, t0: np.ndarray, t1: np.ndarray,
-                cand_ray: np.ndarray, cand_face: np.ndarray, cand_tau: np.ndarray,
-                cand_state: np.ndarray) -> np.ndarray:
+def _seam_walls(
+    mesh: PatchMesh,
+    field: HeightField,
+    d_lo: float,
+    thickness: float,
+    o: np.ndarray,
+    d: np.ndarray,
+    ray: np.ndarray,
+    face: np.ndarray,
+    t0: np.ndarray,
+    t1: np.ndarray,
+    cand_ray: np.ndarray,
+    cand_face: np.ndarray,
+    cand_tau: np.ndarray,
+    cand_state: np.ndarray,
+) -> np.ndarray:
     """Which candidates (a face entered under its surface through one of its edges) meet a seam's wall:
     at the entry point some other face's domain holds the point (a neighbour across the edge) and the
     point is above every such neighbour's sheet.  Under a neighbour's sheet too, the ray came from under
@@ -474,8 +551,11 @@ def _seam_walls(mesh: PatchMesh, field: HeightField, d_lo: float, thickness: flo
     other = by_ray[lo[owner] + offset]
     # The slab is conservative, so a face whose volume holds the point has it in its slab interval.
     slack = 1e-9 * (1.0 + np.abs(cand_tau[owner]))
-    use = (face[other] != cand_face[owner]) & (t0[other] <= cand_tau[owner] + slack) & \
-        (t1[other] >= cand_tau[owner] - slack)
+    use = (
+        (face[other] != cand_face[owner])
+        & (t0[other] <= cand_tau[owner] + slack)
+        & (t1[other] >= cand_tau[owner] - slack)
+    )
     owner, other = owner[use], other[use]
     near = np.zeros(C, dtype=bool)
     under_any = np.zeros(C, dtype=bool)
@@ -493,8 +573,14 @@ def _seam_walls(mesh: PatchMesh, field: HeightField, d_lo: float, thickness: flo
     return near & ~under_any
 
 
-def _wall_normal(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray, edge: np.ndarray,
-                 direction_world: np.ndarray) -> np.ndarray:
+def _wall_normal(
+    mesh: PatchMesh,
+    face: np.ndarray,
+    s: np.ndarray,
+    t: np.ndarray,
+    edge: np.ndarray,
+    direction_world: np.ndarray,
+) -> np.ndarray:
     """World unit normal of a seam's wall: spanned by the edge's tangent and the displacement direction,
     facing the ray."""
     pt = patches.evaluate(mesh, face, s, t)
@@ -530,8 +616,15 @@ def _height_and_gradient(field: HeightField, u: np.ndarray, v: np.ndarray) -> tu
     return value, np.column_stack([dx * cols, dy * rows])
 
 
-def surface_normal(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, face: np.ndarray,
-                   s: np.ndarray, t: np.ndarray) -> np.ndarray:
+def surface_normal(
+    mesh: PatchMesh,
+    field: HeightField,
+    d_lo: float,
+    d_hi: float,
+    face: np.ndarray,
+    s: np.ndarray,
+    t: np.ndarray,
+) -> np.ndarray:
     """World unit normal of the displaced surface S = P + n d(h(uv)) at (s, t): cross(dS/ds, dS/dt)
     with the height gradient term, oriented like cross(dP/ds, dP/dt) . n (the face's outside)."""
     face = np.asarray(face, dtype=np.int64)
@@ -553,10 +646,19 @@ def surface_normal(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
 
-def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, origin_world: np.ndarray,
-               direction_world: np.ndarray, *, t_min: float | np.ndarray | None = None,
-               uv_tolerance: float = UV_TOLERANCE_TEXELS, z_tolerance: float = Z_TOLERANCE,
-               stitch_seams: bool = True) -> CurvedHits:
+def first_hits(
+    mesh: PatchMesh,
+    field: HeightField,
+    d_lo: float,
+    d_hi: float,
+    origin_world: np.ndarray,
+    direction_world: np.ndarray,
+    *,
+    t_min: float | np.ndarray | None = None,
+    uv_tolerance: float = UV_TOLERANCE_TEXELS,
+    z_tolerance: float = Z_TOLERANCE,
+    stitch_seams: bool = True,
+) -> CurvedHits:
     """First hits of world rays with the mesh's displaced surface (semantics: the module docstring).
 
     ``d_lo``, ``d_hi``: the displacement at z = 0 and z = 1 (``HeightField.displacement_range``).
@@ -606,12 +708,14 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             if r.size == 0:
                 continue
             oo, dd = o[r], d[r]
-            pair, ta, tb, sa, sb, status, unresolved = _chords(mesh, field, pyr, d_lo, thickness, oo, dd, f,
-                                                              c0, c1, uv_tolerance, z_tolerance)
+            pair, ta, tb, sa, sb, status, unresolved = _chords(
+                mesh, field, pyr, d_lo, thickness, oo, dd, f, c0, c1, uv_tolerance, z_tolerance
+            )
             stats["chords"] += int(pair.size)
             stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, status, entry = _cut_at_crossings(mesh, d_lo, thickness, oo, dd, f, pair,
-                                                                    ta, tb, sa, sb, status)
+            pair, ta, tb, sa, sb, status, entry = _cut_at_crossings(
+                mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa, sb, status
+            )
             above = status == ABOVE
             stats["pieces"] += int(pair.size)
             if pair.size == 0:
@@ -636,8 +740,8 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             pair, ta, tb, sa, sb = pair[live], ta[live], tb[live], sa[live], sb[live]
             if pair.size == 0:
                 continue
-            oc = sa[:, _U:_Z + 1]
-            dc = sb[:, _U:_Z + 1] - oc
+            oc = sa[:, _U : _Z + 1]
+            dc = sb[:, _U : _Z + 1] - oc
             hits = reference.first_hit(field, oc, dc, 1.0)
             hit = hits.hit
             frac = np.where(hit, hits.t, np.inf)
@@ -663,8 +767,9 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
 
         if stitch:
             sr, sf, st_tau, st_state, st_edge = (np.concatenate(x) for x in zip(*stitch))
-            walls = _seam_walls(mesh, field, d_lo, thickness, o, d, ray, face, t0, t1, sr, sf, st_tau,
-                                st_state)
+            walls = _seam_walls(
+                mesh, field, d_lo, thickness, o, d, ray, face, t0, t1, sr, sf, st_tau, st_state
+            )
             nearer = walls & (st_tau < best_t[sr])
             # Several candidates of one ray: the nearest.
             sel = np.nonzero(nearer)[0]
@@ -676,7 +781,7 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
             rays_hit = sr[sel]
             best_t[rays_hit] = st_tau[sel]
             best_face[rays_hit] = sf[sel]
-            best_uvz[rays_hit] = st_state[sel][:, _U:_Z + 1]
+            best_uvz[rays_hit] = st_state[sel][:, _U : _Z + 1]
             best_guess[rays_hit] = st_state[sel]
             wall_edge[rays_hit] = st_edge[sel]
 
@@ -688,17 +793,30 @@ def first_hits(mesh: PatchMesh, field: HeightField, d_lo: float, d_hi: float, or
     if idx.size:
         x = _point(o[idx], d[idx], best_t[idx])
         exact = _states(mesh, d_lo, thickness, best_face[idx], x, best_guess[idx])
-        st[idx] = exact[:, _S:_T + 1]
+        st[idx] = exact[:, _S : _T + 1]
         normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
         wall = wall_edge[idx] >= 0
         if wall.any():
-            normal[idx[wall]] = _wall_normal(mesh, best_face[idx[wall]], exact[wall, _S], exact[wall, _T],
-                                             wall_edge[idx[wall]], d_w[idx[wall]])
+            normal[idx[wall]] = _wall_normal(
+                mesh,
+                best_face[idx[wall]],
+                exact[wall, _S],
+                exact[wall, _T],
+                wall_edge[idx[wall]],
+                d_w[idx[wall]],
+            )
         position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
-    return CurvedHits(hit=hit, t=np.where(hit, best_t, np.nan), face=best_face, st=st,
-                      uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),
-                      z=np.where(hit, best_uvz[:, 2], np.nan),
-                      position=position, normal=normal, stats=stats)
+    return CurvedHits(
+        hit=hit,
+        t=np.where(hit, best_t, np.nan),
+        face=best_face,
+        st=st,
+        uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),
+        z=np.where(hit, best_uvz[:, 2], np.nan),
+        position=position,
+        normal=normal,
+        stats=stats,
+    )
 
 
 # ---- Whole views --------------------------------------------------------
@@ -728,8 +846,13 @@ class CurvedView:
     t: np.ndarray  # (H, W) ray parameter of camera.pixel_rays' rays
 
 
-def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matrix: np.ndarray,
-                   projection: np.ndarray, width: int, height: int) -> CurvedView:
+def reference_view(
+    surfaces: Sequence[CurvedSurface] | CurvedSurface,
+    view_matrix: np.ndarray,
+    projection: np.ndarray,
+    width: int,
+    height: int,
+) -> CurvedView:
     """The exact curved reference for every pixel of a camera view (rays: ``camera.pixel_rays``,
     from the near plane), nearest hit across the surfaces."""
     if isinstance(surfaces, CurvedSurface):
@@ -758,8 +881,15 @@ def reference_view(surfaces: Sequence[CurvedSurface] | CurvedSurface, view_matri
     view_pos = position @ V[:3, :3].T + V[:3, 3]
     depth = np.where(mask, -view_pos[:, 2], np.nan)
     shape = (height, width)
-    return CurvedView(mask=mask.reshape(shape), uv=uv.reshape(shape + (2,)), z=z.reshape(shape),
-                      depth=depth.reshape(shape), face=face.reshape(shape),
-                      polygon=polygon.reshape(shape), surface_index=which.reshape(shape),
-                      position=position.reshape(shape + (3,)), normal=normal.reshape(shape + (3,)),
-                      t=np.where(mask, t, np.nan).reshape(shape))
+    return CurvedView(
+        mask=mask.reshape(shape),
+        uv=uv.reshape(shape + (2,)),
+        z=z.reshape(shape),
+        depth=depth.reshape(shape),
+        face=face.reshape(shape),
+        polygon=polygon.reshape(shape),
+        surface_index=which.reshape(shape),
+        position=position.reshape(shape + (3,)),
+        normal=normal.reshape(shape + (3,)),
+        t=np.where(mask, t, np.nan).reshape(shape),
+    )

@@ -47,8 +47,24 @@ CHORD_SAFETY = 4.0
 # The sample chords, as pairs of the 16 points chord_constants() lays out (8 hull corners, then the same
 # pulled halfway to the centre), and the Newton steps of their points (quadratic from the flat guess:
 # 5 reach float64 round-off on the faces MAX_CHORDS admits).
-SAMPLE_CHORDS = ((0, 4), (1, 5), (2, 6), (3, 7), (0, 2), (1, 3), (4, 6), (5, 7),
-                 (0, 6), (1, 7), (2, 4), (3, 5), (8, 14), (9, 15), (10, 12), (11, 13))
+SAMPLE_CHORDS = (
+    (0, 4),
+    (1, 5),
+    (2, 6),
+    (3, 7),
+    (0, 2),
+    (1, 3),
+    (4, 6),
+    (5, 7),
+    (0, 6),
+    (1, 7),
+    (2, 4),
+    (3, 5),
+    (8, 14),
+    (9, 15),
+    (10, 12),
+    (11, 13),
+)
 CHORD_SAMPLE_NEWTON = 5
 
 
@@ -70,20 +86,26 @@ class CurvedShell:
         return self.patches.face_count
 
     def stats(self) -> dict:
-        return {"faces": self.face_count, "affine_faces": int(self.affine.sum()),
-                "curved_faces": int((~self.affine).sum()),
-                "max_chord_constant": float(self.chord_constant.max()) if self.face_count else 0.0}
+        return {
+            "faces": self.face_count,
+            "affine_faces": int(self.affine.sum()),
+            "curved_faces": int((~self.affine).sum()),
+            "max_chord_constant": float(self.chord_constant.max()) if self.face_count else 0.0,
+        }
 
 
 def _tex_point(mesh: PatchMesh, face, s, t, d, d_lo, d_hi, texels):
     pt = patches.evaluate(mesh, face, s, t)
     thickness = max(d_hi - d_lo, 1e-30)
-    return np.concatenate([pt.uv * texels / CHORD_TOLERANCE_TEXELS,
-                           ((d - d_lo) / thickness / CHORD_TOLERANCE_Z)[..., None]], axis=-1)
+    return np.concatenate(
+        [pt.uv * texels / CHORD_TOLERANCE_TEXELS, ((d - d_lo) / thickness / CHORD_TOLERANCE_Z)[..., None]],
+        axis=-1,
+    )
 
 
-def chord_constants(mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: float,
-                    texels: tuple[int, int], affine: np.ndarray) -> np.ndarray:
+def chord_constants(
+    mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: float, texels: tuple[int, int], affine: np.ndarray
+) -> np.ndarray:
     """sqrt of each face's largest chord-midpoint deviation per squared length (tolerance units)."""
     F = mesh.face_count
     out = np.zeros(F)
@@ -110,8 +132,10 @@ def chord_constants(mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: floa
     length2 = np.sum((b - a) ** 2, axis=-1).reshape(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         per = np.where(length2 > 0, deviation / length2, 0.0).reshape(C, P)
-    out[curved] = np.sqrt(CHORD_SAFETY * np.nan_to_num(np.nanmax(np.where(np.isnan(per), -np.inf, per), axis=1),
-                                                       nan=0.0, neginf=0.0))
+    out[curved] = np.sqrt(
+        CHORD_SAFETY
+        * np.nan_to_num(np.nanmax(np.where(np.isnan(per), -np.inf, per), axis=1), nan=0.0, neginf=0.0)
+    )
     return out
 
 
@@ -166,8 +190,13 @@ def _edge_bits(mesh: PatchMesh, *, with_uv: bool) -> np.ndarray:
     for keys in (full, half, second):
         for key, who in zip(map(bytes, keys), owner.tolist()):
             seen.setdefault(key, set()).add(who)
-    shared = np.array([any(len(seen[k]) >= 2 for k in ks)
-                       for ks in zip(map(bytes, full), map(bytes, half), map(bytes, second))], dtype=bool)
+    shared = np.array(
+        [
+            any(len(seen[k]) >= 2 for k in ks)
+            for ks in zip(map(bytes, full), map(bytes, half), map(bytes, second))
+        ],
+        dtype=bool,
+    )
     out = np.zeros(F, dtype=np.int64)
     np.bitwise_or.at(out, owner[shared], bit[shared])
     return out
@@ -191,8 +220,22 @@ def _lex_less(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _polytope_triangles(hull: np.ndarray, kind: np.ndarray) -> np.ndarray:
     """(F, 12, 3) corner indices into each face's 8 hull vertices, two triangles per side."""
-    quad = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6],
-                     [0, 4, 5], [0, 5, 1], [1, 5, 6], [1, 6, 2], [2, 6, 7], [2, 7, 3], [3, 7, 4], [3, 4, 0]])
+    quad = np.array(
+        [
+            [0, 1, 2],
+            [0, 2, 3],
+            [4, 6, 5],
+            [4, 7, 6],
+            [0, 4, 5],
+            [0, 5, 1],
+            [1, 5, 6],
+            [1, 6, 2],
+            [2, 6, 7],
+            [2, 7, 3],
+            [3, 7, 4],
+            [3, 4, 0],
+        ]
+    )
     # A triangle's corner 3 repeats corner 2: its quad side 2-3 and the second cap halves degenerate.
     return np.broadcast_to(quad, (kind.shape[0], 12, 3))
 
@@ -209,8 +252,9 @@ def face_tops(mesh: PatchMesh, field: HeightField) -> np.ndarray:
     return np.clip(np.asarray(hi, dtype=np.float64), 0.0, 1.0)
 
 
-def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[int, int],
-                       field: HeightField | None = None) -> CurvedShell:
+def build_curved_shell(
+    mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[int, int], field: HeightField | None = None
+) -> CurvedShell:
     """The polytopes, their face data and chord constants of one mesh's faces.
 
     With ``field`` each face's polytope ends at the highest displacement its own uv footprint reaches
@@ -239,9 +283,18 @@ def build_curved_shell(mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[
     data[:F, 9:15] = planes
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     position, face_id, bounds = _placed(hull, mesh.kind, mesh.to_world)
-    return CurvedShell(patches=mesh, face_data=face_data, position=position, face_id=face_id,
-                       disp_from_world=np.linalg.inv(mesh.to_world), d_range=(float(d_lo), float(d_hi)),
-                       affine=affine, chord_constant=chord, bounds=bounds, hull=hull)
+    return CurvedShell(
+        patches=mesh,
+        face_data=face_data,
+        position=position,
+        face_id=face_id,
+        disp_from_world=np.linalg.inv(mesh.to_world),
+        d_range=(float(d_lo), float(d_hi)),
+        affine=affine,
+        chord_constant=chord,
+        bounds=bounds,
+        hull=hull,
+    )
 
 
 def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
@@ -249,8 +302,14 @@ def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
     displacement space stays, only the drawn polytopes and the world -> displacement map change)."""
     M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
     position, face_id, bounds = _placed(shell.hull, shell.patches.kind, M)
-    return dataclasses.replace(shell, patches=dataclasses.replace(shell.patches, to_world=M), position=position,
-                               face_id=face_id, bounds=bounds, disp_from_world=np.linalg.inv(M))
+    return dataclasses.replace(
+        shell,
+        patches=dataclasses.replace(shell.patches, to_world=M),
+        position=position,
+        face_id=face_id,
+        bounds=bounds,
+        disp_from_world=np.linalg.inv(M),
+    )
 
 
 def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
@@ -269,15 +328,24 @@ def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
     position = tris[keep].reshape(-1, 3).astype(np.float32)
     face_id = np.repeat(np.broadcast_to(np.arange(F)[:, None], keep.shape)[keep], 3).astype(np.float32)
     finite = hull_world[np.isfinite(hull_world).all(axis=-1)]
-    bounds = ((tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
-              if finite.size else ((0.0,) * 3, (0.0,) * 3))
+    bounds = (
+        (tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
+        if finite.size
+        else ((0.0,) * 3, (0.0,) * 3)
+    )
     return position, face_id, bounds
 
 
-def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[float, float],
-                     texels: tuple[int, int], *, field: HeightField | None = None,
-                     lock_to_object_scale: bool = True,
-                     model: str = "AUTO") -> CurvedShell | None:
+def curved_shell_for(
+    mesh,
+    matrix_world: np.ndarray,
+    displacement_range: tuple[float, float],
+    texels: tuple[int, int],
+    *,
+    field: HeightField | None = None,
+    lock_to_object_scale: bool = True,
+    model: str = "AUTO",
+) -> CurvedShell | None:
     """The CurvedShell of a ``core.shell.MeshArrays`` where Blender's surface needs it, else None.
 
     ``model``: AUTO (curved where some face is not affine: smooth shading on a
@@ -291,8 +359,9 @@ def curved_shell_for(mesh, matrix_world: np.ndarray, displacement_range: tuple[f
     mesh_patches = patches.subset(mesh_patches, patches.nondegenerate_faces(mesh_patches))
     if model == "AUTO" and not needs_curved_model(mesh_patches):
         return None
-    return build_curved_shell(mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels,
-                              field=field)
+    return build_curved_shell(
+        mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels, field=field
+    )
 
 
 def needs_curved_model(mesh: PatchMesh) -> bool:
@@ -300,5 +369,15 @@ def needs_curved_model(mesh: PatchMesh) -> bool:
     return bool(mesh.face_count) and not bool(patches.affine_faces(mesh).all())
 
 
-__all__ = ["CurvedShell", "FACE_TEXELS", "FACES_PER_ROW", "MAX_CHORDS", "QUAD", "build_curved_shell",
-           "chord_constants", "curved_shell_for", "moved", "needs_curved_model"]
+__all__ = [
+    "CurvedShell",
+    "FACE_TEXELS",
+    "FACES_PER_ROW",
+    "MAX_CHORDS",
+    "QUAD",
+    "build_curved_shell",
+    "chord_constants",
+    "curved_shell_for",
+    "moved",
+    "needs_curved_model",
+]

@@ -44,8 +44,15 @@ def _percentiles(values: np.ndarray, qs=(50, 95, 99)) -> dict:
     return out
 
 
-def compare(ours: PixelBuffers, cycles: PixelBuffers, *, displacement_range: float, image_size: tuple[int, int],
-            wrap: str = "REPEAT", exclude: np.ndarray | None = None) -> dict:
+def compare(
+    ours: PixelBuffers,
+    cycles: PixelBuffers,
+    *,
+    displacement_range: float,
+    image_size: tuple[int, int],
+    wrap: str = "REPEAT",
+    exclude: np.ndarray | None = None,
+) -> dict:
     """Figures of ``ours`` against ``cycles``.  ``exclude`` (H, W) bool drops pixels from the error statistics
     (not from coverage); callers state why."""
     m, c = np.asarray(ours.mask, bool), np.asarray(cycles.mask, bool)
@@ -86,8 +93,8 @@ def depth_edges(depth: np.ndarray, mask: np.ndarray, jump: float) -> np.ndarray:
         for dx in (-1, 0, 1):
             if dy == 0 and dx == 0:
                 continue
-            zn = zp[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
-            mn = mp[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            zn = zp[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
+            mn = mp[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
             with np.errstate(invalid="ignore"):
                 edge |= ~mn | (np.abs(zn - z) > jump)
     return edge & m
@@ -95,7 +102,9 @@ def depth_edges(depth: np.ndarray, mask: np.ndarray, jump: float) -> np.ndarray:
 
 def format_row(name: str, figures: dict) -> str:
     d, n, u = figures["depth"], figures["normal_deg"], figures["uv_texels"]
-    return (f"{name:<22} covered {figures['covered']:6d}  mismatch {100 * figures['coverage_mismatch']:6.3f}% "
-            f"(ours {figures['only_ours']}, cycles {figures['only_cycles']})  depth/range p50 {100 * d['p50']:.3f}% "
-            f"p95 {100 * d['p95']:.3f}% p99 {100 * d['p99']:.3f}% max {100 * d['max']:.1f}%  "
-            f"normal p95 {n['p95']:.2f} deg  uv p99 {u['p99']:.3f} texels")
+    return (
+        f"{name:<22} covered {figures['covered']:6d}  mismatch {100 * figures['coverage_mismatch']:6.3f}% "
+        f"(ours {figures['only_ours']}, cycles {figures['only_cycles']})  depth/range p50 {100 * d['p50']:.3f}% "
+        f"p95 {100 * d['p95']:.3f}% p99 {100 * d['p99']:.3f}% max {100 * d['max']:.1f}%  "
+        f"normal p95 {n['p95']:.2f} deg  uv p99 {u['p99']:.3f} texels"
+    )

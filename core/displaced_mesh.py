@@ -42,7 +42,9 @@ from . import patches
 from .heightfield import HeightField, sample_bilinear
 from .shell import MeshArrays
 
-BYTES_PER_TRIANGLE = 40  # ~0.5 vertex (40 B of attributes) + 3 indices (12 B) + build temporaries, per micro-triangle
+BYTES_PER_TRIANGLE = (
+    40  # ~0.5 vertex (40 B of attributes) + 3 indices (12 B) + build temporaries, per micro-triangle
+)
 
 
 class TooManyTriangles(ValueError):
@@ -89,8 +91,9 @@ def _quad_pattern(level: int):
     st = np.stack([i.ravel(), j.ravel()], axis=1).astype(np.float64) / n
     idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)  # [j, i]
     v00, v10, v11, v01 = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
-    tris = np.concatenate([np.stack([v00, v10, v11], -1).reshape(-1, 3),
-                           np.stack([v00, v11, v01], -1).reshape(-1, 3)])
+    tris = np.concatenate(
+        [np.stack([v00, v10, v11], -1).reshape(-1, 3), np.stack([v00, v11, v01], -1).reshape(-1, 3)]
+    )
     return st, tris
 
 
@@ -108,21 +111,32 @@ def patch_levels(pm: patches.PatchMesh, level: int) -> np.ndarray:
     return np.where(parts, max(int(level) // 2, 1), max(int(level), 1))
 
 
-def texel_edge_lengths(pm: patches.PatchMesh, field_: HeightField, faces: np.ndarray | None = None) -> np.ndarray:
+def texel_edge_lengths(
+    pm: patches.PatchMesh, field_: HeightField, faces: np.ndarray | None = None
+) -> np.ndarray:
     """Longest UV edge (a quad's split diagonal included) of each patch in height texels, counted double on an
     n-gon's quads (they are diced at half the level)."""
     sel = np.arange(pm.face_count) if faces is None else np.asarray(faces, dtype=np.int64)
     if sel.size == 0:
         return np.zeros(0)
     uv = pm.uv[sel] * np.array([field_.width, field_.height])
-    edges = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 1], uv[:, 3] - uv[:, 2], uv[:, 0] - uv[:, 3],
-                      uv[:, 2] - uv[:, 0]], axis=1)
+    edges = np.stack(
+        [
+            uv[:, 1] - uv[:, 0],
+            uv[:, 2] - uv[:, 1],
+            uv[:, 3] - uv[:, 2],
+            uv[:, 0] - uv[:, 3],
+            uv[:, 2] - uv[:, 0],
+        ],
+        axis=1,
+    )
     longest = np.linalg.norm(edges, axis=2).max(axis=1)
     return np.where(ngon_parts(pm)[sel], 2.0 * longest, longest)
 
 
-def visible_patches(pm: patches.PatchMesh, view_projection: np.ndarray,
-                    displacement_range: tuple[float, float]) -> np.ndarray:
+def visible_patches(
+    pm: patches.PatchMesh, view_projection: np.ndarray, displacement_range: tuple[float, float]
+) -> np.ndarray:
     """Indices of patches whose displaced volume may be in the view frustum (conservative: the bounding
     polytope of ``patches.face_planes``; a patch whose polytope cannot be built is kept)."""
     if pm.face_count == 0:
@@ -140,8 +154,9 @@ def visible_patches(pm: patches.PatchMesh, view_projection: np.ndarray,
     return np.nonzero(~outside)[0]
 
 
-def choose_level(texel_edges: np.ndarray, *, texels_per_segment: float = 1.0, max_level: int = 512,
-                 even: bool = False) -> int:
+def choose_level(
+    texel_edges: np.ndarray, *, texels_per_segment: float = 1.0, max_level: int = 512, even: bool = False
+) -> int:
     """Segments per base edge so that micro-triangle edges are about `texels_per_segment` texels
     (rounded up to even when asked: surfaces with n-gons)."""
     if texel_edges.size == 0:
@@ -164,11 +179,17 @@ def check_budget(triangles: int, max_triangles: int) -> None:
             f"the subdivided ground truth needs {triangles:,} triangles (about "
             f"{triangles * BYTES_PER_TRIANGLE / 2**30:.1f} GiB), over the limit of {max_triangles:,}; "
             "lower the resolution of the height image, show less of the surface, or raise the limit "
-            "with --max-triangles (the operator's Max Triangles)")
+            "with --max-triangles (the operator's Max Triangles)"
+        )
 
 
-def _patch_ids(pm: patches.PatchMesh, mesh: MeshArrays, kept_triangles: np.ndarray | None,
-               faces: np.ndarray, st: np.ndarray) -> np.ndarray:
+def _patch_ids(
+    pm: patches.PatchMesh,
+    mesh: MeshArrays,
+    kept_triangles: np.ndarray | None,
+    faces: np.ndarray,
+    st: np.ndarray,
+) -> np.ndarray:
     """(len(faces), V) id of the loop triangle (its index among ``kept_triangles``, the shell's) each diced vertex
     lies in; -1 where its face has no kept triangle.  A quad's vertex gets the loop triangle on its side of the
     quad's split diagonal; an n-gon's vertices its first kept loop triangle."""
@@ -217,12 +238,24 @@ def kept_patches(pm: patches.PatchMesh, mesh: MeshArrays, kept_triangles: np.nda
     or no UV area; the ground truth draws what the shell draws)."""
     if pm.face_count == 0:
         return np.zeros(0, dtype=bool)
-    return _patch_ids(pm, mesh, kept_triangles, np.arange(pm.face_count), np.array([[1 / 3, 1 / 3]]))[:, 0] >= 0
+    return (
+        _patch_ids(pm, mesh, kept_triangles, np.arange(pm.face_count), np.array([[1 / 3, 1 / 3]]))[:, 0] >= 0
+    )
 
 
-def build(mesh: MeshArrays, matrix_world: np.ndarray, field_: HeightField, displacement_range: tuple[float, float],
-          level: int, *, faces: np.ndarray | None = None, kept_triangles: np.ndarray | None = None,
-          id_offset: int = 0, lock_to_object_scale: bool = True, pm: patches.PatchMesh | None = None) -> DisplacedMesh:
+def build(
+    mesh: MeshArrays,
+    matrix_world: np.ndarray,
+    field_: HeightField,
+    displacement_range: tuple[float, float],
+    level: int,
+    *,
+    faces: np.ndarray | None = None,
+    kept_triangles: np.ndarray | None = None,
+    id_offset: int = 0,
+    lock_to_object_scale: bool = True,
+    pm: patches.PatchMesh | None = None,
+) -> DisplacedMesh:
     """Dice patches `faces` (default all) of the mesh at `level` segments per edge and displace them.
 
     ``displacement_range`` is (d_lo, d_hi) of the field (HeightField.displacement_range), so a
@@ -258,20 +291,27 @@ def build(mesh: MeshArrays, matrix_world: np.ndarray, field_: HeightField, displ
             base += group.size * k
     if not parts:
         empty = np.zeros((0, 3), np.float32)
-        return DisplacedMesh(empty, empty, empty, np.zeros(0, np.float32), np.zeros((0, 3), np.int32), int(level))
+        return DisplacedMesh(
+            empty, empty, empty, np.zeros(0, np.float32), np.zeros((0, 3), np.int32), int(level)
+        )
     world = np.concatenate([p[0] for p in parts])
     uvs = np.concatenate([p[1] for p in parts])
     z = np.concatenate([p[2] for p in parts])
     ids = np.concatenate([p[3] for p in parts])
     faces_ = np.concatenate([p[4] for p in parts])
     if np.linalg.det(M[:3, :3]) < 0:
-        faces_ = np.ascontiguousarray(faces_[:, [0, 2, 1]])  # keep the outside facing the camera under mirroring
+        faces_ = np.ascontiguousarray(
+            faces_[:, [0, 2, 1]]
+        )  # keep the outside facing the camera under mirroring
     normals = _smooth_normals(world, faces_)
     return DisplacedMesh(
-        position=world.astype(np.float32), normal=normals.astype(np.float32),
+        position=world.astype(np.float32),
+        normal=normals.astype(np.float32),
         uvz=np.concatenate([uvs, z[:, None]], axis=1).astype(np.float32),
         tri_id=np.where(ids >= 0, ids + id_offset, -1).astype(np.float32),
-        indices=np.ascontiguousarray(faces_, dtype=np.int32),  # GPUIndexBuf takes C order only; the mirror swap is not
+        indices=np.ascontiguousarray(
+            faces_, dtype=np.int32
+        ),  # GPUIndexBuf takes C order only; the mirror swap is not
         level=int(level),
     )
 

@@ -61,7 +61,7 @@ class DistanceMap:
 
 def _node_extents(n_texels: int, n_cells: int, level: int, wrap: str) -> tuple[np.ndarray, np.ndarray]:
     """Texel-space (x = u W - 0.5) extent [lo, hi] of every node along one axis."""
-    size = 2 ** level
+    size = 2**level
     first = np.arange(0, n_cells, size)
     last = np.minimum(first + size, n_cells) - 1
     if wrap == "REPEAT":
@@ -72,20 +72,28 @@ def _node_extents(n_texels: int, n_cells: int, level: int, wrap: str) -> tuple[n
     return lo, hi
 
 
-def _box_gap(a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray,
-             period: float | None) -> np.ndarray:
+def _box_gap(
+    a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray, period: float | None
+) -> np.ndarray:
     """Gap between intervals a (rows) and b (columns), periodic when ``period`` is set."""
+
     def gap(shift: float) -> np.ndarray:
-        return np.maximum(0.0, np.maximum(b_lo[None, :] - (a_hi[:, None] + shift),
-                                          (a_lo[:, None] + shift) - b_hi[None, :]))
+        return np.maximum(
+            0.0, np.maximum(b_lo[None, :] - (a_hi[:, None] + shift), (a_lo[:, None] + shift) - b_hi[None, :])
+        )
+
     if period is None:
         return gap(0.0)
     return np.minimum(np.minimum(gap(0.0), gap(period)), gap(-period))
 
 
-def build_distance_map(field: HeightField, size: tuple[int, int, int] = (64, 64, 16),
-                       z_scale: float | None = None, buckets: int | None = None,
-                       max_nodes: int = 128) -> DistanceMap:
+def build_distance_map(
+    field: HeightField,
+    size: tuple[int, int, int] = (64, 64, 16),
+    z_scale: float | None = None,
+    buckets: int | None = None,
+    max_nodes: int = 128,
+) -> DistanceMap:
     """Lower-bound distance map of ``size`` = (nx, ny, nz) voxels (see the module docstring)."""
     start = time.perf_counter()
     nx, ny, nz = (int(s) for s in size)
@@ -123,5 +131,12 @@ def build_distance_map(field: HeightField, size: tuple[int, int, int] = (64, 64,
     best = np.where(np.isfinite(best), best, np.sqrt(W * W + H * H) + z_scale)
     d32 = best.astype(np.float32)
     d32 = np.where(d32.astype(np.float64) > best, np.nextafter(d32, np.float32(0)), d32).astype(np.float32)
-    return DistanceMap(data=d32, size=(nx, ny, nz), z_scale=float(z_scale), wrap=field.wrap,
-                       texels=(W, H), build_seconds=time.perf_counter() - start, nbytes=int(d32.nbytes))
+    return DistanceMap(
+        data=d32,
+        size=(nx, ny, nz),
+        z_scale=float(z_scale),
+        wrap=field.wrap,
+        texels=(W, H),
+        build_seconds=time.perf_counter() - start,
+        nbytes=int(d32.nbytes),
+    )

@@ -48,10 +48,19 @@ class TracedRays:
     end: np.ndarray  # (H, W)
 
 
-def reference_view(surfaces: list[SurfaceMaps], view_matrix, projection, width: int, height: int,
-                   map_ids: np.ndarray, *, flip_u: bool = False, flip_v: bool = False,
-                   traced: TracedRays | None = None,
-                   camera_rays: tuple[np.ndarray, np.ndarray] | None = None) -> ReferenceView:
+def reference_view(
+    surfaces: list[SurfaceMaps],
+    view_matrix,
+    projection,
+    width: int,
+    height: int,
+    map_ids: np.ndarray,
+    *,
+    flip_u: bool = False,
+    flip_v: bool = False,
+    traced: TracedRays | None = None,
+    camera_rays: tuple[np.ndarray, np.ndarray] | None = None,
+) -> ReferenceView:
     """Exact first hits of every pixel whose `map_ids` entry names a triangle map (-1: none).
 
     With `traced`, pixels the method hit are traced along the very rays the
@@ -74,21 +83,34 @@ def reference_view(surfaces: list[SurfaceMaps], view_matrix, projection, width: 
         sel = np.nonzero((ids >= 0) & (local >= 0) & (local < s.tri_tex_from_world.shape[0]))[0]
         if sel.size == 0:
             continue
-        tr = rays.texture_rays(origin[sel], direction[sel], s.tri_tex_from_world[local[sel]],
-                               uv_domain=s.uv_domain, flip_u=flip_u, flip_v=flip_v)
+        tr = rays.texture_rays(
+            origin[sel],
+            direction[sel],
+            s.tri_tex_from_world[local[sel]],
+            uv_domain=s.uv_domain,
+            flip_u=flip_u,
+            flip_v=flip_v,
+        )
         if traced is not None:
             given = traced.mask.reshape(-1)[sel]
             o = np.where(given[:, None], traced.origin.reshape(-1, 3)[sel], tr.o)
             d = np.where(given[:, None], traced.direction.reshape(-1, 3)[sel], tr.d)
-            tr = rays.TexRays(o=o, d=d, t_end=np.where(given, traced.end.reshape(-1)[sel], tr.t_end),
-                              valid=tr.valid | given, descending=d[:, 2] < 0)
+            tr = rays.TexRays(
+                o=o,
+                d=d,
+                t_end=np.where(given, traced.end.reshape(-1)[sel], tr.t_end),
+                valid=tr.valid | given,
+                descending=d[:, 2] < 0,
+            )
         hits = rays.reference_hits(s.field, tr)
         mask[sel] = hits.hit
         uv[sel] = hits.uv
         z[sel] = hits.z
         which[sel] = index
     shape = (height, width)
-    return ReferenceView(mask.reshape(shape), uv.reshape(shape + (2,)), z.reshape(shape), which.reshape(shape))
+    return ReferenceView(
+        mask.reshape(shape), uv.reshape(shape + (2,)), z.reshape(shape), which.reshape(shape)
+    )
 
 
 def _summary(values: np.ndarray) -> dict:
@@ -103,8 +125,13 @@ def uv_error_texels(uv: np.ndarray, ref_uv: np.ndarray, field: HeightField) -> n
     return metrics.uv_error_texels(uv, ref_uv, (field.width, field.height), field.wrap)
 
 
-def compare(method_mask: np.ndarray, method_uv: np.ndarray, method_z: np.ndarray, ref: ReferenceView,
-            surfaces: list[SurfaceMaps]) -> dict:
+def compare(
+    method_mask: np.ndarray,
+    method_uv: np.ndarray,
+    method_z: np.ndarray,
+    ref: ReferenceView,
+    surfaces: list[SurfaceMaps],
+) -> dict:
     """Error statistics of a method's hits against the reference (texels, shell heights, rates)."""
     both = method_mask & ref.mask
     errors = np.zeros(method_mask.shape)

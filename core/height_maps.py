@@ -48,8 +48,9 @@ def rock_noise(size: int = 256, seed: int = 1, octaves: int = 6) -> np.ndarray:
     return _normalize(h)
 
 
-def bricks(size: int = 256, rows: int = 8, cols: int = 4, mortar: float = 0.06, bevel: float = 0.04,
-           seed: int = 2) -> np.ndarray:
+def bricks(
+    size: int = 256, rows: int = 8, cols: int = 4, mortar: float = 0.06, bevel: float = 0.04, seed: int = 2
+) -> np.ndarray:
     """Running-bond bricks: flat tops, bevelled edges, mortar grooves (height 0)."""
     rng = np.random.default_rng(seed)
     v = (np.arange(size) + 0.5) / size * rows

@@ -13,6 +13,7 @@ import numpy as np
 
 from .comparison import DIFF_SCALE, FAIL_PERCENT, FAIL_THRESHOLD
 
+
 class _OpenImageIO:
     """OpenImageIO, imported on first use: the add-on registers (and previews) without it.
 
@@ -27,7 +28,8 @@ class _OpenImageIO:
             raise ImportError(
                 "OpenImageIO is needed to write the bake's images and is not importable here "
                 f"({error}); Blender ships it, a bare bpy wheel needs `pip install OpenImageIO` or Blender's "
-                "own site-packages on sys.path") from error
+                "own site-packages on sys.path"
+            ) from error
         return getattr(OpenImageIO, name)
 
 
@@ -38,10 +40,19 @@ def require_openimageio() -> None:
     """Raise the ImportError that writing an image would raise, before any work is done."""
     oiio.ImageBuf  # noqa: B018  (the attribute access is the import)
 
+
 MISMATCH_RGB = (1.0, 0.0, 1.0)  # coverage differs: magenta, outside any colour map
 # A perceptual ramp (inferno's key colours): dark is small error, bright is large.
-_RAMP = np.array([[0.001, 0.000, 0.014], [0.258, 0.039, 0.406], [0.578, 0.148, 0.404],
-                  [0.865, 0.317, 0.226], [0.988, 0.645, 0.040], [0.988, 0.998, 0.645]])
+_RAMP = np.array(
+    [
+        [0.001, 0.000, 0.014],
+        [0.258, 0.039, 0.406],
+        [0.578, 0.148, 0.404],
+        [0.865, 0.317, 0.226],
+        [0.988, 0.645, 0.040],
+        [0.988, 0.998, 0.645],
+    ]
+)
 
 
 def _buf(pixels: np.ndarray) -> oiio.ImageBuf:
@@ -86,8 +97,9 @@ def read_image(path: Path) -> np.ndarray:
     return np.flipud(np.asarray(pixels))
 
 
-def colormap(values: np.ndarray, vmax: float, mask: np.ndarray | None = None,
-             mismatch: np.ndarray | None = None) -> np.ndarray:
+def colormap(
+    values: np.ndarray, vmax: float, mask: np.ndarray | None = None, mismatch: np.ndarray | None = None
+) -> np.ndarray:
     """(H, W, 3) ramp of values in [0, vmax]; black off `mask`, magenta on `mismatch`."""
     v = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64)) / max(vmax, 1e-30), 0.0, 1.0)
     x = v * (len(_RAMP) - 1)
@@ -107,6 +119,7 @@ def image_test(a_rgb: np.ndarray, b_rgb: np.ndarray, diff_path: Path | None = No
     Colours are compared as the PNG previews store them (sRGB-encoded), as Blender's tests compare
     their PNG outputs; the magnified difference image is written to `diff_path`.
     """
+
     def encoded(rgb):
         c = np.clip(np.nan_to_num(np.asarray(rgb, dtype=np.float64)), 0.0, 1.0)
         return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
@@ -119,9 +132,15 @@ def image_test(a_rgb: np.ndarray, b_rgb: np.ndarray, diff_path: Path | None = No
         diff = oiio.ImageBufAlgo.absdiff(a, b)
         diff = oiio.ImageBufAlgo.mul(diff, DIFF_SCALE)
         _write(diff, diff_path, oiio.UINT8)
-    return {"passed": bool(fail_percent <= FAIL_PERCENT), "fail_percent": fail_percent, "failed_pixels": int(comp.nfail),
-            "max_error": float(comp.maxerror), "mean_error": float(comp.meanerror),
-            "fail_threshold": FAIL_THRESHOLD, "allowed_percent": FAIL_PERCENT}
+    return {
+        "passed": bool(fail_percent <= FAIL_PERCENT),
+        "fail_percent": fail_percent,
+        "failed_pixels": int(comp.nfail),
+        "max_error": float(comp.maxerror),
+        "mean_error": float(comp.meanerror),
+        "fail_threshold": FAIL_THRESHOLD,
+        "allowed_percent": FAIL_PERCENT,
+    }
 
 
 # ---- Sheets -----------------------------------------------------------------------------------
@@ -136,7 +155,9 @@ def resize(rgb: np.ndarray, width: int) -> np.ndarray:
     if w <= width:
         return rgb
     height = max(int(round(h * width / w)), 1)
-    buf = oiio.ImageBufAlgo.resize(_buf(rgb), roi=oiio.ROI(0, width, 0, height, 0, 1, 0, rgb.shape[2] if rgb.ndim == 3 else 1))
+    buf = oiio.ImageBufAlgo.resize(
+        _buf(rgb), roi=oiio.ROI(0, width, 0, height, 0, 1, 0, rgb.shape[2] if rgb.ndim == 3 else 1)
+    )
     return np.flipud(np.asarray(buf.get_pixels(oiio.FLOAT)))
 
 
@@ -148,8 +169,13 @@ def _text(buf: oiio.ImageBuf, x: int, y: int, text: str, size: int = 14) -> bool
         return False
 
 
-def sheet(path: Path, panels: list[tuple[str, np.ndarray]], *, bars: dict[int, tuple[float, str]] | None = None,
-          panel_width: int = 320) -> dict:
+def sheet(
+    path: Path,
+    panels: list[tuple[str, np.ndarray]],
+    *,
+    bars: dict[int, tuple[float, str]] | None = None,
+    panel_width: int = 320,
+) -> dict:
     """Panels side by side, each with a label above; `bars[i] = (vmax, unit)` adds a colour bar under panel i.
 
     Returns {"labels": True/False}: False when no font could be used (the panels are still written).
@@ -163,12 +189,12 @@ def sheet(path: Path, panels: list[tuple[str, np.ndarray]], *, bars: dict[int, t
     canvas = np.full((height, width, 3), 0.12, dtype=np.float32)  # top row first here
     for k, (_, p) in enumerate(scaled):
         x0 = k * (pw + gap)
-        canvas[LABEL_HEIGHT:LABEL_HEIGHT + p.shape[0], x0:x0 + p.shape[1]] = np.flipud(p)
+        canvas[LABEL_HEIGHT : LABEL_HEIGHT + p.shape[0], x0 : x0 + p.shape[1]] = np.flipud(p)
     for k, (vmax, _unit) in (bars or {}).items():
         x0 = k * (pw + gap) + 8
         ramp = colormap(np.linspace(0, vmax, max(pw - 90, 8))[None, :].repeat(8, axis=0), vmax)
         y0 = LABEL_HEIGHT + ph + 6
-        canvas[y0:y0 + 8, x0:x0 + ramp.shape[1]] = ramp
+        canvas[y0 : y0 + 8, x0 : x0 + ramp.shape[1]] = ramp
     buf = oiio.ImageBuf(oiio.ImageSpec(width, height, 3, oiio.FLOAT))
     buf.set_pixels(oiio.ROI(), np.ascontiguousarray(canvas))
     labels = True

@@ -14,8 +14,9 @@ import numpy as np
 from .shell import MeshArrays
 
 
-def _assemble(positions: np.ndarray, faces: list[list[int]], face_uvs: list[list[tuple[float, float]]],
-              smooth: bool) -> MeshArrays:
+def _assemble(
+    positions: np.ndarray, faces: list[list[int]], face_uvs: list[list[tuple[float, float]]], smooth: bool
+) -> MeshArrays:
     positions = np.asarray(positions, dtype=np.float64)
     loop_vertex = np.concatenate([np.asarray(f, dtype=np.int64) for f in faces])
     loop_uv = np.concatenate([np.asarray(u, dtype=np.float64).reshape(-1, 2) for u in face_uvs])
@@ -43,8 +44,15 @@ def _assemble(positions: np.ndarray, faces: list[list[int]], face_uvs: list[list
     for s, n in zip(start, total):
         for k in range(1, n - 1):
             tris.append([s, s + k, s + k + 1])
-    return MeshArrays(positions=positions, loop_vertex=loop_vertex, loop_uv=loop_uv, loop_normal=loop_normal,
-                      tri_loops=np.asarray(tris, dtype=np.int64), face_loop_start=start, face_loop_total=total)
+    return MeshArrays(
+        positions=positions,
+        loop_vertex=loop_vertex,
+        loop_uv=loop_uv,
+        loop_normal=loop_normal,
+        tri_loops=np.asarray(tris, dtype=np.int64),
+        face_loop_start=start,
+        face_loop_total=total,
+    )
 
 
 def uv_sphere(segments: int = 32, rings: int = 16, radius: float = 1.0, *, smooth: bool = True) -> MeshArrays:
@@ -54,8 +62,13 @@ def uv_sphere(segments: int = 32, rings: int = 16, radius: float = 1.0, *, smoot
         theta = np.pi * r / rings
         for s in range(segments):
             phi = 2 * np.pi * s / segments
-            verts.append((radius * np.sin(theta) * np.cos(phi), radius * np.sin(theta) * np.sin(phi),
-                          radius * np.cos(theta)))
+            verts.append(
+                (
+                    radius * np.sin(theta) * np.cos(phi),
+                    radius * np.sin(theta) * np.sin(phi),
+                    radius * np.cos(theta),
+                )
+            )
     verts.append((0.0, 0.0, -radius))
     bottom = len(verts) - 1
 
@@ -65,20 +78,34 @@ def uv_sphere(segments: int = 32, rings: int = 16, radius: float = 1.0, *, smoot
     faces, uvs = [], []
     for s in range(segments):
         faces.append([0, vi(1, s), vi(1, s + 1)])
-        uvs.append([((s + 0.5) / segments, 1.0), (s / segments, 1 - 1 / rings), ((s + 1) / segments, 1 - 1 / rings)])
+        uvs.append(
+            [((s + 0.5) / segments, 1.0), (s / segments, 1 - 1 / rings), ((s + 1) / segments, 1 - 1 / rings)]
+        )
     for r in range(1, rings - 1):
         for s in range(segments):
             faces.append([vi(r, s), vi(r + 1, s), vi(r + 1, s + 1), vi(r, s + 1)])
-            uvs.append([(s / segments, 1 - r / rings), (s / segments, 1 - (r + 1) / rings),
-                        ((s + 1) / segments, 1 - (r + 1) / rings), ((s + 1) / segments, 1 - r / rings)])
+            uvs.append(
+                [
+                    (s / segments, 1 - r / rings),
+                    (s / segments, 1 - (r + 1) / rings),
+                    ((s + 1) / segments, 1 - (r + 1) / rings),
+                    ((s + 1) / segments, 1 - r / rings),
+                ]
+            )
     for s in range(segments):
         faces.append([vi(rings - 1, s), bottom, vi(rings - 1, s + 1)])
         uvs.append([(s / segments, 1 / rings), ((s + 0.5) / segments, 0.0), ((s + 1) / segments, 1 / rings)])
     return _assemble(np.array(verts), faces, uvs, smooth)
 
 
-def torus(major_segments: int = 24, minor_segments: int = 12, major_radius: float = 1.0,
-          minor_radius: float = 0.35, *, smooth: bool = True) -> MeshArrays:
+def torus(
+    major_segments: int = 24,
+    minor_segments: int = 12,
+    major_radius: float = 1.0,
+    minor_radius: float = 0.35,
+    *,
+    smooth: bool = True,
+) -> MeshArrays:
     """A torus of quads around Z, UVs [0, 1]^2 (one seam each way)."""
     verts = []
     for i in range(major_segments):
@@ -101,8 +128,9 @@ def torus(major_segments: int = 24, minor_segments: int = 12, major_radius: floa
     return _assemble(np.array(verts), faces, uvs, smooth)
 
 
-def capped_cylinder(segments: int = 8, radius: float = 1.0, height: float = 1.0, *,
-                    smooth: bool = False) -> MeshArrays:
+def capped_cylinder(
+    segments: int = 8, radius: float = 1.0, height: float = 1.0, *, smooth: bool = False
+) -> MeshArrays:
     """An open-ended ring of quads with an n-gon cap on top: quads and one n-gon, one UV island each."""
     verts = []
     for z in (0.0, height):
@@ -113,16 +141,22 @@ def capped_cylinder(segments: int = 8, radius: float = 1.0, height: float = 1.0,
     for s in range(segments):
         a, b = s, (s + 1) % segments
         faces.append([a, b, segments + b, segments + a])
-        uvs.append([(s / segments, 0.0), ((s + 1) / segments, 0.0), ((s + 1) / segments, 0.5), (s / segments, 0.5)])
+        uvs.append(
+            [(s / segments, 0.0), ((s + 1) / segments, 0.0), ((s + 1) / segments, 0.5), (s / segments, 0.5)]
+        )
     faces.append([segments + s for s in range(segments)])
-    uvs.append([(0.5 + 0.25 * np.cos(2 * np.pi * s / segments), 0.75 + 0.25 * np.sin(2 * np.pi * s / segments))
-                for s in range(segments)])
+    uvs.append(
+        [
+            (0.5 + 0.25 * np.cos(2 * np.pi * s / segments), 0.75 + 0.25 * np.sin(2 * np.pi * s / segments))
+            for s in range(segments)
+        ]
+    )
     return _assemble(np.array(verts), faces, uvs, smooth)
 
 
 def to_pydata(mesh: MeshArrays) -> tuple[list, list, list]:
     """(vertices, faces, per-face corner UVs) for ``bpy.types.Mesh.from_pydata`` and a UV layer."""
     start, total = mesh.face_loop_start, mesh.face_loop_total
-    faces = [mesh.loop_vertex[s:s + n].tolist() for s, n in zip(start, total)]
-    uvs = [mesh.loop_uv[s:s + n].tolist() for s, n in zip(start, total)]
+    faces = [mesh.loop_vertex[s : s + n].tolist() for s, n in zip(start, total)]
+    uvs = [mesh.loop_uv[s : s + n].tolist() for s, n in zip(start, total)]
     return mesh.positions.tolist(), faces, uvs

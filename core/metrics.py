@@ -33,8 +33,13 @@ def summarize(errors: np.ndarray) -> dict:
     if e.size == 0:
         nan = float("nan")
         return {"mean": nan, "p50": nan, "p99": nan, "max": nan, "count": 0}
-    return {"mean": float(e.mean()), "p50": float(np.percentile(e, 50)), "p99": float(np.percentile(e, 99)),
-            "max": float(e.max()), "count": int(e.size)}
+    return {
+        "mean": float(e.mean()),
+        "p50": float(np.percentile(e, 50)),
+        "p99": float(np.percentile(e, 99)),
+        "max": float(e.max()),
+        "count": int(e.size),
+    }
 
 
 def coverage(mask_method: np.ndarray, mask_ref: np.ndarray) -> dict:

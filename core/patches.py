@@ -66,10 +66,18 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.where(n > 0.0, n, 1.0)
 
 
-def patches_from_polygons(positions: np.ndarray, loop_vertex: np.ndarray, loop_uv: np.ndarray,
-                          loop_normal: np.ndarray, face_loop_start: np.ndarray, face_loop_total: np.ndarray,
-                          matrix_world: np.ndarray, *, lock_to_object_scale: bool = True,
-                          faces: np.ndarray | None = None) -> PatchMesh:
+def patches_from_polygons(
+    positions: np.ndarray,
+    loop_vertex: np.ndarray,
+    loop_uv: np.ndarray,
+    loop_normal: np.ndarray,
+    face_loop_start: np.ndarray,
+    face_loop_total: np.ndarray,
+    matrix_world: np.ndarray,
+    *,
+    lock_to_object_scale: bool = True,
+    faces: np.ndarray | None = None,
+) -> PatchMesh:
     """Patches of a mesh's polygons (loops, as Blender stores them), in displacement space.
 
     ``faces`` selects polygons (a material's); degenerate faces (no area or no
@@ -135,8 +143,14 @@ def patches_from_polygons(positions: np.ndarray, loop_vertex: np.ndarray, loop_u
             src.append(np.repeat(ids[sel], n_corners))
     if not kinds:
         empty = np.zeros((0, 4, 3))
-        return PatchMesh(np.zeros(0, dtype=np.int64), empty, empty, np.zeros((0, 4, 2)),
-                         np.zeros(0, dtype=np.int64), to_world)
+        return PatchMesh(
+            np.zeros(0, dtype=np.int64),
+            empty,
+            empty,
+            np.zeros((0, 4, 2)),
+            np.zeros(0, dtype=np.int64),
+            to_world,
+        )
     order = np.argsort(np.concatenate(src), kind="stable")  # keep Blender's face order
     return PatchMesh(
         kind=np.concatenate(kinds)[order].astype(np.int64),
@@ -148,16 +162,30 @@ def patches_from_polygons(positions: np.ndarray, loop_vertex: np.ndarray, loop_u
     )
 
 
-def patches_from_triangles(positions, loop_vertex, loop_uv, loop_normal, tri_loops, matrix_world, *,
-                           lock_to_object_scale: bool = True) -> PatchMesh:
+def patches_from_triangles(
+    positions,
+    loop_vertex,
+    loop_uv,
+    loop_normal,
+    tri_loops,
+    matrix_world,
+    *,
+    lock_to_object_scale: bool = True,
+) -> PatchMesh:
     """Patches of a triangle list (a mesh given by its loop triangles only)."""
     tri = np.asarray(tri_loops, dtype=np.int64).reshape(-1, 3)
     # Re-express the triangles as polygons whose loops are consecutive.
     loops = tri.reshape(-1)
     return patches_from_polygons(
-        np.asarray(positions), np.asarray(loop_vertex)[loops], np.asarray(loop_uv)[loops],
-        np.asarray(loop_normal)[loops], np.arange(tri.shape[0]) * 3, np.full(tri.shape[0], 3), matrix_world,
-        lock_to_object_scale=lock_to_object_scale)
+        np.asarray(positions),
+        np.asarray(loop_vertex)[loops],
+        np.asarray(loop_uv)[loops],
+        np.asarray(loop_normal)[loops],
+        np.arange(tri.shape[0]) * 3,
+        np.full(tri.shape[0], 3),
+        matrix_world,
+        lock_to_object_scale=lock_to_object_scale,
+    )
 
 
 def patch_mesh(mesh, matrix_world: np.ndarray, *, lock_to_object_scale: bool = True) -> PatchMesh:
@@ -170,19 +198,41 @@ def patch_mesh(mesh, matrix_world: np.ndarray, *, lock_to_object_scale: bool = T
     custom normals have corner normals equal to their vertex normals, so nothing changes for them.
     """
     if mesh.vertex_normal is not None:
-        mesh = dataclasses.replace(mesh, loop_normal=np.asarray(mesh.vertex_normal)[np.asarray(mesh.loop_vertex)])
+        mesh = dataclasses.replace(
+            mesh, loop_normal=np.asarray(mesh.vertex_normal)[np.asarray(mesh.loop_vertex)]
+        )
     if mesh.face_loop_start is not None and mesh.face_loop_total is not None:
-        return patches_from_polygons(mesh.positions, mesh.loop_vertex, mesh.loop_uv, mesh.loop_normal,
-                                     mesh.face_loop_start, mesh.face_loop_total, matrix_world,
-                                     lock_to_object_scale=lock_to_object_scale)
-    return patches_from_triangles(mesh.positions, mesh.loop_vertex, mesh.loop_uv, mesh.loop_normal,
-                                  mesh.tri_loops, matrix_world, lock_to_object_scale=lock_to_object_scale)
+        return patches_from_polygons(
+            mesh.positions,
+            mesh.loop_vertex,
+            mesh.loop_uv,
+            mesh.loop_normal,
+            mesh.face_loop_start,
+            mesh.face_loop_total,
+            matrix_world,
+            lock_to_object_scale=lock_to_object_scale,
+        )
+    return patches_from_triangles(
+        mesh.positions,
+        mesh.loop_vertex,
+        mesh.loop_uv,
+        mesh.loop_normal,
+        mesh.tri_loops,
+        matrix_world,
+        lock_to_object_scale=lock_to_object_scale,
+    )
 
 
 def subset(mesh: PatchMesh, keep: np.ndarray) -> PatchMesh:
     """The faces of ``mesh`` where ``keep`` (bool or indices)."""
-    return PatchMesh(kind=mesh.kind[keep], position=mesh.position[keep], normal=mesh.normal[keep], uv=mesh.uv[keep],
-                     source_face=mesh.source_face[keep], to_world=mesh.to_world)
+    return PatchMesh(
+        kind=mesh.kind[keep],
+        position=mesh.position[keep],
+        normal=mesh.normal[keep],
+        uv=mesh.uv[keep],
+        source_face=mesh.source_face[keep],
+        to_world=mesh.to_world,
+    )
 
 
 def nondegenerate_faces(mesh: PatchMesh) -> np.ndarray:
@@ -196,8 +246,12 @@ def nondegenerate_faces(mesh: PatchMesh) -> np.ndarray:
     area_uv = np.abs(sum(UV[:, k, 0] * UV[:, nxt[k], 1] - UV[:, nxt[k], 0] * UV[:, k, 1] for k in range(4)))
     scale = max(float(np.abs(P).max()), 1e-12)
     # The same thresholds as core/shell.build_shell's (relative to the mesh's size; UV area absolute).
-    return (area3 > 1e-12 * scale * scale) & (area_uv > 1e-14) & np.isfinite(P).all(axis=(1, 2)) \
+    return (
+        (area3 > 1e-12 * scale * scale)
+        & (area_uv > 1e-14)
+        & np.isfinite(P).all(axis=(1, 2))
         & np.isfinite(UV).all(axis=(1, 2))
+    )
 
 
 # ---- Evaluation ---------------------------------------------------------
@@ -243,8 +297,10 @@ def evaluate(mesh: PatchMesh, face: np.ndarray, s: np.ndarray, t: np.ndarray) ->
 
 def _corners(mesh: PatchMesh, face: np.ndarray) -> tuple:
     """Each face's corner positions, normals and UVs as 4 contiguous arrays apiece (corner-major)."""
-    return tuple(tuple(np.ascontiguousarray(a[face][..., k, :]) for k in range(4))
-                 for a in (mesh.position, mesh.normal, mesh.uv))
+    return tuple(
+        tuple(np.ascontiguousarray(a[face][..., k, :]) for k in range(4))
+        for a in (mesh.position, mesh.normal, mesh.uv)
+    )
 
 
 def _evaluate_corners(kind: np.ndarray, corners: tuple, s: np.ndarray, t: np.ndarray) -> PatchPoint:
@@ -253,8 +309,12 @@ def _evaluate_corners(kind: np.ndarray, corners: tuple, s: np.ndarray, t: np.nda
 
     def mix(weights_, c):
         # Four terms by hand over contiguous corner arrays: faster than einsum for so short a contraction.
-        return (weights_[..., 0:1] * c[0] + weights_[..., 1:2] * c[1] + weights_[..., 2:3] * c[2]
-                + weights_[..., 3:4] * c[3])
+        return (
+            weights_[..., 0:1] * c[0]
+            + weights_[..., 1:2] * c[1]
+            + weights_[..., 2:3] * c[2]
+            + weights_[..., 3:4] * c[3]
+        )
 
     N = mix(w, Nc)
     length = np.linalg.norm(N, axis=-1, keepdims=True)
@@ -264,8 +324,14 @@ def _evaluate_corners(kind: np.ndarray, corners: tuple, s: np.ndarray, t: np.nda
     for wd in (ws, wt):
         dN = mix(wd, Nc)
         dn.append((dN - n * np.sum(n * dN, axis=-1, keepdims=True)) / length)
-    return PatchPoint(position=mix(w, Pc), normal=n, uv=mix(w, UVc), dP=(mix(ws, Pc), mix(wt, Pc)),
-                      dn=(dn[0], dn[1]), duv=(mix(ws, UVc), mix(wt, UVc)))
+    return PatchPoint(
+        position=mix(w, Pc),
+        normal=n,
+        uv=mix(w, UVc),
+        dP=(mix(ws, Pc), mix(wt, Pc)),
+        dn=(dn[0], dn[1]),
+        duv=(mix(ws, UVc), mix(wt, UVc)),
+    )
 
 
 def _solve3(a: np.ndarray, b: np.ndarray, c: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -286,7 +352,9 @@ def displaced_point(mesh: PatchMesh, face, s, t, d) -> np.ndarray:
     return pt.position + pt.normal * np.asarray(d, dtype=np.float64)[..., None]
 
 
-def _affine_guess(mesh: PatchMesh, face: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _affine_guess(
+    mesh: PatchMesh, face: np.ndarray, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(s, t, d) of x in the face's flat approximation: corner 0, its two edges, the mean normal."""
     P = mesh.position[face]
     kind = mesh.kind[face]
@@ -315,14 +383,23 @@ def _affine_guess(mesh: PatchMesh, face: np.ndarray, x: np.ndarray) -> tuple[np.
         rhs = np.where(bad[:, None], x - centre, rhs)
         s0, t0 = np.where(bad, centre_st, 0.0), np.where(bad, centre_st, 0.0)
         # The identity's third row must read the offset along the normal, and its first two nothing.
-        rhs = np.where(bad2[:, None], np.stack([np.zeros_like(s0), np.zeros_like(s0),
-                                                np.sum((x - centre) * nbar, axis=-1)], axis=-1), rhs)
+        rhs = np.where(
+            bad2[:, None],
+            np.stack([np.zeros_like(s0), np.zeros_like(s0), np.sum((x - centre) * nbar, axis=-1)], axis=-1),
+            rhs,
+        )
     sol = np.linalg.solve(A, rhs[..., None])[..., 0]
     return s0 + sol[:, 0], t0 + sol[:, 1], sol[:, 2]
 
 
-def invert(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, *, iterations: int = NEWTON_ITERATIONS,
-           guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
+def invert(
+    mesh: PatchMesh,
+    face: np.ndarray,
+    x: np.ndarray,
+    *,
+    iterations: int = NEWTON_ITERATIONS,
+    guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+):
     """(s, t, d, converged) with S(s, t, d) = x for each point x of each given face (Newton, float64).
 
     Converges quadratically from the affine guess wherever the face's normals
@@ -331,7 +408,9 @@ def invert(mesh: PatchMesh, face: np.ndarray, x: np.ndarray, *, iterations: int 
     """
     face = np.asarray(face, dtype=np.int64).reshape(-1)
     x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
-    s, t, d = _affine_guess(mesh, face, x) if guess is None else (np.array(g, dtype=np.float64) for g in guess)
+    s, t, d = (
+        _affine_guess(mesh, face, x) if guess is None else (np.array(g, dtype=np.float64) for g in guess)
+    )
     size = np.linalg.norm(mesh.position[face].max(axis=1) - mesh.position[face].min(axis=1), axis=-1)
     kind, corners = mesh.kind[face], _corners(mesh, face)  # gathered once for every iteration
     for _ in range(iterations):
@@ -431,8 +510,9 @@ def hull_vertices(planes: np.ndarray, kind: np.ndarray) -> np.ndarray:
         before = 2 + (k - 1) % n  # side of the edge ending at corner k
         after = 2 + k % n  # side of the edge starting at corner k
         for level in (0, 1):  # plane 0 is the top, plane 1 the bottom
-            rows = np.stack([planes[rows_f, np.full(F, level)], planes[rows_f, before], planes[rows_f, after]],
-                            axis=1)  # (F, 3, 4)
+            rows = np.stack(
+                [planes[rows_f, np.full(F, level)], planes[rows_f, before], planes[rows_f, after]], axis=1
+            )  # (F, 3, 4)
             A, rhs = rows[:, :, :3], rows[:, :, 3]
             ok = np.abs(np.linalg.det(A)) > 1e-12
             sol = np.linalg.solve(np.where(ok[:, None, None], A, np.eye(3)), rhs[..., None])[..., 0]
@@ -443,7 +523,9 @@ def hull_vertices(planes: np.ndarray, kind: np.ndarray) -> np.ndarray:
     return verts
 
 
-def ray_interval(planes: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def ray_interval(
+    planes: np.ndarray, origin: np.ndarray, direction: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Slab test of rays against each row's polytope: (t_in, t_out), t_in > t_out where missed."""
     m, off = planes[..., :3], planes[..., 3]
     num = off - np.einsum("...jc,...c->...j", m, origin)

@@ -47,10 +47,10 @@ class MinMaxPyramid:
     wrap: str = "REPEAT"
     texels: tuple[int, int] = (1, 1)  # (W, H) of the field
 
-    def level(self, l: int) -> tuple[np.ndarray, np.ndarray]:
-        """(min, max) arrays (h, w) of level l, views into the atlas."""
-        ox, oy, w, h = self.levels[l]
-        block = self.atlas[oy:oy + h, ox:ox + w]
+    def level(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """(min, max) arrays (h, w) of level ``index``, views into the atlas."""
+        ox, oy, w, h = self.levels[index]
+        block = self.atlas[oy : oy + h, ox : ox + w]
         return block[..., 0], block[..., 1]
 
 
@@ -121,38 +121,47 @@ def build_minmax_pyramid(field: HeightField) -> MinMaxPyramid:
     atlas[..., 0], atlas[..., 1] = 0.0, 1.0
     for (x, y, w, h), m, M in zip(levels, mins, maxs):
         # Min and max are corner texels, so float32 holds them exactly.
-        atlas[y:y + h, x:x + w, 0] = m
-        atlas[y:y + h, x:x + w, 1] = M
+        atlas[y : y + h, x : x + w, 0] = m
+        atlas[y : y + h, x : x + w, 1] = M
 
     mlr = len(levels) - 1
     if field.wrap == "REPEAT":
         mlr = 0
         while mlr + 1 < len(levels) and nu % (2 ** (mlr + 1)) == 0 and nv % (2 ** (mlr + 1)) == 0:
             mlr += 1
-    return MinMaxPyramid(atlas=atlas, levels=tuple(levels), cell_offset=cell_offset(field.wrap),
-                         cells=(nu, nv), max_level_repeat=mlr,
-                         build_seconds=time.perf_counter() - start, nbytes=int(atlas.nbytes),
-                         wrap=field.wrap, texels=(field.width, field.height))
+    return MinMaxPyramid(
+        atlas=atlas,
+        levels=tuple(levels),
+        cell_offset=cell_offset(field.wrap),
+        cells=(nu, nv),
+        max_level_repeat=mlr,
+        build_seconds=time.perf_counter() - start,
+        nbytes=int(atlas.nbytes),
+        wrap=field.wrap,
+        texels=(field.width, field.height),
+    )
 
 
 def _finest_level(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, top: int) -> np.ndarray:
     """Finest level where cell ranges [a, b] x [c, d] touch at most 2x2 nodes."""
     level = np.full(a.shape, top, dtype=np.int64)
-    for l in range(top - 1, -1, -1):
-        fits = ((b >> l) - (a >> l) <= 1) & ((d >> l) - (c >> l) <= 1)
-        level = np.where(fits, l, level)
+    for lv in range(top - 1, -1, -1):
+        fits = ((b >> lv) - (a >> lv) <= 1) & ((d >> lv) - (c >> lv) <= 1)
+        level = np.where(fits, lv, level)
     return level
 
 
-def _read(pyr: MinMaxPyramid, level: np.ndarray, nu: np.ndarray,
-          nv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _read(
+    pyr: MinMaxPyramid, level: np.ndarray, nu: np.ndarray, nv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     lv = np.asarray(pyr.levels)
     texel = pyr.atlas[lv[level, 1] + nv, lv[level, 0] + nu]
     return texel[..., 0].astype(np.float64), texel[..., 1].astype(np.float64)
 
 
-def _query_cells(pyr: MinMaxPyramid, a, b, c, d,
-                 wrap_nodes: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _query_cells(
+    pyr: MinMaxPyramid, a, b, c, d, wrap_nodes: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bounds over cell ranges u: [a, b], v: [c, d] with <= 4 reads each."""
     top = len(pyr.levels) - 1
     level = _finest_level(a, b, c, d, top)
@@ -195,8 +204,14 @@ def query_minmax(pyr: MinMaxPyramid, u0, v0, u1, v1) -> tuple[np.ndarray, np.nda
     c = np.floor(va * H - 0.5).astype(np.int64) + off
     d = np.floor(vb * H - 0.5).astype(np.int64) + off
     if pyr.wrap != "REPEAT":
-        lo, hi, _ = _query_cells(pyr, np.clip(a, 0, nu - 1), np.clip(b, 0, nu - 1),
-                                 np.clip(c, 0, nv - 1), np.clip(d, 0, nv - 1), wrap_nodes=False)
+        lo, hi, _ = _query_cells(
+            pyr,
+            np.clip(a, 0, nu - 1),
+            np.clip(b, 0, nu - 1),
+            np.clip(c, 0, nv - 1),
+            np.clip(d, 0, nv - 1),
+            wrap_nodes=False,
+        )
         return lo.reshape(shape), hi.reshape(shape)
 
     def into_tile(p, q, n):
@@ -223,8 +238,14 @@ def query_minmax(pyr: MinMaxPyramid, u0, v0, u1, v1) -> tuple[np.ndarray, np.nda
                 valid = split & pu[2] & pv[2]
                 if not valid.any():
                     continue
-                p_lo, p_hi, _ = _query_cells(pyr, np.maximum(pu[0], 0), np.maximum(pu[1], 0),
-                                             np.maximum(pv[0], 0), np.maximum(pv[1], 0), wrap_nodes=False)
+                p_lo, p_hi, _ = _query_cells(
+                    pyr,
+                    np.maximum(pu[0], 0),
+                    np.maximum(pu[1], 0),
+                    np.maximum(pv[0], 0),
+                    np.maximum(pv[1], 0),
+                    wrap_nodes=False,
+                )
                 slo = np.where(valid, np.minimum(slo, p_lo), slo)
                 shi = np.where(valid, np.maximum(shi, p_hi), shi)
         lo = np.where(use_wrap, wlo, np.where(split, slo, lo))

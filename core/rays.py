@@ -31,8 +31,15 @@ def apply_affine(rows: np.ndarray, points: np.ndarray, *, vector: bool = False) 
     return out if vector else out + rows[..., 3]
 
 
-def texture_rays(origin_w: np.ndarray, dir_w: np.ndarray, tex_from_world: np.ndarray, *,
-                 uv_domain=None, flip_u: bool = False, flip_v: bool = False) -> TexRays:
+def texture_rays(
+    origin_w: np.ndarray,
+    dir_w: np.ndarray,
+    tex_from_world: np.ndarray,
+    *,
+    uv_domain=None,
+    flip_u: bool = False,
+    flip_v: bool = False,
+) -> TexRays:
     """World rays -> texture-space search rays (see make_tex_ray)."""
     o = apply_affine(tex_from_world, np.asarray(origin_w, dtype=np.float64))
     d = apply_affine(tex_from_world, np.asarray(dir_w, dtype=np.float64), vector=True)

@@ -142,5 +142,14 @@ def albedo_key(albedo: np.ndarray | None) -> str:
     return fingerprint(albedo) if albedo is not None else ""
 
 
-__all__ = ["MethodSettings", "Problem", "Surface", "View", "albedo_key", "curved_key", "fingerprint",
-           "height_key", "shell_key"]
+__all__ = [
+    "MethodSettings",
+    "Problem",
+    "Surface",
+    "View",
+    "albedo_key",
+    "curved_key",
+    "fingerprint",
+    "height_key",
+    "shell_key",
+]

@@ -65,8 +65,12 @@ def _inside_domain(uv: np.ndarray, uv_domain) -> np.ndarray:
     u0, v0, u1, v1 = (float(x) for x in uv_domain)
     # The hit point is computed from t, so allow round-off on the rectangle's edge.
     eps = 1e-9 * (1.0 + np.abs(uv))
-    return ((uv[:, 0] >= min(u0, u1) - eps[:, 0]) & (uv[:, 0] <= max(u0, u1) + eps[:, 0])
-            & (uv[:, 1] >= min(v0, v1) - eps[:, 1]) & (uv[:, 1] <= max(v0, v1) + eps[:, 1]))
+    return (
+        (uv[:, 0] >= min(u0, u1) - eps[:, 0])
+        & (uv[:, 0] <= max(u0, u1) + eps[:, 0])
+        & (uv[:, 1] >= min(v0, v1) - eps[:, 1])
+        & (uv[:, 1] <= max(v0, v1) + eps[:, 1])
+    )
 
 
 def _first_nonneg(A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray) -> np.ndarray:
@@ -103,12 +107,21 @@ def _bilinear_texel(h: np.ndarray, x: np.ndarray, y: np.ndarray, repeat: bool) -
     else:
         i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
         j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
-    return (h[j0, i0] * (1 - fx) * (1 - fy) + h[j0, i1] * fx * (1 - fy)
-            + h[j1, i0] * (1 - fx) * fy + h[j1, i1] * fx * fy)
+    return (
+        h[j0, i0] * (1 - fx) * (1 - fy)
+        + h[j0, i1] * fx * (1 - fy)
+        + h[j1, i0] * (1 - fx) * fy
+        + h[j1, i1] * fx * fy
+    )
 
 
-def first_hit(field: HeightField, origin: np.ndarray, direction: np.ndarray, t_max,
-              uv_domain: tuple[float, float, float, float] | None = None) -> RayHits:
+def first_hit(
+    field: HeightField,
+    origin: np.ndarray,
+    direction: np.ndarray,
+    t_max,
+    uv_domain: tuple[float, float, float, float] | None = None,
+) -> RayHits:
     """Exact first intersection of N rays with the bilinear surface z = h(u, v).
 
     ``origin``, ``direction``: (N, 3) in texture space (u, v, z); ``direction``
@@ -237,9 +250,15 @@ def _finish(o: np.ndarray, d: np.ndarray, t: np.ndarray, uv_domain) -> RayHits:
     return RayHits(hit=hit, t=t, uv=uv, z=z)
 
 
-def first_hit_dense(field: HeightField, origin: np.ndarray, direction: np.ndarray, t_max, samples: int,
-                    uv_domain: tuple[float, float, float, float] | None = None,
-                    bisections: int = 60) -> RayHits:
+def first_hit_dense(
+    field: HeightField,
+    origin: np.ndarray,
+    direction: np.ndarray,
+    t_max,
+    samples: int,
+    uv_domain: tuple[float, float, float, float] | None = None,
+    bisections: int = 60,
+) -> RayHits:
     """Brute force for tests: ``samples`` uniform samples on [0, t_max], then bisection.
 
     Finds the first *sample* under the surface, so it misses crossings that
@@ -253,8 +272,11 @@ def first_hit_dense(field: HeightField, origin: np.ndarray, direction: np.ndarra
     out_t = np.full(n, np.nan)
 
     def g(ts: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        p = o[rows][:, None, :] + ts[..., None] * d[rows][:, None, :] if ts.ndim == 2 else \
-            o[rows] + ts[:, None] * d[rows]
+        p = (
+            o[rows][:, None, :] + ts[..., None] * d[rows][:, None, :]
+            if ts.ndim == 2
+            else o[rows] + ts[:, None] * d[rows]
+        )
         return sample_bilinear(field, p[..., 0], p[..., 1]) - p[..., 2]
 
     chunk = max(1, 4_000_000 // max(samples, 1))

@@ -17,8 +17,18 @@ from pathlib import Path
 
 from .comparison import pareto_front
 
-PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
-           "#7f7f7f", "#bcbd22")
+PALETTE = (
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#ff7f0e",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#7f7f7f",
+    "#bcbd22",
+)
 ERROR_FLOOR = 1e-3  # texels: errors below this plot on the floor (log axes cannot show 0)
 LIMITED_MARK = "†"  # a figure the ground truth's capped resolution limits
 
@@ -31,17 +41,29 @@ def _fmt(value: float) -> str:
     return f"{value:g}" if value >= 0.01 else f"{value:.0e}"
 
 
-def speed_error_svg(points: list[dict], *, title: str = "Speed vs error", width: int = 720, height: int = 440,
-                    x_label: str = "frame time (ms, log)", y_label: str = "p99 uv error (texels, log)") -> str:
+def speed_error_svg(
+    points: list[dict],
+    *,
+    title: str = "Speed vs error",
+    width: int = 720,
+    height: int = 440,
+    x_label: str = "frame time (ms, log)",
+    y_label: str = "p99 uv error (texels, log)",
+) -> str:
     """An SVG plot: x = time_ms, y = error, both log scale; one curve per method; Pareto front marked."""
-    pts = [dict(p, error=max(float(p["error"]), ERROR_FLOOR), time_ms=max(float(p["time_ms"]), 1e-3))
-           for p in points if math.isfinite(float(p["time_ms"])) and math.isfinite(float(p["error"]))]
+    pts = [
+        dict(p, error=max(float(p["error"]), ERROR_FLOOR), time_ms=max(float(p["time_ms"]), 1e-3))
+        for p in points
+        if math.isfinite(float(p["time_ms"])) and math.isfinite(float(p["error"]))
+    ]
     left, right, top, bottom = 70, 210, 40, 50
     pw, ph = width - left - right, height - top - bottom
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
-           f'viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">',
-           f'<rect width="{width}" height="{height}" fill="white"/>',
-           f'<text x="{left}" y="22" font-size="15" font-weight="bold">{html.escape(title)}</text>']
+    out = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+        f'viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">',
+        f'<rect width="{width}" height="{height}" fill="white"/>',
+        f'<text x="{left}" y="22" font-size="15" font-weight="bold">{html.escape(title)}</text>',
+    ]
     if not pts:
         out.append(f'<text x="{left}" y="{top + 20}">no measurements</text></svg>')
         return "\n".join(out)
@@ -67,16 +89,23 @@ def speed_error_svg(points: list[dict], *, title: str = "Speed vs error", width:
             out.append(f'<text x="{sx(t):.1f}" y="{top + ph + 16}" text-anchor="middle">{_fmt(t)}</text>')
     for t in _log_ticks(y_lo, y_hi):
         if y_lo <= t <= y_hi:
-            out.append(f'<line x1="{left}" y1="{sy(t):.1f}" x2="{left + pw}" y2="{sy(t):.1f}" stroke="#ddd"/>')
+            out.append(
+                f'<line x1="{left}" y1="{sy(t):.1f}" x2="{left + pw}" y2="{sy(t):.1f}" stroke="#ddd"/>'
+            )
             out.append(f'<text x="{left - 6}" y="{sy(t) + 4:.1f}" text-anchor="end">{_fmt(t)}</text>')
-    out.append(f'<text x="{left + pw / 2}" y="{height - 12}" text-anchor="middle">{html.escape(x_label)}</text>')
-    out.append(f'<text x="16" y="{top + ph / 2}" text-anchor="middle" '
-               f'transform="rotate(-90 16 {top + ph / 2})">{html.escape(y_label)}</text>')
+    out.append(
+        f'<text x="{left + pw / 2}" y="{height - 12}" text-anchor="middle">{html.escape(x_label)}</text>'
+    )
+    out.append(
+        f'<text x="16" y="{top + ph / 2}" text-anchor="middle" '
+        f'transform="rotate(-90 16 {top + ph / 2})">{html.escape(y_label)}</text>'
+    )
     front = pareto_front(pts)
     if len(front) > 1:
         path = " ".join(f"{sx(pts[i]['time_ms']):.1f},{sy(pts[i]['error']):.1f}" for i in front)
-        out.append(f'<polyline points="{path}" fill="none" stroke="#000" stroke-width="1.5" '
-                   'stroke-dasharray="5,4"/>')
+        out.append(
+            f'<polyline points="{path}" fill="none" stroke="#000" stroke-width="1.5" stroke-dasharray="5,4"/>'
+        )
     methods = list(dict.fromkeys(p["method"] for p in pts))
     for k, name in enumerate(methods):
         color = PALETTE[k % len(PALETTE)]
@@ -85,21 +114,33 @@ def speed_error_svg(points: list[dict], *, title: str = "Speed vs error", width:
             path = " ".join(f"{sx(p['time_ms']):.1f},{sy(p['error']):.1f}" for p in mine)
             out.append(f'<polyline points="{path}" fill="none" stroke="{color}" stroke-width="2"/>')
         for p in mine:
-            tip = html.escape(f"{name}, {p.get('setting', '')}: {p['time_ms']:.3g} ms, {p['error']:.3g} texels")
-            out.append(f'<circle cx="{sx(p["time_ms"]):.1f}" cy="{sy(p["error"]):.1f}" r="4" fill="{color}">'
-                       f'<title>{tip}</title></circle>')
+            tip = html.escape(
+                f"{name}, {p.get('setting', '')}: {p['time_ms']:.3g} ms, {p['error']:.3g} texels"
+            )
+            out.append(
+                f'<circle cx="{sx(p["time_ms"]):.1f}" cy="{sy(p["error"]):.1f}" r="4" fill="{color}">'
+                f"<title>{tip}</title></circle>"
+            )
         ly = top + 14 + 18 * k
-        out.append(f'<line x1="{left + pw + 12}" y1="{ly - 4}" x2="{left + pw + 30}" y2="{ly - 4}" '
-                   f'stroke="{color}" stroke-width="3"/>')
+        out.append(
+            f'<line x1="{left + pw + 12}" y1="{ly - 4}" x2="{left + pw + 30}" y2="{ly - 4}" '
+            f'stroke="{color}" stroke-width="3"/>'
+        )
         out.append(f'<text x="{left + pw + 36}" y="{ly}">{html.escape(_short(name))}</text>')
     for i in front:
         p = pts[i]
-        out.append(f'<circle cx="{sx(p["time_ms"]):.1f}" cy="{sy(p["error"]):.1f}" r="8" fill="none" '
-                   'stroke="#000" stroke-width="1.5"/>')
+        out.append(
+            f'<circle cx="{sx(p["time_ms"]):.1f}" cy="{sy(p["error"]):.1f}" r="8" fill="none" '
+            'stroke="#000" stroke-width="1.5"/>'
+        )
     ly = top + 14 + 18 * len(methods) + 8
-    out.append(f'<circle cx="{left + pw + 21}" cy="{ly - 4}" r="7" fill="none" stroke="#000" stroke-width="1.5"/>')
+    out.append(
+        f'<circle cx="{left + pw + 21}" cy="{ly - 4}" r="7" fill="none" stroke="#000" stroke-width="1.5"/>'
+    )
     out.append(f'<text x="{left + pw + 36}" y="{ly}">Pareto front</text>')
-    out.append(f'<text x="{left + pw + 12}" y="{ly + 18}" font-size="10">(dashed: best error for a time)</text>')
+    out.append(
+        f'<text x="{left + pw + 12}" y="{ly + 18}" font-size="10">(dashed: best error for a time)</text>'
+    )
     out.append("</svg>")
     return "\n".join(out)
 
@@ -109,6 +150,7 @@ def _short(name: str, limit: int = 26) -> str:
 
 
 # ---- Results files ----------------------------------------------------------------------------
+
 
 def flatten(record: dict, prefix: str = "") -> dict:
     """Nested dicts as one level of dotted keys (for CSV)."""
@@ -152,6 +194,7 @@ def write_results(out_dir: Path, results: dict) -> tuple[Path, Path]:
 
 # ---- report.html ------------------------------------------------------------------------------
 
+
 def _num(value, digits: int = 3) -> str:
     if value is None:
         return "–"
@@ -166,8 +209,12 @@ def _num(value, digits: int = 3) -> str:
 
 def recommend(rows: list[dict], *, max_error: float = 0.5, max_holes: float = 0.001) -> dict | None:
     """The fastest render whose p99 uv error (vs the exact reference) and hole rate are within the bounds."""
-    ok = [r for r in rows if r["vs_reference"]["uv_error_texels"]["p99"] <= max_error
-          and r["vs_reference"]["coverage"]["hole_rate"] <= max_holes]
+    ok = [
+        r
+        for r in rows
+        if r["vs_reference"]["uv_error_texels"]["p99"] <= max_error
+        and r["vs_reference"]["coverage"]["hole_rate"] <= max_holes
+    ]
     return min(ok, key=lambda r: r["time_ms"]) if ok else None
 
 
@@ -189,13 +236,17 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         "<h2>Which method to pick</h2>",
     ]
     if pick is not None:
-        parts.append(f"<p><b>{e(pick['method'])} ({e(pick['setting'])})</b> is the fastest render here whose "
-                     f"99th-percentile error stays under half a height texel with (almost) no holes: "
-                     f"{pick['time_ms']:.3g} ms per frame, p99 error {pick['vs_reference']['uv_error_texels']['p99']:.3g}"
-                     " texels.</p>")
+        parts.append(
+            f"<p><b>{e(pick['method'])} ({e(pick['setting'])})</b> is the fastest render here whose "
+            f"99th-percentile error stays under half a height texel with (almost) no holes: "
+            f"{pick['time_ms']:.3g} ms per frame, p99 error {pick['vs_reference']['uv_error_texels']['p99']:.3g}"
+            " texels.</p>"
+        )
     else:
-        parts.append("<p>No render here stays under half a texel of error at the 99th percentile; raise the quality "
-                     "settings (more steps) or use the interval grid.</p>")
+        parts.append(
+            "<p>No render here stays under half a texel of error at the 99th percentile; raise the quality "
+            "settings (more steps) or use the interval grid.</p>"
+        )
     parts.append(
         "<p>Read the plot left to right: further left is faster, lower is more accurate. Points ringed in black are "
         "on the <b>Pareto front</b>: no other render is both faster and more accurate, so pick among those, "
@@ -203,7 +254,8 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         "Error is the distance, in texels of the height image, between where a method's ray stops and "
         "where the exact intersection is; a p99 below 1 texel is invisible in practice, several texels show "
         "as swimming or missing detail. Holes are pixels the true surface covers that the method misses "
-        "(thin features and silhouettes).</p>")
+        "(thin features and silhouettes).</p>"
+    )
     parts.append(f"<p><img src='{e(plot_file)}' alt='speed versus error plot'></p>")
     parts.append("<h2>Ground truth</h2>")
     parts.append(
@@ -214,36 +266,64 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         f"{_num(gt.get('vs_reference', {}).get('uv_error_texels', {}).get('p99'))} texels, coverage mismatch "
         f"{_num(gt.get('vs_reference', {}).get('coverage', {}).get('holes'))} holes / "
         f"{_num(gt.get('vs_reference', {}).get('coverage', {}).get('extra'))} extra pixels. Errors against the "
-        "mesh below that level are the mesh's own tessellation, not the method's.</p>")
+        "mesh below that level are the mesh's own tessellation, not the method's.</p>"
+    )
     capped = gt.get("coarser_than_asked") or {}
     if capped:
-        detail = "; ".join(f"{e(name)}: level {c['level']} (the map needs {c['needed_level']}), one micro-triangle "
-                           f"edge per {c['texels_per_segment']:.3g} texels" for name, c in capped.items())
-        parts.append(f"<p><b>The ground truth is coarser than the height map</b> ({detail}): the mesh was capped. "
-                     f"Figures <i>vs mesh</i> marked {LIMITED_MARK} are limited by it: below about that many texels "
-                     "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> are not "
-                     "limited.</p>")
+        detail = "; ".join(
+            f"{e(name)}: level {c['level']} (the map needs {c['needed_level']}), one micro-triangle "
+            f"edge per {c['texels_per_segment']:.3g} texels"
+            for name, c in capped.items()
+        )
+        parts.append(
+            f"<p><b>The ground truth is coarser than the height map</b> ({detail}): the mesh was capped. "
+            f"Figures <i>vs mesh</i> marked {LIMITED_MARK} are limited by it: below about that many texels "
+            "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> are not "
+            "limited.</p>"
+        )
     if results.get("cycles", {}).get("image"):
         c = results["cycles"]
-        parts.append(f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, {c.get('samples')} samples, "
-                     f"{c.get('seconds', 0):.1f} s): the final look. It uses the material's own shading, so compare "
-                     f"shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>")
+        parts.append(
+            f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, {c.get('samples')} samples, "
+            f"{c.get('seconds', 0):.1f} s): the final look. It uses the material's own shading, so compare "
+            f"shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>"
+        )
         if c.get("changed_on_copies"):
             items = "".join(f"<li>{e(x)}</li>" for x in c["changed_on_copies"])
-            parts.append(f"<p class='note'>Changed for this render, on temporary copies only (the file's "
-                         f"objects and materials are untouched):</p><ul class='note'>{items}</ul>")
+            parts.append(
+                f"<p class='note'>Changed for this render, on temporary copies only (the file's "
+                f"objects and materials are untouched):</p><ul class='note'>{items}</ul>"
+            )
         if c.get("scene_settings_restored"):
-            parts.append("<p class='note'>Scene settings set for the render and restored after it: "
-                         f"{e(', '.join(c['scene_settings_restored']))}.</p>")
+            parts.append(
+                "<p class='note'>Scene settings set for the render and restored after it: "
+                f"{e(', '.join(c['scene_settings_restored']))}.</p>"
+            )
     elif results.get("cycles", {}).get("skipped"):
         parts.append(f"<p class='note'>Cycles reference: {e(results['cycles']['skipped'])}</p>")
-    parts.append("<h2>Results</h2><table><tr><th>method</th><th>setting</th><th>frame ms</th>"
-                 "<th>fetches/px</th><th>iter/px</th><th>p99 uv err<br>vs exact (texels)</th>"
-                 "<th>holes<br>vs exact</th><th>p99 uv err<br>vs mesh</th><th>p99 depth err<br>vs mesh (rel.)</th>"
-                 "<th>p50 normal err<br>vs mesh (°)</th><th>coverage<br>mismatch px</th><th>colour<br>PSNR dB</th>"
-                 "<th>image test<br>(Blender's)</th></tr>")
-    front = {id(rows[i]) for i in pareto_front([{"time_ms": r["time_ms"], "error": max(
-        r["vs_reference"]["uv_error_texels"]["p99"], ERROR_FLOOR)} for r in rows])} if rows else set()
+    parts.append(
+        "<h2>Results</h2><table><tr><th>method</th><th>setting</th><th>frame ms</th>"
+        "<th>fetches/px</th><th>iter/px</th><th>p99 uv err<br>vs exact (texels)</th>"
+        "<th>holes<br>vs exact</th><th>p99 uv err<br>vs mesh</th><th>p99 depth err<br>vs mesh (rel.)</th>"
+        "<th>p50 normal err<br>vs mesh (°)</th><th>coverage<br>mismatch px</th><th>colour<br>PSNR dB</th>"
+        "<th>image test<br>(Blender's)</th></tr>"
+    )
+    front = (
+        {
+            id(rows[i])
+            for i in pareto_front(
+                [
+                    {
+                        "time_ms": r["time_ms"],
+                        "error": max(r["vs_reference"]["uv_error_texels"]["p99"], ERROR_FLOOR),
+                    }
+                    for r in rows
+                ]
+            )
+        }
+        if rows
+        else set()
+    )
     mark = LIMITED_MARK if capped else ""
     for r in rows:
         ref, mesh = r["vs_reference"], r["vs_ground_truth"]
@@ -256,16 +336,23 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
             f"<td>{_num(ref['coverage']['hole_rate'] * 100, 2)}%</td><td>{_num(mesh['uv_error_texels']['p99'])}{mark}</td>"
             f"<td>{_num(mesh['depth_error_relative']['p99'])}</td><td>{_num(mesh.get('normal_error_deg', {}).get('p50'))}</td>"
             f"<td>{cov['holes'] + cov['extra']}</td><td>{_num(mesh.get('color_psnr'))}</td>"
-            f"<td>{'pass' if test.get('passed') else 'fail'} ({_num(test.get('fail_percent'), 2)}%)</td></tr>")
-    parts.append("</table><p class='note'>Green rows are on the Pareto front. Image test: OpenImageIO compare "
-                 f"against the mesh's colour image, a pixel fails above {results.get('fail_threshold', 0.016)}, the "
-                 f"image fails above {results.get('fail_percent', 1.0)}% failing pixels (Blender's render tests). "
-                 "Relative depth error is in units of the displacement range.</p>")
-    parts.append("<h2>Sheets</h2><p class='note'>Each sheet: the method | the subdivided mesh | uv error against "
-                 "the mesh (texels; magenta: coverage differs) | height fetches per pixel.</p>")
+            f"<td>{'pass' if test.get('passed') else 'fail'} ({_num(test.get('fail_percent'), 2)}%)</td></tr>"
+        )
+    parts.append(
+        "</table><p class='note'>Green rows are on the Pareto front. Image test: OpenImageIO compare "
+        f"against the mesh's colour image, a pixel fails above {results.get('fail_threshold', 0.016)}, the "
+        f"image fails above {results.get('fail_percent', 1.0)}% failing pixels (Blender's render tests). "
+        "Relative depth error is in units of the displacement range.</p>"
+    )
+    parts.append(
+        "<h2>Sheets</h2><p class='note'>Each sheet: the method | the subdivided mesh | uv error against "
+        "the mesh (texels; magenta: coverage differs) | height fetches per pixel.</p>"
+    )
     for r in rows:
-        parts.append(f"<h3>{e(r['method'])} · {e(r['setting'])}</h3><p><img src='{e(r['files']['sheet'])}' "
-                     f"alt='{e(r['method'])}'></p>")
+        parts.append(
+            f"<h3>{e(r['method'])} · {e(r['setting'])}</h3><p><img src='{e(r['files']['sheet'])}' "
+            f"alt='{e(r['method'])}'></p>"
+        )
     for w in results.get("warnings", []):
         parts.append(f"<p class='note'>Warning: {e(w)}</p>")
     parts.append(_files_html(results, plot_file))
@@ -276,28 +363,37 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
 def written_files(results: dict, plot_file: str = "speed_error.svg") -> list[tuple[str, str]]:
     """(label, file name) of every file a bake wrote, report.html aside."""
     gt = results.get("ground_truth", {})
-    out = [("results (everything, JSON)", "results.json"), ("results (one row per render, CSV)", "results.csv"),
-           ("speed vs error plot", plot_file)]
+    out = [
+        ("results (everything, JSON)", "results.json"),
+        ("results (one row per render, CSV)", "results.csv"),
+        ("speed vs error plot", plot_file),
+    ]
     out += [(f"ground truth: {key}", gt[key]) for key in ("image", "depth") if gt.get(key)]
     if results.get("cycles", {}).get("image"):
         out.append(("Cycles reference", results["cycles"]["image"]))
     for r in results.get("methods", []):
-        out += [(f"{r['method']} ({r['setting']}): {kind}", name) for kind, name in r.get("files", {}).items()]
+        out += [
+            (f"{r['method']} ({r['setting']}): {kind}", name) for kind, name in r.get("files", {}).items()
+        ]
     return out
 
 
 def _files_html(results: dict, plot_file: str) -> str:
     e = html.escape
-    items = "".join(f"<li><a href='{e(name)}'>{e(name)}</a> <span class='note'>{e(label)}</span></li>"
-                    for label, name in written_files(results, plot_file))
+    items = "".join(
+        f"<li><a href='{e(name)}'>{e(name)}</a> <span class='note'>{e(label)}</span></li>"
+        for label, name in written_files(results, plot_file)
+    )
     return f"<h2>Files</h2><ul>{items}</ul>"
 
 
 def incomplete_html(results: dict) -> str:
     """report.html of a bake that was stopped: says so first, then links what was written."""
     e = html.escape
-    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>Pixel Displacement: incomplete bake</title>"
-            "</head><body style='font-family:sans-serif'><h1>Incomplete bake</h1>"
-            f"<p><b>This bake was stopped</b> after: {e(str(results.get('stopped_after', '')))}. The files in this "
-            "folder are partial and some may be from an earlier bake; run it again for a report.</p>"
-            f"{_files_html(results, 'speed_error.svg')}</body></html>")
+    return (
+        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Pixel Displacement: incomplete bake</title>"
+        "</head><body style='font-family:sans-serif'><h1>Incomplete bake</h1>"
+        f"<p><b>This bake was stopped</b> after: {e(str(results.get('stopped_after', '')))}. The files in this "
+        "folder are partial and some may be from an earlier bake; run it again for a report.</p>"
+        f"{_files_html(results, 'speed_error.svg')}</body></html>"
+    )

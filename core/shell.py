@@ -199,7 +199,12 @@ def build_shell(
     tri_map, map_rows = _group_maps(world_from_tex)
     uv_kept = t_uv.reshape(-1, 2)
     domain = (
-        (float(uv_kept[:, 0].min()), float(uv_kept[:, 1].min()), float(uv_kept[:, 0].max()), float(uv_kept[:, 1].max()))
+        (
+            float(uv_kept[:, 0].min()),
+            float(uv_kept[:, 1].min()),
+            float(uv_kept[:, 0].max()),
+            float(uv_kept[:, 1].max()),
+        )
         if T
         else (0.0, 0.0, 0.0, 0.0)
     )
@@ -217,7 +222,8 @@ def build_shell(
         map_world_from_tex=world_from_tex[map_rows],
         uv_domain=domain,
         bounds=(tuple(map(float, position.min(axis=0))), tuple(map(float, position.max(axis=0))))
-        if position.size else ((0.0,) * 3, (0.0,) * 3),
+        if position.size
+        else ((0.0,) * 3, (0.0,) * 3),
         has_boundary=bool(boundary.any()),
         dropped_triangles=dropped,
         id_offset=id_offset,
@@ -236,8 +242,13 @@ def _group_maps(world_from_tex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return inverse.reshape(-1).astype(np.int64), first.astype(np.int64)
 
 
-def grid_mesh(nu: int, nv: int, size: tuple[float, float] = (2.0, 2.0), uv_scale: tuple[float, float] = (1.0, 1.0),
-              height_fn=None) -> MeshArrays:
+def grid_mesh(
+    nu: int,
+    nv: int,
+    size: tuple[float, float] = (2.0, 2.0),
+    uv_scale: tuple[float, float] = (1.0, 1.0),
+    height_fn=None,
+) -> MeshArrays:
     """A flat (or height_fn-bent) grid in the XY plane, normal +Z, UV [0, uv_scale]; for tests and demo scenes."""
     xs = np.linspace(-size[0] / 2, size[0] / 2, nu + 1)
     ys = np.linspace(-size[1] / 2, size[1] / 2, nv + 1)
@@ -252,7 +263,9 @@ def grid_mesh(nu: int, nv: int, size: tuple[float, float] = (2.0, 2.0), uv_scale
     normals = np.tile([0.0, 0.0, 1.0], (positions.shape[0], 1))
     if height_fn is not None:
         # Smooth normals from the triangles, as Blender's smooth shading would give.
-        fn = np.cross(positions[tris[:, 1]] - positions[tris[:, 0]], positions[tris[:, 2]] - positions[tris[:, 0]])
+        fn = np.cross(
+            positions[tris[:, 1]] - positions[tris[:, 0]], positions[tris[:, 2]] - positions[tris[:, 0]]
+        )
         normals = np.zeros_like(positions)
         for k in range(3):
             np.add.at(normals, tris[:, k], fn)

@@ -75,8 +75,9 @@ def refine_for(method_id: str, error_target: float, density: float) -> int:
     return int(methods.method(method_id).refine)
 
 
-def settings_for(material: Mapping, *, texture_size: tuple[int, int] = (1024, 1024),
-                 max_travel_uv: float = 1.0) -> dict:
+def settings_for(
+    material: Mapping, *, texture_size: tuple[int, int] = (1024, 1024), max_travel_uv: float = 1.0
+) -> dict:
     """MethodSettings fields for a material's settings (PropertyGroup field names as keys).
 
     ``texture_size`` is the height map's (width, height); ``max_travel_uv`` the
@@ -98,8 +99,12 @@ def settings_for(material: Mapping, *, texture_size: tuple[int, int] = (1024, 10
         "fade_distance": max(float(material.get("fade_distance", 0.0)), 0.0),
     }
     if str(material.get("quality_mode", "AUTO")) == "FIXED":
-        out.update(steps=int(material.get("steps", 16)), refine=int(material.get("refine_steps", 4)),
-                   auto_steps=False, step_density=1.0)
+        out.update(
+            steps=int(material.get("steps", 16)),
+            refine=int(material.get("refine_steps", 4)),
+            auto_steps=False,
+            step_density=1.0,
+        )
         return out
     target = float(material.get("error_target", 0.05))
     size = max(int(texture_size[0]), int(texture_size[1]), 1)
@@ -120,6 +125,10 @@ def settings_for(material: Mapping, *, texture_size: tuple[int, int] = (1024, 10
     else:
         steps = math.ceil(travel_texels * density)
         refine = refine_for(search, target, density)
-    out.update(steps=int(min(max(steps, MIN_CAP), MAX_STEPS)), refine=int(refine), auto_steps=True,
-               step_density=density)
+    out.update(
+        steps=int(min(max(steps, MIN_CAP), MAX_STEPS)),
+        refine=int(refine),
+        auto_steps=True,
+        step_density=density,
+    )
     return out

@@ -27,10 +27,21 @@ def dropped_triangles_problem(count: int) -> Problem:
     return Problem("WARNING", f"{count} triangles with no area or no UV area are not displaced.")
 
 
-def build_surface(name: str, mesh: MeshArrays, matrix_world, field: HeightField, *, midlevel: float,
-                  scale: float, lock_to_object_scale: bool = True, id_offset: int = 0,
-                  albedo: np.ndarray | None = None, albedo_key_: str | None = None,
-                  model: str = "AUTO", curved_from=None) -> tuple[Surface | None, list[Problem]]:
+def build_surface(
+    name: str,
+    mesh: MeshArrays,
+    matrix_world,
+    field: HeightField,
+    *,
+    midlevel: float,
+    scale: float,
+    lock_to_object_scale: bool = True,
+    id_offset: int = 0,
+    albedo: np.ndarray | None = None,
+    albedo_key_: str | None = None,
+    model: str = "AUTO",
+    curved_from=None,
+) -> tuple[Surface | None, list[Problem]]:
     """The Surface of ``mesh`` under ``matrix_world`` displaced by ``field`` ((h - midlevel) * scale).
 
     Returns (None, problems) when no triangle can be displaced.  ``model``: see
@@ -41,23 +52,39 @@ def build_surface(name: str, mesh: MeshArrays, matrix_world, field: HeightField,
     """
     matrix_world = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
     d_range = field.displacement_range(midlevel, scale)
-    shell = build_shell(mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale,
-                        id_offset=id_offset)
+    shell = build_shell(
+        mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset
+    )
     problems = [dropped_triangles_problem(shell.dropped_triangles)] if shell.dropped_triangles else []
     if shell.triangle_count == 0:
         return None, [*problems, Problem("ERROR", NO_TRIANGLES)]
     if curved_from is not None and lock_to_object_scale:
         curved = curved_shell.moved(curved_from, matrix_world)
     else:
-        curved = curved_shell_for(mesh, matrix_world, d_range, (field.width, field.height), field=field,
-                                  lock_to_object_scale=lock_to_object_scale, model=model)
+        curved = curved_shell_for(
+            mesh,
+            matrix_world,
+            d_range,
+            (field.width, field.height),
+            field=field,
+            lock_to_object_scale=lock_to_object_scale,
+            model=model,
+        )
     surface = Surface(
-        name=name, shell=shell, field=field, base_z=field.z_of_displacement(0.0, midlevel, scale),
-        shell_key=shell_key(shell), height_key=height_key(field), albedo=albedo,
+        name=name,
+        shell=shell,
+        field=field,
+        base_z=field.z_of_displacement(0.0, midlevel, scale),
+        shell_key=shell_key(shell),
+        height_key=height_key(field),
+        albedo=albedo,
         albedo_key=albedo_key(albedo) if albedo_key_ is None else albedo_key_,
-        wrap_domain=shell.has_boundary, curved=curved,
+        wrap_domain=shell.has_boundary,
+        curved=curved,
         curved_key=curved_key(curved) if curved is not None else "",
-        mesh=mesh, matrix_world=matrix_world, displacement_range=d_range,
+        mesh=mesh,
+        matrix_world=matrix_world,
+        displacement_range=d_range,
         lock_to_object_scale=lock_to_object_scale,
     )
     return surface, problems

@@ -59,11 +59,12 @@ SENTINELS = {
     "PD_TINY": ("1e-30", "the smallest magnitude a divisor is clamped to (prevents division by zero)"),
     # Finite (IEEE inf is not guaranteed under GLSL's relaxed float rules), and beyond any ray parameter,
     # height or texel distance a search meets: min/max with it are identities, comparisons stay ordered.
-    "PD_HUGE": ("1e30", "a distance or parameter no ray reaches (\"never\", \"empty\" min/max bounds)"),
+    "PD_HUGE": ("1e30", 'a distance or parameter no ray reaches ("never", "empty" min/max bounds)'),
 }
 
 
 # ---- The uniform block ---------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Param:
@@ -100,8 +101,15 @@ PASS_PARAMS = (
 )
 MAX_CLIP_PLANES = 6  # a clipping region (Alt+B) is a box: six planes
 
-_LANES = {"float": ("float", 1), "vec2": ("float", 2), "vec3": ("float", 3),
-          "int": ("int", 1), "ivec2": ("int", 2), "ivec3": ("int", 3), "ivec4": ("int", 4)}
+_LANES = {
+    "float": ("float", 1),
+    "vec2": ("float", 2),
+    "vec3": ("float", 3),
+    "int": ("int", 1),
+    "ivec2": ("int", 2),
+    "ivec3": ("int", 3),
+    "ivec4": ("int", 4),
+}
 _SWIZZLE = "xyzw"
 
 
@@ -136,7 +144,7 @@ def _layout(params: tuple[Param, ...]) -> tuple[list[tuple[str, str, int]], list
                 members.append((f"{'vec4' if kind == 'float' else 'ivec4'} {name};", name, words))
                 lane = open_lane[kind] = [name, words, 0]
                 words += 4
-            swizzle = "." + _SWIZZLE[lane[2]:lane[2] + n]
+            swizzle = "." + _SWIZZLE[lane[2] : lane[2] + n]
             slots.append(_Slot(p, lane[0], lane[1] + lane[2], n, kind, swizzle))
             lane[2] += n
         elif p.type in ("vec4", "mat4"):
@@ -188,7 +196,7 @@ def pack_params(values: Mapping[str, object]) -> bytes:
             data = np.atleast_1d(np.asarray(value, dtype=np.float32)).reshape(-1)
         if data.size > s.components:
             raise ValueError(f"u_{s.param.name}: {data.size} values, the block holds {s.components}")
-        (ints if s.kind == "int" else floats)[s.offset:s.offset + data.size] = data
+        (ints if s.kind == "int" else floats)[s.offset : s.offset + data.size] = data
     return floats.tobytes()
 
 
@@ -201,6 +209,20 @@ def glsl_defines() -> dict[str, str]:
     return out
 
 
-__all__ = ["DEBUG_MODES", "DEBUG_VIEWS", "FLAG", "FLAGS", "MAX_CLIP_PLANES", "PASS_PARAMS", "Param",
-           "SENTINELS", "WRAP", "WRAPS", "WRAP_CODES", "glsl_defines", "pack_params", "params_defines",
-           "params_typedef"]
+__all__ = [
+    "DEBUG_MODES",
+    "DEBUG_VIEWS",
+    "FLAG",
+    "FLAGS",
+    "MAX_CLIP_PLANES",
+    "PASS_PARAMS",
+    "Param",
+    "SENTINELS",
+    "WRAP",
+    "WRAPS",
+    "WRAP_CODES",
+    "glsl_defines",
+    "pack_params",
+    "params_defines",
+    "params_typedef",
+]

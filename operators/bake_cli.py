@@ -49,37 +49,94 @@ def _int_at_least(low: int, meaning: str):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR",
-                        help="output folder (created if missing); //DIR is next to the .blend file, as in Blender")
-    parser.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
-                        help="methods to compare: ID for its default quality settings, or ID:N for N steps "
-                        "(steps per texel for INTERVAL); e.g. INTERVAL POM:16 BUMP. Default: interval grid, "
-                        f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {comparison.MAX_STEPS} "
-                        "(a second per frame past that)")
-    parser.add_argument("--resolution", type=_resolution, default=None, metavar="WxH",
-                        help="render size (default: the scene's render resolution at its percentage, as F12)")
-    parser.add_argument("--objects", nargs="+", default=(), metavar="NAME",
-                        help="compare only these objects (default: every visible one)")
-    parser.add_argument("--materials", nargs="+", default=(), metavar="NAME",
-                        help="compare only these materials (default: every one with the preview enabled)")
-    parser.add_argument("--enable-preview", action="store_true",
-                        help="enable the preview for this run on the chosen materials (all with a displacement "
-                        "image when --materials is not given); the file is not changed")
-    parser.add_argument("--camera", default="", metavar="NAME", help="camera object (default: the scene camera)")
-    parser.add_argument("--demo", action="store_true",
-                        help="build the built-in demo scene (bricks, rock noise, spikes, steps on a plane, a sphere "
-                        "and a bent sheet) in a new scene and bake it")
-    parser.add_argument("--max-triangles", type=_int_at_least(1, "at least 1"), default=ground_truth.DEFAULT_MAX_TRIANGLES, metavar="N",
-                        help=f"refuse a ground-truth mesh above N triangles (default {ground_truth.DEFAULT_MAX_TRIANGLES:,})")
-    parser.add_argument("--texels-per-segment", type=_positive_float, default=1.0, metavar="T",
-                        help="ground-truth micro-triangle edge in height texels, above 0 (default 1)")
-    parser.add_argument("--repeats", type=_int_at_least(1, "at least 1"), default=5, help="timed frames per method (median reported)")
-    parser.add_argument("--docs", type=Path, default=None, metavar="DIR",
-                        help="also copy the interval grid's sheet and the speed-vs-error plot to DIR as small "
-                        "images (make demo: docs/)")
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (created if missing); //DIR is next to the .blend file, as in Blender",
+    )
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="methods to compare: ID for its default quality settings, or ID:N for N steps "
+        "(steps per texel for INTERVAL); e.g. INTERVAL POM:16 BUMP. Default: interval grid, "
+        f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {comparison.MAX_STEPS} "
+        "(a second per frame past that)",
+    )
+    parser.add_argument(
+        "--resolution",
+        type=_resolution,
+        default=None,
+        metavar="WxH",
+        help="render size (default: the scene's render resolution at its percentage, as F12)",
+    )
+    parser.add_argument(
+        "--objects",
+        nargs="+",
+        default=(),
+        metavar="NAME",
+        help="compare only these objects (default: every visible one)",
+    )
+    parser.add_argument(
+        "--materials",
+        nargs="+",
+        default=(),
+        metavar="NAME",
+        help="compare only these materials (default: every one with the preview enabled)",
+    )
+    parser.add_argument(
+        "--enable-preview",
+        action="store_true",
+        help="enable the preview for this run on the chosen materials (all with a displacement "
+        "image when --materials is not given); the file is not changed",
+    )
+    parser.add_argument(
+        "--camera", default="", metavar="NAME", help="camera object (default: the scene camera)"
+    )
+    parser.add_argument(
+        "--demo",
+        action="store_true",
+        help="build the built-in demo scene (bricks, rock noise, spikes, steps on a plane, a sphere "
+        "and a bent sheet) in a new scene and bake it",
+    )
+    parser.add_argument(
+        "--max-triangles",
+        type=_int_at_least(1, "at least 1"),
+        default=ground_truth.DEFAULT_MAX_TRIANGLES,
+        metavar="N",
+        help=f"refuse a ground-truth mesh above N triangles (default {ground_truth.DEFAULT_MAX_TRIANGLES:,})",
+    )
+    parser.add_argument(
+        "--texels-per-segment",
+        type=_positive_float,
+        default=1.0,
+        metavar="T",
+        help="ground-truth micro-triangle edge in height texels, above 0 (default 1)",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=_int_at_least(1, "at least 1"),
+        default=5,
+        help="timed frames per method (median reported)",
+    )
+    parser.add_argument(
+        "--docs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also copy the interval grid's sheet and the speed-vs-error plot to DIR as small "
+        "images (make demo: docs/)",
+    )
     parser.add_argument("--no-cycles", action="store_true", help="skip the Cycles final-look reference")
-    parser.add_argument("--cycles-samples", type=_int_at_least(0, "0 (skip Cycles) or more"), default=16,
-                        metavar="N", help="Cycles samples (default 16); 0 skips the Cycles reference, as in the operator")
+    parser.add_argument(
+        "--cycles-samples",
+        type=_int_at_least(0, "0 (skip Cycles) or more"),
+        default=16,
+        metavar="N",
+        help="Cycles samples (default 16); 0 skips the Cycles reference, as in the operator",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,10 +155,19 @@ def run(args: argparse.Namespace) -> int:
     else:
         scene = bpy.context.scene
     options = bake_job.BakeOptions(
-        out_dir=out, plan=plan, resolution=args.resolution, camera=args.camera,
-        max_triangles=args.max_triangles, texels_per_segment=args.texels_per_segment, repeats=args.repeats,
-        cycles=not args.no_cycles and args.cycles_samples > 0, cycles_samples=args.cycles_samples,
-        objects=tuple(args.objects), materials=tuple(args.materials), enable_preview=args.enable_preview)
+        out_dir=out,
+        plan=plan,
+        resolution=args.resolution,
+        camera=args.camera,
+        max_triangles=args.max_triangles,
+        texels_per_segment=args.texels_per_segment,
+        repeats=args.repeats,
+        cycles=not args.no_cycles and args.cycles_samples > 0,
+        cycles_samples=args.cycles_samples,
+        objects=tuple(args.objects),
+        materials=tuple(args.materials),
+        enable_preview=args.enable_preview,
+    )
     try:
         results = bake_job.run_all(scene, options, progress=lambda text: print(text, flush=True))
     except (bake_job.BakeError, displaced_mesh.TooManyTriangles) as error:
@@ -132,6 +198,7 @@ def _copy_docs(results: dict, out: Path, docs: Path) -> None:
     row = interval[len(interval) // 2] if interval else rows[0]
     sheet = images.read_image(out / row["files"]["sheet"])
     images.write_png_encoded(docs / "demo_sheet.png", images.resize(sheet, 960))
-    (docs / "demo_speed_error.svg").write_text((out / "speed_error.svg").read_text(encoding="utf-8"),
-                                               encoding="utf-8")
+    (docs / "demo_speed_error.svg").write_text(
+        (out / "speed_error.svg").read_text(encoding="utf-8"), encoding="utf-8"
+    )
     print(f"docs images written: {docs / 'demo_sheet.png'}, {docs / 'demo_speed_error.svg'}", flush=True)

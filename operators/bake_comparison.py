@@ -18,8 +18,10 @@ def _method_label(method_id: str) -> str:
     return "Interval Grid" if method_id == "INTERVAL" else title_case(methods.method(method_id).label)
 
 
-_METHOD_ITEMS = [(m, _method_label(m), f"Compare {_method_label(m)} at its default quality settings")
-                 for m in dict.fromkeys(e.method_id for e in comparison.default_plan())]
+_METHOD_ITEMS = [
+    (m, _method_label(m), f"Compare {_method_label(m)} at its default quality settings")
+    for m in dict.fromkeys(e.method_id for e in comparison.default_plan())
+]
 
 
 IMAGE_OWNER = "pixel_displacement_bake"  # custom property marking the images a bake loaded
@@ -32,11 +34,15 @@ def load_result_images(results: dict, out_dir: Path) -> list[str]:
     name in use), so no image of the user's is ever replaced; a later bake reloads the images an
     earlier one loaded from the same files.
     """
-    wanted = [("PD ground truth", results.get("ground_truth", {}).get("image")),
-              ("PD Cycles reference", results.get("cycles", {}).get("image"))]
+    wanted = [
+        ("PD ground truth", results.get("ground_truth", {}).get("image")),
+        ("PD Cycles reference", results.get("cycles", {}).get("image")),
+    ]
     for r in results.get("methods", []):  # the sheet to look at, the error buffer (float EXR) to measure
-        wanted += [(f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]),
-                   (f"PD {r['method']} ({r['setting']}) error", r["files"]["error"])]
+        wanted += [
+            (f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]),
+            (f"PD {r['method']} ({r['setting']}) error", r["files"]["error"]),
+        ]
     data = {r["files"]["error"] for r in results.get("methods", [])}  # texels, not colours
     ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
     names = []
@@ -64,20 +70,41 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
     bl_label = "Bake Comparison"
     bl_options = {"REGISTER"}
 
-    directory: StringProperty(name="Output Folder", subtype="DIR_PATH", default="//pixel_displacement_report/")
-    methods: EnumProperty(name="Methods", items=_METHOD_ITEMS, options={"ENUM_FLAG"},
-                          default={item[0] for item in _METHOD_ITEMS})
-    use_scene_resolution: BoolProperty(name="Scene Resolution", default=True,
-                                       description="Bake at the scene's render resolution and percentage, as F12")
+    directory: StringProperty(
+        name="Output Folder", subtype="DIR_PATH", default="//pixel_displacement_report/"
+    )
+    methods: EnumProperty(
+        name="Methods",
+        items=_METHOD_ITEMS,
+        options={"ENUM_FLAG"},
+        default={item[0] for item in _METHOD_ITEMS},
+    )
+    use_scene_resolution: BoolProperty(
+        name="Scene Resolution",
+        default=True,
+        description="Bake at the scene's render resolution and percentage, as F12",
+    )
     width: IntProperty(name="Width", default=640, min=16, max=8192)
     height: IntProperty(name="Height", default=360, min=16, max=8192)
-    load_images: BoolProperty(name="Load Images", default=True,
-                              description="Load the sheets and reference images as images named 'PD ...' "
-                              "(new images: yours are never replaced)")
-    max_triangles: IntProperty(name="Max Triangles", default=ground_truth.DEFAULT_MAX_TRIANGLES, min=1000,
-                               description="Refuse a ground-truth mesh with more triangles than this")
-    cycles_samples: IntProperty(name="Cycles Samples", default=16, min=0, max=4096,
-                                description="Samples of the Cycles reference; 0 skips it")
+    load_images: BoolProperty(
+        name="Load Images",
+        default=True,
+        description="Load the sheets and reference images as images named 'PD ...' "
+        "(new images: yours are never replaced)",
+    )
+    max_triangles: IntProperty(
+        name="Max Triangles",
+        default=ground_truth.DEFAULT_MAX_TRIANGLES,
+        min=1000,
+        description="Refuse a ground-truth mesh with more triangles than this",
+    )
+    cycles_samples: IntProperty(
+        name="Cycles Samples",
+        default=16,
+        min=0,
+        max=4096,
+        description="Samples of the Cycles reference; 0 skips it",
+    )
 
     _timer = None
     _steps = None
@@ -92,8 +119,12 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
         if scene.camera is None:
             cls.poll_message_set("The scene needs a camera: the comparison renders the camera's view")
             return False
-        if not any(s.material is not None and s.material.pixel_displacement.enabled
-                   for o in scene.objects if o.type == "MESH" for s in o.material_slots):
+        if not any(
+            s.material is not None and s.material.pixel_displacement.enabled
+            for o in scene.objects
+            if o.type == "MESH"
+            for s in o.material_slots
+        ):
             cls.poll_message_set("Enable Pixel Displacement on a material of a visible mesh first")
             return False
         return True
@@ -101,10 +132,13 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
     def _options(self) -> bake_job.BakeOptions:
         plan = [e for e in comparison.default_plan() if e.method_id in self.methods]
         return bake_job.BakeOptions(
-            out_dir=Path(bpy.path.abspath(self.directory)), plan=plan,
+            out_dir=Path(bpy.path.abspath(self.directory)),
+            plan=plan,
             resolution=None if self.use_scene_resolution else (self.width, self.height),
-            max_triangles=self.max_triangles, cycles=self.cycles_samples > 0,
-            cycles_samples=max(self.cycles_samples, 1))
+            max_triangles=self.max_triangles,
+            cycles=self.cycles_samples > 0,
+            cycles_samples=max(self.cycles_samples, 1),
+        )
 
     def _check(self) -> str:
         if not self.methods:
@@ -136,7 +170,9 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
                 self.report({"ERROR"}, f"Bake Comparison: {error}")
                 return {"CANCELLED"}
             except KeyboardInterrupt:
-                self.report({"WARNING"}, "Bake Comparison interrupted; the files written so far are marked incomplete")
+                self.report(
+                    {"WARNING"}, "Bake Comparison interrupted; the files written so far are marked incomplete"
+                )
                 return {"CANCELLED"}
             finally:
                 wm.progress_end()
@@ -189,7 +225,9 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
     def _cancelled(self, context):
         self._steps.close()  # the folder's report then says the bake is incomplete
         self._finish(context)
-        self.report({"WARNING"}, "Bake Comparison cancelled; the files written so far are kept, marked incomplete")
+        self.report(
+            {"WARNING"}, "Bake Comparison cancelled; the files written so far are kept, marked incomplete"
+        )
         return {"CANCELLED"}
 
     def modal(self, context, event):

@@ -66,13 +66,26 @@ class PIXELDISP_OT_bake_height(bpy.types.Operator):
     bl_label = "Bake Height to Image"
     bl_options = {"REGISTER", "UNDO"}
 
-    resolution: IntProperty(name="Resolution", description="Width and height of the new image. "
-                            "Bake time and memory grow with its square", default=1024, min=8, max=8192)
-    samples: IntProperty(name="Samples", description="Cycles samples per texel: more smooths the texel's "
-                         "average, at a linear cost", default=4, min=1, max=256)
-    use_baked: BoolProperty(name="Use in Preview", description="Switch this material's Pixel Displacement "
-                            "height source to the baked image (the node tree itself is not changed)",
-                            default=False)
+    resolution: IntProperty(
+        name="Resolution",
+        description="Width and height of the new image. Bake time and memory grow with its square",
+        default=1024,
+        min=8,
+        max=8192,
+    )
+    samples: IntProperty(
+        name="Samples",
+        description="Cycles samples per texel: more smooths the texel's average, at a linear cost",
+        default=4,
+        min=1,
+        max=256,
+    )
+    use_baked: BoolProperty(
+        name="Use in Preview",
+        description="Switch this material's Pixel Displacement "
+        "height source to the baked image (the node tree itself is not changed)",
+        default=False,
+    )
 
     @classmethod
     def poll(cls, context) -> bool:
@@ -107,8 +120,14 @@ class PIXELDISP_OT_bake_height(bpy.types.Operator):
         disp, _ = found
         midlevel = float(disp.inputs["Midlevel"].default_value)
         scale = float(disp.inputs["Scale"].default_value)
-        image = bpy.data.images.new(f"{mat.name} Height", self.resolution, self.resolution, alpha=False,
-                                    float_buffer=True, is_data=True)
+        image = bpy.data.images.new(
+            f"{mat.name} Height",
+            self.resolution,
+            self.resolution,
+            alpha=False,
+            float_buffer=True,
+            is_data=True,
+        )
         image.colorspace_settings.name = "Non-Color"
         temp = mat.copy()
         temp.name = f".{mat.name} height bake"
@@ -123,8 +142,9 @@ class PIXELDISP_OT_bake_height(bpy.types.Operator):
             for o in context.view_layer.objects:
                 o.select_set(o == obj)
             context.view_layer.objects.active = obj
-            with context.temp_override(object=obj, active_object=obj, selected_objects=[obj],
-                                       selected_editable_objects=[obj]):
+            with context.temp_override(
+                object=obj, active_object=obj, selected_objects=[obj], selected_editable_objects=[obj]
+            ):
                 result = bpy.ops.object.bake(type="EMIT", margin=4, use_clear=True, target="IMAGE_TEXTURES")
             if "FINISHED" not in result:
                 raise RuntimeError(f"the Cycles bake returned {set(result)}")
@@ -144,8 +164,11 @@ class PIXELDISP_OT_bake_height(bpy.types.Operator):
             s.midlevel = midlevel
             s.scale = scale
             s.uv_map = obj.data.uv_layers.active.name if obj.data.uv_layers.active else ""
-        self.report({"INFO"}, f"Baked the height of '{mat.name}' into image '{image.name}'"
-                    + (" and switched the preview to it" if self.use_baked else ""))
+        self.report(
+            {"INFO"},
+            f"Baked the height of '{mat.name}' into image '{image.name}'"
+            + (" and switched the preview to it" if self.use_baked else ""),
+        )
         return {"FINISHED"}
 
     @staticmethod

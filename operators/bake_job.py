@@ -41,8 +41,10 @@ def resolve_out_dir(text: str | Path) -> Path:
     text = str(text)
     if text.startswith("//"):
         if not bpy.data.filepath:
-            raise BakeError(f"{text!r} is relative to the .blend file ('//'), and this file is not saved: "
-                            "save it first or give an absolute folder")
+            raise BakeError(
+                f"{text!r} is relative to the .blend file ('//'), and this file is not saved: "
+                "save it first or give an absolute folder"
+            )
         return Path(bpy.path.abspath(text))
     return Path(text)
 
@@ -68,12 +70,16 @@ class BakeOptions:
         """What is wrong with these options, each saying what is allowed (empty: fine)."""
         out = []
         if not (math.isfinite(self.texels_per_segment) and self.texels_per_segment > 0):
-            out.append(f"texels per segment must be a number above 0 (1 = one height texel per micro-triangle "
-                       f"edge), got {self.texels_per_segment}")
+            out.append(
+                f"texels per segment must be a number above 0 (1 = one height texel per micro-triangle "
+                f"edge), got {self.texels_per_segment}"
+            )
         if self.repeats < 1:
             out.append(f"repeats must be at least 1, got {self.repeats}")
         if self.cycles_samples < 0:
-            out.append(f"Cycles samples must be 0 (skip the Cycles reference) or more, got {self.cycles_samples}")
+            out.append(
+                f"Cycles samples must be 0 (skip the Cycles reference) or more, got {self.cycles_samples}"
+            )
         if self.max_triangles < 1:
             out.append(f"max triangles must be at least 1, got {self.max_triangles}")
         if not self.plan:
@@ -81,8 +87,10 @@ class BakeOptions:
         for entry in self.plan:
             steps = entry.params.get("steps", 1)
             if not 1 <= steps <= comparison.MAX_STEPS:
-                out.append(f"{entry.family} ({entry.setting}): steps must be 1 to {comparison.MAX_STEPS}; "
-                           f"{comparison.STEP_CAP_REASON}")
+                out.append(
+                    f"{entry.family} ({entry.setting}): steps must be 1 to {comparison.MAX_STEPS}; "
+                    f"{comparison.STEP_CAP_REASON}"
+                )
         return out
 
 
@@ -92,8 +100,15 @@ def sheet_title(entry: PlanEntry) -> str:
 
 
 def _buffers(result: offscreen.RenderResult) -> Buffers:
-    return Buffers(mask=result.mask, uv=result.uv, height=result.height, view_depth=result.view_depth,
-                   normal=result.normal, color=result.color, map_id=result.map_id)
+    return Buffers(
+        mask=result.mask,
+        uv=result.uv,
+        height=result.height,
+        view_depth=result.view_depth,
+        normal=result.normal,
+        color=result.color,
+        map_id=result.map_id,
+    )
 
 
 class BakeJob:
@@ -126,8 +141,10 @@ class BakeJob:
         if self.options.resolution is not None:
             return self.options.resolution
         r = self.scene.render
-        return (max(round(r.resolution_x * r.resolution_percentage / 100), 8),
-                max(round(r.resolution_y * r.resolution_percentage / 100), 8))
+        return (
+            max(round(r.resolution_x * r.resolution_percentage / 100), 8),
+            max(round(r.resolution_y * r.resolution_percentage / 100), 8),
+        )
 
     def _chosen_objects(self, view_layer) -> list[bpy.types.Object]:
         visible = [o for o in self.scene.objects if o.visible_get(view_layer=view_layer)]
@@ -137,8 +154,10 @@ class BakeJob:
         missing = [n for n in names if n not in {o.name for o in visible}]
         if missing:
             known = ", ".join(sorted(o.name for o in visible if o.type == "MESH")) or "none"
-            raise BakeError(f"no visible object named {', '.join(map(repr, missing))} in scene "
-                            f"{self.scene.name!r}; visible meshes: {known}")
+            raise BakeError(
+                f"no visible object named {', '.join(map(repr, missing))} in scene "
+                f"{self.scene.name!r}; visible meshes: {known}"
+            )
         return [o for o in visible if o.name in set(names)]
 
     def _enable_for_run(self) -> None:
@@ -148,13 +167,17 @@ class BakeJob:
         missing = sorted(names - {m.name for m in used})
         if missing:
             known = ", ".join(sorted(m.name for m in used)) or "none"
-            raise BakeError(f"no material named {', '.join(map(repr, missing))} on the chosen objects; "
-                            f"their materials: {known}")
+            raise BakeError(
+                f"no material named {', '.join(map(repr, missing))} on the chosen objects; "
+                f"their materials: {known}"
+            )
         choice = {}
         for mat in used:
             chosen = mat.name in names if names else True
-            choice[mat.name] = chosen and (mat.pixel_displacement.enabled or (
-                self.options.enable_preview and scene_reading.read_height_source(mat).image is not None))
+            choice[mat.name] = chosen and (
+                mat.pixel_displacement.enabled
+                or (self.options.enable_preview and scene_reading.read_height_source(mat).image is not None)
+            )
         scene_reading.set_run_choice(choice)
 
     def _prepare(self) -> None:
@@ -187,20 +210,33 @@ class BakeJob:
         read = scene_reading.read_surfaces(self.depsgraph, self.objects)
         self.warnings += read.messages()
         if not read.surfaces:
-            detail = "; ".join(read.errors()) or "enable Pixel Displacement on a material with a Displacement node"
+            detail = (
+                "; ".join(read.errors()) or "enable Pixel Displacement on a material with a Displacement node"
+            )
             raise BakeError(f"nothing to compare: no visible object has a previewable material ({detail})")
         self.surfaces = read.surfaces
-        self.infos = [SurfaceInfo(s.field.width, s.field.height, s.field.wrap, s.shell.id_offset,
-                                  s.shell.map_count,
-                                  float(np.median(np.linalg.norm(s.shell.map_world_from_tex[:, :, 2], axis=1))))
-                      for s in self.surfaces]
+        self.infos = [
+            SurfaceInfo(
+                s.field.width,
+                s.field.height,
+                s.field.wrap,
+                s.shell.id_offset,
+                s.shell.map_count,
+                float(np.median(np.linalg.norm(s.shell.map_world_from_tex[:, :, 2], axis=1))),
+            )
+            for s in self.surfaces
+        ]
         self.world_from_tex = np.concatenate([s.shell.map_world_from_tex for s in self.surfaces])
         self.sources = ground_truth.ground_truth_sources(self.surfaces)
 
     def _build_ground_truth(self, share: float) -> Iterator[tuple[float, str]]:
         """The subdivided mesh in chunks: a step per chunk, so Esc and Ctrl-C stop it part way."""
-        build = ground_truth.build_ground_truth_steps(self.sources, self.view, max_triangles=self.options.max_triangles,
-                                                      texels_per_segment=self.options.texels_per_segment)
+        build = ground_truth.build_ground_truth_steps(
+            self.sources,
+            self.view,
+            max_triangles=self.options.max_triangles,
+            texels_per_segment=self.options.texels_per_segment,
+        )
         try:
             while True:
                 fraction = next(build)
@@ -213,7 +249,8 @@ class BakeJob:
             self.warnings.append(
                 f"{name}: the ground truth mesh is capped at level {cap['level']} (the height map needs "
                 f"{cap['needed_level']}): one micro-triangle edge per {cap['texels_per_segment']:.3g} texels, so "
-                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's")
+                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's"
+            )
 
     # ---- the exact reference ---------------------------------------------------------------
 
@@ -229,17 +266,23 @@ class BakeJob:
         on_curved = np.zeros(result.mask.shape, dtype=bool)
         for s in self.surfaces:
             if s.curved is not None:
-                on_curved |= (result.map_id >= s.shell.id_offset) & (result.map_id < s.shell.id_offset + s.shell.map_count)
+                on_curved |= (result.map_id >= s.shell.id_offset) & (
+                    result.map_id < s.shell.id_offset + s.shell.map_count
+                )
         ids = np.where(result.mask & ~on_curved, result.map_id, self.shell_ids)
         differ = ids != self.shell_ids
         ref = self.ref
         if differ.any():
             extra = self._reference(np.where(differ, ids, -1))
-            ref = evaluate.ReferenceView(np.where(differ, extra.mask, ref.mask),
-                                         np.where(differ[..., None], extra.uv, ref.uv),
-                                         np.where(differ, extra.z, ref.z), ref.surface_index)
-        flat = comparison.reference_buffers(ref.mask, ref.uv, ref.z, np.where(ref.mask, ids, -1),
-                                            self.world_from_tex, self.view.view_matrix)
+            ref = evaluate.ReferenceView(
+                np.where(differ, extra.mask, ref.mask),
+                np.where(differ[..., None], extra.uv, ref.uv),
+                np.where(differ, extra.z, ref.z),
+                ref.surface_index,
+            )
+        flat = comparison.reference_buffers(
+            ref.mask, ref.uv, ref.z, np.where(ref.mask, ids, -1), self.world_from_tex, self.view.view_matrix
+        )
         return self._with_curved(flat)
 
     def _curved_reference(self) -> curved_reference.CurvedView | None:
@@ -251,7 +294,11 @@ class BakeJob:
         v = self.view
         view = curved_reference.reference_view(
             [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
-            v.view_matrix, v.projection, v.width, v.height)
+            v.view_matrix,
+            v.projection,
+            v.width,
+            v.height,
+        )
         offsets = np.array([s.shell.id_offset for _, s in curved])
         view_ids = np.where(view.mask, offsets[np.maximum(view.surface_index, 0)], -1)
         self.curved_ids = view_ids
@@ -263,10 +310,13 @@ class BakeJob:
         if cv is None:
             return flat
         take = cv.mask & (~flat.mask | (np.nan_to_num(cv.depth, nan=np.inf) < flat.view_depth))
-        return Buffers(mask=flat.mask | cv.mask, uv=np.where(take[..., None], np.nan_to_num(cv.uv), flat.uv),
-                       height=np.where(take, np.nan_to_num(cv.z), flat.height),
-                       view_depth=np.where(take, np.nan_to_num(cv.depth), flat.view_depth),
-                       map_id=np.where(take, self.curved_ids, flat.map_id))
+        return Buffers(
+            mask=flat.mask | cv.mask,
+            uv=np.where(take[..., None], np.nan_to_num(cv.uv), flat.uv),
+            height=np.where(take, np.nan_to_num(cv.z), flat.height),
+            view_depth=np.where(take, np.nan_to_num(cv.depth), flat.view_depth),
+            map_id=np.where(take, self.curved_ids, flat.map_id),
+        )
 
     # ---- steps -------------------------------------------------------------------------------
 
@@ -306,8 +356,10 @@ class BakeJob:
         total = len(plan) + 3 + (1 if self.options.cycles else 0)
         yield from self._build_ground_truth(1 / total)
         capped = self.gt.coarser_than_asked()
-        note = "".join(f"; {name}: capped at level {c['level']}, the map needs {c['needed_level']} (see warnings)"
-                       for name, c in capped.items())
+        note = "".join(
+            f"; {name}: capped at level {c['level']}, the map needs {c['needed_level']} (see warnings)"
+            for name, c in capped.items()
+        )
         yield 1 / total, f"ground truth mesh: {self.gt.describe()}{note}"
 
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
@@ -318,45 +370,86 @@ class BakeJob:
         self.curved_ref = self._curved_reference()
         if self.curved_ref is not None:
             yield 1 / total, f"exact reference of the curved surfaces: {time.perf_counter() - started:.1f} s"
-        gt_ref, _ = comparison.compare_buffers(_buffers(gt_result), self._reference_for(gt_result), self.infos)
-        gt_times = ground_truth.time_ground_truth(self.gt, self.view, repeats=max(self.options.repeats // 2, 1))
+        gt_ref, _ = comparison.compare_buffers(
+            _buffers(gt_result), self._reference_for(gt_result), self.infos
+        )
+        gt_times = ground_truth.time_ground_truth(
+            self.gt, self.view, repeats=max(self.options.repeats // 2, 1)
+        )
         images.write_png(self.out_dir / "ground_truth.png", gt_result.color)
-        images.write_exr(self.out_dir / "ground_truth_depth.exr", np.where(gt_result.mask, gt_result.view_depth, np.nan))
+        images.write_exr(
+            self.out_dir / "ground_truth_depth.exr", np.where(gt_result.mask, gt_result.view_depth, np.nan)
+        )
         self.results = {
-            "scene": self.scene.name, "camera": self.camera.name, "width": self.view.width,
-            "height": self.view.height, "backend": gpu.platform.backend_type_get(),
-            "renderer": gpu.platform.renderer_get(), "blender": bpy.app.version_string,
-            "fail_threshold": comparison.FAIL_THRESHOLD, "fail_percent": comparison.FAIL_PERCENT,
+            "scene": self.scene.name,
+            "camera": self.camera.name,
+            "width": self.view.width,
+            "height": self.view.height,
+            "backend": gpu.platform.backend_type_get(),
+            "renderer": gpu.platform.renderer_get(),
+            "blender": bpy.app.version_string,
+            "fail_threshold": comparison.FAIL_THRESHOLD,
+            "fail_percent": comparison.FAIL_PERCENT,
             "surfaces": [s.name for s in self.surfaces],
             # How each surface is drawn: the flat march (every face affine) or Blender's curved surface
             # face by face, with how many of its faces are curved (core/curved_shell.py).
-            "surface_models": {s.name: ({"model": "curved", **s.curved.stats()} if s.curved is not None
-                                        else {"model": "flat", "faces": s.shell.triangle_count})
-                               for s in self.surfaces},
-            "ground_truth": {"triangles": self.gt.triangles, "levels": self.gt.levels,
-                             "build_seconds": self.gt.build_seconds,
-                             "time_ms": 1000 * statistics.median(gt_times),
-                             "texels_per_segment": self.options.texels_per_segment,
-                             "needed_levels": self.gt.needed_levels,
-                             "coarser_than_asked": self.gt.coarser_than_asked(),
-                             "vs_reference": gt_ref, "image": "ground_truth.png",
-                             "depth": "ground_truth_depth.exr"},
-            "methods": [], "cycles": {}, "warnings": self.warnings,
+            "surface_models": {
+                s.name: (
+                    {"model": "curved", **s.curved.stats()}
+                    if s.curved is not None
+                    else {"model": "flat", "faces": s.shell.triangle_count}
+                )
+                for s in self.surfaces
+            },
+            "ground_truth": {
+                "triangles": self.gt.triangles,
+                "levels": self.gt.levels,
+                "build_seconds": self.gt.build_seconds,
+                "time_ms": 1000 * statistics.median(gt_times),
+                "texels_per_segment": self.options.texels_per_segment,
+                "needed_levels": self.gt.needed_levels,
+                "coarser_than_asked": self.gt.coarser_than_asked(),
+                "vs_reference": gt_ref,
+                "image": "ground_truth.png",
+                "depth": "ground_truth_depth.exr",
+            },
+            "methods": [],
+            "cycles": {},
+            "warnings": self.warnings,
         }
-        yield 2 / total, (f"ground truth rendered; against the exact reference: p99 uv error "
-                          f"{gt_ref['uv_error_texels']['p99']:.3g} texels")
+        yield (
+            2 / total,
+            (
+                f"ground truth rendered; against the exact reference: p99 uv error "
+                f"{gt_ref['uv_error_texels']['p99']:.3g} texels"
+            ),
+        )
 
         if self.options.cycles:
             from . import cycles_reference
 
             width, height = self.view.width, self.view.height
-            size = (max(int(width * self.options.cycles_scale), 16), max(int(height * self.options.cycles_scale), 16))
+            size = (
+                max(int(width * self.options.cycles_scale), 16),
+                max(int(height * self.options.cycles_scale), 16),
+            )
             # Said before the render: it blocks, and Esc in the UI is not seen until it ends.
-            yield 2 / total, (f"Cycles reference: rendering {size[0]}x{size[1]} at {self.options.cycles_samples} "
-                              "samples (Ctrl-C stops it)")
+            yield (
+                2 / total,
+                (
+                    f"Cycles reference: rendering {size[0]}x{size[1]} at {self.options.cycles_samples} "
+                    "samples (Ctrl-C stops it)"
+                ),
+            )
             try:
-                info = cycles_reference.render(self.scene, self.camera, self.out_dir / "cycles.png", size,
-                                               self.options.cycles_samples, objects=self.objects)
+                info = cycles_reference.render(
+                    self.scene,
+                    self.camera,
+                    self.out_dir / "cycles.png",
+                    size,
+                    self.options.cycles_samples,
+                    objects=self.objects,
+                )
                 self.results["cycles"] = info
                 message = f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}"
             except cycles_reference.CyclesUnavailable as error:
@@ -370,9 +463,14 @@ class BakeJob:
             row = self._run_method(entry)
             self.results["methods"].append(row)
             done += 1
-            yield done / total, (f"{entry.family} ({entry.setting}): {row['time_ms']:.3g} ms, p99 "
-                                 f"{row['vs_reference']['uv_error_texels']['p99']:.3g} texels vs exact, "
-                                 f"{row['vs_ground_truth']['uv_error_texels']['p99']:.3g} vs mesh")
+            yield (
+                done / total,
+                (
+                    f"{entry.family} ({entry.setting}): {row['time_ms']:.3g} ms, p99 "
+                    f"{row['vs_reference']['uv_error_texels']['p99']:.3g} texels vs exact, "
+                    f"{row['vs_ground_truth']['uv_error_texels']['p99']:.3g} vs mesh"
+                ),
+            )
 
         self.results["seconds"] = time.perf_counter() - start
         self.results["complete"] = True
@@ -383,14 +481,22 @@ class BakeJob:
     def _run_method(self, entry: PlanEntry) -> dict:
         settings = MethodSettings(method_id=entry.method_id, **entry.params)
         result = offscreen.render(self.surfaces, self.view, settings)
-        times = offscreen.time_frames(self.surfaces, self.view, settings, repeats=self.options.repeats, warmup=1)
+        times = offscreen.time_frames(
+            self.surfaces, self.view, settings, repeats=self.options.repeats, warmup=1
+        )
         vs_gt, err_gt = comparison.compare_buffers(_buffers(result), _buffers(self.gt_result), self.infos)
         vs_ref, _ = comparison.compare_buffers(_buffers(result), self._reference_for(result), self.infos)
         slug = entry.slug
         out = self.out_dir
-        files = {"color": f"{slug}.png", "depth": f"{slug}_depth.exr", "error": f"{slug}_error.exr",
-                 "fetches": f"{slug}_fetches.exr", "iterations": f"{slug}_iterations.exr",
-                 "diff": f"{slug}_diff.png", "sheet": f"{slug}_sheet.png"}
+        files = {
+            "color": f"{slug}.png",
+            "depth": f"{slug}_depth.exr",
+            "error": f"{slug}_error.exr",
+            "fetches": f"{slug}_fetches.exr",
+            "iterations": f"{slug}_iterations.exr",
+            "diff": f"{slug}_diff.png",
+            "sheet": f"{slug}_sheet.png",
+        }
         images.write_png(out / files["color"], result.color)
         images.write_exr(out / files["depth"], np.where(result.mask, result.view_depth, np.nan))
         images.write_exr(out / files["error"], err_gt)
@@ -398,31 +504,58 @@ class BakeJob:
         images.write_exr(out / files["iterations"], result.iterations)
         test = images.image_test(result.color, self.gt_result.color, out / files["diff"])
         mismatch = result.mask ^ self.gt_result.mask
-        fetch_max = max(float(np.percentile(result.fetches[result.mask], 99)) if result.mask.any() else 1.0, 1.0)
+        fetch_max = max(
+            float(np.percentile(result.fetches[result.mask], 99)) if result.mask.any() else 1.0, 1.0
+        )
         scale = self.options.error_scale
-        drawn = images.sheet(out / files["sheet"], [
-            (sheet_title(entry), result.color),
-            ("subdivided mesh (truth)", self.gt_result.color),
-            ("uv error vs mesh", images.colormap(err_gt, scale, result.mask | self.gt_result.mask, mismatch)),
-            ("height fetches per pixel", images.colormap(result.fetches, fetch_max, result.mask)),
-        ], bars={2: (scale, "texels"), 3: (round(fetch_max), STEP_HEATMAP_UNIT)})
+        drawn = images.sheet(
+            out / files["sheet"],
+            [
+                (sheet_title(entry), result.color),
+                ("subdivided mesh (truth)", self.gt_result.color),
+                (
+                    "uv error vs mesh",
+                    images.colormap(err_gt, scale, result.mask | self.gt_result.mask, mismatch),
+                ),
+                ("height fetches per pixel", images.colormap(result.fetches, fetch_max, result.mask)),
+            ],
+            bars={2: (scale, "texels"), 3: (round(fetch_max), STEP_HEATMAP_UNIT)},
+        )
         if not drawn["labels"] and "no font for sheet labels" not in self.warnings:
             self.warnings.append("no font for sheet labels")
         return {
-            "method": entry.family, "method_id": entry.method_id, "setting": entry.setting, "params": entry.params,
-            "label": settings.label(), "time_ms": 1000 * statistics.median(times),
-            "times_ms": [1000 * t for t in times], "backend": gpu.platform.backend_type_get(),
+            "method": entry.family,
+            "method_id": entry.method_id,
+            "setting": entry.setting,
+            "params": entry.params,
+            "label": settings.label(),
+            "time_ms": 1000 * statistics.median(times),
+            "times_ms": [1000 * t for t in times],
+            "backend": gpu.platform.backend_type_get(),
             "fetches_per_pixel": result.fetches_per_pixel(),
-            "iterations_per_pixel": float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0,
-            "vs_ground_truth": vs_gt, "vs_reference": vs_ref, "image_test": test, "files": files,
+            "iterations_per_pixel": float(result.iterations[result.mask].mean())
+            if result.mask.any()
+            else 0.0,
+            "vs_ground_truth": vs_gt,
+            "vs_reference": vs_ref,
+            "image_test": test,
+            "files": files,
         }
 
     def _write_report(self) -> None:
         rows = self.results["methods"]
-        points = [{"method": r["method"], "setting": r["setting"], "time_ms": r["time_ms"],
-                   "error": r["vs_reference"]["uv_error_texels"]["p99"]} for r in rows]
-        svg = report.speed_error_svg(points, title=f"Speed vs error · {self.view.width}x{self.view.height} · "
-                                                    f"{self.results['backend']}")
+        points = [
+            {
+                "method": r["method"],
+                "setting": r["setting"],
+                "time_ms": r["time_ms"],
+                "error": r["vs_reference"]["uv_error_texels"]["p99"],
+            }
+            for r in rows
+        ]
+        svg = report.speed_error_svg(
+            points, title=f"Speed vs error · {self.view.width}x{self.view.height} · {self.results['backend']}"
+        )
         (self.out_dir / "speed_error.svg").write_text(svg, encoding="utf-8")
         (self.out_dir / "report.html").write_text(report.report_html(self.results), encoding="utf-8")
 

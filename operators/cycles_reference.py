@@ -56,8 +56,10 @@ def _note_sigint(events: list[str]):
     swallows it and finishes the render.  Blender itself (its own SIGINT handler) stops Cycles and
     sends render_cancel, so there the handler is left alone.  Returns the function that restores it.
     """
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
         return lambda: None
 
     def on_sigint(_signum, _frame) -> None:
@@ -67,8 +69,14 @@ def _note_sigint(events: list[str]):
     return lambda: signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: tuple[int, int],
-           samples: int = 16, objects=None) -> dict:
+def render(
+    scene: bpy.types.Scene,
+    camera: bpy.types.Object,
+    path: Path,
+    size: tuple[int, int],
+    samples: int = 16,
+    objects=None,
+) -> dict:
     """Render the scene's enabled objects with true displacement to `path` (PNG); returns what was done."""
     if not hasattr(scene, "cycles"):
         raise CyclesUnavailable("Cycles is not available in this Blender")
@@ -91,7 +99,9 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
         _set(saved, scene.cycles, "samples", int(samples))
         _set(saved, scene.cycles, "use_denoising", False)
         _set(saved, scene.cycles, "device", "CPU")
-        _set(saved, scene.cycles, "dicing_rate", 2.0)  # pixels per micro-polygon edge: coarse enough to be quick
+        _set(
+            saved, scene.cycles, "dicing_rate", 2.0
+        )  # pixels per micro-polygon edge: coarse enough to be quick
         _set(saved, scene.cycles, "use_adaptive_sampling", False)
         candidates = objects if objects is not None else [o for o in scene.objects if o.visible_get()]
         for obj in [o for o in candidates if o.type == "MESH"]:
@@ -121,8 +131,10 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
                 adaptive = True
             else:
                 mod.levels = mod.render_levels = 4
-            changes.append(f"copy of object {obj.name!r}: Subdivision Surface (Simple, "
-                           f"{'adaptive' if adaptive else 'level 4'}) added; the original hidden from the render")
+            changes.append(
+                f"copy of object {obj.name!r}: Subdivision Surface (Simple, "
+                f"{'adaptive' if adaptive else 'level 4'}) added; the original hidden from the render"
+            )
             scene.collection.objects.link(copy)
             _set(saved, obj, "hide_render", True)
         if not temp_objects:
@@ -170,8 +182,13 @@ def render(scene: bpy.types.Scene, camera: bpy.types.Object, path: Path, size: t
             setattr(owner, attr, value)
         if not had_render_result and "Render Result" in bpy.data.images:
             bpy.data.images.remove(bpy.data.images["Render Result"])
-    return {"image": Path(path).name, "samples": int(samples), "width": int(size[0]), "height": int(size[1]),
-            "seconds": time.perf_counter() - start,
-            "method": f"true displacement, {'adaptive' if adaptive else 'fixed'} subdivision",
-            "changed_on_copies": changes,
-            "scene_settings_restored": sorted(dict.fromkeys(f"{type(o).__name__}.{a}" for o, a, _ in saved))}
+    return {
+        "image": Path(path).name,
+        "samples": int(samples),
+        "width": int(size[0]),
+        "height": int(size[1]),
+        "seconds": time.perf_counter() - start,
+        "method": f"true displacement, {'adaptive' if adaptive else 'fixed'} subdivision",
+        "changed_on_copies": changes,
+        "scene_settings_restored": sorted(dict.fromkeys(f"{type(o).__name__}.{a}" for o, a, _ in saved)),
+    }

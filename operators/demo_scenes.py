@@ -33,8 +33,9 @@ def height_image(name: str, kind: str, size: int) -> bpy.types.Image:
     return image
 
 
-def displacement_material(name: str, image: bpy.types.Image, scale: float,
-                          color=(0.8, 0.8, 0.8, 1.0)) -> bpy.types.Material:
+def displacement_material(
+    name: str, image: bpy.types.Image, scale: float, color=(0.8, 0.8, 0.8, 1.0)
+) -> bpy.types.Material:
     mat = bpy.data.materials.new(f"{PREFIX}{name}")
     if mat.node_tree is None:  # 5.x materials always have a tree; 4.5 needs use_nodes
         mat.use_nodes = True
@@ -89,25 +90,34 @@ def build(scene: bpy.types.Scene | None = None, *, map_size: int = 256) -> bpy.t
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 640, 360, 100
     objects = []
     floor = _grid_object("floor_bricks", 1, 1, (6.0, 6.0), (3.0, 3.0))
-    floor.data.materials.append(displacement_material("bricks", height_image("bricks", "bricks", map_size), 0.12,
-                                                      (0.7, 0.45, 0.35, 1.0)))
+    floor.data.materials.append(
+        displacement_material(
+            "bricks", height_image("bricks", "bricks", map_size), 0.12, (0.7, 0.45, 0.35, 1.0)
+        )
+    )
     objects.append(floor)
     spikes = _grid_object("plane_spikes", 1, 1, (1.6, 1.6), (1.0, 1.0))
     spikes.location = (1.5, -1.9, 0.02)
-    spikes.data.materials.append(displacement_material("spikes", height_image("spikes", "spikes", map_size // 2),
-                                                       0.25))
+    spikes.data.materials.append(
+        displacement_material("spikes", height_image("spikes", "spikes", map_size // 2), 0.25)
+    )
     objects.append(spikes)
     sphere = _sphere_object("sphere_rock", 0.8)
     sphere.location = (-0.4, 0.2, 0.85)
-    sphere.data.materials.append(displacement_material("rock", height_image("rock", "rock_noise", map_size), 0.1,
-                                                       (0.6, 0.6, 0.55, 1.0)))
+    sphere.data.materials.append(
+        displacement_material(
+            "rock", height_image("rock", "rock_noise", map_size), 0.1, (0.6, 0.6, 0.55, 1.0)
+        )
+    )
     objects.append(sphere)
-    sheet = _grid_object("sheet_steps", 24, 4, (3.0, 1.6), (2.0, 1.0),
-                         height_fn=lambda x, y: 0.35 * np.cos(x * 1.1))
+    sheet = _grid_object(
+        "sheet_steps", 24, 4, (3.0, 1.6), (2.0, 1.0), height_fn=lambda x, y: 0.35 * np.cos(x * 1.1)
+    )
     sheet.rotation_euler = (np.radians(90.0), 0.0, 0.0)
     sheet.location = (0.6, 2.2, 0.9)
-    sheet.data.materials.append(displacement_material("steps", height_image("steps", "steps", map_size), 0.1,
-                                                      (0.45, 0.55, 0.7, 1.0)))
+    sheet.data.materials.append(
+        displacement_material("steps", height_image("steps", "steps", map_size), 0.1, (0.45, 0.55, 0.7, 1.0))
+    )
     objects.append(sheet)
     cam_data = bpy.data.cameras.new(f"{PREFIX}camera")
     cam_data.lens = 30.0
@@ -130,7 +140,14 @@ def remove(scene: bpy.types.Scene) -> None:
     """Remove a demo scene and every datablock the demo made (names start with PD_demo_)."""
     if scene.name.startswith(PREFIX):
         bpy.data.scenes.remove(scene)
-    for collection in (bpy.data.objects, bpy.data.meshes, bpy.data.materials, bpy.data.images, bpy.data.cameras,
-                       bpy.data.lights, bpy.data.worlds):
+    for collection in (
+        bpy.data.objects,
+        bpy.data.meshes,
+        bpy.data.materials,
+        bpy.data.images,
+        bpy.data.cameras,
+        bpy.data.lights,
+        bpy.data.worlds,
+    ):
         for block in [b for b in collection if b.name.startswith(PREFIX)]:
             collection.remove(block)

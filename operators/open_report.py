@@ -25,8 +25,12 @@ class PIXELDISP_OT_open_report(bpy.types.Operator):
     bl_label = "Open Report"
     bl_options = {"REGISTER"}
 
-    filepath: StringProperty(name="Report", subtype="FILE_PATH", options={"SKIP_SAVE"},
-                             description="report.html to open; empty opens the last bake's")
+    filepath: StringProperty(
+        name="Report",
+        subtype="FILE_PATH",
+        options={"SKIP_SAVE"},
+        description="report.html to open; empty opens the last bake's",
+    )
 
     @classmethod
     def poll(cls, context):

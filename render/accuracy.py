@@ -22,7 +22,9 @@ class Evaluation:
 def surface_maps(surfaces: list[Surface], settings: MethodSettings) -> list[evaluate.SurfaceMaps]:
     return [
         evaluate.SurfaceMaps(
-            field=s.field, tri_tex_from_world=s.shell.map_tex_from_world, id_offset=s.shell.id_offset,
+            field=s.field,
+            tri_tex_from_world=s.shell.map_tex_from_world,
+            id_offset=s.shell.id_offset,
             uv_domain=s.shell.uv_domain if (settings.silhouettes and s.wrap_domain) else None,
         )
         for s in surfaces
@@ -38,7 +40,9 @@ def _on_curved(surfaces: list[Surface], map_id: np.ndarray) -> np.ndarray:
     return out
 
 
-def _flat_depth(surfaces: list[Surface], ref: evaluate.ReferenceView, ids: np.ndarray, view: View) -> np.ndarray:
+def _flat_depth(
+    surfaces: list[Surface], ref: evaluate.ReferenceView, ids: np.ndarray, view: View
+) -> np.ndarray:
     """View depth of the flat reference's hits, from the map each was traced in."""
     depth = np.full(ref.mask.shape, np.inf)
     vm = np.asarray(view.view_matrix, dtype=np.float64)
@@ -53,8 +57,12 @@ def _flat_depth(surfaces: list[Surface], ref: evaluate.ReferenceView, ids: np.nd
     return depth
 
 
-def reference(surfaces: list[Surface], view: View, settings: MethodSettings,
-              result: offscreen.RenderResult | None = None) -> evaluate.ReferenceView:
+def reference(
+    surfaces: list[Surface],
+    view: View,
+    settings: MethodSettings,
+    result: offscreen.RenderResult | None = None,
+) -> evaluate.ReferenceView:
     """Exact hits per pixel, each traced in the map the method used (or the shell face it entered).
 
     Curved surfaces (Surface.curved) are traced by the curved reference (core/curved_reference.py)
@@ -66,24 +74,40 @@ def reference(surfaces: list[Surface], view: View, settings: MethodSettings,
         flat_hit = result.mask & ~_on_curved(surfaces, result.map_id)
         ids = np.where(flat_hit, result.map_id, ids)
         traced = evaluate.TracedRays(flat_hit, result.ray_origin, result.ray_dir, result.ray_end)
-    ref = evaluate.reference_view(surface_maps(surfaces, settings), view.view_matrix, view.projection,
-                                  view.width, view.height, ids, flip_u=settings.flip_u, flip_v=settings.flip_v,
-                                  traced=traced)
+    ref = evaluate.reference_view(
+        surface_maps(surfaces, settings),
+        view.view_matrix,
+        view.projection,
+        view.width,
+        view.height,
+        ids,
+        flip_u=settings.flip_u,
+        flip_v=settings.flip_v,
+        traced=traced,
+    )
     curved = [(i, s) for i, s in enumerate(surfaces) if s.curved is not None]
     if not curved:
         return ref
     cv = curved_reference.reference_view(
         [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
-        view.view_matrix, view.projection, view.width, view.height)
+        view.view_matrix,
+        view.projection,
+        view.width,
+        view.height,
+    )
     take = cv.mask & (np.nan_to_num(cv.depth, nan=np.inf) < _flat_depth(surfaces, ref, ids, view))
     index = np.array([i for i, _ in curved])[np.maximum(cv.surface_index, 0)]
-    return evaluate.ReferenceView(mask=ref.mask | take, uv=np.where(take[..., None], cv.uv, ref.uv),
-                                  z=np.where(take, cv.z, ref.z),
-                                  surface_index=np.where(take, index, ref.surface_index))
+    return evaluate.ReferenceView(
+        mask=ref.mask | take,
+        uv=np.where(take[..., None], cv.uv, ref.uv),
+        z=np.where(take, cv.z, ref.z),
+        surface_index=np.where(take, index, ref.surface_index),
+    )
 
 
-def evaluate_view(surfaces: list[Surface], view: View, settings: MethodSettings,
-                  ref: evaluate.ReferenceView | None = None) -> Evaluation:
+def evaluate_view(
+    surfaces: list[Surface], view: View, settings: MethodSettings, ref: evaluate.ReferenceView | None = None
+) -> Evaluation:
     """Render every buffer and compare each pixel with the exact hit along the ray the shader traced.
 
     A `ref` given by the caller (one camera-ray reference shared by several
@@ -95,5 +119,7 @@ def evaluate_view(surfaces: list[Surface], view: View, settings: MethodSettings,
         ref = reference(surfaces, view, settings, result)
     metrics = evaluate.compare(result.mask, result.uv, result.height, ref, surface_maps(surfaces, settings))
     metrics["fetches_per_pixel"] = result.fetches_per_pixel()
-    metrics["iterations_per_pixel"] = float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0
+    metrics["iterations_per_pixel"] = (
+        float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0
+    )
     return Evaluation(result, ref, metrics)

@@ -119,15 +119,25 @@ def _shader():
             _state.shader = gpu.shader.create_from_info(info)
         except Exception as error:  # Blender raises a bare Exception with the compiler log
             raise shaders.ShaderCompileError(f"debug view shader failed to compile: {error}") from error
-        _state.batch = batch_for_shader(_state.shader, "TRIS", {"pos": ((-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0))})
-        _state.blank = gpu.types.GPUTexture((1, 1), format="RGBA32F",
-                                            data=gpu.types.Buffer("FLOAT", 4, [0.0, 0.0, 0.0, 0.0]))
+        _state.batch = batch_for_shader(
+            _state.shader, "TRIS", {"pos": ((-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0))}
+        )
+        _state.blank = gpu.types.GPUTexture(
+            (1, 1), format="RGBA32F", data=gpu.types.Buffer("FLOAT", 4, [0.0, 0.0, 0.0, 0.0])
+        )
     return _state.shader
 
 
 def _error_texture(surfaces: list[Surface], view: View, settings: MethodSettings, region_key) -> ErrorCache:
-    key = (np.asarray(view.view_matrix).tobytes(), np.asarray(view.projection).tobytes(), view.width,
-           view.height, view.clip_planes, tuple((s.shell_key, s.height_key) for s in surfaces), settings)
+    key = (
+        np.asarray(view.view_matrix).tobytes(),
+        np.asarray(view.projection).tobytes(),
+        view.width,
+        view.height,
+        view.clip_planes,
+        tuple((s.shell_key, s.height_key) for s in surfaces),
+        settings,
+    )
     cached = _state.errors.get(region_key)
     if cached is not None and cached.key == key:
         return cached
@@ -142,26 +152,42 @@ def _error_texture(surfaces: list[Surface], view: View, settings: MethodSettings
     return cached
 
 
-def legend(mode: str, settings: MethodSettings, *, depth: tuple[float, float] = (0.0, 1.0),
-           metrics: dict | None = None) -> str:
+def legend(
+    mode: str,
+    settings: MethodSettings,
+    *,
+    depth: tuple[float, float] = (0.0, 1.0),
+    metrics: dict | None = None,
+) -> str:
     """One line saying what the colours of a debug view mean (blue -> cyan -> green -> yellow -> red)."""
     if mode == "STEPS":
         return f"Steps: height fetches per pixel, blue 0 -> red {STEPS_SCALE:.0f}"
     if mode == "INTERVALS":
         if not settings.uses_interval:
             return "Interval grid: not used by this method (grey)"
-        return (f"Interval grid: {settings.block}x{settings.block} blocks, interval width blue 0 -> red "
-                f"{INTERVAL_SCALE:g} shell height; magenta: not bounded (full search)")
+        return (
+            f"Interval grid: {settings.block}x{settings.block} blocks, interval width blue 0 -> red "
+            f"{INTERVAL_SCALE:g} shell height; magenta: not bounded (full search)"
+        )
     if mode == "DEPTH":
         return f"Depth: view distance blue {depth[0]:.3g} -> red {depth[1]:.3g}"
     uv = (metrics or {}).get("uv_error_texels", {})
     holes = (metrics or {}).get("holes", 0)
-    return (f"Error vs exact: uv error blue 0 -> red {ERROR_SCALE:g} texel; magenta: no exact hit; "
-            f"p99 {uv.get('p99', 0.0):.3f}, max {uv.get('max', 0.0):.3f} texels, {holes} holes")
+    return (
+        f"Error vs exact: uv error blue 0 -> red {ERROR_SCALE:g} texel; magenta: no exact hit; "
+        f"p99 {uv.get('p99', 0.0):.3f}, max {uv.get('max', 0.0):.3f} texels, {holes} holes"
+    )
 
 
-def draw(surfaces: list[Surface], view: View, settings: MethodSettings, mode: str, *, region_key="offscreen",
-         corners: np.ndarray | None = None) -> str:
+def draw(
+    surfaces: list[Surface],
+    view: View,
+    settings: MethodSettings,
+    mode: str,
+    *,
+    region_key="offscreen",
+    corners: np.ndarray | None = None,
+) -> str:
     """Draw one debug view of ``surfaces`` into the bound framebuffer (with its depth); returns its legend."""
     code = DEBUG_MODES[mode]
     shader = _shader()
@@ -183,7 +209,9 @@ def draw(surfaces: list[Surface], view: View, settings: MethodSettings, mode: st
         shader.uniform_sampler("u_intervals", intervals[0] if intervals else _state.blank)
         shader.uniform_sampler("u_block_stats", intervals[1] if intervals else _state.blank)
         shader.uniform_sampler("u_error", error)
-        shader.uniform_float("u_view_proj", np.asarray(view.view_projection, dtype=np.float32).T.reshape(-1).tolist())
+        shader.uniform_float(
+            "u_view_proj", np.asarray(view.view_projection, dtype=np.float32).T.reshape(-1).tolist()
+        )
         shader.uniform_float("u_depth_range", depth)
         shader.uniform_float("u_scale", scale)
         shader.uniform_int("u_mode", code)

@@ -63,7 +63,11 @@ def _build_map(field_: HeightField, map_name: str) -> tuple[tuple, float, int, t
     elif map_name in (method_catalogue.MAP_CONE, method_catalogue.MAP_RELAXED_CONE):
         from ..core import cone_maps
 
-        build = cone_maps.build_cone_map if map_name == method_catalogue.MAP_CONE else cone_maps.build_relaxed_cone_map
+        build = (
+            cone_maps.build_cone_map
+            if map_name == method_catalogue.MAP_CONE
+            else cone_maps.build_relaxed_cone_map
+        )
         cones = build(field_)
         textures = (float_texture(cones.data, "RG32F"),)
         nbytes = int(cones.data.nbytes)
@@ -73,8 +77,11 @@ def _build_map(field_: HeightField, map_name: str) -> tuple[tuple, float, int, t
         dmap = distance_map.build_distance_map(field_, size=distance_map_size(field_))
         data = np.ascontiguousarray(dmap.data, dtype=np.float32)
         nz, ny, nx = data.shape
-        textures = (gpu.types.GPUTexture((nx, ny, nz), format="R32F",
-                                         data=gpu.types.Buffer("FLOAT", data.size, data.reshape(-1))),)
+        textures = (
+            gpu.types.GPUTexture(
+                (nx, ny, nz), format="R32F", data=gpu.types.Buffer("FLOAT", data.size, data.reshape(-1))
+            ),
+        )
         nbytes = int(data.nbytes)
         return textures, time.perf_counter() - start, nbytes, (float(dmap.z_scale), 0.0, 0.0, 0.0)
     elif map_name == method_catalogue.MAP_CELLS:
@@ -110,8 +117,9 @@ def height_resources(field_: HeightField, key: str, maps: tuple[str, ...] = ()) 
     return res
 
 
-def shell_batch(shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key: str,
-                floor: bool = True) -> gpu.types.GPUBatch:
+def shell_batch(
+    shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key: str, floor: bool = True
+) -> gpu.types.GPUBatch:
     """The shell's triangle batch for one shader; `key_` identifies the shell (see shell_key).  Without
     `floor` the floor's triangles are left out (they start rays only when the near plane is in the shell)."""
     # The GLSL compiler drops inputs a permutation never reads (the lean march
@@ -163,8 +171,12 @@ def image_texture(key: str, pixels: np.ndarray) -> gpu.types.GPUTexture:
 
 
 def stats() -> dict[str, int]:
-    return {"heights": len(_heights), "batches": len(_batches), "textures": len(_textures),
-            "shaders": len(shaders.compiled_keys())}
+    return {
+        "heights": len(_heights),
+        "batches": len(_batches),
+        "textures": len(_textures),
+        "shaders": len(shaders.compiled_keys()),
+    }
 
 
 def trim() -> None:

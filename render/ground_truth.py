@@ -50,9 +50,13 @@ class GroundTruthSource:
         """The source a Surface from core/surfaces.build_surface carries."""
         if surface.mesh is None:
             raise ValueError(f"{surface.name}: the surface keeps no base mesh (built by hand from a shell)")
-        return cls(surface=surface, mesh=surface.mesh, matrix_world=surface.matrix_world,
-                   displacement_range=surface.displacement_range,
-                   lock_to_object_scale=surface.lock_to_object_scale)
+        return cls(
+            surface=surface,
+            mesh=surface.mesh,
+            matrix_world=surface.matrix_world,
+            displacement_range=surface.displacement_range,
+            lock_to_object_scale=surface.lock_to_object_scale,
+        )
 
 
 @dataclass
@@ -67,9 +71,15 @@ class GroundTruth:
 
     def coarser_than_asked(self) -> dict[str, dict]:
         """Surfaces whose level was capped: the truth there is coarser than the height map asks for."""
-        return {name: {"level": lvl, "needed_level": self.needed_levels[name],
-                       "texels_per_segment": self.texel_edges[name] / lvl}
-                for name, lvl in self.levels.items() if self.needed_levels.get(name, lvl) > lvl}
+        return {
+            name: {
+                "level": lvl,
+                "needed_level": self.needed_levels[name],
+                "texels_per_segment": self.texel_edges[name] / lvl,
+            }
+            for name, lvl in self.levels.items()
+            if self.needed_levels.get(name, lvl) > lvl
+        }
 
     def describe(self) -> str:
         levels = ", ".join(f"{name}: level {lvl}" for name, lvl in self.levels.items())
@@ -84,23 +94,39 @@ def _concatenate(parts: list[displaced_mesh.DisplacedMesh]) -> displaced_mesh.Di
     position = np.concatenate([p.position for p in parts])
     indices = np.concatenate([p.indices + o for p, o in zip(parts, offsets)])
     normal = displaced_mesh._smooth_normals(position.astype(np.float64), indices).astype(np.float32)
-    return displaced_mesh.DisplacedMesh(position=position, normal=normal,
-                                        uvz=np.concatenate([p.uvz for p in parts]),
-                                        tri_id=np.concatenate([p.tri_id for p in parts]),
-                                        indices=np.ascontiguousarray(indices, dtype=np.int32), level=parts[0].level)
+    return displaced_mesh.DisplacedMesh(
+        position=position,
+        normal=normal,
+        uvz=np.concatenate([p.uvz for p in parts]),
+        tri_id=np.concatenate([p.tri_id for p in parts]),
+        indices=np.ascontiguousarray(indices, dtype=np.int32),
+        level=parts[0].level,
+    )
 
 
-def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
-                       max_triangles: int = DEFAULT_MAX_TRIANGLES, texels_per_segment: float = 1.0,
-                       max_level: int = DEFAULT_MAX_LEVEL, level: int | None = None) -> GroundTruth:
+def build_ground_truth(
+    sources: list[GroundTruthSource],
+    view: View,
+    *,
+    max_triangles: int = DEFAULT_MAX_TRIANGLES,
+    texels_per_segment: float = 1.0,
+    max_level: int = DEFAULT_MAX_LEVEL,
+    level: int | None = None,
+) -> GroundTruth:
     """Dice every face the camera may see as its patch (core/patches.py) to about one height texel per
     micro-triangle edge.
 
     Raises displaced_mesh.TooManyTriangles (before allocating anything) when the mesh would
     exceed `max_triangles`.  `level` forces a level (tests).
     """
-    steps = build_ground_truth_steps(sources, view, max_triangles=max_triangles,
-                                     texels_per_segment=texels_per_segment, max_level=max_level, level=level)
+    steps = build_ground_truth_steps(
+        sources,
+        view,
+        max_triangles=max_triangles,
+        texels_per_segment=texels_per_segment,
+        max_level=max_level,
+        level=level,
+    )
     while True:
         try:
             next(steps)
@@ -108,10 +134,16 @@ def build_ground_truth(sources: list[GroundTruthSource], view: View, *,
             return done.value
 
 
-def build_ground_truth_steps(sources: list[GroundTruthSource], view: View, *,
-                             max_triangles: int = DEFAULT_MAX_TRIANGLES, texels_per_segment: float = 1.0,
-                             max_level: int = DEFAULT_MAX_LEVEL, level: int | None = None,
-                             chunk_triangles: int = CHUNK_TRIANGLES) -> Generator[float, None, GroundTruth]:
+def build_ground_truth_steps(
+    sources: list[GroundTruthSource],
+    view: View,
+    *,
+    max_triangles: int = DEFAULT_MAX_TRIANGLES,
+    texels_per_segment: float = 1.0,
+    max_level: int = DEFAULT_MAX_LEVEL,
+    level: int | None = None,
+    chunk_triangles: int = CHUNK_TRIANGLES,
+) -> Generator[float, None, GroundTruth]:
     """build_ground_truth in chunks of about `chunk_triangles`, yielding the fraction built after each.
 
     The caller may stop between chunks (Esc, Ctrl-C): nothing is kept; the GroundTruth is the
@@ -128,12 +160,27 @@ def build_ground_truth_steps(sources: list[GroundTruthSource], view: View, *,
         vis = vis[displaced_mesh.kept_patches(pm, src.mesh, kept)[vis]]
         edges = displaced_mesh.texel_edge_lengths(pm, src.surface.field, vis)
         even = bool(displaced_mesh.ngon_parts(pm).any())
-        needed = displaced_mesh.choose_level(edges, texels_per_segment=texels_per_segment, max_level=2**31,
-                                             even=even)
-        lvl = level if level is not None else displaced_mesh.choose_level(
-            edges, texels_per_segment=texels_per_segment, max_level=max_level, even=even)
-        plan.append((src, pm, kept, vis, lvl, needed if level is None else lvl,
-                     float(edges.max()) if edges.size else 0.0))
+        needed = displaced_mesh.choose_level(
+            edges, texels_per_segment=texels_per_segment, max_level=2**31, even=even
+        )
+        lvl = (
+            level
+            if level is not None
+            else displaced_mesh.choose_level(
+                edges, texels_per_segment=texels_per_segment, max_level=max_level, even=even
+            )
+        )
+        plan.append(
+            (
+                src,
+                pm,
+                kept,
+                vis,
+                lvl,
+                needed if level is None else lvl,
+                float(edges.max()) if edges.size else 0.0,
+            )
+        )
     total = sum(displaced_mesh.triangle_count(pm, vis, lvl) for _, pm, _, vis, lvl, _, _ in plan)
     displaced_mesh.check_budget(total, max_triangles)
     meshes = []
@@ -145,11 +192,21 @@ def build_ground_truth_steps(sources: list[GroundTruthSource], view: View, *,
         per_chunk = max(chunk_triangles // (2 * lvl * lvl), 1)  # base faces per chunk (a quad: 2 n^2)
         parts = []
         for first in range(0, vis.shape[0], per_chunk):
-            faces = vis[first:first + per_chunk]
-            parts.append(displaced_mesh.build(src.mesh, src.matrix_world, src.surface.field, src.displacement_range,
-                                              lvl, faces=faces, kept_triangles=kept,
-                                              id_offset=src.surface.shell.id_offset,
-                                              lock_to_object_scale=src.lock_to_object_scale, pm=pm))
+            faces = vis[first : first + per_chunk]
+            parts.append(
+                displaced_mesh.build(
+                    src.mesh,
+                    src.matrix_world,
+                    src.surface.field,
+                    src.displacement_range,
+                    lvl,
+                    faces=faces,
+                    kept_triangles=kept,
+                    id_offset=src.surface.shell.id_offset,
+                    lock_to_object_scale=src.lock_to_object_scale,
+                    pm=pm,
+                )
+            )
             built += parts[-1].triangle_count
             yield built / max(total, 1)
         meshes.append((src.surface, _concatenate(parts)))
@@ -166,12 +223,14 @@ def _batch(shader: gpu.types.GPUShader, mesh: displaced_mesh.DisplacedMesh) -> g
     # The compiler drops unread inputs, and batch_for_shader rejects attributes the shader lacks.
     active = {name for name, _type in shader.attrs_info_get()}
     attributes = {"pos": mesh.position, "nor": mesh.normal, "uvz": mesh.uvz, "tri_id": mesh.tri_id}
-    return batch_for_shader(shader, "TRIS", {k: v for k, v in attributes.items() if k in active},
-                            indices=mesh.indices)
+    return batch_for_shader(
+        shader, "TRIS", {k: v for k, v in attributes.items() if k in active}, indices=mesh.indices
+    )
 
 
-def draw_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings, *, full_outputs: bool,
-                      batches: dict | None = None) -> None:
+def draw_ground_truth(
+    gt: GroundTruth, view: View, settings: MethodSettings, *, full_outputs: bool, batches: dict | None = None
+) -> None:
     """Draw the ground-truth meshes into the bound framebuffer (with depth)."""
     frame = passes.frame_uniforms(view)
     for index, (surface, mesh) in enumerate(gt.meshes):
@@ -179,9 +238,13 @@ def draw_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings, *, 
         shader = shaders.get(ShaderSpec(PASS_RASTER, full_outputs=full_outputs, albedo=albedo))
         shader.bind()
         ubo = passes._bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo)  # noqa: F841 (alive until drawn)
-        shader.uniform_sampler("u_height", gpu_resources.height_resources(surface.field, surface.height_key).height)
+        shader.uniform_sampler(
+            "u_height", gpu_resources.height_resources(surface.field, surface.height_key).height
+        )
         if albedo:
-            shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
+            shader.uniform_sampler(
+                "u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo)
+            )
         key = (index, full_outputs)
         batch = batches.get(key) if batches is not None else None
         if batch is None:
@@ -203,7 +266,9 @@ def _draw_targets(gt: GroundTruth, view: View, settings: MethodSettings, full_ou
     return colors
 
 
-def render_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings | None = None) -> offscreen.RenderResult:
+def render_ground_truth(
+    gt: GroundTruth, view: View, settings: MethodSettings | None = None
+) -> offscreen.RenderResult:
     """Every buffer of the march pass (offscreen.RenderResult), from the real geometry."""
     settings = settings or MethodSettings()
     colors = _draw_targets(gt, view, settings, True)
@@ -212,20 +277,38 @@ def render_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings | 
     mask = color[..., 3] > 0.0
     zeros = np.zeros(mask.shape, dtype=np.float32)
     result = offscreen.RenderResult(
-        color=color[..., :3], mask=mask, uv=surface[..., :2], height=surface[..., 2], t=zeros,
-        position=position[..., :3], view_depth=color[..., 3], normal=normal[..., :3],
+        color=color[..., :3],
+        mask=mask,
+        uv=surface[..., :2],
+        height=surface[..., 2],
+        t=zeros,
+        position=position[..., :3],
+        view_depth=color[..., 3],
+        normal=normal[..., :3],
         map_id=np.where(mask, np.rint(position[..., 3]), -1).astype(np.int64),
-        fetches=zeros, iterations=zeros, used_interval=np.zeros(mask.shape, dtype=bool), t_lo=zeros, t_hi=zeros,
-        ray_origin=np.zeros(mask.shape + (3,), np.float32), ray_dir=np.zeros(mask.shape + (3,), np.float32),
-        ray_end=zeros, settings=settings,
+        fetches=zeros,
+        iterations=zeros,
+        used_interval=np.zeros(mask.shape, dtype=bool),
+        t_lo=zeros,
+        t_hi=zeros,
+        ray_origin=np.zeros(mask.shape + (3,), np.float32),
+        ray_dir=np.zeros(mask.shape + (3,), np.float32),
+        ray_end=zeros,
+        settings=settings,
     )
-    result.info = {"backend": gpu.platform.backend_type_get(), "renderer": gpu.platform.renderer_get(),
-                   "triangles": gt.triangles, "levels": dict(gt.levels), "build_seconds": gt.build_seconds}
+    result.info = {
+        "backend": gpu.platform.backend_type_get(),
+        "renderer": gpu.platform.renderer_get(),
+        "triangles": gt.triangles,
+        "levels": dict(gt.levels),
+        "build_seconds": gt.build_seconds,
+    }
     return result
 
 
-def time_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings | None = None, *, repeats: int = 3,
-                      warmup: int = 1) -> list[float]:
+def time_ground_truth(
+    gt: GroundTruth, view: View, settings: MethodSettings | None = None, *, repeats: int = 3, warmup: int = 1
+) -> list[float]:
     """Seconds per frame of the subdivided mesh (colour + depth), synchronised by a read-back."""
     settings = settings or MethodSettings()
     batches: dict = {}
@@ -240,6 +323,7 @@ def time_ground_truth(gt: GroundTruth, view: View, settings: MethodSettings | No
 
 
 # ---- From the surfaces ---------------------------------------------------------------------------
+
 
 def ground_truth_sources(surfaces: list[Surface]) -> list[GroundTruthSource]:
     """The base mesh each surface was built from (core/surfaces.build_surface keeps it): no scene data

@@ -44,7 +44,9 @@ class RenderResult:
     fetches: np.ndarray  # (H, W) height fetches of pass 2
     iterations: np.ndarray  # (H, W) loop iterations of pass 2
     used_interval: np.ndarray  # (H, W) bool: pass 2 searched inside its block's interval
-    t_lo: np.ndarray  # (H, W) curved march: chords traced (0 on the flat march, whose buffer holds the ray origin)
+    t_lo: (
+        np.ndarray
+    )  # (H, W) curved march: chords traced (0 on the flat march, whose buffer holds the ray origin)
     t_hi: np.ndarray  # (H, W) curved march: end of the pixel's search (0 on the flat march)
     ray_origin: np.ndarray  # (H, W, 3) texture-space ray origin at the shell entry
     ray_dir: np.ndarray  # (H, W, 3) texture-space ray direction (d.z = -1 when descending)
@@ -104,8 +106,13 @@ def draw(surfaces: list[Surface], view: View, settings: MethodSettings, *, full_
     with fb.bind():
         fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
         with passes.GPUState():
-            passes.draw_march_pass(surfaces, view, settings, full_outputs=full_outputs,
-                                   intervals=intervals[0] if intervals else None)
+            passes.draw_march_pass(
+                surfaces,
+                view,
+                settings,
+                full_outputs=full_outputs,
+                intervals=intervals[0] if intervals else None,
+            )
     return colors, depth, intervals
 
 
@@ -125,24 +132,40 @@ def render(surfaces: list[Surface], view: View, settings: MethodSettings) -> Ren
     stored = np.stack([normal[..., 3], stats[..., 3], rebuilt[..., 2]], axis=-1)
     ray_origin = np.where(flat[..., None], stored, rebuilt)
     result = RenderResult(
-        color=color[..., :3], mask=mask, uv=surface[..., :2], height=surface[..., 2], t=t,
-        position=position[..., :3], view_depth=color[..., 3], normal=normal[..., :3], map_id=map_id,
-        fetches=stats[..., 0], iterations=stats[..., 1],
+        color=color[..., :3],
+        mask=mask,
+        uv=surface[..., :2],
+        height=surface[..., 2],
+        t=t,
+        position=position[..., :3],
+        view_depth=color[..., 3],
+        normal=normal[..., :3],
+        map_id=map_id,
+        fetches=stats[..., 0],
+        iterations=stats[..., 1],
         used_interval=np.where(flat, stats[..., 2] - FLAT_ORIGIN_MARK, stats[..., 2]) > 0.5,
-        t_lo=np.where(flat, 0.0, normal[..., 3]), t_hi=np.where(flat, 0.0, stats[..., 3]),
+        t_lo=np.where(flat, 0.0, normal[..., 3]),
+        t_hi=np.where(flat, 0.0, stats[..., 3]),
         ray_origin=ray_origin,
-        ray_dir=ray_d[..., :3], ray_end=ray_d[..., 3], settings=settings,
+        ray_dir=ray_d[..., :3],
+        ray_end=ray_d[..., 3],
+        settings=settings,
     )
     if intervals is not None:
         block = _read(intervals[0])
         result.intervals = block
         result.block_fetches = np.where(block[..., 3] > 0.5, _read(intervals[1])[..., 0], 0.0)
-    result.info = {"backend": gpu.platform.backend_type_get(), "renderer": gpu.platform.renderer_get(),
-                   "gpu_resources": gpu_resources.stats()}
+    result.info = {
+        "backend": gpu.platform.backend_type_get(),
+        "renderer": gpu.platform.renderer_get(),
+        "gpu_resources": gpu_resources.stats(),
+    }
     return result
 
 
-def render_shell_ids(surfaces: list[Surface], view: View, settings: MethodSettings | None = None) -> np.ndarray:
+def render_shell_ids(
+    surfaces: list[Surface], view: View, settings: MethodSettings | None = None
+) -> np.ndarray:
     """(H, W) int map id of the shell face each pixel's ray enters first; -1 where none."""
     colors, depth, fb = _targets((view.width, view.height), 1)
     with fb.bind():
@@ -160,8 +183,9 @@ def _sync_read(tex: gpu.types.GPUTexture) -> None:
         fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")
 
 
-def time_frames(surfaces: list[Surface], view: View, settings: MethodSettings, *, repeats: int = 5,
-                warmup: int = 1) -> list[float]:
+def time_frames(
+    surfaces: list[Surface], view: View, settings: MethodSettings, *, repeats: int = 5, warmup: int = 1
+) -> list[float]:
     """Seconds per frame of the lean passes (colour + depth, as the viewport draws), one per repeat.
 
     Each frame is synchronised by reading one pixel back, so queued GPU work is

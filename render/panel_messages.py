@@ -65,17 +65,28 @@ def _image_messages(image: bpy.types.Image) -> list[Message]:
         out.append(Message("INFO", f"Image '{image.name}' is packed in the .blend."))
     elif source == "FILE" and path and not os.path.exists(bpy.path.abspath(path, library=image.library)):
         if has_data:  # removed after it was loaded: Blender keeps the pixels, so the preview still draws
-            out.append(Message("WARNING", f"Image '{image.name}': file not found ({path}); the preview uses the "
-                                          "pixels loaded before, until the image is reloaded."))
+            out.append(
+                Message(
+                    "WARNING",
+                    f"Image '{image.name}': file not found ({path}); the preview uses the "
+                    "pixels loaded before, until the image is reloaded.",
+                )
+            )
         else:
             out.append(Message("ERROR", f"Image '{image.name}': file not found ({path})."))
         return out
     if source in {"SEQUENCE", "MOVIE", "TILED"}:
-        out.append(Message("ERROR", f"Image '{image.name}' is a {source.lower()}; "
-                                    "only single images are previewed."))
+        out.append(
+            Message("ERROR", f"Image '{image.name}' is a {source.lower()}; only single images are previewed.")
+        )
     elif not has_data:
-        out.append(Message("ERROR", f"Image '{image.name}' has no pixels: its file is missing or unreadable "
-                                    f"({path or 'no file path'})."))
+        out.append(
+            Message(
+                "ERROR",
+                f"Image '{image.name}' has no pixels: its file is missing or unreadable "
+                f"({path or 'no file path'}).",
+            )
+        )
     return out
 
 
@@ -113,11 +124,21 @@ def panel_state(material: bpy.types.Material | None, obj: bpy.types.Object | Non
         state.final_render = scene_reading.FINAL_RENDER.get(method, "")
         state.previews_as_bump = scene_reading.previews_as_bump(material)
         if state.previews_as_bump:
-            state.messages.append(Message("INFO", "Previewing as bump, as the render will look (Bump Only). "
-                                                  "Turn on Preview Displacement to see the relief."))
+            state.messages.append(
+                Message(
+                    "INFO",
+                    "Previewing as bump, as the render will look (Bump Only). "
+                    "Turn on Preview Displacement to see the relief.",
+                )
+            )
         elif method == "BUMP":
-            state.messages.append(Message("WARNING", "Previewing relief the final render will not have: the "
-                                                     "material's Displacement method is Bump Only."))
+            state.messages.append(
+                Message(
+                    "WARNING",
+                    "Previewing relief the final render will not have: the "
+                    "material's Displacement method is Bump Only.",
+                )
+            )
         node_source = material.pixel_displacement.height_source == "NODE"
         state.offer_bake = node_source and _height_is_procedural(material)
         from . import viewport  # the viewport's own findings: errors met while drawing
@@ -133,6 +154,7 @@ def panel_state(material: bpy.types.Material | None, obj: bpy.types.Object | Non
                     state.messages.append(Message(p.severity, p.message))
                     known.add(p.message)
     except Exception as error:  # the panel must draw whatever the data holds
-        state.messages.append(Message("ERROR", f"Could not read the material: "
-                                               f"{type(error).__name__}: {error}"))
+        state.messages.append(
+            Message("ERROR", f"Could not read the material: {type(error).__name__}: {error}")
+        )
     return state

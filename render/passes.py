@@ -43,7 +43,7 @@ def frame_uniforms(view: View) -> _FrameUniforms:
         target=(float(view.width), float(view.height), 1.0 / view.width, 1.0 / view.height),
         near_box=near_plane_box(view),
         rays=camera.ray_setup(view.view_matrix, view.projection, view.width, view.height),
-        clip_planes=tuple(tuple(float(c) for c in p) for p in view.clip_planes[:shaders.MAX_CLIP_PLANES]),
+        clip_planes=tuple(tuple(float(c) for c in p) for p in view.clip_planes[: shaders.MAX_CLIP_PLANES]),
     )
 
 
@@ -96,23 +96,41 @@ def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict
     return {"flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap]}
 
 
-def _bind_common(shader, frame: _FrameUniforms, settings: MethodSettings, surface: Surface, ndc_scale, albedo: bool,
-                 map_params=(0.0, 0.0, 0.0, 0.0)):
+def _bind_common(
+    shader,
+    frame: _FrameUniforms,
+    settings: MethodSettings,
+    surface: Surface,
+    ndc_scale,
+    albedo: bool,
+    map_params=(0.0, 0.0, 0.0, 0.0),
+):
     light = np.asarray(settings.light_dir, dtype=np.float64)
-    data = shaders.pack_params({
-        "view_proj": frame.view_proj, "inv_view_proj": frame.inv_view_proj, "view": frame.view,
-        "target": frame.target, "uv_domain": surface.shell.uv_domain,
-        "light_dir": (*(light / np.linalg.norm(light)), 0.0),
-        "ndc_scale": ndc_scale, "step_density": float(settings.step_density), "base_z": float(surface.base_z),
-        "map_params": map_params,
-        "flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap],
-        "steps": max(int(settings.steps), 1), "refine": max(int(settings.refine), 0),
-        "shadow_steps": max(int(settings.shadow_steps), 1), "block": max(int(settings.block), 1),
-        "max_slabs": max(int(settings.max_slabs), 1),
-        "clip_planes": frame.clip_planes or None, "clip_count": len(frame.clip_planes),
-        "fade_distance": max(float(settings.fade_distance), 0.0),
-        "ray": surface_ray_rows(frame, surface),
-    })
+    data = shaders.pack_params(
+        {
+            "view_proj": frame.view_proj,
+            "inv_view_proj": frame.inv_view_proj,
+            "view": frame.view,
+            "target": frame.target,
+            "uv_domain": surface.shell.uv_domain,
+            "light_dir": (*(light / np.linalg.norm(light)), 0.0),
+            "ndc_scale": ndc_scale,
+            "step_density": float(settings.step_density),
+            "base_z": float(surface.base_z),
+            "map_params": map_params,
+            "flags": _flags(settings, surface, albedo),
+            "wrap": WRAP_CODES[surface.field.wrap],
+            "steps": max(int(settings.steps), 1),
+            "refine": max(int(settings.refine), 0),
+            "shadow_steps": max(int(settings.shadow_steps), 1),
+            "block": max(int(settings.block), 1),
+            "max_slabs": max(int(settings.max_slabs), 1),
+            "clip_planes": frame.clip_planes or None,
+            "clip_count": len(frame.clip_planes),
+            "fade_distance": max(float(settings.fade_distance), 0.0),
+            "ray": surface_ray_rows(frame, surface),
+        }
+    )
     ubo = gpu.types.GPUUniformBuf(data)
     shader.uniform_block("pd", ubo)
     return ubo
@@ -175,19 +193,37 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
     for surface in surfaces:
         if surface.curved is not None:
             continue  # no block bounds on curved faces yet: pass 2 searches their whole polytope
-        spec = ShaderSpec(PASS_INTERVAL, bounds=settings.bounds, full_outputs=True, far_bound=far_bound,
-                          **_constants(settings, surface, albedo=False))
+        spec = ShaderSpec(
+            PASS_INTERVAL,
+            bounds=settings.bounds,
+            full_outputs=True,
+            far_bound=far_bound,
+            **_constants(settings, surface, albedo=False),
+        )
         shader = shaders.get(spec)
         shader.bind()
         res = _bind_maps(shader, spec, surface)
-        ubo = _bind_common(shader, frame, settings, surface, ndc_scale, albedo=False,  # noqa: F841 (alive until drawn)
-                           map_params=res.map_params)
+        ubo = _bind_common(  # noqa: F841 (the uniform buffer must stay alive until drawn)
+            shader,
+            frame,
+            settings,
+            surface,
+            ndc_scale,
+            albedo=False,
+            map_params=res.map_params,
+        )
         floor = _set_culling(surface, frame)
         gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
 
-def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSettings, *, full_outputs: bool,
-                    intervals: gpu.types.GPUTexture | None = None) -> None:
+def draw_march_pass(
+    surfaces: list[Surface],
+    view: View,
+    settings: MethodSettings,
+    *,
+    full_outputs: bool,
+    intervals: gpu.types.GPUTexture | None = None,
+) -> None:
     """Pass 2 into the bound full-resolution framebuffer (with depth).
 
     With ``view.clip_planes`` the shell is clipped per vertex (gl_ClipDistance,
@@ -204,41 +240,74 @@ def draw_march_pass(surfaces: list[Surface], view: View, settings: MethodSetting
                 _draw_curved(surface, frame, settings, full_outputs=full_outputs, clip=bool(clip))
                 continue
             albedo = surface.albedo is not None
-            spec = ShaderSpec(PASS_MARCH, method_id=settings.search_method, interval=intervals is not None,
-                              full_outputs=full_outputs, albedo=albedo, clip=bool(clip),
-                              **_constants(settings, surface, albedo))
+            spec = ShaderSpec(
+                PASS_MARCH,
+                method_id=settings.search_method,
+                interval=intervals is not None,
+                full_outputs=full_outputs,
+                albedo=albedo,
+                clip=bool(clip),
+                **_constants(settings, surface, albedo),
+            )
             shader = shaders.get(spec)
             shader.bind()
             res = _bind_maps(shader, spec, surface)
-            ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo,  # noqa: F841 (alive until drawn)
-                               map_params=res.map_params)
+            ubo = _bind_common(  # noqa: F841 (the uniform buffer must stay alive until drawn)
+                shader,
+                frame,
+                settings,
+                surface,
+                (1.0, 1.0),
+                albedo,
+                map_params=res.map_params,
+            )
             floor = _set_culling(surface, frame)
             if intervals is not None:
                 shader.uniform_sampler("u_intervals", intervals)
             if albedo:
-                shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
+                shader.uniform_sampler(
+                    "u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo)
+                )
             gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
     finally:
         if clip:
             gpu.state.clip_distances_set(0)  # Blender draws unclipped unless it sets them itself
 
 
-def _draw_curved(surface: Surface, frame: _FrameUniforms, settings: MethodSettings, *, full_outputs: bool,
-                 clip: bool) -> None:
+def _draw_curved(
+    surface: Surface, frame: _FrameUniforms, settings: MethodSettings, *, full_outputs: bool, clip: bool
+) -> None:
     """One curved surface's face polytopes, each fragment tracing its face (gpu_shaders/curved_frag.glsl)."""
     curved = surface.curved
     albedo = surface.albedo is not None
     lo, hi = curved.bounds
     near_inside = bool(((frame.near_box[1] >= lo) & (frame.near_box[0] <= hi)).all())
-    spec = ShaderSpec(PASS_CURVED, method_id=settings.search_method, full_outputs=full_outputs, albedo=albedo,
-                      clip=clip, near_inside=near_inside)
+    spec = ShaderSpec(
+        PASS_CURVED,
+        method_id=settings.search_method,
+        full_outputs=full_outputs,
+        albedo=albedo,
+        clip=clip,
+        near_inside=near_inside,
+    )
     shader = shaders.get(spec)
     shader.bind()
     res = _bind_maps(shader, spec, surface)
-    ubo = _bind_common(shader, frame, settings, surface, (1.0, 1.0), albedo,  # noqa: F841 (alive until drawn)
-                       map_params=res.map_params)
-    shader.uniform_float("u_disp_from_world", np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist())
-    shader.uniform_float("u_curved", (curved.d_range[0], curved.d_range[1], float(surface.shell.id_offset), 0.0))
+    ubo = _bind_common(  # noqa: F841 (the uniform buffer must stay alive until drawn)
+        shader,
+        frame,
+        settings,
+        surface,
+        (1.0, 1.0),
+        albedo,
+        map_params=res.map_params,
+    )
+    shader.uniform_float(
+        "u_disp_from_world", np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist()
+    )
+    shader.uniform_float(
+        "u_curved", (curved.d_range[0], curved.d_range[1], float(surface.shell.id_offset), 0.0)
+    )
     shader.uniform_sampler("u_faces", gpu_resources.image_texture(surface.curved_key, curved.face_data))
     if albedo:
         shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
@@ -269,8 +338,11 @@ class GPUState:
     saved: dict = field(default_factory=dict)
 
     def __enter__(self):
-        self.saved = {"depth_test": gpu.state.depth_test_get(), "depth_mask": gpu.state.depth_mask_get(),
-                      "blend": gpu.state.blend_get()}
+        self.saved = {
+            "depth_test": gpu.state.depth_test_get(),
+            "depth_mask": gpu.state.depth_mask_get(),
+            "blend": gpu.state.blend_get(),
+        }
         gpu.state.depth_test_set(self.depth_test)
         gpu.state.depth_mask_set(True)
         gpu.state.blend_set("NONE")

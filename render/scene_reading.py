@@ -109,9 +109,13 @@ def _image_node_source(node, src: HeightSource, what: str) -> bpy.types.Image | 
     if what == "Height":
         src.wrap = ext
         if node.interpolation != "Linear":
-            src.problems.append(Problem(
-                "WARNING", f"The height image uses '{node.interpolation}' interpolation; the preview filters "
-                "bilinearly (Linear), as the comparisons do."))
+            src.problems.append(
+                Problem(
+                    "WARNING",
+                    f"The height image uses '{node.interpolation}' interpolation; the preview filters "
+                    "bilinearly (Linear), as the comparisons do.",
+                )
+            )
         vec_node, vec_socket = _linked_node(node.inputs.get("Vector"))
         if vec_node is not None:
             if vec_node.type == "UVMAP":
@@ -119,9 +123,13 @@ def _image_node_source(node, src: HeightSource, what: str) -> bpy.types.Image | 
             elif vec_node.type == "TEX_COORD" and vec_socket.name == "UV":
                 src.uv_map = ""
             else:
-                src.problems.append(Problem(
-                    "ERROR", f"The height image's Vector input comes from '{vec_node.name}'; only a UV map "
-                    "(UV Map node, Texture Coordinate UV, or nothing) can be previewed per pixel."))
+                src.problems.append(
+                    Problem(
+                        "ERROR",
+                        f"The height image's Vector input comes from '{vec_node.name}'; only a UV map "
+                        "(UV Map node, Texture Coordinate UV, or nothing) can be previewed per pixel.",
+                    )
+                )
     return node.image
 
 
@@ -141,7 +149,9 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
             src.problems.append(Problem("ERROR", "Choose a height image in the panel."))
         return src
     if tree is None:
-        src.problems.append(Problem("ERROR", "The material does not use nodes: no Displacement node to read."))
+        src.problems.append(
+            Problem("ERROR", "The material does not use nodes: no Displacement node to read.")
+        )
         return src
     chain = displacement_chain(material)
     if chain.output is None:
@@ -152,15 +162,22 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
         src.problems.append(Problem("ERROR", "Nothing is connected to the Material Output's Displacement."))
         return src
     if disp.type != "DISPLACEMENT":
-        src.problems.append(Problem(
-            "ERROR", f"The Displacement input comes from '{disp.name}' ({disp.type.title()}), not a "
-            "Displacement node. Use Bake Height to Image, or choose an image in the panel."))
+        src.problems.append(
+            Problem(
+                "ERROR",
+                f"The Displacement input comes from '{disp.name}' ({disp.type.title()}), not a "
+                "Displacement node. Use Bake Height to Image, or choose an image in the panel.",
+            )
+        )
         return src
     src.object_space = disp.space == "OBJECT"
     for name in ("Midlevel", "Scale"):
         if disp.inputs[name].is_linked:
-            src.problems.append(Problem("ERROR", f"The Displacement node's {name} is connected; "
-                                        "only a constant can be previewed."))
+            src.problems.append(
+                Problem(
+                    "ERROR", f"The Displacement node's {name} is connected; only a constant can be previewed."
+                )
+            )
     src.midlevel = float(disp.inputs["Midlevel"].default_value)
     src.scale = float(disp.inputs["Scale"].default_value)
     height_node, height_socket = chain.height_node, chain.height_socket
@@ -169,9 +186,13 @@ def read_height_source(material: bpy.types.Material) -> HeightSource:
         return src
     image = _image_node_source(height_node, src, "Height")
     if image is None and not src.problems:
-        src.problems.append(Problem(
-            "ERROR", f"Height comes from '{height_node.name}' ({height_node.bl_label}), a node setup the preview "
-            "cannot evaluate per pixel. Use Bake Height to Image to turn it into an image."))
+        src.problems.append(
+            Problem(
+                "ERROR",
+                f"Height comes from '{height_node.name}' ({height_node.bl_label}), a node setup the preview "
+                "cannot evaluate per pixel. Use Bake Height to Image to turn it into an image.",
+            )
+        )
     src.image = image
     src.use_alpha = height_socket is not None and height_socket.name == "Alpha"
     return src
@@ -208,26 +229,40 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def read_height_field(src: HeightSource, invert: bool) -> tuple[heightfield.HeightField | None, list[Problem]]:
+def read_height_field(
+    src: HeightSource, invert: bool
+) -> tuple[heightfield.HeightField | None, list[Problem]]:
     problems: list[Problem] = []
     pixels, message = image_pixels(src.image)
     if pixels is None:
         return None, [Problem("ERROR", message)]
-    if src.image.colorspace_settings.name not in {"Non-Color", "Linear", "Linear Rec.709", "Raw", "Generic Data"} \
-            and not src.image.is_float:
-        problems.append(Problem("WARNING", f"Image '{src.image.name}' is in {src.image.colorspace_settings.name}; "
-                                "heights are decoded to linear as Cycles does. Set it to Non-Color for raw values."))
+    if (
+        src.image.colorspace_settings.name
+        not in {"Non-Color", "Linear", "Linear Rec.709", "Raw", "Generic Data"}
+        and not src.image.is_float
+    ):
+        problems.append(
+            Problem(
+                "WARNING",
+                f"Image '{src.image.name}' is in {src.image.colorspace_settings.name}; "
+                "heights are decoded to linear as Cycles does. Set it to Non-Color for raw values.",
+            )
+        )
         pixels = pixels.copy()
         pixels[..., :3] = _srgb_to_linear(pixels[..., :3])
     raw = pixels[..., 3] if src.use_alpha else pixels[..., :3]
     field_ = heightfield.from_raw(raw, src.wrap, scale=src.scale, invert=invert)
     problems.extend(Problem("WARNING", w) for w in field_.warnings)
     if field_.flat or src.scale == 0.0:
-        problems.append(Problem("WARNING", "The height image is flat or the scale is 0: nothing is displaced."))
+        problems.append(
+            Problem("WARNING", "The height image is flat or the scale is 0: nothing is displaced.")
+        )
     return field_, problems
 
 
-def mesh_arrays(mesh: bpy.types.Mesh, uv_map: str, material_index: int | None) -> tuple[MeshArrays | None, str]:
+def mesh_arrays(
+    mesh: bpy.types.Mesh, uv_map: str, material_index: int | None
+) -> tuple[MeshArrays | None, str]:
     if len(mesh.polygons) == 0:
         return None, f"Mesh '{mesh.name}' has no faces."
     if uv_map:
@@ -271,9 +306,20 @@ def mesh_arrays(mesh: bpy.types.Mesh, uv_map: str, material_index: int | None) -
         tri_loops = tri_loops[mat_idx == material_index]
         face_mat = np.empty(n_f, dtype=np.int64)
         mesh.polygons.foreach_get("material_index", face_mat)
-        face_start, face_total = face_start[face_mat == material_index], face_total[face_mat == material_index]
-    return MeshArrays(positions.reshape(-1, 3), loop_vertex, uv.reshape(-1, 2), normals.reshape(-1, 3),
-                      tri_loops, face_start, face_total, vertex_normals.reshape(-1, 3)), ""
+        face_start, face_total = (
+            face_start[face_mat == material_index],
+            face_total[face_mat == material_index],
+        )
+    return MeshArrays(
+        positions.reshape(-1, 3),
+        loop_vertex,
+        uv.reshape(-1, 2),
+        normals.reshape(-1, 3),
+        tri_loops,
+        face_start,
+        face_total,
+        vertex_normals.reshape(-1, 3),
+    ), ""
 
 
 @dataclass
@@ -285,7 +331,12 @@ class SceneRead:
         return [f"{where}: {p.message}" for where, ps in self.problems.items() for p in ps]
 
     def errors(self) -> list[str]:
-        return [f"{where}: {p.message}" for where, ps in self.problems.items() for p in ps if p.severity == "ERROR"]
+        return [
+            f"{where}: {p.message}"
+            for where, ps in self.problems.items()
+            for p in ps
+            if p.severity == "ERROR"
+        ]
 
 
 # One bake's choice of materials (the command line's --materials / --enable-preview), by name:
@@ -323,8 +374,11 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
     for obj in candidates:
         if obj.type != "MESH":
             continue
-        slots = list(enabled_material_slots(obj)) if require_enabled else list(enumerate(
-            s.material for s in obj.material_slots if s.material is not None))
+        slots = (
+            list(enabled_material_slots(obj))
+            if require_enabled
+            else list(enumerate(s.material for s in obj.material_slots if s.material is not None))
+        )
         if not slots:
             continue
         obj_eval = obj.evaluated_get(depsgraph)
@@ -338,14 +392,21 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
             if src.ok:
                 field_, field_problems = read_height_field(src, settings.invert_height)
                 problems.extend(field_problems)
-                arrays, message = mesh_arrays(mesh, src.uv_map, index if len(obj.material_slots) > 1 else None)
+                arrays, message = mesh_arrays(
+                    mesh, src.uv_map, index if len(obj.material_slots) > 1 else None
+                )
                 if arrays is None:
                     problems.append(Problem("ERROR", message))
                 elif field_ is not None:
                     surface, built_problems = make_surface(
-                        where, arrays, np.array(obj_eval.matrix_world), field_, src,
+                        where,
+                        arrays,
+                        np.array(obj_eval.matrix_world),
+                        field_,
+                        src,
                         lock_to_object_scale=src.object_space and settings.lock_to_object_scale,
-                        id_offset=id_offset)
+                        id_offset=id_offset,
+                    )
                     problems.extend(built_problems)
             if surface is not None:
                 result.surfaces.append(surface)
@@ -355,13 +416,29 @@ def read_surfaces(depsgraph, objects=None, *, require_enabled: bool = True) -> S
     return result
 
 
-def make_surface(name: str, arrays: MeshArrays, matrix_world: np.ndarray, field_: heightfield.HeightField,
-                 src: HeightSource, *, lock_to_object_scale: bool = True,
-                 id_offset: int = 0) -> tuple[Surface | None, list[Problem]]:
+def make_surface(
+    name: str,
+    arrays: MeshArrays,
+    matrix_world: np.ndarray,
+    field_: heightfield.HeightField,
+    src: HeightSource,
+    *,
+    lock_to_object_scale: bool = True,
+    id_offset: int = 0,
+) -> tuple[Surface | None, list[Problem]]:
     """core.surfaces.build_surface with the height source's midlevel, scale and albedo image."""
     albedo = image_pixels(src.albedo_image)[0] if src.albedo_image is not None else None
-    return build_surface(name, arrays, matrix_world, field_, midlevel=src.midlevel, scale=src.scale,
-                         lock_to_object_scale=lock_to_object_scale, id_offset=id_offset, albedo=albedo)
+    return build_surface(
+        name,
+        arrays,
+        matrix_world,
+        field_,
+        midlevel=src.midlevel,
+        scale=src.scale,
+        lock_to_object_scale=lock_to_object_scale,
+        id_offset=id_offset,
+        albedo=albedo,
+    )
 
 
 def camera_view(depsgraph, camera_obj: bpy.types.Object, width: int, height: int) -> View:
@@ -375,7 +452,11 @@ def camera_view(depsgraph, camera_obj: bpy.types.Object, width: int, height: int
 # ---- The material's own Displacement method (Material > Settings > Displacement) ---------------
 
 # As Blender's UI names them (Material.displacement_method, 4.5 to 5.x).
-DISPLACEMENT_METHOD_LABELS = {"BUMP": "Bump Only", "DISPLACEMENT": "Displacement Only", "BOTH": "Displacement and Bump"}
+DISPLACEMENT_METHOD_LABELS = {
+    "BUMP": "Bump Only",
+    "DISPLACEMENT": "Displacement Only",
+    "BOTH": "Displacement and Bump",
+}
 FINAL_RENDER = {
     "BUMP": "Final render: bump only, no relief (shading only)",
     "DISPLACEMENT": "Final render: true displacement where the mesh is subdivided finely enough",

@@ -91,7 +91,9 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         info.define("u_d_range", "u_curved.xy")
     else:
         info.vertex_in(0, "VEC3", "pos")
-        for slot, name in enumerate(("tex_row0", "tex_row1", "tex_row2", "world_row0", "world_row1", "world_row2")):
+        for slot, name in enumerate(
+            ("tex_row0", "tex_row1", "tex_row2", "world_row0", "world_row1", "world_row2")
+        ):
             info.vertex_in(1 + slot, "VEC4", name)
         info.vertex_in(7, "FLOAT", "tri_id")
         info.vertex_in(8, "FLOAT", "floor")
@@ -171,5 +173,15 @@ def free_all() -> None:
     _failed.clear()  # a new context (file load, re-register) may compile what failed before
 
 
-__all__ = ["PASS_INTERVAL", "PASS_MARCH", "PASS_RASTER", "ShaderSpec", "ShaderCompileError", "compile_info", "get",
-           "failed_keys", "free_all", "output_names"]
+__all__ = [
+    "PASS_INTERVAL",
+    "PASS_MARCH",
+    "PASS_RASTER",
+    "ShaderSpec",
+    "ShaderCompileError",
+    "compile_info",
+    "get",
+    "failed_keys",
+    "free_all",
+    "output_names",
+]

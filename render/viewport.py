@@ -49,9 +49,27 @@ from . import debug_views, gpu_resources, passes, scene_reading, shaders
 
 # Settings fields read per frame into the material signature.
 _SETTING_NAMES = (
-    "enabled", "method", "interval_inner", "interval_bounds", "block_size", "quality_mode", "error_target",
-    "steps", "refine_steps", "height_source", "uv_map", "scale", "midlevel", "invert_height", "flip_tangent",
-    "flip_bitangent", "lock_to_object_scale", "fade_distance", "self_shadow", "silhouettes", "debug_view",
+    "enabled",
+    "method",
+    "interval_inner",
+    "interval_bounds",
+    "block_size",
+    "quality_mode",
+    "error_target",
+    "steps",
+    "refine_steps",
+    "height_source",
+    "uv_map",
+    "scale",
+    "midlevel",
+    "invert_height",
+    "flip_tangent",
+    "flip_bitangent",
+    "lock_to_object_scale",
+    "fade_distance",
+    "self_shadow",
+    "silhouettes",
+    "debug_view",
     "preview_displacement",
 )
 # Triangle ids are float in the shader: exact below 2**24.  Past this the ids are reallocated.
@@ -84,8 +102,15 @@ def _image_signature(image) -> tuple:
     if image is None:
         return ()
     try:
-        return (image.name, tuple(image.size), image.source, image.filepath, image.is_dirty,
-                image.packed_file is not None, image.colorspace_settings.name)
+        return (
+            image.name,
+            tuple(image.size),
+            image.source,
+            image.filepath,
+            image.is_dirty,
+            image.packed_file is not None,
+            image.colorspace_settings.name,
+        )
     except ReferenceError:
         return ("removed",)
 
@@ -151,13 +176,22 @@ def errors() -> dict[str, str]:
 
 def entry_problems(obj_name: str, mat_name: str) -> list:
     """Problems of the drawn surface of an object's material, as last read by the viewport."""
-    return [p for e in _state.entries.values() if e.obj_name == obj_name and e.mat_name == mat_name
-            for p in e.problems]
+    return [
+        p
+        for e in _state.entries.values()
+        if e.obj_name == obj_name and e.mat_name == mat_name
+        for p in e.problems
+    ]
 
 
 def stats() -> dict:
-    return {"entries": len(_state.entries), "targets": len(_state.targets), "rebuilds": _state.rebuilds,
-            "frames": _state.frames, "errors": len(_state.errors)}
+    return {
+        "entries": len(_state.entries),
+        "targets": len(_state.targets),
+        "rebuilds": _state.rebuilds,
+        "frames": _state.frames,
+        "errors": len(_state.errors),
+    }
 
 
 def _record_error(entry: _Entry, message: str) -> None:
@@ -181,7 +215,9 @@ def flush_reports() -> None:
     messages, _state.pending_reports = _state.pending_reports, []
     if not messages:
         return None
-    text = messages[0] if len(messages) == 1 else f"{messages[0]} (and {len(messages) - 1} more, see the panel)"
+    text = (
+        messages[0] if len(messages) == 1 else f"{messages[0]} (and {len(messages) - 1} more, see the panel)"
+    )
     try:
         bpy.ops.pixel_displacement.report_viewport_errors(message=text)
     except Exception as error:  # a timer that raises is reported by Blender every time; never do that
@@ -192,6 +228,7 @@ def flush_reports() -> None:
 # ---------------------------------------------------------------------------
 # Change tracking
 # ---------------------------------------------------------------------------
+
 
 def _enabled_materials() -> tuple[str, ...]:
     return tuple(m.name for m in bpy.data.materials if m.pixel_displacement.enabled)
@@ -248,6 +285,7 @@ def on_depsgraph_update(depsgraph) -> None:
 # Building entries
 # ---------------------------------------------------------------------------
 
+
 def _allocate_ids(count: int) -> int:
     if _state.next_id + count > _ID_LIMIT:
         # Ids only need to be unique among the surfaces drawn together: start over, rebuilding every shell.
@@ -266,11 +304,22 @@ def _build_surface(entry: _Entry, settings_pg) -> Surface:
     # A move keeps the curved shell's face data: same arrays (held, compared by identity), source
     # signature, lock and height; build_surface then only places its polytopes again.
     basis = (entry.arrays, entry.signature, lock, gpu_resources.height_key(entry.height))
-    same = bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
+    same = (
+        bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
+    )
     surface, problems = build_surface(
-        entry.where, entry.arrays, entry.matrix, entry.height, midlevel=src.midlevel, scale=src.scale,
-        lock_to_object_scale=lock, id_offset=offset, albedo=entry.albedo, albedo_key_=entry.albedo_key,
-        curved_from=entry.curved if same else None)
+        entry.where,
+        entry.arrays,
+        entry.matrix,
+        entry.height,
+        midlevel=src.midlevel,
+        scale=src.scale,
+        lock_to_object_scale=lock,
+        id_offset=offset,
+        albedo=entry.albedo,
+        albedo_key_=entry.albedo_key,
+        curved_from=entry.curved if same else None,
+    )
     entry.curved = surface.curved if surface is not None else None
     entry.curved_basis = basis
     for problem in problems:
@@ -281,8 +330,9 @@ def _build_surface(entry: _Entry, settings_pg) -> Surface:
     return surface
 
 
-def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material, depsgraph,
-                  signature: tuple) -> None:
+def _update_entry(
+    entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material, depsgraph, signature: tuple
+) -> None:
     """Rebuild what is dirty; ``signature`` is (settings, image signature) of the material this frame."""
     if signature != entry.signature:
         entry.source_dirty = True
@@ -337,8 +387,9 @@ def _update_entry(entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material,
     lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
     if curved is not None:  # face polytopes reach a little past the shell's cap
         lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
-    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                        for z in (lo[2], hi[2])])
+    corners = np.array(
+        [[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
     entry.corners = corners
 
 
@@ -374,6 +425,7 @@ def _outside_many(corners: np.ndarray, view_proj: np.ndarray, clip_planes) -> np
 # ---------------------------------------------------------------------------
 # Drawing
 # ---------------------------------------------------------------------------
+
 
 def _region_target(key, size: tuple[int, int]) -> _RegionTarget:
     target = _state.targets.get(key)
@@ -440,7 +492,9 @@ def visible_entries(view: View, depsgraph, *, space=None, clip_planes=()) -> lis
     return [e for e, keep in zip(kept, inside) if keep]
 
 
-def region_view(region_size: tuple[int, int], view_matrix, projection_matrix, clip_planes=None) -> View | None:
+def region_view(
+    region_size: tuple[int, int], view_matrix, projection_matrix, clip_planes=None
+) -> View | None:
     """The View of one 3D-view region from plain values (what the draw callback reads); None if empty.
 
     The matrices are anything numpy reads as 4x4 (mathutils.Matrix: RegionView3D.view_matrix and
@@ -452,12 +506,26 @@ def region_view(region_size: tuple[int, int], view_matrix, projection_matrix, cl
         return None
     planes = tuple(tuple(float(x) for x in plane) for plane in (clip_planes or ()))
     # The planes travel with the view: the march pass clips the shell and the hits against them.
-    return View(np.array(view_matrix, dtype=np.float64), np.array(projection_matrix, dtype=np.float64),
-                width, height, clip_planes=planes)
+    return View(
+        np.array(view_matrix, dtype=np.float64),
+        np.array(projection_matrix, dtype=np.float64),
+        width,
+        height,
+        clip_planes=planes,
+    )
 
 
-def draw_view(view_matrix, projection_matrix, region_size: tuple[int, int], depsgraph, target=None, *,
-              space=None, region_key="offscreen", clip_planes=()) -> int:
+def draw_view(
+    view_matrix,
+    projection_matrix,
+    region_size: tuple[int, int],
+    depsgraph,
+    target=None,
+    *,
+    space=None,
+    region_key="offscreen",
+    clip_planes=(),
+) -> int:
     """Draw every visible enabled surface for one view; returns the number of surfaces drawn.
 
     ``target`` is a GPUOffScreen or GPUFrameBuffer to bind, or None for the
@@ -495,8 +563,14 @@ def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_k
                     _draw_group(surfaces, view, settings, region_key)
                 else:
                     corners = np.stack([e.corners for e in members])
-                    line = debug_views.draw(surfaces, view, settings, mode, region_key=(region_key, mode, settings),
-                                            corners=corners)
+                    line = debug_views.draw(
+                        surfaces,
+                        view,
+                        settings,
+                        mode,
+                        region_key=(region_key, mode, settings),
+                        corners=corners,
+                    )
                     if line not in legends:
                         legends.append(line)
                 count += len(members)
@@ -539,11 +613,19 @@ def _draw_callback() -> None:
     if region is None or rv3d is None:
         return
     try:
-        view = region_view((region.width, region.height), rv3d.view_matrix, rv3d.window_matrix,
-                           rv3d.clip_planes if rv3d.use_clip_planes else None)
+        view = region_view(
+            (region.width, region.height),
+            rv3d.view_matrix,
+            rv3d.window_matrix,
+            rv3d.clip_planes if rv3d.use_clip_planes else None,
+        )
         if view is not None:
-            draw_region_view(view, context.evaluated_depsgraph_get(), space=context.space_data,
-                             region_key=region.as_pointer())
+            draw_region_view(
+                view,
+                context.evaluated_depsgraph_get(),
+                space=context.space_data,
+                region_key=region.as_pointer(),
+            )
     except Exception as error:  # the handler must never raise into Blender's draw loop
         message = f"{type(error).__name__}: {error}"
         if _state.errors.get("viewport") != message:
@@ -635,6 +717,19 @@ def unregister() -> None:
     gpu_resources.free_all()
 
 
-__all__ = ["draw_view", "region_view", "draw_region_view", "settings_from_material", "material_settings", "free_all", "errors", "stats",
-           "pending_reports", "flush_reports",
-           "register", "unregister", "visible_entries", "legend_lines"]
+__all__ = [
+    "draw_view",
+    "region_view",
+    "draw_region_view",
+    "settings_from_material",
+    "material_settings",
+    "free_all",
+    "errors",
+    "stats",
+    "pending_reports",
+    "flush_reports",
+    "register",
+    "unregister",
+    "visible_entries",
+    "legend_lines",
+]

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-
 from pixel_displacement.core import camera, height_maps, heightfield
 from pixel_displacement.core import shell as shell_mod
 from pixel_displacement.core.records import Surface, View
@@ -35,31 +34,56 @@ class HardScene:
     tags: frozenset[str] = field(default_factory=frozenset)
 
 
-def surface(name: str, mesh: MeshArrays, raw: np.ndarray, *, wrap: str = "REPEAT", scale: float = 0.1,
-            midlevel: float = 0.5, matrix: np.ndarray | None = None, lock: bool = True) -> Surface:
+def surface(
+    name: str,
+    mesh: MeshArrays,
+    raw: np.ndarray,
+    *,
+    wrap: str = "REPEAT",
+    scale: float = 0.1,
+    midlevel: float = 0.5,
+    matrix: np.ndarray | None = None,
+    lock: bool = True,
+) -> Surface:
     """A Surface as scene reading builds one (displacement (h - midlevel) * scale, in object space)."""
     field_ = heightfield.from_raw(raw, wrap, scale=scale)
     matrix = np.eye(4) if matrix is None else np.asarray(matrix, dtype=np.float64)
-    built, problems = build_surface(name, mesh, matrix, field_, midlevel=midlevel, scale=scale,
-                                    lock_to_object_scale=lock, model="FACETED")
+    built, problems = build_surface(
+        name, mesh, matrix, field_, midlevel=midlevel, scale=scale, lock_to_object_scale=lock, model="FACETED"
+    )
     assert built is not None, problems
     return built
 
 
-def orbit_view(distance: float = 2.6, elevation: float = 35.0, azimuth: float = -70.0, *, target=(0.0, 0.0, 0.0),
-               fov: float = 45.0, near: float = 0.05, far: float = 200.0, ortho: float | None = None,
-               width: int = WIDTH, height: int = HEIGHT) -> View:
+def orbit_view(
+    distance: float = 2.6,
+    elevation: float = 35.0,
+    azimuth: float = -70.0,
+    *,
+    target=(0.0, 0.0, 0.0),
+    fov: float = 45.0,
+    near: float = 0.05,
+    far: float = 200.0,
+    ortho: float | None = None,
+    width: int = WIDTH,
+    height: int = HEIGHT,
+) -> View:
     eye = camera.orbit_eye(target, distance, elevation, azimuth)
     aspect = width / height
-    proj = camera.orthographic(ortho, aspect, near, far) if ortho else camera.perspective(fov, aspect, near, far)
+    proj = (
+        camera.orthographic(ortho, aspect, near, far) if ortho else camera.perspective(fov, aspect, near, far)
+    )
     return View(camera.look_at(eye, target), proj, width, height)
 
 
 def eye_view(eye, target, *, fov: float = 60.0, near: float = 0.01, far: float = 100.0) -> View:
-    return View(camera.look_at(eye, target), camera.perspective(fov, WIDTH / HEIGHT, near, far), WIDTH, HEIGHT)
+    return View(
+        camera.look_at(eye, target), camera.perspective(fov, WIDTH / HEIGHT, near, far), WIDTH, HEIGHT
+    )
 
 
 # ---- Height maps ------------------------------------------------------------------------------------------
+
 
 def rock(size: int = 64) -> np.ndarray:
     return height_maps.rock_noise(size)
@@ -75,7 +99,7 @@ def single_spikes(size: int = 64) -> np.ndarray:
 
 def step(size: int = 64) -> np.ndarray:
     h = np.zeros((size, size), dtype=np.float32)
-    h[:, size // 2:] = 1.0
+    h[:, size // 2 :] = 1.0
     return h
 
 
@@ -106,6 +130,7 @@ def nan_inf(size: int = 64) -> np.ndarray:
 
 # ---- Meshes (MeshArrays built directly) ---------------------------------------------------------------------
 
+
 def _grid_topology(nu: int, nv: int, vertex_of: Callable[[int, int], int]):
     """Two triangles per (u, v) cell, CCW seen from the outside; loops carry per-corner data."""
     tris = []
@@ -123,6 +148,7 @@ def _grid_topology(nu: int, nv: int, vertex_of: Callable[[int, int], int]):
 def uv_sphere(nu: int = 16, nv: int = 8, radius: float = 1.0) -> MeshArrays:
     """A closed UV sphere: the seam and the poles share vertices, so it has no boundary edge.
     The degenerate half of each pole quad has no area and is dropped by build_shell."""
+
     def vertex_of(i: int, j: int) -> int:
         if j == 0:
             return 0
@@ -135,8 +161,13 @@ def uv_sphere(nu: int = 16, nv: int = 8, radius: float = 1.0) -> MeshArrays:
         theta = np.pi * j / nv
         for i in range(nu):
             phi = 2 * np.pi * i / nu
-            positions.append((radius * np.sin(theta) * np.cos(phi), radius * np.sin(theta) * np.sin(phi),
-                              -radius * np.cos(theta)))
+            positions.append(
+                (
+                    radius * np.sin(theta) * np.cos(phi),
+                    radius * np.sin(theta) * np.sin(phi),
+                    -radius * np.cos(theta),
+                )
+            )
     positions = np.array(positions)
     loop_vertex, loop_uv, tri_loops = _grid_topology(nu, nv, vertex_of)
     normals = positions[loop_vertex] / radius
@@ -145,11 +176,21 @@ def uv_sphere(nu: int = 16, nv: int = 8, radius: float = 1.0) -> MeshArrays:
 
 def cylinder(nu: int = 16, nv: int = 2, radius: float = 0.8, length: float = 2.0) -> MeshArrays:
     """An open tube along Z (boundary at both ends), seam vertices shared, smooth radial normals."""
+
     def vertex_of(i: int, j: int) -> int:
         return j * nu + (i % nu)
 
-    positions = np.array([(radius * np.cos(2 * np.pi * i / nu), radius * np.sin(2 * np.pi * i / nu),
-                           -length / 2 + length * j / nv) for j in range(nv + 1) for i in range(nu)])
+    positions = np.array(
+        [
+            (
+                radius * np.cos(2 * np.pi * i / nu),
+                radius * np.sin(2 * np.pi * i / nu),
+                -length / 2 + length * j / nv,
+            )
+            for j in range(nv + 1)
+            for i in range(nu)
+        ]
+    )
     loop_vertex, loop_uv, tri_loops = _grid_topology(nu, nv, vertex_of)
     normals = positions[loop_vertex] * np.array([1.0, 1.0, 0.0]) / radius
     return MeshArrays(positions, loop_vertex, loop_uv, normals, tri_loops)
@@ -176,65 +217,121 @@ def tiled_plane() -> MeshArrays:
 
 # ---- The scenes ---------------------------------------------------------------------------------------------
 
-def _plane_scene(name: str, raw: np.ndarray, view: View | None = None, note: str = "", tags=(), **kwargs) -> HardScene:
+
+def _plane_scene(
+    name: str, raw: np.ndarray, view: View | None = None, note: str = "", tags=(), **kwargs
+) -> HardScene:
     mesh = kwargs.pop("mesh", None) or shell_mod.grid_mesh(1, 1)
     flips = {k: kwargs.pop(k) for k in ("flip_u", "flip_v") if k in kwargs}
-    return HardScene(name, [surface(name, mesh, raw, **kwargs)], view or orbit_view(), note=note,
-                     tags=frozenset(tags), **flips)
+    return HardScene(
+        name,
+        [surface(name, mesh, raw, **kwargs)],
+        view or orbit_view(),
+        note=note,
+        tags=frozenset(tags),
+        **flips,
+    )
 
 
 def _builders() -> dict[str, Callable[[], HardScene]]:
     b: dict[str, Callable[[], HardScene]] = {}
     for deg in (1, 3, 5):
-        b[f"grazing_{deg}deg"] = (lambda deg=deg: _plane_scene(
-            f"grazing_{deg}deg", rock(), orbit_view(2.4, deg, -60.0), "camera elevation above the base plane",
-            tags=("grazing",)))
-    b["single_texel_spikes"] = lambda: _plane_scene("single_texel_spikes", single_spikes(), orbit_view(2.4, 25.0),
-                                                    tags=("discontinuous",))
-    b["step_0_1"] = lambda: _plane_scene("step_0_1", step(), orbit_view(2.4, 20.0, -20.0), tags=("discontinuous",))
-    b["checker_0_1"] = lambda: _plane_scene("checker_0_1", height_maps.checker(64, 8), orbit_view(2.4, 15.0, -35.0),
-                                            scale=0.2, tags=("discontinuous",))
+        b[f"grazing_{deg}deg"] = lambda deg=deg: _plane_scene(
+            f"grazing_{deg}deg",
+            rock(),
+            orbit_view(2.4, deg, -60.0),
+            "camera elevation above the base plane",
+            tags=("grazing",),
+        )
+    b["single_texel_spikes"] = lambda: _plane_scene(
+        "single_texel_spikes", single_spikes(), orbit_view(2.4, 25.0), tags=("discontinuous",)
+    )
+    b["step_0_1"] = lambda: _plane_scene(
+        "step_0_1", step(), orbit_view(2.4, 20.0, -20.0), tags=("discontinuous",)
+    )
+    b["checker_0_1"] = lambda: _plane_scene(
+        "checker_0_1",
+        height_maps.checker(64, 8),
+        orbit_view(2.4, 15.0, -35.0),
+        scale=0.2,
+        tags=("discontinuous",),
+    )
     b["plateau_top"] = lambda: _plane_scene("plateau_top", plateau_top(), orbit_view(2.4, 30.0), scale=0.2)
-    b["plateau_bottom"] = lambda: _plane_scene("plateau_bottom", plateau_bottom(), orbit_view(2.4, 30.0), scale=0.2)
+    b["plateau_bottom"] = lambda: _plane_scene(
+        "plateau_bottom", plateau_bottom(), orbit_view(2.4, 30.0), scale=0.2
+    )
     b["scale_zero"] = lambda: _plane_scene("scale_zero", rock(), scale=0.0)
     b["scale_tiny"] = lambda: _plane_scene("scale_tiny", rock(), scale=1e-5)
-    b["scale_huge"] = lambda: _plane_scene("scale_huge", rock(), orbit_view(9.0, 40.0, -70.0, target=(0, 0, 1.0)),
-                                           "shell 5 units thick over a 2-unit plane (UV extent 1)", scale=5.0)
+    b["scale_huge"] = lambda: _plane_scene(
+        "scale_huge",
+        rock(),
+        orbit_view(9.0, 40.0, -70.0, target=(0, 0, 1.0)),
+        "shell 5 units thick over a 2-unit plane (UV extent 1)",
+        scale=5.0,
+    )
     b["scale_negative"] = lambda: _plane_scene("scale_negative", rock(), scale=-0.15)
     for mid in (0.0, 0.5, 1.0):
-        b[f"midlevel_{mid:g}"] = (lambda mid=mid: _plane_scene(f"midlevel_{mid:g}", rock(), scale=0.2, midlevel=mid))
+        b[f"midlevel_{mid:g}"] = lambda mid=mid: _plane_scene(
+            f"midlevel_{mid:g}", rock(), scale=0.2, midlevel=mid
+        )
     b["mirrored_uv"] = lambda: _plane_scene("mirrored_uv", rock(), mesh=mirrored_plane())
     # Cameras over the middle of the flipped axis, and one off both axes (test_flip_mirrors_about_the_entry_point).
-    b["flip_tangent"] = lambda: _plane_scene("flip_tangent", rock(), orbit_view(2.6, 35.0, -90.0), flip_u=True)
-    b["flip_bitangent"] = lambda: _plane_scene("flip_bitangent", rock(), orbit_view(2.6, 35.0, 180.0), flip_v=True)
-    b["flip_both_off_axis"] = lambda: _plane_scene("flip_both_off_axis", rock(), orbit_view(2.6, 35.0, -70.0),
-                                                   flip_u=True, flip_v=True)
-    b["nonuniform_scale"] = lambda: _plane_scene("nonuniform_scale", rock(), matrix=np.diag([1.6, 0.5, 2.0, 1.0]))
-    b["negative_scale_x"] = lambda: _plane_scene("negative_scale_x", rock(), matrix=np.diag([-1.0, 1.0, 1.0, 1.0]))
+    b["flip_tangent"] = lambda: _plane_scene(
+        "flip_tangent", rock(), orbit_view(2.6, 35.0, -90.0), flip_u=True
+    )
+    b["flip_bitangent"] = lambda: _plane_scene(
+        "flip_bitangent", rock(), orbit_view(2.6, 35.0, 180.0), flip_v=True
+    )
+    b["flip_both_off_axis"] = lambda: _plane_scene(
+        "flip_both_off_axis", rock(), orbit_view(2.6, 35.0, -70.0), flip_u=True, flip_v=True
+    )
+    b["nonuniform_scale"] = lambda: _plane_scene(
+        "nonuniform_scale", rock(), matrix=np.diag([1.6, 0.5, 2.0, 1.0])
+    )
+    b["negative_scale_x"] = lambda: _plane_scene(
+        "negative_scale_x", rock(), matrix=np.diag([-1.0, 1.0, 1.0, 1.0])
+    )
     b["negative_scale_xyz"] = lambda: _plane_scene(
-        "negative_scale_xyz", rock(), orbit_view(2.6, -35.0, -70.0), "all axes negative: the surface faces -Z",
-        matrix=np.diag([-1.0, -1.0, -1.0, 1.0]))
-    b["sphere"] = lambda: _plane_scene("sphere", rock(), orbit_view(3.4, 20.0), mesh=uv_sphere(), scale=0.08,
-                                       tags=("curved",))
-    b["cylinder"] = lambda: _plane_scene("cylinder", rock(), orbit_view(3.4, 10.0), mesh=cylinder(), scale=0.08,
-                                         tags=("curved",))
-    b["low_poly_smooth"] = lambda: _plane_scene("low_poly_smooth", rock(), orbit_view(3.0, 35.0), mesh=low_poly_bumpy(),
-                                                scale=0.1, tags=("curved",))
+        "negative_scale_xyz",
+        rock(),
+        orbit_view(2.6, -35.0, -70.0),
+        "all axes negative: the surface faces -Z",
+        matrix=np.diag([-1.0, -1.0, -1.0, 1.0]),
+    )
+    b["sphere"] = lambda: _plane_scene(
+        "sphere", rock(), orbit_view(3.4, 20.0), mesh=uv_sphere(), scale=0.08, tags=("curved",)
+    )
+    b["cylinder"] = lambda: _plane_scene(
+        "cylinder", rock(), orbit_view(3.4, 10.0), mesh=cylinder(), scale=0.08, tags=("curved",)
+    )
+    b["low_poly_smooth"] = lambda: _plane_scene(
+        "low_poly_smooth", rock(), orbit_view(3.0, 35.0), mesh=low_poly_bumpy(), scale=0.1, tags=("curved",)
+    )
     b["camera_inside_shell"] = lambda: _plane_scene(
-        "camera_inside_shell", height_maps.smooth_noise(64), eye_view((-0.3, -0.4, 0.46), (0.4, 0.5, 0.0)),
-        "eye between the shell floor (-0.5) and top (0.5), above the surface under it", scale=1.0)
+        "camera_inside_shell",
+        height_maps.smooth_noise(64),
+        eye_view((-0.3, -0.4, 0.46), (0.4, 0.5, 0.0)),
+        "eye between the shell floor (-0.5) and top (0.5), above the surface under it",
+        scale=1.0,
+    )
     b["near_plane_cuts_shell"] = lambda: _plane_scene(
-        "near_plane_cuts_shell", rock(), orbit_view(0.6, 40.0, -60.0, near=0.55), scale=0.3)
+        "near_plane_cuts_shell", rock(), orbit_view(0.6, 40.0, -60.0, near=0.55), scale=0.3
+    )
     b["orthographic"] = lambda: _plane_scene("orthographic", rock(), orbit_view(4.0, 30.0, -60.0, ortho=2.6))
-    b["orthographic_grazing"] = lambda: _plane_scene("orthographic_grazing", rock(),
-                                                     orbit_view(4.0, 3.0, -60.0, ortho=1.2), tags=("grazing",))
+    b["orthographic_grazing"] = lambda: _plane_scene(
+        "orthographic_grazing", rock(), orbit_view(4.0, 3.0, -60.0, ortho=1.2), tags=("grazing",)
+    )
     b["distant_minification"] = lambda: _plane_scene(
-        "distant_minification", height_maps.rock_noise(256), orbit_view(40.0, 35.0, fov=4.0),
-        "about 9 texels per pixel")
+        "distant_minification",
+        height_maps.rock_noise(256),
+        orbit_view(40.0, 35.0, fov=4.0),
+        "about 9 texels per pixel",
+    )
     b["tiling_repeat_seams"] = lambda: _plane_scene("tiling_repeat_seams", rock(32), mesh=tiled_plane())
     b["npot_37x53"] = lambda: _plane_scene("npot_37x53", np.random.default_rng(7).random((53, 37)))
-    b["thin_1000x37"] = lambda: _plane_scene("thin_1000x37", np.random.default_rng(8).random((37, 1000)),
-                                             orbit_view(2.4, 30.0, 0.0))
+    b["thin_1000x37"] = lambda: _plane_scene(
+        "thin_1000x37", np.random.default_rng(8).random((37, 1000)), orbit_view(2.4, 30.0, 0.0)
+    )
     b["image_1x1"] = lambda: _plane_scene("image_1x1", np.array([[0.7]]))
     b["extend_wrap"] = lambda: _plane_scene("extend_wrap", rock(), wrap="EXTEND", mesh=tiled_plane())
     b["nan_inf_texels"] = lambda: _plane_scene("nan_inf_texels", nan_inf())

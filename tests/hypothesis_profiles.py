@@ -12,7 +12,9 @@ import os
 from hypothesis import HealthCheck, settings
 
 _COMMON = dict(deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("ci", max_examples=60, derandomize=True, **_COMMON)  # the same examples every CI run
+settings.register_profile(
+    "ci", max_examples=60, derandomize=True, **_COMMON
+)  # the same examples every CI run
 settings.register_profile("long", max_examples=600, **_COMMON)
 PROFILE = os.environ.get("PD_HYPOTHESIS_PROFILE", "ci")
 if PROFILE not in ("ci", "long"):

@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import sys
 
-import bpy  # first: it puts Blender's script modules (addon_utils) on sys.path
-
 import addon_utils  # noqa: E402
+import bpy  # first: it puts Blender's script modules (addon_utils) on sys.path
 from blender_state import material_has_settings, registered_classes
 
 

@@ -21,12 +21,18 @@ import gpu
 import numpy as np
 import OpenImageIO as oiio
 import pytest
-
 from pixel_displacement import cli
 from pixel_displacement.core import camera, methods
 from pixel_displacement.core.records import MethodSettings, View
-from pixel_displacement.render import accuracy, gpu_resources, offscreen, panel_messages, scene_reading, shaders, \
-    viewport
+from pixel_displacement.render import (
+    accuracy,
+    gpu_resources,
+    offscreen,
+    panel_messages,
+    scene_reading,
+    shaders,
+    viewport,
+)
 
 W, H = 64, 48
 COLLECTIONS = ("objects", "meshes", "materials", "images", "node_groups", "cameras", "textures")
@@ -34,6 +40,7 @@ MAXMIP = MethodSettings(method_id="MAXMIP", steps=methods.method("MAXMIP").steps
 
 
 # ---- Blender data ---------------------------------------------------------------------------------------
+
 
 def write_height(path: Path, values: np.ndarray, fmt: str) -> Path:
     """One-channel image file, row 0 at the top (as files store it)."""
@@ -52,13 +59,24 @@ def load_image(path: Path) -> bpy.types.Image:
     return image
 
 
-def plane(name: str, *, uv: bool = True, faces: bool = True, grid: int = 1, x: float = 0.0,
-          degenerate_uv_faces: int = 0) -> bpy.types.Object:
+def plane(
+    name: str,
+    *,
+    uv: bool = True,
+    faces: bool = True,
+    grid: int = 1,
+    x: float = 0.0,
+    degenerate_uv_faces: int = 0,
+) -> bpy.types.Object:
     """A 2 x 2 plane of grid x grid quads centred at (x, 0, 0), UV [0, 1]^2; the first
     ``degenerate_uv_faces`` quads get all their UVs at one point (no UV area)."""
     n = grid + 1
     verts = [(x - 1 + 2 * i / grid, -1 + 2 * j / grid, 0.0) for j in range(n) for i in range(n)]
-    quads = [(j * n + i, j * n + i + 1, (j + 1) * n + i + 1, (j + 1) * n + i) for j in range(grid) for i in range(grid)]
+    quads = [
+        (j * n + i, j * n + i + 1, (j + 1) * n + i + 1, (j + 1) * n + i)
+        for j in range(grid)
+        for i in range(grid)
+    ]
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts, [], quads if faces else [])
     if uv:
@@ -73,8 +91,16 @@ def plane(name: str, *, uv: bool = True, faces: bool = True, grid: int = 1, x: f
     return obj
 
 
-def material(name: str, image: bpy.types.Image | None = None, *, height: str = "image", vector: str = "",
-             linked: tuple[str, ...] = (), scale: float = 0.2, midlevel: float = 0.5) -> bpy.types.Material:
+def material(
+    name: str,
+    image: bpy.types.Image | None = None,
+    *,
+    height: str = "image",
+    vector: str = "",
+    linked: tuple[str, ...] = (),
+    scale: float = 0.2,
+    midlevel: float = 0.5,
+) -> bpy.types.Material:
     """Image Texture (or a procedural setup) -> Displacement -> Material Output, preview enabled."""
     mat = bpy.data.materials.new(name)
     if mat.node_tree is None:
@@ -112,9 +138,12 @@ def material(name: str, image: bpy.types.Image | None = None, *, height: str = "
     return mat
 
 
-def textured(name: str, image: bpy.types.Image | None, **kwargs) -> tuple[bpy.types.Object, bpy.types.Material]:
-    obj = plane(name, **{k: kwargs.pop(k) for k in ("uv", "faces", "grid", "x", "degenerate_uv_faces")
-                         if k in kwargs})
+def textured(
+    name: str, image: bpy.types.Image | None, **kwargs
+) -> tuple[bpy.types.Object, bpy.types.Material]:
+    obj = plane(
+        name, **{k: kwargs.pop(k) for k in ("uv", "faces", "grid", "x", "degenerate_uv_faces") if k in kwargs}
+    )
     mat = material(f"{name}_mat", image, **kwargs)
     obj.data.materials.append(mat)
     return obj, mat
@@ -126,6 +155,7 @@ def good_image(tmp_path: Path, name: str = "good.exr") -> bpy.types.Image:
 
 
 # ---- what "unchanged" means -----------------------------------------------------------------------------
+
 
 def _digest(values) -> str:
     return hashlib.sha1(np.ascontiguousarray(values).tobytes()).hexdigest()
@@ -154,24 +184,48 @@ def snapshot() -> dict:
             uv = np.empty(len(me.loops) * 2, np.float32)
             layer.data.foreach_get("uv", uv)
             uvs.append((layer.name, layer.active_render, _digest(uv)))
-        snap[f"mesh:{me.name}"] = (_digest(co), _digest(loops), len(me.polygons), uvs,
-                                   [m.name if m else None for m in me.materials])
+        snap[f"mesh:{me.name}"] = (
+            _digest(co),
+            _digest(loops),
+            len(me.polygons),
+            uvs,
+            [m.name if m else None for m in me.materials],
+        )
     for mat in bpy.data.materials:
         tree = mat.node_tree
         nodes = []
-        for node in (tree.nodes if tree is not None else ()):
-            props = tuple(str(getattr(node, p, "")) for p in ("image", "extension", "interpolation", "space",
-                                                               "operation", "uv_map"))
-            nodes.append((node.name, node.bl_idname, props,
-                          tuple((s.identifier, _socket_value(s)) for s in node.inputs)))
-        links = sorted((lk.from_node.name, lk.from_socket.identifier, lk.to_node.name, lk.to_socket.identifier)
-                       for lk in (tree.links if tree is not None else ()))
+        for node in tree.nodes if tree is not None else ():
+            props = tuple(
+                str(getattr(node, p, ""))
+                for p in ("image", "extension", "interpolation", "space", "operation", "uv_map")
+            )
+            nodes.append(
+                (
+                    node.name,
+                    node.bl_idname,
+                    props,
+                    tuple((s.identifier, _socket_value(s)) for s in node.inputs),
+                )
+            )
+        links = sorted(
+            (lk.from_node.name, lk.from_socket.identifier, lk.to_node.name, lk.to_socket.identifier)
+            for lk in (tree.links if tree is not None else ())
+        )
         pg = mat.pixel_displacement
-        settings = {name: str(getattr(pg, name)) for name in pg.bl_rna.properties.keys() if name != "rna_type"}
+        settings = {
+            name: str(getattr(pg, name)) for name in pg.bl_rna.properties.keys() if name != "rna_type"
+        }
         snap[f"mat:{mat.name}"] = (sorted(nodes), links, tree is not None, settings)
     for img in bpy.data.images:
-        entry = [img.filepath, img.filepath_raw, img.source, img.packed_file is not None,
-                 img.colorspace_settings.name, tuple(img.size), img.is_dirty]
+        entry = [
+            img.filepath,
+            img.filepath_raw,
+            img.source,
+            img.packed_file is not None,
+            img.colorspace_settings.name,
+            tuple(img.size),
+            img.is_dirty,
+        ]
         if img.has_data:
             px = np.empty(len(img.pixels), np.float32)
             img.pixels.foreach_get(px)
@@ -205,8 +259,11 @@ def read(*objects) -> scene_reading.SceneRead:
 
 
 def problems_of(result: scene_reading.SceneRead, obj, mat, severity: str | None = None) -> list[str]:
-    return [p.message for p in result.problems.get(f"{obj.name} / {mat.name}", [])
-            if severity is None or p.severity == severity]
+    return [
+        p.message
+        for p in result.problems.get(f"{obj.name} / {mat.name}", [])
+        if severity is None or p.severity == severity
+    ]
 
 
 def texts(state, severity: str | None = None) -> list[str]:
@@ -229,7 +286,9 @@ def check_bad_case(bad_obj, bad_mat, good_obj, good_mat, expected: str, *, panel
     return {"errors": errors, "panel": texts(state)}
 
 
-def orbit(distance: float = 3.0, elevation: float = 50.0, azimuth: float = -70.0, *, target=(0.0, 0.0, 0.0)) -> View:
+def orbit(
+    distance: float = 3.0, elevation: float = 50.0, azimuth: float = -70.0, *, target=(0.0, 0.0, 0.0)
+) -> View:
     eye = camera.orbit_eye(target, distance, elevation, azimuth)
     return View(camera.look_at(eye, target), camera.perspective(45.0, W / H, 0.05, 100.0), W, H)
 
@@ -242,8 +301,22 @@ def offscreen_target() -> gpu.types.GPUOffScreen:
 
 
 def assert_finite(result: offscreen.RenderResult, where: str) -> None:
-    for name in ("color", "uv", "height", "t", "position", "view_depth", "normal", "fetches", "iterations",
-                 "t_lo", "t_hi", "ray_origin", "ray_dir", "ray_end"):
+    for name in (
+        "color",
+        "uv",
+        "height",
+        "t",
+        "position",
+        "view_depth",
+        "normal",
+        "fetches",
+        "iterations",
+        "t_lo",
+        "t_hi",
+        "ray_origin",
+        "ray_dir",
+        "ray_end",
+    ):
         buf = getattr(result, name)
         assert np.isfinite(buf).all(), f"{where}: NaN/Inf in {name}"
     if result.intervals is not None:
@@ -252,13 +325,16 @@ def assert_finite(result: offscreen.RenderResult, where: str) -> None:
 
 # ---- images ---------------------------------------------------------------------------------------------
 
+
 def test_missing_image_file(data, tmp_path):
     good_obj, good_mat = textured("Good", good_image(tmp_path), x=-2.5)
     image = good_image(tmp_path, "moved.exr")
     image.filepath = str(tmp_path / "not_there.exr")  # a .blend opened where its textures are not
     bad_obj, bad_mat = textured("Bad", image, x=2.5)
     out = check_bad_case(bad_obj, bad_mat, good_obj, good_mat, "has no pixels", panel="file not found")
-    assert any("not_there.exr" in e for e in out["errors"]) and any("not_there.exr" in t for t in out["panel"])
+    assert any("not_there.exr" in e for e in out["errors"]) and any(
+        "not_there.exr" in t for t in out["panel"]
+    )
 
 
 def test_unreadable_image_file(data, tmp_path):
@@ -267,24 +343,30 @@ def test_unreadable_image_file(data, tmp_path):
     garbage.write_bytes(b"\x89PNG but not really" * 20)
     image = bpy.data.images.load(str(garbage))  # Blender accepts the datablock; its pixels never load
     bad_obj, bad_mat = textured("Bad", image, x=2.5)
-    out = check_bad_case(bad_obj, bad_mat, good_obj, good_mat, "has no pixels: its file is missing or unreadable")
+    out = check_bad_case(
+        bad_obj, bad_mat, good_obj, good_mat, "has no pixels: its file is missing or unreadable"
+    )
     assert any("garbage.png" in e for e in out["errors"])
 
 
 def test_image_file_removed_after_load(data, tmp_path):
-    path = write_height(tmp_path / "soon_gone.exr", np.random.default_rng(2).random((8, 8)).astype(np.float32),
-                        "float")
+    path = write_height(
+        tmp_path / "soon_gone.exr", np.random.default_rng(2).random((8, 8)).astype(np.float32), "float"
+    )
     image = load_image(path)
     obj, mat = textured("Plane", image)
-    assert len(read(obj).surfaces) == 1 and image.has_data  # read once (as the viewport does): pixels in memory
+    assert (
+        len(read(obj).surfaces) == 1 and image.has_data
+    )  # read once (as the viewport does): pixels in memory
     os.remove(path)
     before = snapshot()
     result = read(obj)
     state = panel_messages.panel_state(mat, obj)
     # Blender keeps the loaded pixels: the preview draws them, and the panel warns that the file is gone.
     assert len(result.surfaces) == 1, result.messages()
-    assert state.ok and any("file not found" in t and "soon_gone.exr" in t for t in texts(state, "WARNING")), \
-        texts(state)
+    assert state.ok and any(
+        "file not found" in t and "soon_gone.exr" in t for t in texts(state, "WARNING")
+    ), texts(state)
     assert snapshot() == before
     # After a reload (what reopening the file does) the pixels are gone too: an error, no surface.
     image.reload()
@@ -311,6 +393,7 @@ def test_packed_image_works_without_its_file(data, tmp_path):
 
 
 # ---- meshes ---------------------------------------------------------------------------------------------
+
 
 def test_no_uv_map(data, tmp_path):
     image = good_image(tmp_path)
@@ -345,8 +428,9 @@ def test_zero_area_uv_triangles_dropped_and_counted(data, tmp_path):
     target = offscreen_target()
     view = orbit(3.2, 70.0)
     try:
-        viewport.draw_view(view.view_matrix, view.projection, (W, H), bpy.context.evaluated_depsgraph_get(),
-                           target=target)
+        viewport.draw_view(
+            view.view_matrix, view.projection, (W, H), bpy.context.evaluated_depsgraph_get(), target=target
+        )
     finally:
         target.free()
     state = panel_messages.panel_state(mat, obj)
@@ -355,10 +439,13 @@ def test_zero_area_uv_triangles_dropped_and_counted(data, tmp_path):
 
 # ---- node setups ----------------------------------------------------------------------------------------
 
+
 def test_material_without_displacement_node(data, tmp_path):
     good_obj, good_mat = textured("Good", good_image(tmp_path), x=-2.5)
     bad_obj, bad_mat = textured("Bad", None, x=2.5, height="none")
-    check_bad_case(bad_obj, bad_mat, good_obj, good_mat, "Nothing is connected to the Material Output's Displacement")
+    check_bad_case(
+        bad_obj, bad_mat, good_obj, good_mat, "Nothing is connected to the Material Output's Displacement"
+    )
     # Bake Height to Image refuses it with its poll message (the operator's report in the UI).
     bpy.context.view_layer.objects.active = bad_obj
     with bpy.context.temp_override(object=bad_obj, active_object=bad_obj):
@@ -382,24 +469,36 @@ def test_linked_midlevel_or_scale(data, tmp_path, socket):
     image = good_image(tmp_path)
     good_obj, good_mat = textured("Good", image, x=-2.5)
     bad_obj, bad_mat = textured("Bad", image, x=2.5, linked=(socket,))
-    check_bad_case(bad_obj, bad_mat, good_obj, good_mat,
-                   f"The Displacement node's {socket} is connected; only a constant can be previewed.")
+    check_bad_case(
+        bad_obj,
+        bad_mat,
+        good_obj,
+        good_mat,
+        f"The Displacement node's {socket} is connected; only a constant can be previewed.",
+    )
 
 
 def test_vector_from_a_mapping_node(data, tmp_path):
     image = good_image(tmp_path)
     good_obj, good_mat = textured("Good", image, x=-2.5)
     bad_obj, bad_mat = textured("Bad", image, x=2.5, vector="mapping")
-    check_bad_case(bad_obj, bad_mat, good_obj, good_mat, "The height image's Vector input comes from 'Mapping'")
+    check_bad_case(
+        bad_obj, bad_mat, good_obj, good_mat, "The height image's Vector input comes from 'Mapping'"
+    )
 
 
 # ---- settings -------------------------------------------------------------------------------------------
 
+
 def test_absurd_panel_values_are_clamped_or_refused(data):
     mat = bpy.data.materials.new("Absurd")
     pg = mat.pixel_displacement
-    for name, value, expected in (("steps", -5, 1), ("steps", 10**6, 1024), ("refine_steps", -1, 0),
-                                  ("fade_distance", -1.0, 0.0)):
+    for name, value, expected in (
+        ("steps", -5, 1),
+        ("steps", 10**6, 1024),
+        ("refine_steps", -1, 0),
+        ("fade_distance", -1.0, 0.0),
+    ):
         setattr(pg, name, value)
         assert getattr(pg, name) == expected, name
     pg.error_target = 0.0
@@ -414,19 +513,30 @@ def test_absurd_panel_values_are_clamped_or_refused(data):
     assert settings.steps >= 1 and settings.refine >= 0 and settings.block >= 1
 
 
-@pytest.mark.parametrize("method_id,inner", [("INTERVAL", "SECANT"), ("INTERVAL", "MAXMIP"), ("POM", "SECANT"),
-                                             ("MAXMIP", "SECANT")])
+@pytest.mark.parametrize(
+    "method_id,inner",
+    [("INTERVAL", "SECANT"), ("INTERVAL", "MAXMIP"), ("POM", "SECANT"), ("MAXMIP", "SECANT")],
+)
 def test_absurd_method_settings_render_without_crashing(data, tmp_path, method_id, inner):
     obj, _mat = textured("Plane", good_image(tmp_path))
     surfaces = read(obj).surfaces
-    settings = MethodSettings(method_id=method_id, inner=inner, steps=0, refine=-1, block=0, max_slabs=0,
-                              shadow_steps=0, step_density=0.0)
+    settings = MethodSettings(
+        method_id=method_id,
+        inner=inner,
+        steps=0,
+        refine=-1,
+        block=0,
+        max_slabs=0,
+        shadow_steps=0,
+        step_density=0.0,
+    )
     result = offscreen.render(surfaces, orbit(), settings)
     assert_finite(result, settings.label())
     assert result.mask.any()
 
 
 # ---- a shader that does not compile ---------------------------------------------------------------------
+
 
 def broken_info() -> gpu.types.GPUShaderCreateInfo:
     info = gpu.types.GPUShaderCreateInfo()
@@ -461,8 +571,9 @@ def test_viewport_reports_a_failing_shader_and_draws_the_others(data, tmp_path):
         for spec in (failing, failing.__class__(shaders.PASS_MARCH, method_id="POM", full_outputs=True)):
             with pytest.raises(shaders.ShaderCompileError):
                 shaders.compile_info(broken_info(), spec.key)
-        drawn = viewport.draw_view(view.view_matrix, view.projection, (W, H), bpy.context.evaluated_depsgraph_get(),
-                                   target=target)
+        drawn = viewport.draw_view(
+            view.view_matrix, view.projection, (W, H), bpy.context.evaluated_depsgraph_get(), target=target
+        )
         pixels = np.asarray(target.texture_color.read(), dtype=np.float32).reshape(H, W, 4)
         # The offscreen API raises the same error (a message naming the permutation, no crash).
         with pytest.raises(shaders.ShaderCompileError, match="march_POM_full"):
@@ -482,18 +593,22 @@ def test_viewport_reports_a_failing_shader_and_draws_the_others(data, tmp_path):
     assert viewport.flush_reports() is None and viewport.pending_reports() == []
     again = offscreen_target()
     try:
-        viewport.draw_view(view.view_matrix, view.projection, (W, H), bpy.context.evaluated_depsgraph_get(),
-                           target=again)
+        viewport.draw_view(
+            view.view_matrix, view.projection, (W, H), bpy.context.evaluated_depsgraph_get(), target=again
+        )
     finally:
         again.free()
     assert viewport.pending_reports() == [], "an error already reported is not reported again"
     state = panel_messages.panel_state(bad_mat, bad_obj)
-    assert any(t.startswith("Viewport: ShaderCompileError") and failing.key in t for t in texts(state, "ERROR"))
+    assert any(
+        t.startswith("Viewport: ShaderCompileError") and failing.key in t for t in texts(state, "ERROR")
+    )
     assert panel_messages.panel_state(good_mat, good_obj).ok
     assert snapshot() == before
 
 
 # ---- image formats through real Blender images -----------------------------------------------------------
+
 
 def _levels(shape, top: int, rng) -> np.ndarray:
     """Integer levels with both ends present (so the field's range is the format's whole range)."""
@@ -504,13 +619,29 @@ def _levels(shape, top: int, rng) -> np.ndarray:
 
 FORMATS = {
     # name: (file, OIIO format, shape, values(rng) -> (file array, expected float64 heights), tolerance)
-    "png8": ("h.png", "uint8", (24, 20), lambda rng: _quantized(_levels((24, 20), 255, rng), 255, np.uint8), 1e-7),
-    "png16": ("h.png", "uint16", (20, 24), lambda rng: _quantized(_levels((20, 24), 65535, rng), 65535, np.uint16),
-              1e-6),
+    "png8": (
+        "h.png",
+        "uint8",
+        (24, 20),
+        lambda rng: _quantized(_levels((24, 20), 255, rng), 255, np.uint8),
+        1e-7,
+    ),
+    "png16": (
+        "h.png",
+        "uint16",
+        (20, 24),
+        lambda rng: _quantized(_levels((20, 24), 65535, rng), 65535, np.uint16),
+        1e-6,
+    ),
     "exr": ("h.exr", "float", (16, 16), lambda rng: _floats(rng.normal(0.3, 0.8, (16, 16))), 0.0),
     "exr_1x1": ("h.exr", "float", (1, 1), lambda rng: _floats(np.array([[0.7]])), 0.0),
-    "png16_1000x37": ("h.png", "uint16", (37, 1000),
-                      lambda rng: _quantized(_levels((37, 1000), 65535, rng), 65535, np.uint16), 1e-6),
+    "png16_1000x37": (
+        "h.png",
+        "uint16",
+        (37, 1000),
+        lambda rng: _quantized(_levels((37, 1000), 65535, rng), 65535, np.uint16),
+        1e-6,
+    ),
 }
 
 
@@ -582,8 +713,16 @@ def test_nan_and_inf_texels_are_replaced_and_shown(data, tmp_path):
     view = orbit()
     target = offscreen_target()
     try:
-        assert viewport.draw_view(view.view_matrix, view.projection, (W, H),
-                                  bpy.context.evaluated_depsgraph_get(), target=target) == 1
+        assert (
+            viewport.draw_view(
+                view.view_matrix,
+                view.projection,
+                (W, H),
+                bpy.context.evaluated_depsgraph_get(),
+                target=target,
+            )
+            == 1
+        )
     finally:
         target.free()
     state = panel_messages.panel_state(mat, obj)
@@ -596,6 +735,7 @@ def test_nan_and_inf_texels_are_replaced_and_shown(data, tmp_path):
 
 
 # ---- the command line and the operator ------------------------------------------------------------------
+
 
 def scene_camera() -> bpy.types.Object:
     cam = bpy.data.objects.new("BadInputCam", bpy.data.cameras.new("BadInputCam"))
@@ -622,8 +762,9 @@ def test_bake_command_and_operator_refuse_a_scene_with_only_bad_input(data, tmp_
     assert "Traceback" not in err
     # The operator (run at once in background mode) reports the same error and cancels.
     with pytest.raises(RuntimeError, match="Bake Comparison: nothing to compare"):
-        bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path / "op"), width=48, height=32,
-                                                   cycles_samples=0, methods={"BUMP"})
+        bpy.ops.pixel_displacement.bake_comparison(
+            directory=str(tmp_path / "op"), width=48, height=32, cycles_samples=0, methods={"BUMP"}
+        )
     assert snapshot() == before and mat.pixel_displacement.enabled
 
 

@@ -8,33 +8,45 @@ import hashlib
 import bpy
 import numpy as np
 import pytest
-
 from pixel_displacement import cli
-from pixel_displacement.core import comparison, displaced_mesh, evaluate, height_maps, heightfield, metrics
 from pixel_displacement.core import camera as camera_mod
+from pixel_displacement.core import comparison, displaced_mesh, height_maps, heightfield, metrics
 from pixel_displacement.core import shell as shell_mod
 from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.core.surfaces import build_surface
 from pixel_displacement.operators import demo_scenes
-from pixel_displacement.render import accuracy, ground_truth, offscreen
+from pixel_displacement.render import accuracy, ground_truth
 
 pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m compat)
 
 
 def _plane(field_, scale=0.1):
-    surf, _ = build_surface("plane", shell_mod.grid_mesh(1, 1), np.eye(4), field_, midlevel=0.5, scale=scale,
-                            model="FACETED")
+    surf, _ = build_surface(
+        "plane", shell_mod.grid_mesh(1, 1), np.eye(4), field_, midlevel=0.5, scale=scale, model="FACETED"
+    )
     return surf, ground_truth.GroundTruthSource.of(surf)
 
 
-VIEW = View(camera_mod.look_at(camera_mod.orbit_eye((0, 0, 0), 2.2, 35, -80), (0, 0, 0)),
-            camera_mod.perspective(45, 4 / 3, 0.1, 100), 160, 120)
+VIEW = View(
+    camera_mod.look_at(camera_mod.orbit_eye((0, 0, 0), 2.2, 35, -80), (0, 0, 0)),
+    camera_mod.perspective(45, 4 / 3, 0.1, 100),
+    160,
+    120,
+)
 
 
 def _info(surf):
     s = surf.shell
-    return [comparison.SurfaceInfo(surf.field.width, surf.field.height, surf.field.wrap, s.id_offset,
-                                   s.map_count, float(np.linalg.norm(s.map_world_from_tex[0, :, 2])))]
+    return [
+        comparison.SurfaceInfo(
+            surf.field.width,
+            surf.field.height,
+            surf.field.wrap,
+            s.id_offset,
+            s.map_count,
+            float(np.linalg.norm(s.map_world_from_tex[0, :, 2])),
+        )
+    ]
 
 
 def _buffers(r):
@@ -61,7 +73,9 @@ def test_displace_modifier_samples_like_our_bilinear():
     uv = np.zeros((len(me.vertices), 2))
     for loop in me.loops:
         uv[loop.vertex_index] = me.uv_layers.active.data[loop.index].uv
-    ours = heightfield.sample_bilinear(heightfield.HeightField(h, "REPEAT", 0.0, 1.0, False), uv[:, 0], uv[:, 1])
+    ours = heightfield.sample_bilinear(
+        heightfield.HeightField(h, "REPEAT", 0.0, 1.0, False), uv[:, 0], uv[:, 1]
+    )
     # Away from the image border (where the modifier's own edge handling takes over) it is the same sampler.
     inner = (uv.min(axis=1) > 0.5 / 8) & (uv.max(axis=1) < 1 - 0.5 / 8)
     assert inner.sum() > 500
@@ -125,12 +139,24 @@ def test_too_many_triangles_is_refused_before_building():
 
 def _snapshot() -> dict:
     """Names and content hashes of the datablocks a bake could touch."""
+
     def digest(values) -> str:
         return hashlib.sha1(np.ascontiguousarray(values).tobytes()).hexdigest()
 
     snap = {}
-    for attr in ("objects", "meshes", "materials", "images", "textures", "scenes", "cameras", "lights", "worlds",
-                 "node_groups", "collections"):
+    for attr in (
+        "objects",
+        "meshes",
+        "materials",
+        "images",
+        "textures",
+        "scenes",
+        "cameras",
+        "lights",
+        "worlds",
+        "node_groups",
+        "collections",
+    ):
         snap[attr] = sorted(b.name for b in getattr(bpy.data, attr))
     for me in bpy.data.meshes:
         co = np.empty(len(me.vertices) * 3, np.float32)
@@ -138,9 +164,21 @@ def _snapshot() -> dict:
         snap[f"mesh:{me.name}"] = (digest(co), [m.name if m else None for m in me.materials])
     for mat in bpy.data.materials:
         tree = mat.node_tree
-        nodes = sorted((n.name, n.bl_idname, tuple(round(float(i.default_value), 6) for i in n.inputs
-                        if hasattr(i, "default_value") and isinstance(i.default_value, float))) for n in tree.nodes)
-        links = sorted((lk.from_node.name, lk.from_socket.name, lk.to_node.name, lk.to_socket.name) for lk in tree.links)
+        nodes = sorted(
+            (
+                n.name,
+                n.bl_idname,
+                tuple(
+                    round(float(i.default_value), 6)
+                    for i in n.inputs
+                    if hasattr(i, "default_value") and isinstance(i.default_value, float)
+                ),
+            )
+            for n in tree.nodes
+        )
+        links = sorted(
+            (lk.from_node.name, lk.from_socket.name, lk.to_node.name, lk.to_socket.name) for lk in tree.links
+        )
         snap[f"mat:{mat.name}"] = (nodes, links, mat.displacement_method, mat.pixel_displacement.enabled)
     for img in bpy.data.images:
         if img.has_data:
@@ -148,13 +186,28 @@ def _snapshot() -> dict:
             img.pixels.foreach_get(px)
             snap[f"img:{img.name}"] = digest(px)
     for obj in bpy.data.objects:
-        snap[f"obj:{obj.name}"] = ([m.name for m in obj.modifiers], [(s.link, s.material.name if s.material else None)
-                                   for s in obj.material_slots], obj.hide_render, tuple(obj.location), tuple(obj.rotation_euler))
+        snap[f"obj:{obj.name}"] = (
+            [m.name for m in obj.modifiers],
+            [(s.link, s.material.name if s.material else None) for s in obj.material_slots],
+            obj.hide_render,
+            tuple(obj.location),
+            tuple(obj.rotation_euler),
+        )
     for sc in bpy.data.scenes:
         r = sc.render
-        snap[f"scene:{sc.name}"] = (r.engine, r.resolution_x, r.resolution_y, r.resolution_percentage, r.filepath,
-                                    r.film_transparent, sc.camera.name if sc.camera else None, sc.cycles.samples,
-                                    sc.cycles.device, sc.cycles.dicing_rate, r.image_settings.file_format)
+        snap[f"scene:{sc.name}"] = (
+            r.engine,
+            r.resolution_x,
+            r.resolution_y,
+            r.resolution_percentage,
+            r.filepath,
+            r.film_transparent,
+            sc.camera.name if sc.camera else None,
+            sc.cycles.samples,
+            sc.cycles.device,
+            sc.cycles.dicing_rate,
+            r.image_settings.file_format,
+        )
     return snap
 
 
@@ -172,17 +225,48 @@ def test_bake_command_writes_every_file_and_leaves_the_data_as_it_was(addon, gpu
     scene.camera = cam
     before = _snapshot()
     out = tmp_path / "report"
-    code = cli.main(["bake", "--out", str(out), "--methods", "POM:8", "BUMP", "--resolution", "64x48",
-                     "--cycles-samples", "1", "--repeats", "1"])
+    code = cli.main(
+        [
+            "bake",
+            "--out",
+            str(out),
+            "--methods",
+            "POM:8",
+            "BUMP",
+            "--resolution",
+            "64x48",
+            "--cycles-samples",
+            "1",
+            "--repeats",
+            "1",
+        ]
+    )
     printed = capsys.readouterr()
     assert code == 0, printed.err
     assert "ground truth mesh" in printed.out and "report written" in printed.out
     assert _snapshot() == before
-    expected = {"report.html", "results.json", "results.csv", "speed_error.svg", "ground_truth.png",
-                "ground_truth_depth.exr", "cycles.png"}
+    expected = {
+        "report.html",
+        "results.json",
+        "results.csv",
+        "speed_error.svg",
+        "ground_truth.png",
+        "ground_truth_depth.exr",
+        "cycles.png",
+    }
     for slug in ("pom_8_steps", "bump_no_search"):
-        expected |= {f"{slug}{suffix}" for suffix in (".png", "_depth.exr", "_error.exr", "_fetches.exr",
-                                                       "_iterations.exr", "_diff.png", "_sheet.png")}
+        expected |= {
+            f"{slug}{suffix}"
+            for suffix in (
+                ".png",
+                "_depth.exr",
+                "_error.exr",
+                "_fetches.exr",
+                "_iterations.exr",
+                "_diff.png",
+                "_sheet.png",
+            )
+        }
     assert expected <= {p.name for p in out.iterdir()}
     html = (out / "report.html").read_text()
     assert "Pareto front" in html and "pom_8_steps_sheet.png" in html
@@ -203,14 +287,18 @@ def test_a_mirrored_object_renders_its_ground_truth(gpu_info):
     """Negative scale: the winding swap must still give the GPU a C-ordered index buffer."""
     field_ = heightfield.from_raw(height_maps.make("rock_noise", 32), "REPEAT")
     surf, src = _plane(field_)
-    mirrored = ground_truth.GroundTruthSource(surf, src.mesh, np.diag([-1.0, 1.0, 1.0, 1.0]), src.displacement_range)
+    mirrored = ground_truth.GroundTruthSource(
+        surf, src.mesh, np.diag([-1.0, 1.0, 1.0, 1.0]), src.displacement_range
+    )
     gt = ground_truth.build_ground_truth([mirrored], VIEW, level=8)
     assert gt.meshes[0][1].indices.flags["C_CONTIGUOUS"]
     result = ground_truth.render_ground_truth(gt, VIEW)
     assert result.mask.sum() > 1000
 
 
-def test_bake_on_a_smooth_sphere_judges_methods_against_blenders_curved_surface(addon, gpu_info, tmp_path, capsys):
+def test_bake_on_a_smooth_sphere_judges_methods_against_blenders_curved_surface(
+    addon, gpu_info, tmp_path, capsys
+):
     """A smooth UV sphere (quads and triangle fans) is drawn with the curved march and judged against the
     curved exact reference (core/curved_reference.py): the exact walks within 0.05 texel of it (p99), no
     holes; the subdivided ground truth (the same patches diced at a texel per segment) within 1 texel p99
@@ -230,15 +318,33 @@ def test_bake_on_a_smooth_sphere_judges_methods_against_blenders_curved_surface(
     scene.collection.objects.link(cam)
     scene.camera = cam
     out = tmp_path / "report"
-    code = cli.main(["bake", "--out", str(out), "--methods", "CELLS", "MAXMIP", "--resolution", "96x72",
-                     "--no-cycles", "--repeats", "1"])
+    code = cli.main(
+        [
+            "bake",
+            "--out",
+            str(out),
+            "--methods",
+            "CELLS",
+            "MAXMIP",
+            "--resolution",
+            "96x72",
+            "--no-cycles",
+            "--repeats",
+            "1",
+        ]
+    )
     printed = capsys.readouterr()
     assert code == 0, printed.err
     results = json.loads((out / "results.json").read_text())
     for row in results["methods"]:
         ref = row["vs_reference"]
-        print(row["label"], "vs reference p99", ref["uv_error_texels"]["p99"], "vs mesh p99",
-              row["vs_ground_truth"]["uv_error_texels"]["p99"])
+        print(
+            row["label"],
+            "vs reference p99",
+            ref["uv_error_texels"]["p99"],
+            "vs mesh p99",
+            row["vs_ground_truth"]["uv_error_texels"]["p99"],
+        )
         assert ref["uv_error_texels"]["p99"] <= 0.05
         assert ref["coverage"]["hole_rate"] <= 0.001
         assert row["vs_ground_truth"]["uv_error_texels"]["p99"] <= 1.0
@@ -266,8 +372,23 @@ def test_the_report_says_which_surfaces_are_curved(addon, gpu_info, tmp_path):
     scene.collection.objects.link(cam)
     scene.camera = cam
     out = tmp_path / "report"
-    assert cli.main(["bake", "--out", str(out), "--methods", "CELLS", "--resolution", "64x48", "--no-cycles",
-                     "--repeats", "1"]) == 0
+    assert (
+        cli.main(
+            [
+                "bake",
+                "--out",
+                str(out),
+                "--methods",
+                "CELLS",
+                "--resolution",
+                "64x48",
+                "--no-cycles",
+                "--repeats",
+                "1",
+            ]
+        )
+        == 0
+    )
     models = json.loads((out / "results.json").read_text())["surface_models"]
     by_model = {name.split(" / ")[0]: m for name, m in models.items()}
     assert by_model["PD_demo_tiny_plane"]["model"] == "flat"

@@ -9,7 +9,6 @@ import sys
 import bpy
 import numpy as np
 import pytest
-
 from pixel_displacement import cli
 from pixel_displacement.core import comparison, report
 from pixel_displacement.operators import bake_job, demo_scenes
@@ -36,8 +35,9 @@ def tiny_scene(map_size: int = 32) -> bpy.types.Scene:
     return scene
 
 
-def test_a_double_slash_folder_is_next_to_the_blend_file_and_nothing_else_is_written(addon, gpu_info, tmp_path,
-                                                                                     capsys):
+def test_a_double_slash_folder_is_next_to_the_blend_file_and_nothing_else_is_written(
+    addon, gpu_info, tmp_path, capsys
+):
     tiny_scene()
     blend = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
@@ -53,15 +53,18 @@ def test_a_double_slash_folder_in_an_unsaved_file_is_refused(addon, gpu_info, tm
     assert "not saved" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(("args", "allowed"), [
-    (["--texels-per-segment", "0"], "above 0"),
-    (["--texels-per-segment", "-1"], "above 0"),
-    (["--methods", "POM:0"], f"1 to {comparison.MAX_STEPS}"),
-    (["--methods", "POM:100000"], f"1 to {comparison.MAX_STEPS}"),
-    (["--methods", "POM:2.5"], "whole number"),
-    (["--cycles-samples", "-1"], "0 (skip Cycles) or more"),
-    (["--repeats", "0"], "at least 1"),
-])
+@pytest.mark.parametrize(
+    ("args", "allowed"),
+    [
+        (["--texels-per-segment", "0"], "above 0"),
+        (["--texels-per-segment", "-1"], "above 0"),
+        (["--methods", "POM:0"], f"1 to {comparison.MAX_STEPS}"),
+        (["--methods", "POM:100000"], f"1 to {comparison.MAX_STEPS}"),
+        (["--methods", "POM:2.5"], "whole number"),
+        (["--cycles-samples", "-1"], "0 (skip Cycles) or more"),
+        (["--repeats", "0"], "at least 1"),
+    ],
+)
 def test_bad_arguments_are_refused_saying_what_is_allowed(addon, tmp_path, capsys, args, allowed):
     base = ["bake", "--out", str(tmp_path / "r"), "--methods", "BUMP"]
     assert cli.main(base + args) == 2
@@ -70,12 +73,15 @@ def test_bad_arguments_are_refused_saying_what_is_allowed(addon, tmp_path, capsy
 
 
 def test_the_step_cap_is_stated_and_applies_to_the_operator_too():
-    options = bake_job.BakeOptions(out_dir="x", plan=[comparison.PlanEntry("POM", "huge", {"steps": 100000})],
-                                   texels_per_segment=0.0)
+    options = bake_job.BakeOptions(
+        out_dir="x", plan=[comparison.PlanEntry("POM", "huge", {"steps": 100000})], texels_per_segment=0.0
+    )
     problems = options.problems()
     assert any("texels per segment" in p for p in problems)
     assert any(str(comparison.MAX_STEPS) in p and "second" in p for p in problems)
-    assert comparison.parse_methods([f"POM:{comparison.MAX_STEPS}"])[0].params["steps"] == comparison.MAX_STEPS
+    assert (
+        comparison.parse_methods([f"POM:{comparison.MAX_STEPS}"])[0].params["steps"] == comparison.MAX_STEPS
+    )
 
 
 def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp_path, capsys):
@@ -83,22 +89,32 @@ def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp
     assert cli.main(["bake", "--out", str(tmp_path), "--camera", "Plane", *FAST]) == 1
     err = capsys.readouterr().err
     assert "'Plane' is a Mesh object, not a camera" in err and "cameras: cam" in err
-    assert not (tmp_path / "report.html").exists()  # refused before any work: no report, not even an incomplete one
+    assert not (
+        tmp_path / "report.html"
+    ).exists()  # refused before any work: no report, not even an incomplete one
 
 
 def test_zero_cycles_samples_skips_cycles_as_the_operator_does(addon, gpu_info, tmp_path, capsys):
     tiny_scene()
     fast = [a for a in FAST if a != "--no-cycles"]
-    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "0"]) == 0, capsys.readouterr().err
+    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "0"]) == 0, (
+        capsys.readouterr().err
+    )
     assert not (tmp_path / "cycles.png").exists()
     assert (tmp_path / "report.html").is_file()
 
 
-def test_missing_openimageio_is_found_before_the_ground_truth_is_built(addon, gpu_info, tmp_path, monkeypatch):
+def test_missing_openimageio_is_found_before_the_ground_truth_is_built(
+    addon, gpu_info, tmp_path, monkeypatch
+):
     scene = tiny_scene()
     monkeypatch.setitem(sys.modules, "OpenImageIO", None)  # `import OpenImageIO` now raises ImportError
-    job = bake_job.BakeJob(scene, bake_job.BakeOptions(out_dir=tmp_path / "r", plan=comparison.parse_methods(["BUMP"]),
-                                                       resolution=(48, 32), cycles=False))
+    job = bake_job.BakeJob(
+        scene,
+        bake_job.BakeOptions(
+            out_dir=tmp_path / "r", plan=comparison.parse_methods(["BUMP"]), resolution=(48, 32), cycles=False
+        ),
+    )
     with pytest.raises(bake_job.BakeError, match="OpenImageIO"):
         next(job.steps())
     assert not hasattr(job, "gt")
@@ -111,7 +127,7 @@ def _recipe(target: str) -> list[str]:
     lines = (Path(__file__).resolve().parents[1] / "Makefile").read_text().splitlines()
     start = lines.index(next(line for line in lines if line.startswith(f"{target}:")))
     body = []
-    for line in lines[start + 1:]:
+    for line in lines[start + 1 :]:
         if not line.startswith("\t"):
             break
         body += line.split()
@@ -126,11 +142,22 @@ def test_make_demo_writes_only_under_out_and_make_docs_regenerates_the_readme_im
 
 
 def _job(scene, out, **options) -> bake_job.BakeJob:
-    return bake_job.BakeJob(scene, bake_job.BakeOptions(out_dir=out, plan=comparison.parse_methods(["BUMP"]),
-                                                        resolution=(48, 32), cycles=False, repeats=1, **options))
+    return bake_job.BakeJob(
+        scene,
+        bake_job.BakeOptions(
+            out_dir=out,
+            plan=comparison.parse_methods(["BUMP"]),
+            resolution=(48, 32),
+            cycles=False,
+            repeats=1,
+            **options,
+        ),
+    )
 
 
-def test_a_ground_truth_capped_below_the_map_is_stated_and_its_figures_marked(addon, gpu_info, tmp_path, capsys):
+def test_a_ground_truth_capped_below_the_map_is_stated_and_its_figures_marked(
+    addon, gpu_info, tmp_path, capsys
+):
     """1024 texels on one quad need level 1449 (the diagonal); the cap is 512: the CLI and report say so."""
     tiny_scene(1024)
     assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
@@ -151,10 +178,9 @@ def test_a_ground_truth_at_full_resolution_is_not_marked(addon, gpu_info, tmp_pa
 
 
 def test_the_ground_truth_built_in_chunks_is_the_same_mesh(gpu_info):
-    from test_bake import VIEW, _plane
-
     from pixel_displacement.core import height_maps, heightfield
     from pixel_displacement.render import ground_truth
+    from test_bake import VIEW, _plane
 
     _, src = _plane(heightfield.from_raw(height_maps.make("rock_noise", 16), "REPEAT"))
     src = ground_truth.GroundTruthSource(src.surface, src.mesh, np.eye(4), src.displacement_range)
@@ -204,13 +230,17 @@ def test_the_cycles_reference_states_what_it_changed_on_its_copies(addon, gpu_in
     before = _snapshot()
     handlers = (len(bpy.app.handlers.render_cancel), len(bpy.app.handlers.render_complete))
     fast = [a for a in FAST if a != "--no-cycles"]
-    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "1"]) == 0, capsys.readouterr().err
+    assert cli.main(["bake", "--out", str(tmp_path), *fast, "--cycles-samples", "1"]) == 0, (
+        capsys.readouterr().err
+    )
     assert _snapshot() == before and mat.displacement_method == "BUMP"
     # The handlers that tell a finished render from a cancelled one are gone again.
     assert (len(bpy.app.handlers.render_cancel), len(bpy.app.handlers.render_complete)) == handlers
     cycles = json.loads((tmp_path / "results.json").read_text())["cycles"]
-    assert f"copy of material {mat.name!r}: Displacement method Bump Only -> Displacement Only" in \
-        cycles["changed_on_copies"]
+    assert (
+        f"copy of material {mat.name!r}: Displacement method Bump Only -> Displacement Only"
+        in cycles["changed_on_copies"]
+    )
     assert "RenderSettings.engine" in cycles["scene_settings_restored"]
     html = (tmp_path / "report.html").read_text()
     assert "on temporary copies only" in html and "Bump Only -&gt; Displacement Only" in html
@@ -237,8 +267,9 @@ def _second_plane(scene, enabled: bool) -> bpy.types.Material:
     return mat
 
 
-def test_materials_can_be_chosen_and_previewed_for_one_run_without_changing_the_file(addon, gpu_info, tmp_path,
-                                                                                     capsys):
+def test_materials_can_be_chosen_and_previewed_for_one_run_without_changing_the_file(
+    addon, gpu_info, tmp_path, capsys
+):
     from test_bake import _snapshot
 
     scene = tiny_scene()
@@ -262,35 +293,55 @@ def test_objects_can_be_chosen_and_unknown_names_list_what_there_is(addon, gpu_i
     assert "no material named 'Nope'" in capsys.readouterr().err
 
 
-def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(addon, gpu_info, tmp_path, capsys):
+def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(
+    addon, gpu_info, tmp_path, capsys
+):
     from pixel_displacement.operators import bake_comparison, open_report
 
     tiny_scene()
-    mine = bpy.data.images.new("PD ground truth", 4, 4)  # the user's own image, with the name a bake would use
+    mine = bpy.data.images.new(
+        "PD ground truth", 4, 4
+    )  # the user's own image, with the name a bake would use
     mine.pixels.foreach_set(np.full(64, 0.25, np.float32))
     theirs = np.empty(64, np.float32)
     mine.pixels.foreach_get(theirs)
     open_report.last_report = None
     assert not bpy.ops.pixel_displacement.open_report.poll()
-    result = bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"},
-                                                        cycles_samples=0, use_scene_resolution=False,
-                                                        width=48, height=32)
+    result = bpy.ops.pixel_displacement.bake_comparison(
+        directory=str(tmp_path),
+        methods={"BUMP"},
+        cycles_samples=0,
+        use_scene_resolution=False,
+        width=48,
+        height=32,
+    )
     assert result == {"FINISHED"}
     out = capsys.readouterr().out
     assert "Bake Comparison: [100.0%] report written" in out and out.count("Bake Comparison: [") >= 4
     loaded = [im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]
-    assert {im.name for im in loaded} == {"PD ground truth.001", "PD Bump / normal only (no search)",
-                                          "PD Bump / normal only (no search) error"}
+    assert {im.name for im in loaded} == {
+        "PD ground truth.001",
+        "PD Bump / normal only (no search)",
+        "PD Bump / normal only (no search) error",
+    }
     assert all(im.size[0] > 0 for im in loaded)
     px = np.empty(64, np.float32)
     mine.pixels.foreach_get(px)
     assert np.array_equal(px, theirs) and not mine.get(bake_comparison.IMAGE_OWNER)
-    assert open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
+    assert (
+        open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
+    )
     with pytest.raises(RuntimeError, match="No report at"):  # an ERROR report raises in background mode
         bpy.ops.pixel_displacement.open_report(filepath=str(tmp_path / "nope.html"))
     # A second bake reloads its own images rather than adding more.
-    bpy.ops.pixel_displacement.bake_comparison(directory=str(tmp_path), methods={"BUMP"}, cycles_samples=0,
-                                               use_scene_resolution=False, width=48, height=32)
+    bpy.ops.pixel_displacement.bake_comparison(
+        directory=str(tmp_path),
+        methods={"BUMP"},
+        cycles_samples=0,
+        use_scene_resolution=False,
+        width=48,
+        height=32,
+    )
     assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 3
 
 
@@ -320,12 +371,27 @@ def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_pat
 
     repo = Path(__file__).resolve().parents[1]
     out = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, os.fspath(repo / "tools" / "blender_cli.py"), "bake", "--demo",
-                             "--methods", "BUMP", "--cycles-samples", "24", "--out", os.fspath(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                            # A shell that starts the suite in the background ignores SIGINT, and a child
-                            # inherits that: restore Ctrl-C's default, as a terminal's foreground job has it.
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            os.fspath(repo / "tools" / "blender_cli.py"),
+            "bake",
+            "--demo",
+            "--methods",
+            "BUMP",
+            "--cycles-samples",
+            "24",
+            "--out",
+            os.fspath(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        # A shell that starts the suite in the background ignores SIGINT, and a child
+        # inherits that: restore Ctrl-C's default, as a terminal's foreground job has it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         lines = []
         for line in proc.stdout:

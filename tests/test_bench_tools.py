@@ -13,18 +13,28 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from pixel_displacement.bench import analysis, sweep
 
 MACHINE = {"backend": "OPENGL", "renderer": "llvmpipe (LLVM 15.0.6, 256 bits)", "version": "4.5 Mesa"}
 
 
 def rec(scene, family, setting, ms, p99, fetches=10.0, wrong=0.0, holes=0.0, plain_ms=10.0):
-    return {"scene": scene, "family": family, "method": family.title(), "setting": setting, "frame_ms": ms,
-            "ratio_to_plain": ms / plain_ms, "fetches_per_pixel": fetches,
-            "iterations_per_pixel": fetches / 2,
-            "uv_error_mean": p99 / 3, "uv_error_p99": p99, "hole_rate": holes, "wrong_hit_rate": wrong,
-            "backend": MACHINE["backend"], "renderer": MACHINE["renderer"]}
+    return {
+        "scene": scene,
+        "family": family,
+        "method": family.title(),
+        "setting": setting,
+        "frame_ms": ms,
+        "ratio_to_plain": ms / plain_ms,
+        "fetches_per_pixel": fetches,
+        "iterations_per_pixel": fetches / 2,
+        "uv_error_mean": p99 / 3,
+        "uv_error_p99": p99,
+        "hole_rate": holes,
+        "wrong_hit_rate": wrong,
+        "backend": MACHINE["backend"],
+        "renderer": MACHINE["renderer"],
+    }
 
 
 def scene_records(scene: str, default_ms: float, pom_ms: float) -> list[dict]:
@@ -50,8 +60,12 @@ def test_meets_needs_every_bound():
 
 
 def test_cheapest_is_the_fastest_setting_reaching_the_accuracy():
-    rs = [rec("s", "POM", "fast-bad", 1.0, 0.9), rec("s", "POM", "mid", 2.0, 0.3),
-          rec("s", "POM", "slow-good", 5.0, 0.01), rec("s", "POM", "slower-good", 6.0, 0.001)]
+    rs = [
+        rec("s", "POM", "fast-bad", 1.0, 0.9),
+        rec("s", "POM", "mid", 2.0, 0.3),
+        rec("s", "POM", "slow-good", 5.0, 0.01),
+        rec("s", "POM", "slower-good", 6.0, 0.001),
+    ]
     assert analysis.cheapest(rs, "loose")["setting"] == "mid"
     assert analysis.cheapest(rs, "strict")["setting"] == "slow-good"
     assert analysis.cheapest(rs[:2], "strict") is None
@@ -116,10 +130,17 @@ def test_target_missed_where_the_default_does_not_reach_the_accuracy():
 def document() -> dict:
     records = scene_records("a", 10.0, 40.0) + scene_records("b", 10.0, 80.0)
     rows = analysis.equal_error_rows(records)
-    return {"schema": analysis.SCHEMA, "mode": "quick", "created": "2026-01-01T00:00:00Z", "machine": MACHINE,
-            "config": {"resolution": [960, 540], "accuracy_resolution": [480, 270]}, "records": records,
-            "equal_error": rows, "targets": analysis.target_checks(rows),
-            "source": "bench/results/quick.json"}
+    return {
+        "schema": analysis.SCHEMA,
+        "mode": "quick",
+        "created": "2026-01-01T00:00:00Z",
+        "machine": MACHINE,
+        "config": {"resolution": [960, 540], "accuracy_resolution": [480, 270]},
+        "records": records,
+        "equal_error": rows,
+        "targets": analysis.target_checks(rows),
+        "source": "bench/results/quick.json",
+    }
 
 
 def test_validate_accepts_a_complete_document_and_names_what_is_wrong():
@@ -143,7 +164,9 @@ def test_readme_table_is_generated_from_the_results_alone():
     assert "llvmpipe" in table and "do not edit by hand" in table
     lines = table.splitlines()
     strict_start = next(i for i, line in enumerate(lines) if line.startswith("**strict**"))
-    default_row = next(line for line in lines[strict_start:] if line.startswith(f"| {analysis.DEFAULT_FAMILY} |"))
+    default_row = next(
+        line for line in lines[strict_start:] if line.startswith(f"| {analysis.DEFAULT_FAMILY} |")
+    )
     # Two scenes, default at 10 ms against POM's 40 and 80 ms: median ratio 0.1875; plain draw 10 ms: 1.00.
     assert default_row == f"| {analysis.DEFAULT_FAMILY} | 2/2 | 0.19 | 1.00 | 2.5 |"
     assert any("**missed**" in line for line in lines) and any("-> met" in line for line in lines)
@@ -172,12 +195,24 @@ def test_ladders_go_from_cheap_to_expensive_and_timing_candidates():
 
 
 def _stage_doc(project_ms: tuple[float, float], textbook_ms: tuple[float, float]) -> dict:
-    ms = {"floor": 2.0, "shell raster": 3.0, "PLAIN": 6.0, "pass 1": 4.0, "default": 20.0,
-          "POM 8": project_ms[0], "POM 32": project_ms[1],
-          "textbook POM 8": textbook_ms[0], "textbook POM 32": textbook_ms[1]}
+    ms = {
+        "floor": 2.0,
+        "shell raster": 3.0,
+        "PLAIN": 6.0,
+        "pass 1": 4.0,
+        "default": 20.0,
+        "POM 8": project_ms[0],
+        "POM 32": project_ms[1],
+        "textbook POM 8": textbook_ms[0],
+        "textbook POM 32": textbook_ms[1],
+    }
     scene = {"ms": ms, "per_floor": {k: v / ms["floor"] for k, v in ms.items()}}
-    return {"created": "2026-12-16T00:00:00Z", "resolution": [960, 540], "machine": MACHINE,
-            "scenes": [scene, scene]}
+    return {
+        "created": "2026-12-16T00:00:00Z",
+        "resolution": [960, 540],
+        "machine": MACHINE,
+        "scenes": [scene, scene],
+    }
 
 
 def test_stage_table_states_ratios_to_the_floor_and_the_per_layer_ratio(tmp_path):
@@ -217,7 +252,9 @@ def test_slowest_lane_cost_charges_each_group_its_slowest_covered_pixel():
     # One 8x4 group over everything: every covered pixel pays the slowest covered one.
     assert analysis.group_cost(values, mask, (8, 4)) == pytest.approx(8.0)
     # Uniform lanes: the slowest lane is the mean; partial groups at the border are padded, not counted.
-    assert analysis.group_cost(np.full((5, 9), 2.0), np.ones((5, 9), dtype=bool), (4, 2)) == pytest.approx(2.0)
+    assert analysis.group_cost(np.full((5, 9), 2.0), np.ones((5, 9), dtype=bool), (4, 2)) == pytest.approx(
+        2.0
+    )
 
 
 def test_divergence_metrics_report_p99_max_and_both_group_sizes():

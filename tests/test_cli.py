@@ -50,7 +50,11 @@ def test_failure_is_a_message_not_a_traceback(capsys):
 def test_blender_cli_tool_from_another_directory(tmp_path):
     result = subprocess.run(
         [sys.executable, os.fspath(REPO / "tools" / "blender_cli.py"), "info"],
-        capture_output=True, text=True, cwd=tmp_path, timeout=300, check=False,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+        check=False,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "GPU renderer:" in result.stdout

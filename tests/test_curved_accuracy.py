@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core import curved_reference, heightfield, height_maps, meshes, metrics
+from pixel_displacement.core import curved_reference, height_maps, heightfield, meshes, metrics
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import offscreen, synthetic
 
@@ -33,15 +32,23 @@ def test_exact_methods_match_the_curved_reference(mesh_name, method):
     result = offscreen.render([surface], view, MethodSettings(method_id=method))
     ref = curved_reference.reference_view(
         curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
-        view.view_matrix, view.projection, view.width, view.height)
+        view.view_matrix,
+        view.projection,
+        view.width,
+        view.height,
+    )
     both = result.mask & ref.mask
     only_gpu = int((result.mask & ~ref.mask).sum())
     only_ref = int((ref.mask & ~result.mask).sum())
     err = metrics.uv_error_texels(result.uv[both], ref.uv[both], (field.width, field.height), field.wrap)
-    depth = np.abs(result.view_depth[both] - ref.depth[both]) / (surface.curved.d_range[1] - surface.curved.d_range[0])
-    print(f"{mesh_name} {method}: hits {int(both.sum())}, only GPU {only_gpu}, only reference {only_ref}, "
-          f"uv p99 {np.quantile(err, 0.99):.4f} texel, wrong (>1 texel) {np.mean(err > 1.0):.3%}, "
-          f"depth p99 {np.quantile(depth, 0.99):.2e} of the range")
+    depth = np.abs(result.view_depth[both] - ref.depth[both]) / (
+        surface.curved.d_range[1] - surface.curved.d_range[0]
+    )
+    print(
+        f"{mesh_name} {method}: hits {int(both.sum())}, only GPU {only_gpu}, only reference {only_ref}, "
+        f"uv p99 {np.quantile(err, 0.99):.4f} texel, wrong (>1 texel) {np.mean(err > 1.0):.3%}, "
+        f"depth p99 {np.quantile(depth, 0.99):.2e} of the range"
+    )
     covered = max(int(ref.mask.sum()), 1)
     # Bounds: the chords' 0.1-texel uv tolerance (the p99; measured 0.005-0.012), a pixel on a silhouette or brick
     # edge where float32 and the chord tolerance tip the hit to the other side (wrong hits and coverage, 0.5%;
@@ -59,11 +66,23 @@ def test_the_shared_evaluation_judges_curved_surfaces_against_the_curved_referen
     from pixel_displacement.render import accuracy
 
     field = heightfield.from_raw(height_maps.make("smooth_noise", 64), "REPEAT", scale=SCALE)
-    sphere = synthetic.surface(meshes.uv_sphere(16, 8), field, scale=SCALE, model="AUTO",
-                               matrix_world=np.diag([0.6, 0.6, 0.6, 1.0]), name="sphere")
+    sphere = synthetic.surface(
+        meshes.uv_sphere(16, 8),
+        field,
+        scale=SCALE,
+        model="AUTO",
+        matrix_world=np.diag([0.6, 0.6, 0.6, 1.0]),
+        name="sphere",
+    )
     plane = synthetic.plane("bricks", 64)
-    plane = synthetic.surface(plane_mesh(), plane.field, scale=SCALE, name="plane",
-                              matrix_world=_translate(0.0, 0.0, -0.65), id_offset=sphere.shell.map_count)
+    plane = synthetic.surface(
+        plane_mesh(),
+        plane.field,
+        scale=SCALE,
+        name="plane",
+        matrix_world=_translate(0.0, 0.0, -0.65),
+        id_offset=sphere.shell.map_count,
+    )
     view = synthetic.orbit_view(25.0, width=120, height=68, distance=3.0)
     ev = accuracy.evaluate_view([sphere, plane], view, MethodSettings(method_id="CELLS"))
     on_sphere = ev.reference.mask & (ev.reference.surface_index == 0)

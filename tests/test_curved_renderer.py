@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core import curved_shell, heightfield, height_maps, meshes, patches
+from pixel_displacement.core import curved_shell, height_maps, heightfield, meshes, patches
 from pixel_displacement.core.heightfield import sample_bilinear
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import grid_mesh
@@ -84,15 +83,21 @@ def test_every_hit_lies_on_blenders_displaced_surface(name, method):
     h = sample_bilinear(field, uv[:, 0], uv[:, 1])
     expected = d_lo + (d_hi - d_lo) * h
     error = np.abs(d - expected) / (d_hi - d_lo)
-    print(f"{name} {method}: hits {face.size}, displacement error p50 {np.median(error):.2e} "
-          f"p99.5 {np.quantile(error, 0.995):.2e} max {error.max():.2e}")
+    print(
+        f"{name} {method}: hits {face.size}, displacement error p50 {np.median(error):.2e} "
+        f"p99.5 {np.quantile(error, 0.995):.2e} max {error.max():.2e}"
+    )
     assert np.quantile(error, 0.995) <= 0.002
     # Hits further off lie on a shared edge: the step a UV seam leaves between two faces' heights (the
     # poles' triangle fans), which the march fills as Cycles stitches it (curved_frag.glsl).
     off = error > 0.005
     tri = kind != patches.QUAD
-    on_edge = np.where(tri, np.minimum(np.minimum(s, t), 1 - s - t), np.minimum(np.minimum(s, t), 1 - np.maximum(s, t)))
-    assert (np.abs(on_edge[off]) <= 2e-3).all(), f"{int((np.abs(on_edge[off]) > 2e-3).sum())} hits off the surface"
+    on_edge = np.where(
+        tri, np.minimum(np.minimum(s, t), 1 - s - t), np.minimum(np.minimum(s, t), 1 - np.maximum(s, t))
+    )
+    assert (np.abs(on_edge[off]) <= 2e-3).all(), (
+        f"{int((np.abs(on_edge[off]) > 2e-3).sum())} hits off the surface"
+    )
 
 
 @pytest.mark.parametrize("method", EXACT)
@@ -149,6 +154,7 @@ def test_a_curved_surface_reports_its_faces():
     coarse = curved_shell.curved_shell_for(meshes.uv_sphere(12, 6), np.eye(4), (-0.05, 0.05), (64, 64))
     fine = curved_shell.curved_shell_for(meshes.uv_sphere(48, 24), np.eye(4), (-0.05, 0.05), (64, 64))
     assert coarse.stats()["curved_faces"] == coarse.face_count
+
     # Chords for a ray across one face: the coarse sphere's faces bend more.
     def chords(shell):
         size = np.linalg.norm(shell.patches.position.max(axis=1) - shell.patches.position.min(axis=1), axis=1)
@@ -168,14 +174,20 @@ def test_camera_inside_a_curved_shell_sees_the_surface_from_its_polytopes_back_f
     field = heightfield.from_raw(raw, "REPEAT", scale=SCALE)  # the surface at d = 0: the camera is above it
     surface = synthetic.surface(meshes.uv_sphere(32, 16), field, scale=SCALE, model="AUTO")
     eye = np.array([1.045, 0.0, 0.0])
-    view = View(camera.look_at(eye, (0.9, 0.6, 0.0), up=(0.0, 0.0, 1.0)),
-                camera.perspective(70.0, 16 / 9, 0.001, 100.0), 160, 90)
+    view = View(
+        camera.look_at(eye, (0.9, 0.6, 0.0), up=(0.0, 0.0, 1.0)),
+        camera.perspective(70.0, 16 / 9, 0.001, 100.0),
+        160,
+        90,
+    )
     result = offscreen.render([surface], view, MethodSettings(method_id="CELLS"))
     assert result.mask.mean() > 0.2, "the sphere's surface should fill much of the view"
     face, x = _hit_points(surface, result)
     s, t, d, ok = patches.invert(surface.curved.patches, face, x)
     error = np.abs(d - 0.0) / (surface.curved.d_range[1] - surface.curved.d_range[0])
-    far_from_odd_texel = sample_bilinear(field, *patches.evaluate(surface.curved.patches, face, s, t).uv.T) > 0.4999
+    far_from_odd_texel = (
+        sample_bilinear(field, *patches.evaluate(surface.curved.patches, face, s, t).uv.T) > 0.4999
+    )
     assert np.quantile(error[far_from_odd_texel], 0.995) <= 0.002
 
 

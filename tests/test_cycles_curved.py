@@ -32,7 +32,6 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 from mathutils import Vector
-
 from pixel_displacement.core import cycles_compare, height_maps, meshes
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import MeshArrays
@@ -57,8 +56,15 @@ def _plane() -> MeshArrays:
     pos = np.array([(-1.0, -1.0, 0.0), (1.0, -1.0, 0.0), (1.0, 1.0, 0.0), (-1.0, 1.0, 0.0)])
     lv = np.arange(4)
     uv = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
-    return MeshArrays(pos, lv, uv, np.tile([0.0, 0.0, 1.0], (4, 1)), np.array([[0, 1, 2], [0, 2, 3]]),
-                      np.array([0]), np.array([4]))
+    return MeshArrays(
+        pos,
+        lv,
+        uv,
+        np.tile([0.0, 0.0, 1.0], (4, 1)),
+        np.array([[0, 1, 2], [0, 2, 3]]),
+        np.array([0]),
+        np.array([4]),
+    )
 
 
 # name: (mesh factory, smooth, object scale, displacement Scale, camera elevation, azimuth in degrees)
@@ -67,8 +73,14 @@ SCENES = {
     "sphere_32x16": (lambda: meshes.uv_sphere(32, 16), True, (1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
     "sphere_12x6": (lambda: meshes.uv_sphere(12, 6), True, (1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
     "torus": (lambda: meshes.torus(24, 12), True, (1.0, 1.0, 1.0), 0.06, 45.0, 30.0),
-    "cylinder_ngon_flat": (lambda: meshes.capped_cylinder(8, smooth=False), False, (1.0, 1.0, 1.0), 0.1, 40.0,
-                           20.0),
+    "cylinder_ngon_flat": (
+        lambda: meshes.capped_cylinder(8, smooth=False),
+        False,
+        (1.0, 1.0, 1.0),
+        0.1,
+        40.0,
+        20.0,
+    ),
     "sphere_nonuniform": (lambda: meshes.uv_sphere(32, 16), True, (1.5, 1.0, 0.7), 0.1, 25.0, 35.0),
     "sphere_negative": (lambda: meshes.uv_sphere(32, 16), True, (-1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
 }
@@ -217,8 +229,9 @@ def cycles_buffers(scene: bpy.types.Scene) -> tuple[cycles_compare.PixelBuffers,
     z = _pass(ch, "Depth", "Z")[..., 0]
     alpha = _pass(ch, "Combined", "A")[..., 0]
     mask = (alpha > 0.5) & (z < 1e9)
-    buffers = cycles_compare.PixelBuffers(mask=mask, depth=z, normal=_pass(ch, "Normal", "XYZ"),
-                                          uv=_pass(ch, "UV", "UV"))
+    buffers = cycles_compare.PixelBuffers(
+        mask=mask, depth=z, normal=_pass(ch, "Normal", "XYZ"), uv=_pass(ch, "UV", "UV")
+    )
     return buffers, {"position": _pass(ch, "Position", "XYZ")}, seconds
 
 
@@ -253,15 +266,20 @@ class Scene:
         field_ = self.surfaces[0].field
         d_lo, d_hi = field_.displacement_range(MIDLEVEL, disp_scale)
         # World units: the object's smallest axis scale (displacement is in object space), the strict choice.
-        self.displacement_range = (d_hi - d_lo) * float(np.linalg.svd(np.array(self.obj.matrix_world)[:3, :3],
-                                                                       compute_uv=False).min())
+        self.displacement_range = (d_hi - d_lo) * float(
+            np.linalg.svd(np.array(self.obj.matrix_world)[:3, :3], compute_uv=False).min()
+        )
         self.image_size = (field_.width, field_.height)
         self.cycles, self.cycles_extra, self.cycles_seconds = cycles_buffers(scene)
         assert self.cycles.mask.sum() > 2000, "the camera should frame the object"
 
     def compare(self, result: offscreen.RenderResult) -> dict:
-        return cycles_compare.compare(_ours(result, self.eye), self.cycles, displacement_range=self.displacement_range,
-                                      image_size=self.image_size)
+        return cycles_compare.compare(
+            _ours(result, self.eye),
+            self.cycles,
+            displacement_range=self.displacement_range,
+            image_size=self.image_size,
+        )
 
 
 _CACHE: dict[str, Scene] = {}
@@ -273,6 +291,7 @@ def built(addon, gpu_info):
         if name not in _CACHE:
             _CACHE[name] = Scene(name)
         return _CACHE[name]
+
     yield get
     _CACHE.clear()
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -302,8 +321,10 @@ def test_ground_truth_mesh_agrees_with_cycles(built, name):
     sc = built(name)
     start = time.perf_counter()
     fig = sc.compare(_ground_truth(sc))
-    print(f"\n[ground truth vs Cycles] {cycles_compare.format_row(name, fig)} "
-          f"(Cycles {sc.cycles_seconds:.1f} s, ground truth {time.perf_counter() - start:.1f} s)")
+    print(
+        f"\n[ground truth vs Cycles] {cycles_compare.format_row(name, fig)} "
+        f"(Cycles {sc.cycles_seconds:.1f} s, ground truth {time.perf_counter() - start:.1f} s)"
+    )
     assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
     assert fig["depth"]["p95"] <= MAX_DEPTH_P95, fig
     assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
@@ -312,8 +333,10 @@ def test_ground_truth_mesh_agrees_with_cycles(built, name):
 # Other definitions of the surface, each on the scene that tells it from Cycles': the bounds above can fail.
 WRONG_DEFINITIONS = {
     # Quads as two triangles (the polygons forgotten: the mesh's loop triangles are the faces).
-    "quads triangulated": ("sphere_12x6", lambda m: dataclasses.replace(m, face_loop_start=None,
-                                                                        face_loop_total=None)),
+    "quads triangulated": (
+        "sphere_12x6",
+        lambda m: dataclasses.replace(m, face_loop_start=None, face_loop_total=None),
+    ),
     # Flat faces displaced along their face normal (the corner normals), not the vertex normals.
     "flat corner normals": ("cylinder_ngon_flat", lambda m: dataclasses.replace(m, vertex_normal=None)),
 }

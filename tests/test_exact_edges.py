@@ -28,7 +28,6 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core import camera, evaluate, height_maps, heightfield
 from pixel_displacement.core import shell as shell_mod
 from pixel_displacement.render import accuracy, gpu_resources
@@ -70,14 +69,25 @@ def _surface(name: str) -> Surface:
     depth = 0.1
     shell = shell_mod.build_shell(shell_mod.grid_mesh(1, 1), np.eye(4), field.displacement_range(0.5, depth))
     base_z = field.z_of_displacement(0.0, 0.5, depth)
-    return Surface(name, shell, field, base_z, gpu_resources.shell_key(shell), gpu_resources.height_key(field),
-                   wrap_domain=shell.has_boundary)
+    return Surface(
+        name,
+        shell,
+        field,
+        base_z,
+        gpu_resources.shell_key(shell),
+        gpu_resources.height_key(field),
+        wrap_domain=shell.has_boundary,
+    )
 
 
 def _view(elevation: float, azimuth: float) -> View:
     eye = camera.orbit_eye((0.0, 0.0, 0.0), 2.2, elevation, azimuth)
-    return View(camera.look_at(eye, (0.0, 0.0, 0.0)), camera.perspective(45.0, WIDTH / HEIGHT, 0.1, 100.0),
-                WIDTH, HEIGHT)
+    return View(
+        camera.look_at(eye, (0.0, 0.0, 0.0)),
+        camera.perspective(45.0, WIDTH / HEIGHT, 0.1, 100.0),
+        WIDTH,
+        HEIGHT,
+    )
 
 
 @pytest.mark.parametrize("variant", list(EXACT_VARIANTS))
@@ -88,9 +98,11 @@ def test_exact_walks_are_watertight_at_cell_edges(gpu_info, map_name, elevation,
     m = ev.metrics
     both = ev.result.mask & ev.reference.mask
     errors = evaluate.uv_error_texels(ev.result.uv[both], ev.reference.uv[both], surface.field)
-    where = (f"{variant} on {map_name} at {elevation:g} deg, azimuth {azimuth:g}: holes {m['holes']} "
-             f"extra {m['extra']} wrong {m['wrong_hits']} of {m['reference_hits']}, "
-             f"uv max {m['uv_error_texels']['max']:.3g}")
+    where = (
+        f"{variant} on {map_name} at {elevation:g} deg, azimuth {azimuth:g}: holes {m['holes']} "
+        f"extra {m['extra']} wrong {m['wrong_hits']} of {m['reference_hits']}, "
+        f"uv max {m['uv_error_texels']['max']:.3g}"
+    )
     assert m["reference_hits"] > 20000, where
     assert m["holes"] == 0 and m["extra"] == 0 and m["wrong_hits"] == 0, where
     assert np.percentile(errors, EXACT_FRACTION) <= EXACT_UV_TEXELS, where

@@ -7,7 +7,6 @@ import gpu
 import numpy as np
 import pytest
 from gpu_extras.batch import batch_for_shader
-
 from pixel_displacement.render import gpu_context
 
 WIDTH, HEIGHT = 13, 7  # odd sizes: a transposed or flipped read-back cannot match

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import hard_scenes
 import numpy as np
 import pytest
-
-import hard_scenes
-from pixel_displacement.core import methods, rays
 from pixel_displacement.core import camera as camera_mod
+from pixel_displacement.core import methods, rays
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy
 
@@ -23,13 +22,18 @@ pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m com
 
 
 def _variants() -> dict[str, MethodSettings]:
-    out = {m.id: MethodSettings(method_id=m.id, steps=m.steps or 16, refine=m.refine) for m in methods.METHODS}
+    out = {
+        m.id: MethodSettings(method_id=m.id, steps=m.steps or 16, refine=m.refine) for m in methods.METHODS
+    }
     for inner in ("CELLS", "SECANT", "MAXMIP"):
         for bounds in ("PYRAMID", "NONE"):
             steps = methods.method(inner).steps
-            out[f"INTERVAL+{inner}/{bounds}"] = MethodSettings(method_id="INTERVAL", inner=inner, bounds=bounds,
-                                                               steps=steps, refine=4)
-    out["INTERVAL+CELLS_MAXMIP/PYRAMID"] = MethodSettings(method_id="INTERVAL", inner="CELLS_MAXMIP", steps=256)
+            out[f"INTERVAL+{inner}/{bounds}"] = MethodSettings(
+                method_id="INTERVAL", inner=inner, bounds=bounds, steps=steps, refine=4
+            )
+    out["INTERVAL+CELLS_MAXMIP/PYRAMID"] = MethodSettings(
+        method_id="INTERVAL", inner="CELLS_MAXMIP", steps=256
+    )
     return out
 
 
@@ -40,8 +44,14 @@ VARIANTS = _variants()
 # hit, uv error at most 1e-3 texel, height error < 1e-4.  (distant_minification used to lose 1 of
 # 678 pixels, a ray whose exact hit is 0.2 texel before it leaves the UV domain, judged along a ray
 # rebuilt from the hit in float32; the march now stores its ray origin exactly.)
-EXACT_VARIANTS = ("MAXMIP", "CELLS", "CELLS_MAXMIP", "INTERVAL+MAXMIP/PYRAMID", "INTERVAL+CELLS/PYRAMID",
-                  "INTERVAL+CELLS_MAXMIP/PYRAMID")
+EXACT_VARIANTS = (
+    "MAXMIP",
+    "CELLS",
+    "CELLS_MAXMIP",
+    "INTERVAL+MAXMIP/PYRAMID",
+    "INTERVAL+CELLS/PYRAMID",
+    "INTERVAL+CELLS_MAXMIP/PYRAMID",
+)
 EXACT_BOUND = {"hole_rate": 0.0, "extra_rate": 0.0, "wrong_hit_rate": 0.0, "uv_max": 1e-3, "z_max": 1e-4}
 
 # The interval grid's PYRAMID bound must contain the exact hit height of every pixel that searched
@@ -73,7 +83,11 @@ APPROX_BOUND = {
     "INTERVAL+SECANT/PYRAMID": {"hole_rate": 0.14, "extra_rate": 0.02, "wrong_hit_rate": 1.0},
     "INTERVAL+SECANT/NONE": {"hole_rate": 0.14, "extra_rate": 0.045, "wrong_hit_rate": 0.93},
     "INTERVAL+MAXMIP/NONE": {"hole_rate": 0.08, "extra_rate": 0.065, "wrong_hit_rate": 0.57},
-    "INTERVAL+CELLS/NONE": {"hole_rate": 0.08, "extra_rate": 0.105, "wrong_hit_rate": 0.57},  # extra 0.067 (orthographic_grazing)
+    "INTERVAL+CELLS/NONE": {
+        "hole_rate": 0.08,
+        "extra_rate": 0.105,
+        "wrong_hit_rate": 0.57,
+    },  # extra 0.067 (orthographic_grazing)
 }
 
 
@@ -89,8 +103,24 @@ def _reference(name: str):
 
 
 def _buffers(result) -> dict[str, np.ndarray]:
-    names = ("color", "uv", "height", "t", "position", "view_depth", "normal", "fetches", "iterations", "t_lo",
-             "t_hi", "ray_origin", "ray_dir", "ray_end", "intervals", "block_fetches")
+    names = (
+        "color",
+        "uv",
+        "height",
+        "t",
+        "position",
+        "view_depth",
+        "normal",
+        "fetches",
+        "iterations",
+        "t_lo",
+        "t_hi",
+        "ray_origin",
+        "ray_dir",
+        "ray_end",
+        "intervals",
+        "block_fetches",
+    )
     return {n: getattr(result, n) for n in names if getattr(result, n) is not None}
 
 
@@ -106,7 +136,9 @@ def interval_violation(result, ref, block: int) -> float:
 
 def _describe(metrics: dict) -> str:
     keys = ("reference_hits", "holes", "extra", "wrong_hits", "hole_rate", "extra_rate", "wrong_hit_rate")
-    return ", ".join(f"{k}={metrics[k]:.4g}" for k in keys) + f", uv_error_texels={metrics['uv_error_texels']}"
+    return (
+        ", ".join(f"{k}={metrics[k]:.4g}" for k in keys) + f", uv_error_texels={metrics['uv_error_texels']}"
+    )
 
 
 def check_method_on_scene(scene_name: str, variant: str, record=None) -> dict:
@@ -125,18 +157,24 @@ def check_method_on_scene(scene_name: str, variant: str, record=None) -> dict:
     assert m["finite"], where
     if variant in EXACT_VARIANTS:
         for key in ("hole_rate", "extra_rate", "wrong_hit_rate"):
-            assert m[key] <= EXACT_BOUND[key], f"{where}: {key} above the exact methods' bound {EXACT_BOUND[key]}"
+            assert m[key] <= EXACT_BOUND[key], (
+                f"{where}: {key} above the exact methods' bound {EXACT_BOUND[key]}"
+            )
         assert m["uv_error_texels"]["max"] <= EXACT_BOUND["uv_max"], where
         assert m["height_error"]["max"] <= EXACT_BOUND["z_max"], where
     else:
         bound = APPROX_BOUND.get(variant)
-        assert bound is not None, f"{variant} has no documented quality bound on the hard scenes: measure it " \
-                                  "(tests/test_hard_scenes.py APPROX_BOUND) and state it"
+        assert bound is not None, (
+            f"{variant} has no documented quality bound on the hard scenes: measure it "
+            "(tests/test_hard_scenes.py APPROX_BOUND) and state it"
+        )
         for key, limit in bound.items():
             assert m[key] <= limit, f"{where}: {key} above {variant}'s documented bound {limit}"
     if settings.uses_interval and settings.bounds == "PYRAMID":
         v = interval_violation(ev.result, ev.reference, settings.block)
-        assert v <= INTERVAL_Z_TOLERANCE, f"{where}: a reference hit lies {v:.3g} outside its block's interval"
+        assert v <= INTERVAL_Z_TOLERANCE, (
+            f"{where}: a reference hit lies {v:.3g} outside its block's interval"
+        )
     return m
 
 
@@ -148,8 +186,11 @@ def test_hard_scene(gpu_info, scene_name, variant, record_property):
 
 def test_every_hard_scene_shows_the_surface(gpu_info):
     """A scene the reference sees nothing of tests nothing; camera_inside_shell is checked apart."""
-    empty = [n for n in hard_scenes.NAMES
-             if n not in ("camera_inside_shell", "flip_both_off_axis") and int(_reference(n).mask.sum()) < 50]
+    empty = [
+        n
+        for n in hard_scenes.NAMES
+        if n not in ("camera_inside_shell", "flip_both_off_axis") and int(_reference(n).mask.sum()) < 50
+    ]
     assert not empty, f"hard scenes with (almost) no reference hits: {empty}"
 
 
@@ -160,8 +201,12 @@ def planar_truth(scene_name: str) -> np.ndarray:
     s = sc.surfaces[0]
     v = sc.view
     origin, direction = camera_mod.pixel_rays(v.view_matrix, v.projection, v.width, v.height)
-    tr = rays.texture_rays(origin.reshape(-1, 3), direction.reshape(-1, 3), s.shell.map_tex_from_world[0],
-                           uv_domain=s.shell.uv_domain)
+    tr = rays.texture_rays(
+        origin.reshape(-1, 3),
+        direction.reshape(-1, 3),
+        s.shell.map_tex_from_world[0],
+        uv_domain=s.shell.uv_domain,
+    )
     # Rays from a camera inside the shell start at the camera: keep only those the camera sees forward.
     return rays.reference_hits(s.field, tr).hit.reshape(v.height, v.width)
 
@@ -188,5 +233,6 @@ def test_flip_mirrors_about_the_entry_point(gpu_info):
     plain = accuracy.evaluate_view(sc.surfaces, sc.view, VARIANTS["MAXMIP"]).result.mask
     flipped = accuracy.evaluate_view(sc.surfaces, sc.view, VARIANTS["MAXMIP"].with_(flip_u=True, flip_v=True))
     assert plain.sum() > 100
-    assert flipped.result.mask.sum() >= 0.9 * plain.sum(), \
+    assert flipped.result.mask.sum() >= 0.9 * plain.sum(), (
         f"flipped view drew {int(flipped.result.mask.sum())} of {int(plain.sum())} pixels"
+    )

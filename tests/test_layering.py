@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The layers import only downwards, read from the source with ast (nothing is imported):
 
-    core/            pure numpy: no bpy, no gpu, nothing of render/, operators/ or ui/
-    gpu_shaders/     pure Python tables and the source assembler: no bpy, no gpu
-    render/          never operators/ or ui/; scene reading (Blender data in) never the draw layer
+core/            pure numpy: no bpy, no gpu, nothing of render/, operators/ or ui/
+gpu_shaders/     pure Python tables and the source assembler: no bpy, no gpu
+render/          never operators/ or ui/; scene reading (Blender data in) never the draw layer
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def imports(path: Path) -> set[str]:
             out.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                base = package[:len(package) - (node.level - 1)] if node.level > 1 else package
+                base = package[: len(package) - (node.level - 1)] if node.level > 1 else package
                 module = ".".join([*base, node.module] if node.module else base)
                 # "from . import passes" imports a module too.
                 out.update(f"{module}.{alias.name}".lstrip(".") for alias in node.names)
@@ -42,7 +42,7 @@ def imports(path: Path) -> set[str]:
             else:
                 out.add(node.module)
                 out.update(f"{node.module}.{alias.name}" for alias in node.names)
-    return {name[len(PACKAGE) + 1:] if name.startswith(PACKAGE + ".") else name for name in out}
+    return {name[len(PACKAGE) + 1 :] if name.startswith(PACKAGE + ".") else name for name in out}
 
 
 def _files(folder: str) -> list[Path]:
@@ -67,8 +67,22 @@ def test_the_import_reader_sees_relative_absolute_and_function_level_imports():
 
 @pytest.mark.parametrize("path", _files("core"), ids=lambda p: p.name)
 def test_core_imports_no_blender_no_gpu_and_no_upper_layer(path):
-    assert not _hits(imports(path), {"bpy", "gpu", "gpu_extras", "mathutils", "blf", "bmesh", "render",
-                                     "operators", "ui", "properties", "cli"}), path
+    assert not _hits(
+        imports(path),
+        {
+            "bpy",
+            "gpu",
+            "gpu_extras",
+            "mathutils",
+            "blf",
+            "bmesh",
+            "render",
+            "operators",
+            "ui",
+            "properties",
+            "cli",
+        },
+    ), path
 
 
 @pytest.mark.parametrize("path", _files("gpu_shaders"), ids=lambda p: p.name)

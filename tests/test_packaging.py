@@ -18,14 +18,35 @@ HERE = Path(__file__).resolve().parent
 
 # Paths that must never ship (blender_manifest.toml [build] paths_exclude_pattern).
 EXCLUDED_PREFIXES = (
-    "tests/", ".ci/", "bench/", "tools/", "requirements/", ".venv-", "out/", "docs/", "build/", ".git",
-    ".pytest_cache/", ".hypothesis/", "pyproject.toml",
+    "tests/",
+    ".ci/",
+    "bench/",
+    "tools/",
+    "requirements/",
+    ".venv-",
+    "out/",
+    "docs/",
+    "build/",
+    ".git",
+    ".pytest_cache/",
+    ".hypothesis/",
+    "pyproject.toml",
 )
 REQUIRED = (
-    "blender_manifest.toml", "__init__.py", "properties.py", "cli.py",
-    "render/__init__.py", "render/gpu_context.py", "core/__init__.py", "core/methods.py",
-    "operators/__init__.py", "ui/__init__.py", "gpu_shaders/assemble.py", "gpu_shaders/displace_frag.glsl",
-    "gpu_shaders/interval_frag.glsl", "gpu_shaders/methods/cells.glsl",
+    "blender_manifest.toml",
+    "__init__.py",
+    "properties.py",
+    "cli.py",
+    "render/__init__.py",
+    "render/gpu_context.py",
+    "core/__init__.py",
+    "core/methods.py",
+    "operators/__init__.py",
+    "ui/__init__.py",
+    "gpu_shaders/assemble.py",
+    "gpu_shaders/displace_frag.glsl",
+    "gpu_shaders/interval_frag.glsl",
+    "gpu_shaders/methods/cells.glsl",
 )
 
 
@@ -50,7 +71,8 @@ def test_zip_holds_the_addon_and_nothing_else(built_zip):
     for required in REQUIRED:
         assert required in names, f"{required} missing from {built_zip.name}"
     shipped_junk = [
-        name for name in names
+        name
+        for name in names
         if name.startswith(EXCLUDED_PREFIXES) or "__pycache__/" in name or name == "Makefile"
     ]
     assert shipped_junk == []
@@ -63,7 +85,12 @@ def test_install_enable_disable_enable(built_zip, tmp_path):
     check_script = HERE / "package_install_check.py"
     result = subprocess.run(
         [sys.executable, os.fspath(check_script), os.fspath(built_zip), os.fspath(repo_dir)],
-        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300, check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=300,
+        check=False,
     )
     output = result.stdout + result.stderr
     assert result.returncode == 0, output

@@ -8,7 +8,6 @@ import bpy
 import numpy as np
 import pytest
 from conftest import reset_factory_settings
-
 from pixel_displacement.render import panel_messages
 
 
@@ -229,8 +228,9 @@ def test_bump_only_previews_as_bump_and_says_so(scene):
     assert any("the final render will not have" in t for t in texts(state, "WARNING"))
 
 
-@pytest.mark.parametrize(("method", "label"), [("DISPLACEMENT", "Displacement Only"),
-                                               ("BOTH", "Displacement and Bump")])
+@pytest.mark.parametrize(
+    ("method", "label"), [("DISPLACEMENT", "Displacement Only"), ("BOTH", "Displacement and Bump")]
+)
 def test_a_displacing_material_previews_its_relief(scene, method, label):
     from pixel_displacement.render import viewport
 

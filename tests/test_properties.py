@@ -6,7 +6,6 @@ from __future__ import annotations
 import bpy
 import pytest
 from conftest import reset_factory_settings
-
 from pixel_displacement.core import methods
 
 # Every setting away from its default, so a value that is not saved shows.

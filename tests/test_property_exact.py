@@ -4,13 +4,12 @@
 
 from __future__ import annotations
 
+import hypothesis_profiles  # noqa: F401  (loads the ci/long profile)
 import numpy as np
 import pytest
+from hard_scenes import orbit_view, surface
 from hypothesis import given
 from hypothesis import strategies as st
-
-import hypothesis_profiles  # noqa: F401  (loads the ci/long profile)
-from hard_scenes import orbit_view, surface
 from pixel_displacement.core import shell as shell_mod
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy
@@ -35,8 +34,20 @@ def scenes(draw):
     ortho = draw(st.sampled_from([None, 2.5]))
     block = draw(st.sampled_from([2, 4, 8]))
     # Plain parameters, so a falsifying example prints readably; build() turns them into a scene.
-    return dict(rows=rows, cols=cols, seed=seed, kind=kind, wrap=wrap, scale=scale, midlevel=midlevel,
-                elevation=elevation, azimuth=azimuth, distance=distance, ortho=ortho, block=block)
+    return dict(
+        rows=rows,
+        cols=cols,
+        seed=seed,
+        kind=kind,
+        wrap=wrap,
+        scale=scale,
+        midlevel=midlevel,
+        elevation=elevation,
+        azimuth=azimuth,
+        distance=distance,
+        ortho=ortho,
+        block=block,
+    )
 
 
 def build(p: dict):
@@ -51,16 +62,19 @@ def build(p: dict):
     # At low elevations and thick shells the eye can be inside the shell (rays start on its floor).
     distance = p["distance"]
     view = orbit_view(distance, p["elevation"], p["azimuth"], ortho=p["ortho"], width=W, height=H, far=1000.0)
-    surf = surface("random", shell_mod.grid_mesh(1, 1), raw, wrap=p["wrap"], scale=p["scale"],
-                   midlevel=p["midlevel"])
+    surf = surface(
+        "random", shell_mod.grid_mesh(1, 1), raw, wrap=p["wrap"], scale=p["scale"], midlevel=p["midlevel"]
+    )
     return surf, view, p["block"]
 
 
 def _check(surf, view, settings):
     ev = accuracy.evaluate_view([surf], view, settings)
     m = ev.metrics
-    where = (f"{settings.label()}: holes={m['holes']} extra={m['extra']} wrong={m['wrong_hits']} "
-             f"of {m['reference_hits']}, uv={m['uv_error_texels']}")
+    where = (
+        f"{settings.label()}: holes={m['holes']} extra={m['extra']} wrong={m['wrong_hits']} "
+        f"of {m['reference_hits']}, uv={m['uv_error_texels']}"
+    )
     assert m["finite"], where
     # The exact methods' documented bound (test_hard_scenes.EXACT_BOUND: none), with one pixel allowed:
     # random 0/1 cliffs at random angles can graze a ridge within float32 rounding of the travel, the
@@ -83,14 +97,40 @@ def test_interval_grid_is_conservative_and_exact_with_maxmip(gpu_info, scene):
     settings = MethodSettings(method_id="INTERVAL", inner="MAXMIP", bounds="PYRAMID", block=block, steps=256)
     ev = _check(surf, view, settings)
     v = interval_violation(ev.result, ev.reference, block)
-    assert v <= INTERVAL_Z_TOLERANCE, f"a reference hit lies {v:.3g} outside its block's interval (block {block})"
+    assert v <= INTERVAL_Z_TOLERANCE, (
+        f"a reference hit lies {v:.3g} outside its block's interval (block {block})"
+    )
 
 
 # Falsifying examples found by the long profile (elevation 2..89), kept as regression tests.
-GRAZING_NPOT_HOLES = {"rows": 23, "cols": 53, "seed": 60409, "kind": "smooth", "wrap": "REPEAT", "scale": -1.0,
-                      "midlevel": 0.0, "elevation": 3.0, "azimuth": 0.0, "distance": 2.0, "ortho": None, "block": 2}
-GRAZING_BINARY_HOLES = {"rows": 8, "cols": 10, "seed": 0, "kind": "binary", "wrap": "REPEAT", "scale": 1.5,
-                        "midlevel": 0.0, "elevation": 2.0, "azimuth": 0.0, "distance": 2.0, "ortho": None, "block": 2}
+GRAZING_NPOT_HOLES = {
+    "rows": 23,
+    "cols": 53,
+    "seed": 60409,
+    "kind": "smooth",
+    "wrap": "REPEAT",
+    "scale": -1.0,
+    "midlevel": 0.0,
+    "elevation": 3.0,
+    "azimuth": 0.0,
+    "distance": 2.0,
+    "ortho": None,
+    "block": 2,
+}
+GRAZING_BINARY_HOLES = {
+    "rows": 8,
+    "cols": 10,
+    "seed": 0,
+    "kind": "binary",
+    "wrap": "REPEAT",
+    "scale": 1.5,
+    "midlevel": 0.0,
+    "elevation": 2.0,
+    "azimuth": 0.0,
+    "distance": 2.0,
+    "ortho": None,
+    "block": 2,
+}
 
 
 def test_maxmip_grazing_npot_repeat(gpu_info):

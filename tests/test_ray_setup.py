@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core import camera, evaluate
 from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.core.shell import grid_mesh
@@ -74,8 +73,11 @@ def case_view(case: str):
     target = offset + np.array([0.0, 0.0, 0.0])
     eye = camera.orbit_eye(target, DISTANCE, 30.0, -80.0)
     aspect = WIDTH / HEIGHT
-    projection = (camera.perspective(FOV_DEG, aspect, near, far) if ortho is None
-                  else camera.orthographic(ortho, aspect, near, far))
+    projection = (
+        camera.perspective(FOV_DEG, aspect, near, far)
+        if ortho is None
+        else camera.orthographic(ortho, aspect, near, far)
+    )
     view = View(camera.look_at(eye, target), projection, WIDTH, HEIGHT)
     return view, independent_rays(eye, target, near, ortho)
 
@@ -84,8 +86,7 @@ def case_surface(case: str):
     matrix = np.eye(4)
     matrix[:3, 3] = CASES[case][3]
     plane = synthetic.plane("bricks", 128)
-    return synthetic.surface(grid_mesh(1, 1, size=(2.0, 2.0)), plane.field, scale=0.1,
-                             matrix_world=matrix)
+    return synthetic.surface(grid_mesh(1, 1, size=(2.0, 2.0)), plane.field, scale=0.1, matrix_world=matrix)
 
 
 def end_to_end_metrics(case: str, settings: MethodSettings) -> dict:
@@ -94,8 +95,9 @@ def end_to_end_metrics(case: str, settings: MethodSettings) -> dict:
     result = offscreen.render(surfaces, view, settings)
     ids = np.where(result.mask, result.map_id, offscreen.render_shell_ids(surfaces, view, settings))
     maps = accuracy.surface_maps(surfaces, settings)
-    ref = evaluate.reference_view(maps, view.view_matrix, view.projection, WIDTH, HEIGHT, ids,
-                                  camera_rays=rays_world)
+    ref = evaluate.reference_view(
+        maps, view.view_matrix, view.projection, WIDTH, HEIGHT, ids, camera_rays=rays_world
+    )
     return evaluate.compare(result.mask, result.uv, result.height, ref, maps)
 
 
@@ -103,8 +105,10 @@ def end_to_end_metrics(case: str, settings: MethodSettings) -> dict:
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_exact_methods_are_strictly_accurate_along_float64_camera_rays(gpu_info, case, method):
     m = end_to_end_metrics(case, EXACT_SETTINGS[method])
-    line = (f"{case} {method}: p99 {m['uv_error_texels']['p99']:.4f} max {m['uv_error_texels']['max']:.3f} "
-            f"wrong {m['wrong_hit_rate']:.5f} holes {m['hole_rate']:.5f} hits {m['common_hits']}")
+    line = (
+        f"{case} {method}: p99 {m['uv_error_texels']['p99']:.4f} max {m['uv_error_texels']['max']:.3f} "
+        f"wrong {m['wrong_hit_rate']:.5f} holes {m['hole_rate']:.5f} hits {m['common_hits']}"
+    )
     print(line)
     assert m["common_hits"] > 5000, line
     assert m["uv_error_texels"]["p99"] <= STRICT_P99_TEXELS, line
@@ -128,7 +132,7 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near):
     """The curved march (issue 12) forms its rays with camera_ray too: at the viewport's clip start and at
     1e-4 of the distance it stays within the bounds tests/test_curved_accuracy.py states at clip 0.05 (the
     chords' 0.1-texel tolerance on the p99, 0.5% of pixels wrong or covered by one side only)."""
-    from pixel_displacement.core import curved_reference, heightfield, height_maps, meshes, metrics
+    from pixel_displacement.core import curved_reference, height_maps, heightfield, meshes, metrics
 
     field = heightfield.from_raw(height_maps.make("bricks", 128), "REPEAT", scale=0.1)
     surface = synthetic.surface(meshes.uv_sphere(32, 16), field, scale=0.1, model="AUTO")
@@ -137,12 +141,18 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near):
     result = offscreen.render([surface], view, MethodSettings())
     ref = curved_reference.reference_view(
         curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
-        view.view_matrix, view.projection, view.width, view.height)
+        view.view_matrix,
+        view.projection,
+        view.width,
+        view.height,
+    )
     both = result.mask & ref.mask
     one_side = int((result.mask ^ ref.mask).sum())
     err = metrics.uv_error_texels(result.uv[both], ref.uv[both], (field.width, field.height), field.wrap)
-    line = (f"curved at near {near:g}: hits {int(both.sum())}, one side only {one_side}, "
-            f"uv p99 {np.quantile(err, 0.99):.4f} max {err.max():.3f} texel")
+    line = (
+        f"curved at near {near:g}: hits {int(both.sum())}, one side only {one_side}, "
+        f"uv p99 {np.quantile(err, 0.99):.4f} max {err.max():.3f} texel"
+    )
     print(line)
     assert both.sum() > 3000, line
     assert one_side / max(int(ref.mask.sum()), 1) <= 0.005, line

@@ -8,7 +8,6 @@ import importlib
 import bpy
 import pytest
 from blender_state import material_has_settings, registered_classes
-
 from pixel_displacement import cli
 
 PACKAGE = "pixel_displacement"
@@ -31,8 +30,11 @@ def assert_clean(capfd) -> None:
 
 def assert_registered(capfd) -> None:
     # Exactly the classes each submodule declares in its `classes` tuple, no more, no fewer.
-    declared = sorted(f"{c.__module__}.{c.__qualname__}" for name in ("properties", "operators", "ui")
-                      for c in importlib.import_module(f"{PACKAGE}.{name}").classes)
+    declared = sorted(
+        f"{c.__module__}.{c.__qualname__}"
+        for name in ("properties", "operators", "ui")
+        for c in importlib.import_module(f"{PACKAGE}.{name}").classes
+    )
     assert f"{PACKAGE}.properties.PixelDisplacementSettings" in declared
     assert registered_classes(PACKAGE) == declared
     assert material_has_settings()

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core import camera, evaluate, heightfield, methods, rays
+from pixel_displacement.core import evaluate, methods
 from pixel_displacement.core.records import MethodSettings
-from pixel_displacement.render import accuracy, offscreen, synthetic
+from pixel_displacement.render import accuracy, synthetic
 
 pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m compat)
 
@@ -57,10 +56,12 @@ def settings_under_test() -> dict[str, MethodSettings]:
         out[m.id] = MethodSettings(method_id=m.id, steps=m.steps or 16, refine=m.refine)
     for inner in ("CELLS", "SECANT", "POM", "RELIEF", "CONE", "MAXMIP", "CELLS_MAXMIP"):
         m = methods.method(inner)
-        out[f"INTERVAL:{inner}"] = MethodSettings(method_id="INTERVAL", inner=inner, steps=m.steps or 16,
-                                                  refine=m.refine)
-    out["INTERVAL:SECANT:NONE"] = MethodSettings(method_id="INTERVAL", inner="SECANT", bounds="NONE", steps=16,
-                                                 refine=4)
+        out[f"INTERVAL:{inner}"] = MethodSettings(
+            method_id="INTERVAL", inner=inner, steps=m.steps or 16, refine=m.refine
+        )
+    out["INTERVAL:SECANT:NONE"] = MethodSettings(
+        method_id="INTERVAL", inner="SECANT", bounds="NONE", steps=16, refine=4
+    )
     return out
 
 
@@ -74,16 +75,21 @@ def test_every_method_and_composition_has_a_bound():
 
 @pytest.fixture(scope="module")
 def evaluations(gpu_info):
-    return {(scene, key): (surfaces, accuracy.evaluate_view(surfaces, view, settings))
-            for scene, surfaces, view in SCENES for key, settings in SETTINGS.items()}
+    return {
+        (scene, key): (surfaces, accuracy.evaluate_view(surfaces, view, settings))
+        for scene, surfaces, view in SCENES
+        for key, settings in SETTINGS.items()
+    }
 
 
 def exact_errors(surfaces, ev: accuracy.Evaluation) -> np.ndarray:
     """uv error in texels of every pixel both the method and the reference hit."""
     both = ev.result.mask & ev.reference.mask
-    errors = [evaluate.uv_error_texels(ev.result.uv[sel], ev.reference.uv[sel], surfaces[index].field)
-              for index in np.unique(ev.reference.surface_index[both])
-              for sel in [both & (ev.reference.surface_index == index)]]
+    errors = [
+        evaluate.uv_error_texels(ev.result.uv[sel], ev.reference.uv[sel], surfaces[index].field)
+        for index in np.unique(ev.reference.surface_index[both])
+        for sel in [both & (ev.reference.surface_index == index)]
+    ]
     return np.concatenate(errors) if errors else np.zeros(0)
 
 
@@ -94,8 +100,10 @@ def test_error_within_the_documented_bound(evaluations, key):
     for scene, _surfaces, _view in SCENES:
         surfaces, ev = evaluations[(scene, key)]
         m = ev.metrics
-        line = (f"{scene}: p99 {m['uv_error_texels']['p99']:.4f} max {m['uv_error_texels']['max']:.3f} "
-                f"wrong {m['wrong_hit_rate']:.4f} holes {m['hole_rate']:.4f}")
+        line = (
+            f"{scene}: p99 {m['uv_error_texels']['p99']:.4f} max {m['uv_error_texels']['max']:.3f} "
+            f"wrong {m['wrong_hit_rate']:.4f} holes {m['hole_rate']:.4f}"
+        )
         report.append(line)
         assert m["finite"], f"{key} on {scene}: NaN or Inf in the hit buffers"
         assert m["common_hits"] > 500, f"{key} on {scene}: the scene shows almost nothing"
@@ -120,8 +128,9 @@ def test_interval_grid_is_at_least_as_accurate_as_the_search_it_accelerates(eval
         assert fast["hole_rate"] <= full["hole_rate"] * 1.1 + 0.001, scene
 
 
-@pytest.mark.parametrize("key", ["INTERVAL:CELLS", "INTERVAL:SECANT", "INTERVAL:MAXMIP", "INTERVAL:POM",
-                                 "INTERVAL:CELLS_MAXMIP"])
+@pytest.mark.parametrize(
+    "key", ["INTERVAL:CELLS", "INTERVAL:SECANT", "INTERVAL:MAXMIP", "INTERVAL:POM", "INTERVAL:CELLS_MAXMIP"]
+)
 def test_interval_grid_is_conservative(evaluations, key):
     """Every pixel that searched inside its block's interval has its exact first hit inside it.
 
@@ -131,7 +140,9 @@ def test_interval_grid_is_conservative(evaluations, key):
         ev = evaluations[(scene, key)][1]
         violations, checked = interval_violations(ev)
         assert checked > 500, f"{scene}: the interval was used by too few pixels ({checked})"
-        assert violations == 0, f"{key} on {scene}: {violations} of {checked} pixels hit outside their interval"
+        assert violations == 0, (
+            f"{key} on {scene}: {violations} of {checked} pixels hit outside their interval"
+        )
 
 
 def test_interval_grid_without_preprocessing_reports_its_violations(evaluations):

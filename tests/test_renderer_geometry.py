@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core import camera, heightfield, height_maps, rays
+from pixel_displacement.core import camera, height_maps, heightfield, rays
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.render import accuracy, offscreen, synthetic
@@ -27,8 +26,9 @@ def test_shader_rays_match_the_float64_camera_rays(gpu_info):
     result = offscreen.render([surface], view, EXACT)
     origin, direction = camera.pixel_rays(view.view_matrix, view.projection, view.width, view.height)
     mask = result.mask
-    expected = rays.texture_rays(origin[mask], direction[mask], surface.shell.tri_tex_from_world[0],
-                                 uv_domain=surface.shell.uv_domain)
+    expected = rays.texture_rays(
+        origin[mask], direction[mask], surface.shell.tri_tex_from_world[0], uv_domain=surface.shell.uv_domain
+    )
     texels = np.array([128.0, 128.0, 1.0])
     origin_error = np.abs(result.ray_origin[mask] - expected.o) * texels
     assert origin_error[:, :2].max() < 0.01, origin_error.max(axis=0)
@@ -81,8 +81,9 @@ def test_depth_buffer_holds_the_displaced_hit_and_nearer_surfaces_win(gpu_info):
     high_field = heightfield.from_raw(height_maps.make("bricks", 64), "REPEAT", scale=0.1)
     lift = np.eye(4)
     lift[:3, 3] = (0.5, 0.0, 0.3)
-    high = synthetic.surface(grid_mesh(1, 1), high_field, scale=0.1, matrix_world=lift,
-                             id_offset=low.shell.map_count)
+    high = synthetic.surface(
+        grid_mesh(1, 1), high_field, scale=0.1, matrix_world=lift, id_offset=low.shell.map_count
+    )
     view = synthetic.orbit_view(55.0, width=160, height=90, distance=3.0)
     colors, depth, _ = offscreen.draw([low, high], view, EXACT, full_outputs=True)
     result = offscreen.render([low, high], view, EXACT)
@@ -117,8 +118,13 @@ def test_orthographic_camera_and_flipped_tangent_stay_exact(gpu_info):
     surface = synthetic.plane("steps", 64)
     ortho = synthetic.orbit_view(35.0, width=140, height=80, orthographic_height=2.5)
     interval = EXACT.with_(method_id="INTERVAL", inner="MAXMIP")
-    for settings in (EXACT, EXACT.with_(flip_u=True), EXACT.with_(flip_v=True), interval,
-                     interval.with_(flip_u=True, flip_v=True)):
+    for settings in (
+        EXACT,
+        EXACT.with_(flip_u=True),
+        EXACT.with_(flip_v=True),
+        interval,
+        interval.with_(flip_u=True, flip_v=True),
+    ):
         ev = accuracy.evaluate_view([surface], ortho, settings)
         assert ev.metrics["reference_hits"] > 1000
         assert ev.metrics["hole_rate"] == 0.0 and ev.metrics["wrong_hit_rate"] == 0.0
@@ -159,8 +165,11 @@ def test_far_from_the_uv_origin_the_search_stays_exact(gpu_info):
     far = replace(mesh, loop_uv=mesh.loop_uv + 1000.0)
     surface = synthetic.surface(far, field, scale=0.1)
     view = synthetic.orbit_view(25.0, width=160, height=90)
-    for settings in (EXACT, EXACT.with_(method_id="INTERVAL", inner="CELLS"),
-                     EXACT.with_(method_id="INTERVAL", inner="SECANT", steps=64)):
+    for settings in (
+        EXACT,
+        EXACT.with_(method_id="INTERVAL", inner="CELLS"),
+        EXACT.with_(method_id="INTERVAL", inner="SECANT", steps=64),
+    ):
         ev = accuracy.evaluate_view([surface], view, settings)
         m = ev.metrics
         assert m["reference_hits"] > 2000

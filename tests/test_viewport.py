@@ -9,7 +9,6 @@ import gpu
 import numpy as np
 import pytest
 from conftest import reset_factory_settings
-
 from pixel_displacement.core import camera, height_maps
 from pixel_displacement.render import gpu_resources, offscreen, scene_reading, shaders, viewport
 
@@ -212,8 +211,12 @@ def test_outside_view_not_drawn_and_hidden_not_drawn(scene):
     # A clipping region (Alt+B) that excludes the plane: nothing drawn either.
     obj.hide_set(False)
     plane_below = (0.0, 0.0, -1.0, -1.0)  # inside where z <= -1
-    assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target,
-                              clip_planes=[plane_below]) == 0
+    assert (
+        viewport.draw_view(
+            view.view_matrix, view.projection, (W, H), depsgraph, target=target, clip_planes=[plane_below]
+        )
+        == 0
+    )
     target.free()
 
 

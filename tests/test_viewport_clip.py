@@ -13,11 +13,10 @@ import gpu
 import numpy as np
 import pytest
 from gpu_extras.batch import batch_for_shader
-from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, view_for
-
+from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.gpu_shaders import assemble
 from pixel_displacement.render import offscreen, shaders, synthetic, viewport
-from pixel_displacement.core.records import MethodSettings, View
+from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, view_for
 
 pytestmark = pytest.mark.compat
 
@@ -77,11 +76,14 @@ def test_clipped_by_view_planes_glsl_matches_numpy(gpu_info):
     for name, value in {**shaders.INTERFACE_DEFINES, **shaders.PARAMS_DEFINES}.items():
         info.define(name, value)
     info.vertex_source("void main() { gl_Position = vec4(co, 0.0, 1.0); }")
-    info.fragment_source(assemble.read("lib_clip.glsl") + """
+    info.fragment_source(
+        assemble.read("lib_clip.glsl")
+        + """
 void main() {
   vec2 q = gl_FragCoord.xy / 32.0 * 2.0 - 1.0;  /* world x, y in [-1, 1], z = 0.25 */
   out_color = vec4(clipped_by_view_planes(vec3(q, 0.25)) ? 1.0 : 0.0, 0.0, 0.0, 1.0);
-}""")
+}"""
+    )
     shader = gpu.shader.create_from_info(info)
     batch = batch_for_shader(shader, "TRIS", {"co": ((-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0))})
     tex = gpu.types.GPUTexture((size, size), format="RGBA32F")
@@ -91,9 +93,16 @@ void main() {
     slanted = (0.3, 0.5, -1.0, 0.1013)  # depends on z too; no grid point within float error of it
     eye = np.eye(4)
     for planes in ([], [PLANE], [PLANE, SECOND], [PLANE, SECOND, slanted]):
-        data = shaders.pack_params({"view_proj": eye, "inv_view_proj": eye, "view": eye,
-                                    "target": (size, size, 1 / size, 1 / size), "clip_planes": planes or None,
-                                    "clip_count": len(planes)})
+        data = shaders.pack_params(
+            {
+                "view_proj": eye,
+                "inv_view_proj": eye,
+                "view": eye,
+                "target": (size, size, 1 / size, 1 / size),
+                "clip_planes": planes or None,
+                "clip_count": len(planes),
+            }
+        )
         ubo = gpu.types.GPUUniformBuf(data)
         with fb.bind():
             fb.clear(color=(-1.0, 0.0, 0.0, 0.0))
@@ -117,8 +126,12 @@ def test_draw_view_clips_like_the_offscreen_render(addon, gpu_info):
         obj, mat, _ = make_scene()
         view, depsgraph = view_for(make_camera())
         target = offscreen_target()
-        assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target,
-                                  clip_planes=[PLANE]) == 1
+        assert (
+            viewport.draw_view(
+                view.view_matrix, view.projection, (W, H), depsgraph, target=target, clip_planes=[PLANE]
+            )
+            == 1
+        )
         got = read_color(target)
         target.free()
         from pixel_displacement.render import scene_reading

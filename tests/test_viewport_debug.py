@@ -8,9 +8,8 @@ from __future__ import annotations
 import gpu
 import numpy as np
 import pytest
-from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, scene, view_for  # noqa: F401
-
 from pixel_displacement.render import accuracy, debug_views, offscreen, scene_reading, viewport
+from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, scene, view_for  # noqa: F401
 
 pytestmark = pytest.mark.compat
 
@@ -48,7 +47,7 @@ def _expected(mode: str, result, view, corners, block: int, surfaces, settings) 
 
 
 @pytest.mark.parametrize("mode", ["STEPS", "INTERVALS", "DEPTH", "ERROR"])
-def test_debug_view_colours_the_buffer_where_the_surface_is(scene, mode):
+def test_debug_view_colours_the_buffer_where_the_surface_is(scene, mode):  # noqa: F811 (the imported fixture)
     obj, mat, _ = make_scene()
     view, depsgraph = view_for(make_camera())
     shaded = _frame(view, depsgraph)
@@ -71,7 +70,7 @@ def test_debug_view_colours_the_buffer_where_the_surface_is(scene, mode):
     assert len(lines) == 1 and lines[0].split(":")[0] in {"Steps", "Interval grid", "Depth", "Error vs exact"}
 
 
-def test_error_view_reference_only_recomputed_on_change(scene):
+def test_error_view_reference_only_recomputed_on_change(scene):  # noqa: F811 (the imported fixture)
     obj, mat, _ = make_scene()
     mat.pixel_displacement.debug_view = "ERROR"
     view, depsgraph = view_for(make_camera())
@@ -86,7 +85,7 @@ def test_error_view_reference_only_recomputed_on_change(scene):
     assert "p99" in viewport.legend_lines()[0]
 
 
-def test_debug_view_depth_against_other_geometry(scene):
+def test_debug_view_depth_against_other_geometry(scene):  # noqa: F811 (the imported fixture)
     obj, mat, _ = make_scene()
     mat.pixel_displacement.debug_view = "STEPS"
     view, depsgraph = view_for(make_camera())
@@ -97,6 +96,8 @@ def test_debug_view_depth_against_other_geometry(scene):
 
 
 def test_ramp_stops():
-    np.testing.assert_allclose(debug_views.ramp([0.0, 0.25, 0.5, 0.75, 1.0, 2.0, -1.0]),
-                               [(0, 0, 1), (0, 1, 1), (0, 1, 0), (1, 1, 0), (1, 0, 0), (1, 0, 0), (0, 0, 1)])
+    np.testing.assert_allclose(
+        debug_views.ramp([0.0, 0.25, 0.5, 0.75, 1.0, 2.0, -1.0]),
+        [(0, 0, 1), (0, 1, 1), (0, 1, 0), (1, 1, 0), (1, 0, 0), (1, 0, 0), (0, 0, 1)],
+    )
     np.testing.assert_allclose(debug_views.ramp(0.125), (0.0, 0.5, 1.0))

@@ -11,9 +11,8 @@ import bpy
 import numpy as np
 import pytest
 from mathutils import Matrix, Vector
-from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, scene  # noqa: F401
-
 from pixel_displacement.render import passes, scene_reading, viewport
+from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, scene  # noqa: F401
 
 pytestmark = pytest.mark.compat
 
@@ -32,8 +31,9 @@ def test_region_view_reads_mathutils_matrices_and_planes(scene):  # noqa: F811
     view = viewport.region_view((W, H), view_matrix, window_matrix, planes)
     assert isinstance(view, passes.View) and (view.width, view.height) == (W, H)
     assert view.view_matrix.dtype == np.float64 and view.projection.shape == (4, 4)
-    assert np.allclose(view.view_matrix, np.array(view_matrix)) and np.allclose(view.projection,
-                                                                                np.array(window_matrix))
+    assert np.allclose(view.view_matrix, np.array(view_matrix)) and np.allclose(
+        view.projection, np.array(window_matrix)
+    )
     # Row-major, as mathutils indexes them: a point in front of the camera lands on the view's -Z.
     ahead = cam.matrix_world.translation - cam.matrix_world.col[2].xyz
     assert (view.view_matrix @ np.array([*ahead, 1.0]))[2] < 0
@@ -50,14 +50,22 @@ def test_region_view_is_the_cameras_view_and_draws_the_same_pixels(scene):  # no
     view_matrix, window_matrix = region_inputs(cam)
     view = viewport.region_view((W, H), view_matrix, window_matrix, [Vector((0.0, 1.0, 0.0, 0.3))])
     expected = scene_reading.camera_view(depsgraph, cam, W, H)
-    assert np.allclose(view.view_matrix, expected.view_matrix) and np.allclose(view.projection, expected.projection)
+    assert np.allclose(view.view_matrix, expected.view_matrix) and np.allclose(
+        view.projection, expected.projection
+    )
     target = offscreen_target()
     assert viewport.draw_region_view(view, depsgraph, target) == 1
     got = read_color(target)
     target.free()
     reference = offscreen_target()
-    viewport.draw_view(expected.view_matrix, expected.projection, (W, H), depsgraph, target=reference,
-                       clip_planes=[(0.0, 1.0, 0.0, 0.3)])
+    viewport.draw_view(
+        expected.view_matrix,
+        expected.projection,
+        (W, H),
+        depsgraph,
+        target=reference,
+        clip_planes=[(0.0, 1.0, 0.0, 0.3)],
+    )
     want = read_color(reference)
     reference.free()
     assert (got[..., 3] > 0).sum() > 100 and np.array_equal(got, want)

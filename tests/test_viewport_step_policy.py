@@ -6,11 +6,17 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from pixel_displacement.core import step_policy
 
-BASE = {"method": "INTERVAL", "interval_inner": "SECANT", "quality_mode": "AUTO", "error_target": 0.05,
-        "block_size": "4", "steps": 16, "refine_steps": 4}
+BASE = {
+    "method": "INTERVAL",
+    "interval_inner": "SECANT",
+    "quality_mode": "AUTO",
+    "error_target": 0.05,
+    "block_size": "4",
+    "steps": 16,
+    "refine_steps": 4,
+}
 
 
 def test_default_is_one_step_per_texel_and_refines_to_the_target():
@@ -39,8 +45,9 @@ def test_halving_the_target_costs_about_one_iteration_not_double_the_steps():
 
 def test_linear_only_methods_pay_in_density():
     pom = step_policy.settings_for({**BASE, "method": "POM", "error_target": 0.25}, texture_size=(256, 256))
-    lin = step_policy.settings_for({**BASE, "method": "LINEAR", "error_target": 0.25},
-                                   texture_size=(256, 256))
+    lin = step_policy.settings_for(
+        {**BASE, "method": "LINEAR", "error_target": 0.25}, texture_size=(256, 256)
+    )
     assert pom["step_density"] == pytest.approx(1.0) and lin["step_density"] == pytest.approx(2.0)
     assert lin["steps"] > pom["steps"]
 

@@ -21,7 +21,6 @@ import pkgroot  # noqa: E402  (needs the line above)
 def run(argv: list[str]) -> int:
     pkgroot.ensure()
     import bpy  # noqa: F401  (bpy first: the add-on's modules expect it loaded)
-
     import pixel_displacement
     from pixel_displacement import cli
 

@@ -79,7 +79,9 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.label(text=f"Midlevel: {state.midlevel:.3f}   Scale: {state.scale:.3f}")
         col = box.column(align=True)
         owner = mat if hasattr(mat, "displacement_method") else getattr(mat, "cycles", None)
-        if owner is not None and hasattr(owner, "displacement_method"):  # Blender's own setting, editable here
+        if owner is not None and hasattr(
+            owner, "displacement_method"
+        ):  # Blender's own setting, editable here
             col.prop(owner, "displacement_method", text="Displacement Method", icon="MOD_DISPLACE")
         else:
             col.label(text=f"Displacement Method: {state.displacement_method}", icon="MOD_DISPLACE")
@@ -157,5 +159,9 @@ class PIXELDISP_PT_material_debug(_SubPanel, bpy.types.Panel):
         col.prop(s, "debug_view")
 
 
-classes = (PIXELDISP_PT_material, PIXELDISP_PT_material_quality, PIXELDISP_PT_material_shading,
-           PIXELDISP_PT_material_debug)
+classes = (
+    PIXELDISP_PT_material,
+    PIXELDISP_PT_material_quality,
+    PIXELDISP_PT_material_shading,
+    PIXELDISP_PT_material_debug,
+)

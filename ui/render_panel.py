@@ -24,9 +24,15 @@ class PIXELDISP_PT_render(bpy.types.Panel):
 
     def draw(self, context) -> None:
         layout = self.layout
-        enabled = sorted({s.material.name for o in context.scene.objects if o.type == "MESH"
-                          for s in o.material_slots if s.material is not None
-                          and s.material.pixel_displacement.enabled})
+        enabled = sorted(
+            {
+                s.material.name
+                for o in context.scene.objects
+                if o.type == "MESH"
+                for s in o.material_slots
+                if s.material is not None and s.material.pixel_displacement.enabled
+            }
+        )
         col = layout.column(align=True)
         col.label(text=f"Previewed Materials: {len(enabled)}", icon="MATERIAL")
         row = layout.row(align=True)

@@ -7,9 +7,12 @@ import zlib
 
 import numpy as np
 import pytest
-
-from pixel_displacement.core.cone_maps import (build_cone_map, build_relaxed_cone_map, cell_centres,
-                                               cell_gradient_bound)
+from pixel_displacement.core.cone_maps import (
+    build_cone_map,
+    build_relaxed_cone_map,
+    cell_centres,
+    cell_gradient_bound,
+)
 from pixel_displacement.core.heightfield import HeightField, sample_bilinear
 from pixel_displacement.core.pyramids import cell_of
 
@@ -41,8 +44,13 @@ def cell_rects(n: int, wrap: str) -> tuple[np.ndarray, np.ndarray]:
 def gap(x, lo, hi, period=None):
     g = np.maximum(0, np.maximum(lo - x, x - hi))
     if period is not None:
-        g = np.minimum(g, np.minimum(np.maximum(0, np.maximum(lo - x - period, x + period - hi)),
-                                     np.maximum(0, np.maximum(lo - x + period, x - period - hi))))
+        g = np.minimum(
+            g,
+            np.minimum(
+                np.maximum(0, np.maximum(lo - x - period, x + period - hi)),
+                np.maximum(0, np.maximum(lo - x + period, x - period - hi)),
+            ),
+        )
     return g
 
 

@@ -67,10 +67,15 @@ def triangle_polygons(mesh: shell.MeshArrays) -> shell.MeshArrays:
     """The same mesh with its triangles as its polygons."""
     T = mesh.tri_loops.shape[0]
     loops = mesh.tri_loops.reshape(-1)
-    return shell.MeshArrays(positions=mesh.positions, loop_vertex=mesh.loop_vertex[loops],
-                            loop_uv=mesh.loop_uv[loops], loop_normal=mesh.loop_normal[loops],
-                            tri_loops=np.arange(3 * T).reshape(-1, 3), face_loop_start=np.arange(T) * 3,
-                            face_loop_total=np.full(T, 3))
+    return shell.MeshArrays(
+        positions=mesh.positions,
+        loop_vertex=mesh.loop_vertex[loops],
+        loop_uv=mesh.loop_uv[loops],
+        loop_normal=mesh.loop_normal[loops],
+        tri_loops=np.arange(3 * T).reshape(-1, 3),
+        face_loop_start=np.arange(T) * 3,
+        face_loop_total=np.full(T, 3),
+    )
 
 
 # ---- (a) Affine meshes: the existing affine reference is exact there --------------------------
@@ -162,8 +167,15 @@ def test_flat_shaded_capped_cylinder_agrees_with_the_affine_reference_per_face()
 CONSTANT_Z_BOUND = 2 * cr.Z_TOLERANCE
 
 
-def sphere_view(mesh_patches, f, width: int = 64, height: int = 36, elevation: float = 25.0,
-                azimuth: float = 30.0, distance: float = 3.2):
+def sphere_view(
+    mesh_patches,
+    f,
+    width: int = 64,
+    height: int = 36,
+    elevation: float = 25.0,
+    azimuth: float = 30.0,
+    distance: float = 3.2,
+):
     V = camera.look_at(camera.orbit_eye((0, 0, 0), distance, elevation, azimuth), (0, 0, 0))
     P = camera.perspective(45, width / height, 0.1, 50)
     view = cr.reference_view(cr.CurvedSurface(mesh_patches, f, D_LO, D_HI), V, P, width, height)
@@ -202,8 +214,10 @@ def test_constant_field_on_a_smooth_sphere_hits_the_closed_form_surface():
 def fd_normal_angle(pm, face, s, t, displacement, normal, h: float = 1e-5) -> np.ndarray:
     """Angle (radians) between `normal` and the central-difference normal of S = P + n d(s, t)
     (identity to_world); h = 1e-5 makes the truncation error ~1e-10, round-off ~1e-11."""
+
     def S(ss, tt):
         return patches.displaced_point(pm, face, ss, tt, displacement(ss, tt))
+
     ds = S(s + h, t) - S(s - h, t)
     dt = S(s, t + h) - S(s, t - h)
     n = np.cross(ds, dt)
@@ -296,8 +310,11 @@ def brute_force(pm, f, o, d, samples: int = 200, bisections: int = 45):
     # The exact first in-domain point: under the surface there means no hit from this face.
     t_entry = ts[r, k_in[r]]
     later = k_in[r] > 0
-    t_entry = np.where(later, bisect(fr, oo, dd, ts[r, np.maximum(k_in[r] - 1, 0)], t_entry,
-                                     lambda i, z_, h_, uv_: i), t_entry)
+    t_entry = np.where(
+        later,
+        bisect(fr, oo, dd, ts[r, np.maximum(k_in[r] - 1, 0)], t_entry, lambda i, z_, h_, uv_: i),
+        t_entry,
+    )
     _, z0, h0, _ = state(fr, oo + t_entry[:, None] * dd)
     starts_under = (z0 < 1.0 - 1e-9) & (z0 < h0)
     # Otherwise the hit lies between the last sample (or the entry) above and the first under.
@@ -325,17 +342,29 @@ def rough_field(H: int = 48, W: int = 96, seed: int = 0, wrap: str = "REPEAT") -
     return field((a - a.min()) / (a.max() - a.min()), wrap)
 
 
-@pytest.mark.parametrize("name, height", [("sphere12x6", "smooth"), ("sphere32x16", "smooth"),
-                                          ("torus", "smooth"), ("sphere12x6", "rough"), ("cylinder", "rough"),
-                                          ("sphere12x6_flat", "smooth")])
+@pytest.mark.parametrize(
+    "name, height",
+    [
+        ("sphere12x6", "smooth"),
+        ("sphere32x16", "smooth"),
+        ("torus", "smooth"),
+        ("sphere12x6", "rough"),
+        ("cylinder", "rough"),
+        ("sphere12x6_flat", "smooth"),
+    ],
+)
 def test_curved_meshes_agree_with_brute_force(name, height):
     # The smooth-shaded capped cylinder has an open bottom (rays under its rim see the inside: the
     # "enters under the sheet" rule) and an n-gon cap whose corner normals bend 45 degrees at the rim.
-    mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "sphere32x16": lambda: meshes.uv_sphere(32, 16),
-            "torus": lambda: meshes.torus(16, 8), "cylinder": lambda: meshes.capped_cylinder(8, smooth=True),
-            # Flat shading: one normal per face, yet the quads' bilinear maps are curved in texture
-            # space (trapezoids with rectangular UVs), and the faces' reliefs part at the edges.
-            "sphere12x6_flat": lambda: meshes.uv_sphere(12, 6, smooth=False)}[name]()
+    mesh = {
+        "sphere12x6": lambda: meshes.uv_sphere(12, 6),
+        "sphere32x16": lambda: meshes.uv_sphere(32, 16),
+        "torus": lambda: meshes.torus(16, 8),
+        "cylinder": lambda: meshes.capped_cylinder(8, smooth=True),
+        # Flat shading: one normal per face, yet the quads' bilinear maps are curved in texture
+        # space (trapezoids with rectangular UVs), and the faces' reliefs part at the edges.
+        "sphere12x6_flat": lambda: meshes.uv_sphere(12, 6, smooth=False),
+    }[name]()
     pm = patches.patch_mesh(mesh, np.eye(4) if name != "cylinder" else affine(np.eye(3), (0, 0, -0.5)))
     f = smooth_field(32, 64, seed=1) if height == "smooth" else rough_field(seed=2, wrap="EXTEND")
     o, d = view_rays(32, 18, 35 if name != "cylinder" else -15, 20, 3.4 if name != "torus" else 3.0)
@@ -389,14 +418,19 @@ def test_rays_at_shared_edges_and_vertices_never_pass_through(name):
     # neighbouring faces would let it through to the far side.  Quads only: a UV sphere's pole
     # triangles give their shared pole vertex a different uv per face, a crack Blender has too.
     # The triangulated torus checks triangles' edges, diagonals included.
-    mesh = {"sphere12x6": lambda: meshes.uv_sphere(12, 6), "torus": lambda: meshes.torus(12, 6),
-            "torus_triangles": lambda: triangle_polygons(meshes.torus(12, 6))}[name]()
+    mesh = {
+        "sphere12x6": lambda: meshes.uv_sphere(12, 6),
+        "torus": lambda: meshes.torus(12, 6),
+        "torus_triangles": lambda: triangle_polygons(meshes.torus(12, 6)),
+    }[name]()
     pm = patches.patch_mesh(mesh, np.eye(4))
     f = smooth_field(32, 64, seed=2)
     kind = patches.TRIANGLE if name == "torus_triangles" else patches.QUAD
     chosen = np.nonzero(pm.kind == kind)[0]
-    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]] if kind == patches.QUAD else [[0, 0], [1, 0], [0, 1]],
-                       dtype=np.float64)
+    corners = np.array(
+        [[0, 0], [1, 0], [1, 1], [0, 1]] if kind == patches.QUAD else [[0, 0], [1, 0], [0, 1]],
+        dtype=np.float64,
+    )
     along = []
     for a in range(len(corners)):
         b = (a + 1) % len(corners)
@@ -456,8 +490,9 @@ def test_non_uniform_and_negative_scale_is_the_object_space_result_mapped():
         return patches.displaced_point(pm_obj, fc, ss, tt, disp) @ M[:3, :3].T + M[:3, 3]
 
     h = 1e-5
-    n_fd = np.cross(world_surface(s + h, t) - world_surface(s - h, t),
-                    world_surface(s, t + h) - world_surface(s, t - h))
+    n_fd = np.cross(
+        world_surface(s + h, t) - world_surface(s - h, t), world_surface(s, t + h) - world_surface(s, t - h)
+    )
     n_fd /= np.linalg.norm(n_fd, axis=1, keepdims=True)
     angle = np.arccos(np.clip(np.abs(np.sum(n_fd * got.normal[hit], axis=1)), -1, 1))
     assert np.percentile(angle, 95) < 1e-4  # (cell edges: see the brute-force test)
@@ -502,8 +537,15 @@ def test_the_references_newton_is_patches_invert():
     d = rng.uniform(D_LO, D_HI, n)
     x = patches.displaced_point(pm, face, s, t, d)
     s0, t0, d0, ok0 = patches.invert(pm, face, x)
-    s1, t1, d1, ok1 = cr._newton(pm, face, x, s + rng.normal(0, 1e-2, n), t + rng.normal(0, 1e-2, n),
-                                 d + rng.normal(0, 1e-2, n), cr.WARM_NEWTON)
+    s1, t1, d1, ok1 = cr._newton(
+        pm,
+        face,
+        x,
+        s + rng.normal(0, 1e-2, n),
+        t + rng.normal(0, 1e-2, n),
+        d + rng.normal(0, 1e-2, n),
+        cr.WARM_NEWTON,
+    )
     assert ok0.all() and ok1.all()
     for a, b in ((s0, s1), (t0, t1), (d0, d1)):
         np.testing.assert_allclose(a, b, atol=1e-12)
@@ -515,6 +557,7 @@ def test_view_of_a_flat_plane_agrees_with_the_affine_view_pixel_by_pixel():
     # past the plane's edges: same mask, uv to 1e-6 texel, and the curved view's depth, position
     # and t are consistent with the camera.
     from pixel_displacement.core import evaluate
+
     mesh = quad_grid(4, 3, uv_scale=(1.0, 1.0))
     M = affine(rotation((0, 0, 1), 20) @ np.diag([1.2, 0.9, 1.0]), (0.1, 0.0, 0.0))
     f = smooth_field(32, 32, seed=8)
@@ -553,8 +596,9 @@ def test_accepted_chords_are_within_the_tolerance_between_their_midpoints():
     planes = patches.face_planes(pm, D_LO, D_HI)
     ray, face, t0, t1 = cr._candidate_pairs(pm, planes, o, d, np.zeros(o.shape[0]))
     pyr = cr.pyramids.build_minmax_pyramid(f)
-    pair, ta, tb, sa, sb, status, unresolved = cr._chords(pm, f, pyr, D_LO, thickness, o[ray], d[ray], face,
-                                                          t0, t1, cr.UV_TOLERANCE_TEXELS, cr.Z_TOLERANCE)
+    pair, ta, tb, sa, sb, status, unresolved = cr._chords(
+        pm, f, pyr, D_LO, thickness, o[ray], d[ray], face, t0, t1, cr.UV_TOLERANCE_TEXELS, cr.Z_TOLERANCE
+    )
     assert unresolved == 0
     fine = status == cr.FINE
     counts = np.bincount(status, minlength=4)
@@ -595,8 +639,10 @@ def seam_plane() -> shell.MeshArrays:
     sheet is 0.45 of the range higher along the shared edge."""
     pos = np.array([[-1, 0, 0], [0, 0, 0], [0, 1, 0], [-1, 1, 0], [1, 0, 0], [1, 1, 0]], dtype=np.float64)
     faces = [[0, 1, 2, 3], [1, 4, 5, 2]]
-    uvs = [[(0.0, 0.0), (0.25, 0.0), (0.25, 1.0), (0.0, 1.0)],
-           [(0.7, 0.0), (0.95, 0.0), (0.95, 1.0), (0.7, 1.0)]]
+    uvs = [
+        [(0.0, 0.0), (0.25, 0.0), (0.25, 1.0), (0.0, 1.0)],
+        [(0.7, 0.0), (0.95, 0.0), (0.95, 1.0), (0.7, 1.0)],
+    ]
     return meshes._assemble(pos, faces, uvs, smooth=True)
 
 

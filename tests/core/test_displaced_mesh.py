@@ -7,7 +7,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core import displaced_mesh, height_maps, heightfield, meshes, patches
 from pixel_displacement.core.heightfield import sample_bilinear
 
@@ -26,7 +25,9 @@ MATRIX = np.array([[1.3, 0.2, 0.0, 0.5], [0.0, 0.9, 0.1, -0.2], [0.0, 0.0, 1.1, 
 def _weld_edges(mesh: displaced_mesh.DisplacedMesh) -> tuple[np.ndarray, np.ndarray]:
     """(boundary edges, all edges) of the micro-mesh with vertices welded by position (1e-6 of its size)."""
     extent = float(np.ptp(mesh.position, axis=0).max())
-    _, weld = np.unique(np.rint(mesh.position / (extent * 1e-6)).astype(np.int64), axis=0, return_inverse=True)
+    _, weld = np.unique(
+        np.rint(mesh.position / (extent * 1e-6)).astype(np.int64), axis=0, return_inverse=True
+    )
     f = weld.reshape(-1)[mesh.indices]
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
     unique, counts = np.unique(edges, axis=0, return_counts=True)
@@ -49,7 +50,9 @@ def test_vertices_are_the_patches_displaced_surface(level):
             group = np.nonzero((pm.kind == kind) & (displaced_mesh.patch_levels(pm, level) == n))[0]
             if group.size == 0:
                 continue
-            st = (displaced_mesh._grid_pattern if kind == patches.TRIANGLE else displaced_mesh._quad_pattern)(int(n))[0]
+            st = (displaced_mesh._grid_pattern if kind == patches.TRIANGLE else displaced_mesh._quad_pattern)(
+                int(n)
+            )[0]
             face = np.repeat(group, st.shape[0])
             s, t = np.tile(st[:, 0], group.size), np.tile(st[:, 1], group.size)
             uv = patches.evaluate(pm, face, s, t).uv
@@ -63,18 +66,27 @@ def test_vertices_are_the_patches_displaced_surface(level):
     assert not np.allclose(0.25 * bent.sum(axis=0), 0.5 * (bent[0] + bent[2]))
 
 
-@pytest.mark.parametrize("name, factory, boundary_per_level", [
-    ("UV sphere 12x6 (triangle fans and quads, closed)", lambda: meshes.uv_sphere(12, 6), 0),
-    ("torus (quads, closed)", lambda: meshes.torus(12, 8), 0),
-    ("capped cylinder (quads and an n-gon, open at the bottom)", lambda: meshes.capped_cylinder(7, smooth=True), 7),
-])
+@pytest.mark.parametrize(
+    "name, factory, boundary_per_level",
+    [
+        ("UV sphere 12x6 (triangle fans and quads, closed)", lambda: meshes.uv_sphere(12, 6), 0),
+        ("torus (quads, closed)", lambda: meshes.torus(12, 8), 0),
+        (
+            "capped cylinder (quads and an n-gon, open at the bottom)",
+            lambda: meshes.capped_cylinder(7, smooth=True),
+            7,
+        ),
+    ],
+)
 @pytest.mark.parametrize("level", [2, 5])
 def test_no_cracks_between_patches(name, factory, boundary_per_level, level):
     """Welded, the micro-mesh has only the base mesh's own boundary: triangles, quads and an n-gon's quads
     (diced at half the level, on an even level) meet vertex for vertex."""
     mesh = factory()
     pm = patches.patch_mesh(mesh, MATRIX)
-    lvl = displaced_mesh.choose_level(np.array([float(level)]), even=bool(displaced_mesh.ngon_parts(pm).any()))
+    lvl = displaced_mesh.choose_level(
+        np.array([float(level)]), even=bool(displaced_mesh.ngon_parts(pm).any())
+    )
     dm = displaced_mesh.build(mesh, MATRIX, POLE_FIELD, RANGE, lvl)
     boundary, _ = _weld_edges(dm)
     assert boundary.shape[0] == boundary_per_level * lvl, name

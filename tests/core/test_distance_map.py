@@ -7,7 +7,6 @@ import zlib
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core.distance_map import build_distance_map
 from pixel_displacement.core.heightfield import HeightField, sample_bilinear
 
@@ -26,8 +25,12 @@ def smooth(rng, shape):
     return (a - a.min()) / (a.max() - a.min())
 
 
-CASES = [("REPEAT", (16, 16), (8, 8, 8)), ("EXTEND", (16, 16), (8, 8, 8)),
-         ("REPEAT", (12, 20), (5, 6, 4)), ("CLIP", (9, 13), (7, 3, 5))]
+CASES = [
+    ("REPEAT", (16, 16), (8, 8, 8)),
+    ("EXTEND", (16, 16), (8, 8, 8)),
+    ("REPEAT", (12, 20), (5, 6, 4)),
+    ("CLIP", (9, 13), (7, 3, 5)),
+]
 
 
 def surface_samples(f: HeightField, z_scale: float, step: float = 0.25):
@@ -67,7 +70,7 @@ def test_lower_bound_everywhere_in_voxel(wrap, shape, size, kind):
                     continue
                 p = np.column_stack([u * W - 0.5, v * H - 0.5, z * dm.z_scale])
                 diff = p[:, None, :] - surf[None, :, :]
-                dist = np.sqrt((diff ** 2).sum(axis=2)).min(axis=1)
+                dist = np.sqrt((diff**2).sum(axis=2)).min(axis=1)
                 # The solid's nearest point from above is on the surface; samples overestimate
                 # that distance by at most half the sample spacing's diagonal.
                 assert (d <= dist + 0.25 * np.sqrt(2) / 2 + 1e-9).all(), (k, j, i)

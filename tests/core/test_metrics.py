@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core import metrics
 
 
@@ -19,8 +18,9 @@ def test_uv_error_texels_wraps_only_under_repeat():
     np.testing.assert_allclose(rep, [0.02 * 64, 0.0, 5.0])
     np.testing.assert_allclose(ext, [0.98 * 64, 0.0, 5.0])
     # Whole periods apart is the same texel.
-    assert metrics.uv_error_texels(np.array([0.3, 0.4]), np.array([2.3, -0.6]), (8, 8), "REPEAT") == \
-        pytest.approx(0.0, abs=1e-12)
+    assert metrics.uv_error_texels(
+        np.array([0.3, 0.4]), np.array([2.3, -0.6]), (8, 8), "REPEAT"
+    ) == pytest.approx(0.0, abs=1e-12)
 
 
 def test_summarize():

@@ -193,15 +193,17 @@ def test_ngon_is_split_into_quads_that_meet_along_the_spokes():
         np.testing.assert_allclose(a.normal, b.normal, atol=1e-12)
         np.testing.assert_allclose(a.uv, b.uv, atol=1e-12)
     # The centroid corner is the polygon's mean, and every corner 0 is a polygon corner.
-    ring = mesh.positions[mesh.loop_vertex[mesh.face_loop_start[7]:mesh.face_loop_start[7] + 7]]
+    ring = mesh.positions[mesh.loop_vertex[mesh.face_loop_start[7] : mesh.face_loop_start[7] + 7]]
     np.testing.assert_allclose(pm.position[cap, 2], np.broadcast_to(ring.mean(axis=0), (7, 3)), atol=1e-12)
     np.testing.assert_allclose(pm.position[cap, 0], ring, atol=1e-12)
 
 
 def test_triangle_and_quad_interpolation_reach_their_corners():
     pm = patches.patch_mesh(meshes.uv_sphere(6, 3), MATRIX)
-    for kind, corners in ((patches.TRIANGLE, [(0, 0), (1, 0), (0, 1)]),
-                          (patches.QUAD, [(0, 0), (1, 0), (1, 1), (0, 1)])):
+    for kind, corners in (
+        (patches.TRIANGLE, [(0, 0), (1, 0), (0, 1)]),
+        (patches.QUAD, [(0, 0), (1, 0), (1, 1), (0, 1)]),
+    ):
         faces = np.nonzero(pm.kind == kind)[0]
         for k, (s, t) in enumerate(corners):
             pt = patches.evaluate(pm, faces, np.full(faces.size, float(s)), np.full(faces.size, float(t)))

@@ -7,9 +7,8 @@ import zlib
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core.heightfield import HeightField, sample_bilinear
-from pixel_displacement.core.pyramids import (build_minmax_pyramid, cell_of, cell_offset, query_minmax)
+from pixel_displacement.core.pyramids import build_minmax_pyramid, cell_of, cell_offset, query_minmax
 
 
 def field(a, wrap: str = "REPEAT") -> HeightField:
@@ -41,22 +40,22 @@ def test_layout_and_levels(wrap, shape):
     # Level rectangles are disjoint and inside the atlas; the atlas is compact.
     used = np.zeros(p.atlas.shape[:2], dtype=int)
     for ox, oy, w, h in p.levels:
-        used[oy:oy + h, ox:ox + w] += 1
+        used[oy : oy + h, ox : ox + w] += 1
     assert used.max() == 1 and used.sum() == sum(w * h for _, _, w, h in p.levels)
     assert p.atlas.shape[0] * p.atlas.shape[1] <= 2 * nu * nv + 2 * max(nu, nv) + 8
     assert p.nbytes == p.atlas.nbytes
     # Level l node n is the min/max over cells [n 2^l, (n+1) 2^l).
     lo0, hi0 = p.level(0)
-    for l in range(1, len(p.levels)):
-        lo, hi = p.level(l)
-        s = 2 ** l
+    for lv in range(1, len(p.levels)):
+        lo, hi = p.level(lv)
+        s = 2**lv
         for j in range(lo.shape[0]):
             for i in range(lo.shape[1]):
-                assert lo[j, i] == lo0[j * s:(j + 1) * s, i * s:(i + 1) * s].min()
-                assert hi[j, i] == hi0[j * s:(j + 1) * s, i * s:(i + 1) * s].max()
+                assert lo[j, i] == lo0[j * s : (j + 1) * s, i * s : (i + 1) * s].min()
+                assert hi[j, i] == hi0[j * s : (j + 1) * s, i * s : (i + 1) * s].max()
     if wrap == "REPEAT":
         m = p.max_level_repeat
-        assert nu % 2 ** m == 0 and nv % 2 ** m == 0
+        assert nu % 2**m == 0 and nv % 2**m == 0
         assert m + 1 >= len(p.levels) or nu % 2 ** (m + 1) or nv % 2 ** (m + 1)
 
 

@@ -7,7 +7,6 @@ import zlib
 
 import numpy as np
 import pytest
-
 from pixel_displacement.core.heightfield import HeightField, sample_bilinear
 from pixel_displacement.core.reference import first_hit, first_hit_dense
 
@@ -173,8 +172,12 @@ def test_uv_domain_misses():
 
 def test_origin_under_surface_is_t0():
     f = field(np.full((3, 3), 0.6), "REPEAT")
-    r = first_hit(f, [[0.3, 0.3, 0.6], [0.3, 0.3, 0.2], [0.3, 0.3, -0.5]],
-                  [[1.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]], 5.0)
+    r = first_hit(
+        f,
+        [[0.3, 0.3, 0.6], [0.3, 0.3, 0.2], [0.3, 0.3, -0.5]],
+        [[1.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]],
+        5.0,
+    )
     assert r.hit.all() and (r.t == 0).all()
 
 
@@ -224,6 +227,7 @@ def test_rays_on_cell_boundaries_and_through_texel_centres():
 
 def test_performance_256():
     import time
+
     rng = np.random.default_rng(7)
     f = field(rng.random((256, 256)), "REPEAT")
     o, d = random_rays(rng, 256 * 256, speed=0.05)

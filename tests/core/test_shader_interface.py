@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from pixel_displacement.gpu_shaders import interface
 
 SHADER_DIR = Path(interface.__file__).resolve().parent
@@ -81,5 +80,5 @@ def test_pack_params_refuses_names_it_does_not_hold_and_zero_pads_arrays():
         interface.pack_params({"not_a_parameter": 1.0})
     data = np.frombuffer(interface.pack_params({"clip_planes": [(1.0, 2.0, 3.0, 4.0)]}), dtype=np.float32)
     _, offset, size = _std140_offsets(interface.params_typedef())["clip_planes"]
-    assert data[offset:offset + 4].tolist() == [1.0, 2.0, 3.0, 4.0]
-    assert not data[offset + 4:offset + size].any()
+    assert data[offset : offset + 4].tolist() == [1.0, 2.0, 3.0, 4.0]
+    assert not data[offset + 4 : offset + size].any()
