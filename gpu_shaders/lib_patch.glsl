@@ -99,8 +99,8 @@ bool leaf_hit(ivec2 cell, float offset, vec3 o, vec3 d, vec2 co, vec2 cd, vec2 d
               inout SearchStats st, out float t_hit)
 {
   vec2 near_side = vec2(cell) + max(-dir_sign, 0.0);
-  vec2 t_near = vec2(abs(cd.x) > 1e-30 ? (near_side.x - co.x) / cd.x : -1e30,
-                     abs(cd.y) > 1e-30 ? (near_side.y - co.y) / cd.y : -1e30);
+  vec2 t_near = vec2(abs(cd.x) > PD_TINY ? (near_side.x - co.x) / cd.x : -PD_HUGE,
+                     abs(cd.y) > PD_TINY ? (near_side.y - co.y) / cd.y : -PD_HUGE);
   float t_enter = min(max(t_near.x, t_near.y), t_end);
   if (t_enter > t) {
     /* LEAF_SLIVER_ULPS float32 ulps of the travel in cells: shorter is rounding of t itself. */

@@ -62,7 +62,7 @@ def test_the_import_reader_sees_relative_absolute_and_function_level_imports():
     # "from . import viewport" inside a function.
     assert "render.viewport" in imports(folder / "panel_messages.py")
     # "from pixel_displacement.render import ..." in a test, as absolute names.
-    assert "render.offscreen" in imports(REPO / "tests" / "test_bake.py")
+    assert "render.accuracy" in imports(REPO / "tests" / "test_bake.py")
 
 
 @pytest.mark.parametrize("path", _files("core"), ids=lambda p: p.name)
