@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import sys
 
-import addon_utils  # noqa: E402
+# isort: off
 import bpy  # first: it puts Blender's script modules (addon_utils) on sys.path
+import addon_utils
+
+# isort: on
 from blender_state import material_has_settings, registered_classes
 
 
