@@ -288,20 +288,12 @@ class BakeJob:
     def _curved_reference(self) -> curved_reference.CurvedView | None:
         """The exact reference of the curved surfaces (core/curved_reference.py), once per view: it traces
         Blender's surface face by face whatever the method, so every method shares it."""
-        curved = [(i, s) for i, s in enumerate(self.surfaces) if s.curved is not None]
-        if not curved:
+        curved = accuracy.curved_view(self.surfaces, self.view)
+        if curved is None:
             return None
-        v = self.view
-        view = curved_reference.reference_view(
-            [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
-            v.view_matrix,
-            v.projection,
-            v.width,
-            v.height,
-        )
-        offsets = np.array([s.shell.id_offset for _, s in curved])
-        view_ids = np.where(view.mask, offsets[np.maximum(view.surface_index, 0)], -1)
-        self.curved_ids = view_ids
+        view, index = curved
+        offsets = np.array([s.shell.id_offset for s in self.surfaces])
+        self.curved_ids = np.where(index >= 0, offsets[np.maximum(index, 0)], -1)
         return view
 
     def _with_curved(self, flat: Buffers) -> Buffers:

@@ -57,6 +57,23 @@ def _flat_depth(
     return depth
 
 
+def curved_view(surfaces: list[Surface], view: View) -> tuple[curved_reference.CurvedView, np.ndarray] | None:
+    """The curved reference of a view's curved surfaces (None without any), and each pixel's index into
+    ``surfaces`` (-1 where it hits none)."""
+    curved = [(i, s) for i, s in enumerate(surfaces) if s.curved is not None]
+    if not curved:
+        return None
+    cv = curved_reference.reference_view(
+        [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
+        view.view_matrix,
+        view.projection,
+        view.width,
+        view.height,
+    )
+    index = np.where(cv.mask, np.array([i for i, _ in curved])[np.maximum(cv.surface_index, 0)], -1)
+    return cv, index
+
+
 def reference(
     surfaces: list[Surface],
     view: View,
@@ -85,18 +102,11 @@ def reference(
         flip_v=settings.flip_v,
         traced=traced,
     )
-    curved = [(i, s) for i, s in enumerate(surfaces) if s.curved is not None]
-    if not curved:
+    curved = curved_view(surfaces, view)
+    if curved is None:
         return ref
-    cv = curved_reference.reference_view(
-        [curved_reference.CurvedSurface(s.curved.patches, s.field, *s.curved.d_range) for _, s in curved],
-        view.view_matrix,
-        view.projection,
-        view.width,
-        view.height,
-    )
+    cv, index = curved
     take = cv.mask & (np.nan_to_num(cv.depth, nan=np.inf) < _flat_depth(surfaces, ref, ids, view))
-    index = np.array([i for i, _ in curved])[np.maximum(cv.surface_index, 0)]
     return evaluate.ReferenceView(
         mask=ref.mask | take,
         uv=np.where(take[..., None], cv.uv, ref.uv),
