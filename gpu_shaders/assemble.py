@@ -196,4 +196,8 @@ def fragment_source(spec: ShaderSpec) -> str:
 
 
 def vertex_source(spec: ShaderSpec) -> str:
-    return read(vertex_file(spec))
+    name = vertex_file(spec)
+    if name == "raster_vert.glsl":
+        return read(name)
+    # The shells' vertex stages share the clipping region's distances (lib_clip_vert.glsl).
+    return "\n".join(f"/* ---- {n} ---- */\n{read(n)}" for n in ("lib_clip_vert.glsl", name))

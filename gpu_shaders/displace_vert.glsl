@@ -21,14 +21,6 @@ void main()
   clip.xy = clip.xy * u_ndc_scale + clip.w * (u_ndc_scale - 1.0);
   gl_Position = clip;
 #ifdef PD_CLIP
-  /* Constant indices, as in Blender's own clipped shaders: gl_ClipDistance is
-   * implicitly sized, which GLSL allows only for constant indexing. */
-  vec4 p = vec4(pos, 1.0);
-  gl_ClipDistance[0] = (0 < u_clip_count) ? dot(u_clip_planes[0], p) : 1.0;
-  gl_ClipDistance[1] = (1 < u_clip_count) ? dot(u_clip_planes[1], p) : 1.0;
-  gl_ClipDistance[2] = (2 < u_clip_count) ? dot(u_clip_planes[2], p) : 1.0;
-  gl_ClipDistance[3] = (3 < u_clip_count) ? dot(u_clip_planes[3], p) : 1.0;
-  gl_ClipDistance[4] = (4 < u_clip_count) ? dot(u_clip_planes[4], p) : 1.0;
-  gl_ClipDistance[5] = (5 < u_clip_count) ? dot(u_clip_planes[5], p) : 1.0;
+  write_clip_distances(pos);
 #endif
 }
