@@ -234,15 +234,21 @@ def test_register_unregister_leaves_no_handler(addon):
     assert bpy.app.handlers.depsgraph_update_post[:].count(viewport._depsgraph_handler) == 1
 
 
-def test_a_smooth_sphere_draws_with_the_curved_march(scene):
-    """A smooth-shaded UV sphere takes the curved march in the viewport too (Surface.curved), drawn as
-    the offscreen API draws it, and its outline follows the displaced surface."""
+def make_smooth_sphere():
+    """A smooth-shaded 16x8 UV sphere with make_scene's displacement material (preview enabled)."""
     plane, mat, _ = make_scene()
     bpy.data.objects.remove(plane)
     bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=0.8)
     sphere = bpy.context.object
     bpy.ops.object.shade_smooth()
     sphere.data.materials.append(mat)
+    return sphere, mat
+
+
+def test_a_smooth_sphere_draws_with_the_curved_march(scene):
+    """A smooth-shaded UV sphere takes the curved march in the viewport too (Surface.curved), drawn as
+    the offscreen API draws it, and its outline follows the displaced surface."""
+    sphere, mat = make_smooth_sphere()
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
     assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 1
@@ -261,12 +267,7 @@ def test_a_smooth_sphere_draws_with_the_curved_march(scene):
 def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(scene):
     """A transform-only change keeps the curved shell's face data (chord constants, planes) and only
     places its polytopes again; what is drawn follows the object."""
-    plane, mat, _ = make_scene()
-    bpy.data.objects.remove(plane)
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=0.8)
-    sphere = bpy.context.object
-    bpy.ops.object.shade_smooth()
-    sphere.data.materials.append(mat)
+    sphere, mat = make_smooth_sphere()
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
     viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
