@@ -37,6 +37,7 @@ from .patches import QUAD, PatchMesh
 # Bit k: edge k (corner k to k + 1) has no neighbouring face (open), or one whose UVs differ there (seam).
 FACE_TEXELS = 16
 FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
+MAX_FACE_ROWS = 16384  # its height: OpenGL 4.5 guarantees textures of 16384 texels a side
 # Chord tolerances: a depth error of 0.1% of the displacement range is well inside the preview's target
 # (p99 <= 1% against Cycles); a tenth of a texel in uv is below what bilinear filtering can show.
 CHORD_TOLERANCE_Z = 1e-3
@@ -271,6 +272,11 @@ def build_curved_shell(
     hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
 
     rows = max(-(-F // FACES_PER_ROW), 1)
+    if rows > MAX_FACE_ROWS:
+        raise ValueError(
+            f"{F:,} faces: the curved preview draws at most {MAX_FACE_ROWS * FACES_PER_ROW:,} faces "
+            "per object (decimate it, or split it into objects)"
+        )
     data = np.zeros((rows * FACES_PER_ROW, FACE_TEXELS, 4), dtype=np.float64)
     data[:F, 0:4, :3] = mesh.position
     data[:F, 0:4, 3] = mesh.uv[..., 0]

@@ -6,11 +6,10 @@ The repository is imported as the package ``pixel_displacement`` through
 Blender's user folders point at a temporary directory, so the tests never
 read or write the preferences or extensions of the person running them.
 
-Nothing here imports bpy itself: the Blender tests import it, and the
-fixtures below only when used, so the pure tests (``tests/core``,
-``tests/test_layering.py``) run without Blender.  With ``PD_PURE_PYTHON=1``
-(``make test`` runs them so first) importing Blender's or the GPU's modules
-fails outright, which proves they need neither.
+With ``PD_PURE_PYTHON=1`` (``make test`` runs the pure tests, ``tests/core``
+and ``tests/test_layering.py``, so first) importing Blender's or the GPU's
+modules fails outright, which proves they need neither; otherwise bpy is
+loaded here first, as Blender's gpu module needs it.
 """
 
 from __future__ import annotations
@@ -52,6 +51,10 @@ PURE_PYTHON = os.environ.get("PD_PURE_PYTHON") == "1"
 if PURE_PYTHON:
     assert not set(BLENDER_MODULES) & set(sys.modules), "Blender was imported before the pure tests started"
     sys.meta_path.insert(0, _NoBlender())
+else:
+    # Blender's gpu and mathutils modules exist only once bpy is loaded: load it first, so any one test
+    # file runs alone as well as in the suite.
+    import bpy  # noqa: E402, F401
 
 import pixel_displacement  # noqa: E402, F401  (the package, as Blender imports it; no bpy at import)
 
