@@ -211,6 +211,15 @@ def _snapshot() -> dict:
     return snap
 
 
+def _add_camera(scene, y_z: tuple[float, float], tilt_deg: float) -> None:
+    """The scene's camera at (0, y, z): looking straight down, then tilted toward +y by ``tilt_deg``."""
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.location = (0.0, *y_z)
+    cam.rotation_euler = (np.radians(tilt_deg), 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+
+
 def test_bake_command_writes_every_file_and_leaves_the_data_as_it_was(addon, gpu_info, tmp_path, capsys):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -218,11 +227,7 @@ def test_bake_command_writes_every_file_and_leaves_the_data_as_it_was(addon, gpu
     obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
     obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
     scene.collection.objects.link(obj)
-    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
-    cam.location = (0.0, -3.0, 2.0)
-    cam.rotation_euler = (np.radians(55.0), 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    _add_camera(scene, (-3.0, 2.0), 55.0)
     before = _snapshot()
     out = tmp_path / "report"
     code = cli.main(
@@ -312,11 +317,7 @@ def test_bake_on_a_smooth_sphere_judges_methods_against_blenders_curved_surface(
     obj = bpy.context.object
     bpy.ops.object.shade_smooth()
     obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
-    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
-    cam.location = (0.0, -3.2, 1.6)
-    cam.rotation_euler = (np.radians(63.0), 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    _add_camera(scene, (-3.2, 1.6), 63.0)
     out = tmp_path / "report"
     code = cli.main(
         [
@@ -366,11 +367,7 @@ def test_the_report_says_which_surfaces_are_curved(addon, gpu_info, tmp_path):
     bpy.ops.mesh.primitive_uv_sphere_add(segments=12, ring_count=6, radius=0.8)
     bpy.ops.object.shade_smooth()
     bpy.context.object.data.materials.append(mat)
-    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
-    cam.location = (0.0, -3.5, 1.2)
-    cam.rotation_euler = (np.radians(75.0), 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    _add_camera(scene, (-3.5, 1.2), 75.0)
     out = tmp_path / "report"
     assert (
         cli.main(
