@@ -35,6 +35,7 @@ def title_case(text: str) -> str:
 # Enum items are (identifier, label, description) triples.  Blender keeps only
 # a reference to the list, so build them once, at import, and keep them alive.
 _METHOD_ITEMS = [
+    (methods.AUTOMATIC, methods.AUTOMATIC_LABEL, methods.AUTOMATIC_DESCRIPTION),
     (
         "INTERVAL",
         "Interval Grid",
@@ -82,7 +83,7 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
         description="How each pixel's ray finds the displaced surface. "
         "Methods differ in steps per pixel, preprocessing and how often they miss thin features",
         items=_METHOD_ITEMS,
-        default="INTERVAL",
+        default=methods.AUTOMATIC,
     )
     interval_inner: EnumProperty(
         name="Inner Method",

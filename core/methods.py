@@ -190,6 +190,17 @@ INTERVAL_BOUNDS = (
     ),
 )
 
+# The default: per object and view, the cheapest setting predicted to meet the error target
+# (core/method_choice.py); not a search of its own, so not in METHODS.
+AUTOMATIC = "AUTO"
+AUTOMATIC_LABEL = "Automatic"
+AUTOMATIC_DESCRIPTION = (
+    "Per object and view, the cheapest search predicted to meet the error target: parallax occlusion or "
+    "secant search with few steps where the map is smooth and the view steep, the exact interval grid "
+    "where they would miss"
+)
+INTERVAL = "INTERVAL"
+
 BLOCK_SIZES = (2, 4, 8)
 DEFAULT_BLOCK_SIZE = 4
 

@@ -92,6 +92,11 @@ class MethodSettings:
     flip_v: bool = False
     light_dir: tuple[float, float, float] = (0.35, -0.45, 0.82)
     fade_distance: float = 0.0  # past this view distance the relief fades to normal mapping (0: never)
+    # The Automatic method (core/method_choice.py): these settings are the exact fallback until a view
+    # picks the cheapest setting for `error_target`; a picked setting keeps why in `chosen_by`.
+    automatic: bool = False
+    error_target: float = 0.05  # texels (p99)
+    chosen_by: str = ""
 
     @property
     def uses_interval(self) -> bool:
@@ -102,6 +107,8 @@ class MethodSettings:
         return self.inner if self.uses_interval else self.method_id
 
     def label(self) -> str:
+        if self.automatic:
+            return f"{method_catalogue.AUTOMATIC_LABEL}: {self.with_(automatic=False).label()}"
         if self.uses_interval:
             bounds = "" if self.bounds == "PYRAMID" else ", no preprocessing"
             inner = method_catalogue.method(self.inner).label

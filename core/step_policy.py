@@ -36,6 +36,10 @@ The model, in texels of the height map (what the error target is in):
   change what they hit, only when they stop).
 
 FIXED mode passes the artist's steps and refine through unchanged.
+
+The Automatic method (``method`` AUTO, the default) starts as the exact default here, marked
+``automatic``; per view, ``core/method_choice.settings_for_view`` replaces it with the cheapest
+setting predicted to meet the error target, budgeted by ``budgets`` below.
 """
 
 from __future__ import annotations
@@ -98,6 +102,16 @@ def settings_for(
         "flip_v": bool(material.get("flip_bitangent", False)),
         "fade_distance": max(float(material.get("fade_distance", 0.0)), 0.0),
     }
+    automatic = method_id == methods.AUTOMATIC
+    target = float(material.get("error_target", 0.05))
+    size = max(int(texture_size[0]), int(texture_size[1]), 1)
+    travel_texels = max(float(max_travel_uv), 1e-6) * size
+    if automatic:
+        # Until a view picks (core/method_choice.py): the exact default, whatever the quality mode, since
+        # the choice is made for the error target.
+        out.update(method_id=methods.INTERVAL, inner=methods.INTERVAL_INNER_METHODS[0], bounds="PYRAMID")
+        out.update(budgets(out["inner"], target, size, travel_texels), automatic=True, error_target=target)
+        return out
     if str(material.get("quality_mode", "AUTO")) == "FIXED":
         out.update(
             steps=int(material.get("steps", 16)),
@@ -106,29 +120,38 @@ def settings_for(
             step_density=1.0,
         )
         return out
-    target = float(material.get("error_target", 0.05))
-    size = max(int(texture_size[0]), int(texture_size[1]), 1)
-    travel_texels = max(float(max_travel_uv), 1e-6) * size
-    density = density_for(search, target)
+    out.update(budgets(search, target, size, travel_texels), error_target=target)
+    return out
+
+
+def budgets(
+    search: str, target: float, size: int, travel_texels: float, *, density: float | None = None, refine=None
+) -> dict:
+    """steps / refine / auto_steps / step_density for ``search`` at ``target`` texels (AUTO quality).
+
+    ``size``: the height map's larger side; ``travel_texels``: the longest texture-space travel a ray can
+    have.  ``density`` and ``refine`` override the model's (the Automatic method's chosen setting).
+    """
+    if density is None:
+        density = density_for(search, target)
     if methods.method(search).exact:  # MAXMIP, CELLS, CELLS_MAXMIP
         # Exact walks size their budget per ray from the cells it crosses (in the shader); the cap
         # here only matters to the fallback paths.
         levels = math.ceil(math.log2(size)) + 1
         steps = 4 * levels + math.ceil(2.0 * travel_texels)
-        refine = 0
+        chosen_refine = 0
     elif search in {"CONE", "SPHERE"}:
         steps = methods.method(search).steps * max(math.ceil(math.log2(size) / 8.0), 1)
-        refine = methods.method(search).refine
+        chosen_refine = methods.method(search).refine
     elif search == "BINARY":
         steps = 1
-        refine = min(max(math.ceil(math.log2(travel_texels / max(target, 1e-4))), 1), MAX_REFINE * 2)
+        chosen_refine = min(max(math.ceil(math.log2(travel_texels / max(target, 1e-4))), 1), MAX_REFINE * 2)
     else:
         steps = math.ceil(travel_texels * density)
-        refine = refine_for(search, target, density)
-    out.update(
-        steps=int(min(max(steps, MIN_CAP), MAX_STEPS)),
-        refine=int(refine),
-        auto_steps=True,
-        step_density=density,
-    )
-    return out
+        chosen_refine = refine_for(search, target, density)
+    return {
+        "steps": int(min(max(steps, MIN_CAP), MAX_STEPS)),
+        "refine": int(chosen_refine if refine is None else refine),
+        "auto_steps": True,
+        "step_density": float(density),
+    }

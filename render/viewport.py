@@ -40,7 +40,7 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import records, step_policy
+from ..core import method_choice, records, step_policy
 from ..core.heightfield import HeightField
 from ..core.records import MethodSettings, Surface, View
 from ..core.shell import MeshArrays
@@ -140,6 +140,7 @@ class _Entry:
     curved: object = None
     curved_basis: tuple = ()
     debug_view: str = "SHADED"
+    chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn
     problems: list = field(default_factory=list)
     error: str = ""
 
@@ -182,6 +183,14 @@ def entry_problems(obj_name: str, mat_name: str) -> list:
         if e.obj_name == obj_name and e.mat_name == mat_name
         for p in e.problems
     ]
+
+
+def chosen_settings(obj_name: str, mat_name: str) -> MethodSettings | None:
+    """What the Automatic method drew an object's material with at its last frame (None: not yet)."""
+    for e in _state.entries.values():
+        if e.obj_name == obj_name and e.mat_name == mat_name and e.chosen is not None:
+            return e.chosen
+    return None
 
 
 def stats() -> dict:
@@ -550,7 +559,14 @@ def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_k
     groups: dict[tuple[MethodSettings, str], list[_Entry]] = {}
     for entry in entries:
         mode = entry.debug_view if entry.debug_view in debug_views.DEBUG_MODES else "SHADED"
-        groups.setdefault((entry.settings, mode), []).append(entry)
+        settings = entry.settings
+        if settings.automatic:  # the cheapest setting for this view (the map's profile: once per map)
+            try:
+                settings = method_choice.settings_for_view(settings, entry.surface, view)
+            except Exception as error:  # keep the exact fallback, say why once
+                _record_error(entry, f"automatic method: {type(error).__name__}: {error}")
+            entry.chosen = settings
+        groups.setdefault((settings, mode), []).append(entry)
     drawn = 0
     legends: list[str] = []
 

@@ -224,7 +224,7 @@ def test_bump_only_previews_as_bump_and_says_so(scene):
     assert viewport.material_settings(mat)["method"] == "BUMP"
     mat.pixel_displacement.preview_displacement = True
     state = panel_messages.panel_state(mat)
-    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"
+    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "AUTO"
     assert any("the final render will not have" in t for t in texts(state, "WARNING"))
 
 
@@ -238,7 +238,7 @@ def test_a_displacing_material_previews_its_relief(scene, method, label):
     mat.displacement_method = method
     state = panel_messages.panel_state(mat)
     assert state.displacement_method == label and "true displacement" in state.final_render
-    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"
+    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "AUTO"
 
 
 def test_enum_labels_are_title_case_as_in_blender(scene):

@@ -35,7 +35,7 @@ CHANGED = {
 
 DEFAULTS = {
     "enabled": False,
-    "method": "INTERVAL",
+    "method": "AUTO",
     "interval_inner": "CELLS_MAXMIP",
     "interval_bounds": "PYRAMID",
     "block_size": "4",
@@ -68,7 +68,7 @@ def test_defaults(addon):
 
 def test_method_enum_follows_the_catalogue(addon):
     items = addon.properties.PixelDisplacementSettings.bl_rna.properties["method"].enum_items
-    assert [item.identifier for item in items] == ["INTERVAL", *(m.id for m in methods.METHODS)]
+    assert [item.identifier for item in items] == ["AUTO", "INTERVAL", *(m.id for m in methods.METHODS)]
     inner = addon.properties.PixelDisplacementSettings.bl_rna.properties["interval_inner"].enum_items
     assert [item.identifier for item in inner] == list(methods.INTERVAL_INNER_METHODS)
 

@@ -173,10 +173,15 @@ def test_resources_reused_rebuilt_and_freed(scene):
     assert entry.surface.height_key != height_key
     assert gpu_resources.stats()["heights"] == heights + 1
 
+    # The Automatic method (the default) picks per frame; the panel reads what it drew with.
+    assert entry.settings.automatic and entry.chosen is not None and entry.chosen.chosen_by
+    assert viewport.chosen_settings(entry.obj_name, entry.mat_name) is entry.chosen
+
     # A settings change from a script (no depsgraph update) is seen by the per-frame signature.
+    mat.pixel_displacement.method = "INTERVAL"
     mat.pixel_displacement.quality_mode = "FIXED"
     frame()
-    assert not entry.settings.auto_steps
+    assert not entry.settings.auto_steps and not entry.settings.automatic
 
     # Free on unregister: nothing kept.
     target.free()

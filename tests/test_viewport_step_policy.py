@@ -77,3 +77,15 @@ def test_every_catalogue_method_gets_valid_fields():
     for m in methods.METHODS:
         out = step_policy.settings_for({**BASE, "method": m.id}, texture_size=(1024, 1024))
         assert 1 <= out["steps"] <= step_policy.MAX_STEPS and out["refine"] >= 0 and out["step_density"] > 0
+
+
+def test_automatic_starts_as_the_exact_default_for_its_target_whatever_the_quality_mode():
+    for mode in ("AUTO", "FIXED"):
+        out = step_policy.settings_for(
+            {**BASE, "method": "AUTO", "quality_mode": mode, "error_target": 0.2}, texture_size=(256, 256)
+        )
+        assert out["automatic"] and out["error_target"] == 0.2
+        assert (
+            out["method_id"] == "INTERVAL" and out["inner"] == "CELLS_MAXMIP" and out["bounds"] == "PYRAMID"
+        )
+        assert out["auto_steps"] and out["refine"] == 0

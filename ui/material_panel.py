@@ -8,13 +8,30 @@ elsewhere (bake comparison, benchmark) are drawn only when registered.
 
 from __future__ import annotations
 
+import textwrap
+
 import bpy
 
-from ..render import panel_messages
+from ..core import methods
+from ..render import panel_messages, viewport
 
 # Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
 _COMPARISON = "PIXEL_DISPLACEMENT_OT_bake_comparison"
 _BENCHMARK = "PIXEL_DISPLACEMENT_OT_benchmark"
+
+
+def _draw_chosen(layout, context, mat) -> None:
+    """What the Automatic method drew the active object with at its last viewport frame, and why."""
+    obj = getattr(context, "object", None)
+    chosen = viewport.chosen_settings(obj.name, mat.name) if obj is not None else None
+    box = layout.box()
+    if chosen is None or not chosen.chosen_by:
+        box.label(text="Chosen per view when the viewport draws it", icon="INFO")
+        return
+    label, _, reason = chosen.chosen_by.partition(": ")
+    box.label(text=f"Drawn With: {label}", icon="CHECKMARK")
+    for line in textwrap.wrap(reason, 56):
+        box.label(text=line)
 
 
 class PIXELDISP_PT_material(bpy.types.Panel):
@@ -47,6 +64,8 @@ class PIXELDISP_PT_material(bpy.types.Panel):
             col.prop(s, "interval_inner")
             col.prop(s, "interval_bounds")
             col.prop(s, "block_size")
+        elif s.method == methods.AUTOMATIC:
+            _draw_chosen(col, context, mat)
 
         self._draw_height_source(body, context, mat, s)
 
@@ -126,6 +145,9 @@ class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
 
     def draw(self, context) -> None:
         col, s = self._body(context)
+        if s.method == methods.AUTOMATIC:  # the choice is made for the target
+            col.prop(s, "error_target")
+            return
         col.prop(s, "quality_mode")
         if s.quality_mode == "AUTO":
             col.prop(s, "error_target")

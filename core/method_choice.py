@@ -1,0 +1,440 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The automatic method: per object and view, the cheapest search predicted to meet the error target.
+
+Pure numpy (no bpy).  Two halves:
+
+* :func:`map_profile`, once per height map: rays at a ladder of view angles
+  are traced on the CPU by the exact reference and by numpy twins of the
+  shader's POM and secant searches (``gpu_shaders/lib_search.glsl``:
+  ``linear_bracket``, one interpolation, ``refine_secant``) at a ladder of
+  step densities.  Per (setting, angle) it keeps the rays' sorted uv errors
+  against the exact hit and their mean height samples.  The angle is the
+  ray's *travel*: texels of uv footprint per unit of texture-space height
+  (0 head-on, large at grazing; a map's slopes and feature sizes enter
+  through the errors, not through a formula).
+* :func:`choose`, per frame: the view's distribution of travel over the
+  object's pixels (:func:`view_travels`, each base triangle weighted by its
+  projected area) mixes the profile's rows into a predicted share of pixels
+  over the target and of wrong hits per setting, and a predicted cost; the
+  cheapest setting inside both budgets wins, else the exact default (the
+  interval grid with its cell walk / max-mip inner search, error zero by
+  construction).
+
+The prediction is checked, not trusted: ``tests/test_auto_method.py``
+renders the chosen setting on the GPU and judges it against the exact
+reference on the benchmark's and the hard scenes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import methods
+from .heightfield import HeightField
+from .reference import first_hit
+
+# Travel ladder, texels per unit height: head-on (0.25) to grazing (4096, beyond ~86 degrees on a shell
+# 1/64 of the map deep).  A view's travel is judged by the two rungs around it (the worse of them).
+TRAVELS = tuple(2.0**k for k in range(-2, 13))
+# Linear steps per texel of travel tried for the approximate searches (the shader's u_step_density).
+DENSITIES = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)
+SECANT_REFINES = (2, 4, 6)
+# Past this many linear steps a setting is not simulated: an exact walk is then cheaper anyway
+# (max-mip over a 4096^2 map needs about 2 * 13 + 4 fetches), so it is never the cheapest.
+MAX_SIMULATED_STEPS = 256
+PROFILE_RAYS = 768
+# The share of pixels allowed over the target: the target is a p99 (1%); half of it goes to the
+# model's own error (a few hundred rays per rung, float32 on the GPU, curved faces between rungs).
+EXCEED_BUDGET = 0.005
+# Hits more than a texel off (or none): half the benchmark's wrong-hit allowance at strict accuracy
+# (0.1%, targets under half a texel) and at loose accuracy (1%).
+WRONG_TEXELS = 1.0
+WRONG_BUDGET_STRICT = 0.0005
+WRONG_BUDGET_LOOSE = 0.005
+LOOSE_TARGET = 0.5
+# Cost per height sample relative to one POM layer, from the quick sweep on llvmpipe (README's
+# benchmark table, loose: the exact default 9.4 fetches at 3.08x POM's time, POM 7.0, secant 6.7 at
+# 1.11x): an exact walk's sample carries its cell-edge and pyramid bookkeeping.
+EXACT_SAMPLE_COST = 2.3
+SECANT_SAMPLE_COST = 1.15
+# The exact default's samples per pixel: pass 1 (about 2 per pixel, amortised over its block), then the
+# cell walk until the hit, at most what max-mip costs (about one node per level and a few leaves: the
+# quick sweep measured 12.1 fetches per pixel for max-mip alone, median, on 1024^2 maps: 11 levels).
+EXACT_PASS1_SAMPLES = 2.0
+
+EXACT = "EXACT"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    method_id: str  # "POM", "SECANT" or EXACT (the interval grid with its default exact inner search)
+    density: float = 0.0  # linear steps per texel of travel
+    refine: int = 0
+
+    def label(self) -> str:
+        if self.method_id == EXACT:
+            return "exact interval grid"
+        name = methods.method(self.method_id).label
+        steps = f"{self.density:g} steps per texel"
+        return f"{name}, {steps}" + (f", {self.refine} refinements" if self.refine else "")
+
+
+CANDIDATES: tuple[Candidate, ...] = tuple(
+    [Candidate("POM", d) for d in DENSITIES]
+    + [Candidate("SECANT", d, r) for d in DENSITIES for r in SECANT_REFINES]
+)
+
+
+@dataclass(frozen=True)
+class MapProfile:
+    """Per candidate and travel rung: the sorted uv errors (texels, inf for a miss) and mean samples."""
+
+    size: tuple[int, int]
+    travels: np.ndarray  # (K,)
+    candidates: tuple[Candidate, ...]
+    errors: np.ndarray  # (C, K, R) sorted; inf where the setting was not simulated
+    samples: np.ndarray  # (C, K) mean height samples per ray
+    exact_samples: np.ndarray  # (K,) the exact default's modelled samples per ray
+
+    def exceed(self, threshold: float) -> np.ndarray:
+        """(C, K) share of rays whose error is over ``threshold``."""
+        rays = self.errors.shape[-1]
+        below = np.apply_along_axis(np.searchsorted, -1, self.errors, threshold, side="right")
+        return 1.0 - below / rays
+
+
+@dataclass(frozen=True)
+class Choice:
+    candidate: Candidate
+    predicted_exceed: float  # share of pixels over the target
+    predicted_samples: float  # height samples per pixel
+    exact_samples: float  # the exact default's, for the reason
+    travel_p50: float
+    travel_p99: float
+
+    @property
+    def reason(self) -> str:
+        view = f"travel {self.travel_p50:.3g}-{self.travel_p99:.3g} texels per height (median-p99)"
+        if self.candidate.method_id == EXACT:
+            return f"no approximate search meets the target at this view ({view})"
+        return (
+            f"predicted {100 * self.predicted_exceed:.2g}% of pixels over the target, "
+            f"{self.predicted_samples:.3g} samples per pixel against {self.exact_samples:.3g} "
+            f"for the exact interval grid ({view})"
+        )
+
+
+class _Sampler:
+    """The shader's bilinear height (``lib_height.glsl``) over float64 texels, without per-call copies."""
+
+    def __init__(self, field: HeightField) -> None:
+        self.h = np.asarray(field.normalized, dtype=np.float64)
+        self.repeat = field.wrap == "REPEAT"
+
+    def __call__(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        rows, cols = self.h.shape
+        x, y = u * cols - 0.5, v * rows - 0.5
+        i0, j0 = np.floor(x), np.floor(y)
+        fx, fy = x - i0, y - j0
+        i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
+        i1, j1 = i0 + 1, j0 + 1
+        if self.repeat:
+            i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
+        else:
+            i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
+            j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
+        h = self.h
+        return (h[j0, i0] * (1 - fx) + h[j0, i1] * fx) * (1 - fy) + (
+            h[j1, i0] * (1 - fx) + h[j1, i1] * fx
+        ) * fy
+
+
+def _rays(field: HeightField, travel: float, count: int, rng: np.random.Generator):
+    """Rays from the shell top (z = 1) down to z = 0 with ``travel`` texels of footprint per unit height."""
+    lo, hi = (0.0, 1.0) if field.wrap == "REPEAT" else (0.25, 0.75)
+    origin = np.column_stack([rng.uniform(lo, hi, count), rng.uniform(lo, hi, count), np.ones(count)])
+    azimuth = rng.uniform(0.0, 2.0 * np.pi, count)
+    direction = np.column_stack(
+        [travel * np.cos(azimuth) / field.width, travel * np.sin(azimuth) / field.height, -np.ones(count)]
+    )
+    return origin, direction
+
+
+def _linear_steps(field: HeightField, direction: np.ndarray, density: float) -> np.ndarray:
+    """lib_common.glsl's linear_steps over t in [0, 1]: ceil(max texels crossed * density), at least 1."""
+    texels = np.maximum(np.abs(direction[:, 0]) * field.width, np.abs(direction[:, 1]) * field.height)
+    return np.maximum(np.ceil(texels * density), 1).astype(np.int64)
+
+
+def _searches(sample: _Sampler, o: np.ndarray, d: np.ndarray, n: np.ndarray) -> dict:
+    """POM and secant hits (t per ray) and their samples, as lib_search.glsl computes them in float."""
+
+    def above(t: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        p = o[idx] + t[:, None] * d[idx]
+        return p[:, 2] - sample(p[:, 0], p[:, 1])
+
+    count = o.shape[0]
+    every = np.arange(count)
+    ta = np.zeros(count)
+    fa = above(ta, every)
+    tb, fb = ta.copy(), fa.copy()
+    steps = np.zeros(count, dtype=np.int64)
+    active = fa > 0.0
+    for i in range(1, int(n.max()) + 1):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        last = i == n[idx]
+        t = np.where(last, 1.0, i / n[idx])
+        f = np.where(last, np.minimum(above(t, idx), 0.0), above(t, idx))  # bracketed: z = 0 is under
+        steps[idx] = i
+        under = f <= 0.0
+        tb[idx], fb[idx] = t, f
+        over = idx[~under]
+        ta[over], fa[over] = t[~under], f[~under]
+        active[idx[under]] = False
+    samples = 1 + steps
+    bracket = fa > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pom = np.where(bracket, ta + (tb - ta) * fa / (fa - fb), ta)
+    out = {("POM", 0): (pom, samples)}
+    # Illinois secant (refine_secant), snapshots of its final interpolation after each refine count.
+    a, fa_, b, fb_ = ta.copy(), fa.copy(), tb.copy(), fb.copy()
+    side = np.zeros(count, dtype=np.int64)
+    idx = np.flatnonzero(bracket)
+    for it in range(1, max(SECANT_REFINES) + 1):
+        denom = fa_[idx] - fb_[idx]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tm = np.where(denom > 0.0, a[idx] + (b[idx] - a[idx]) * fa_[idx] / denom, 0.5 * (a[idx] + b[idx]))
+        fm = above(tm, idx)
+        under = fm <= 0.0
+        u_idx, o_idx = idx[under], idx[~under]
+        b[u_idx], fb_[u_idx] = tm[under], fm[under]
+        fa_[u_idx] = np.where(side[u_idx] == -1, 0.5 * fa_[u_idx], fa_[u_idx])
+        side[u_idx] = -1
+        a[o_idx], fa_[o_idx] = tm[~under], fm[~under]
+        fb_[o_idx] = np.where(side[o_idx] == 1, 0.5 * fb_[o_idx], fb_[o_idx])
+        side[o_idx] = 1
+        if it in SECANT_REFINES:
+            denom_all = fa_ - fb_
+            with np.errstate(divide="ignore", invalid="ignore"):
+                final = np.where(denom_all > 0.0, a + (b - a) * fa_ / denom_all, b)
+            out[("SECANT", it)] = (np.where(bracket, final, ta), samples + np.where(bracket, it, 0))
+    return out
+
+
+def _uv_error(field: HeightField, o, d, t, ref) -> np.ndarray:
+    from .metrics import uv_error_texels
+
+    uv = o[:, :2] + t[:, None] * d[:, :2]
+    err = uv_error_texels(uv, ref.uv, (field.width, field.height), field.wrap)
+    return np.where(ref.hit, err, np.inf)
+
+
+def _exact_samples(field: HeightField, o, d, ref) -> float:
+    """The exact default's modelled samples: pass 1, then cells to the hit, capped at max-mip's cost."""
+    levels = math.ceil(math.log2(max(field.width, field.height, 1))) + 1
+    t = np.where(ref.hit, ref.t, 1.0)
+    cells = (np.abs(d[:, 0]) * field.width + np.abs(d[:, 1]) * field.height) * t + 1.0
+    return float(EXACT_PASS1_SAMPLES + np.minimum(cells, levels + 2.0).mean())
+
+
+def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) -> MapProfile:
+    """Every candidate's error and cost on this map at every rung of the travel ladder (seconds, once)."""
+    rng = np.random.default_rng(seed)
+    sample = _Sampler(field)
+    index = {(c.method_id, c.density, c.refine): k for k, c in enumerate(CANDIDATES)}
+    errors = np.full((len(CANDIDATES), len(TRAVELS), rays), np.inf)
+    samples = np.full((len(CANDIDATES), len(TRAVELS)), np.inf)
+    exact = np.zeros(len(TRAVELS))
+    for k, travel in enumerate(TRAVELS):
+        o, d = _rays(field, travel, rays, rng)
+        ref = first_hit(field, o, d, 1.0)
+        exact[k] = _exact_samples(field, o, d, ref)
+        for density in DENSITIES:
+            n = _linear_steps(field, d, density)
+            if int(n.max()) > MAX_SIMULATED_STEPS:
+                continue
+            for (method_id, refine), (t, used) in _searches(sample, o, d, n).items():
+                c = index[(method_id, density, refine)]
+                errors[c, k] = np.sort(_uv_error(field, o, d, t, ref))
+                samples[c, k] = float(used.mean())
+    return MapProfile((field.width, field.height), np.array(TRAVELS), CANDIDATES, errors, samples, exact)
+
+
+def _subdivide(corners: np.ndarray, levels: int) -> np.ndarray:
+    """(T, 3, 3) triangles -> (T * 4**levels, 3, 3), each split at its edge midpoints ``levels`` times."""
+    for _ in range(levels):
+        a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+        ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
+        corners = np.stack(
+            [np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))], axis=1
+        ).reshape(-1, 3, 3)
+    return corners
+
+
+def view_travels(tex_from_world: np.ndarray, top: np.ndarray, bottom: np.ndarray, view) -> tuple:
+    """Travel (texels per unit height) and pixel weight of pieces of the base triangles as ``view`` sees them.
+
+    ``tex_from_world``: (T, 3, 4) rows of each triangle's world -> texture map with uv scaled to texels
+    (u * W, v * H); ``top``, ``bottom``: (T, 3, 3) world corners of each triangle at the top and the
+    bottom of the shell.  Each triangle is cut into 16 pieces (a big triangle spans head-on and grazing
+    pixels alike); a piece's weight is its projected area in pixels (0 behind the camera, off screen or
+    seen from below the shell), its travel the larger of the rays' to its top and to its bottom centre
+    (an eye inside the shell looks down at the surface at a grazing angle).
+    """
+    levels = SUBDIVISIONS
+    pieces = 4**levels
+    top, bottom = _subdivide(top, levels), _subdivide(bottom, levels)
+    rows = np.repeat(tex_from_world, pieces, axis=0)
+    view_proj = np.asarray(view.view_projection, dtype=np.float64)
+    inv_view = np.linalg.inv(np.asarray(view.view_matrix, dtype=np.float64))
+    orthographic = abs(view.projection[3, 3]) > 0.5
+    travels, seen = [], []
+    for corners in (top, bottom):
+        centre = corners.mean(axis=1)
+        direction = (
+            np.broadcast_to(-inv_view[:3, 2], centre.shape) if orthographic else centre - inv_view[:3, 3]
+        )
+        d = np.einsum("tij,tj->ti", rows[:, :, :3], direction)
+        down = d[:, 2] < 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            travels.append(np.where(down, np.hypot(d[:, 0], d[:, 1]) / np.abs(d[:, 2]), 0.0))
+        seen.append(down)
+    travel = np.nan_to_num(np.maximum(*travels), nan=0.0, posinf=np.inf)
+    middle = 0.5 * (top + bottom)
+    homogeneous = np.concatenate([middle, np.ones(middle.shape[:2] + (1,))], axis=2) @ view_proj.T
+    w = homogeneous[..., 3]
+    ahead = (w > 0.0).all(axis=1)
+    ndc = homogeneous[..., :2] / np.where(w > 0.0, w, 1.0)[..., None]
+    px = ndc * (0.5 * np.array([view.width, view.height], dtype=np.float64))
+    e1, e2 = px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]
+    area = np.minimum(
+        0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), float(view.width * view.height)
+    )
+    on_screen = (ndc.min(axis=1) <= 1.0).all(axis=1) & (ndc.max(axis=1) >= -1.0).all(axis=1)
+    weight = np.where(seen[1] & ahead & on_screen, area, 0.0)
+    return travel, weight
+
+
+def _rungs(profile: MapProfile, travel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each travel's rungs below and above (it is judged by the worse), and whether it is past the ladder."""
+    rungs = np.log2(profile.travels)
+    position = np.clip(np.log2(np.maximum(travel, profile.travels[0])), rungs[0], rungs[-1])
+    below = np.clip(np.searchsorted(rungs, position, side="right") - 1, 0, len(rungs) - 1)
+    above = np.clip(below + 1, 0, len(rungs) - 1)
+    beyond = np.log2(np.maximum(travel, 1e-30)) > rungs[-1] + 0.5  # past the ladder: no rung speaks for it
+    return below, above, beyond
+
+
+def choose(profile: MapProfile, travel: np.ndarray, weight: np.ndarray, target: float) -> Choice:
+    """The cheapest candidate whose predicted share of pixels over ``target`` texels is in budget."""
+    total = float(weight.sum())
+    if total <= 0.0:  # the view shows none of it (or the model cannot tell what): nothing to save on
+        return Choice(Candidate(EXACT), 0.0, 0.0, 0.0, 0.0, 0.0)
+    share = weight / total
+    order = np.argsort(travel)
+    cumulative = np.cumsum(share[order])
+    travel_p50 = (
+        float(travel[order][min(np.searchsorted(cumulative, 0.5), travel.size - 1)]) if travel.size else 0.0
+    )
+    travel_p99 = (
+        float(travel[order][min(np.searchsorted(cumulative, 0.99), travel.size - 1)]) if travel.size else 0.0
+    )
+    below, above, beyond = _rungs(profile, travel)
+    exact_cost = float(np.sum(share * np.maximum(profile.exact_samples[below], profile.exact_samples[above])))
+    exact = Choice(Candidate(EXACT), 0.0, exact_cost, exact_cost, travel_p50, travel_p99)
+    if beyond.any() and share[beyond].sum() > EXCEED_BUDGET:
+        return exact
+    over = profile.exceed(target)
+    wrong = profile.exceed(max(WRONG_TEXELS, target))
+    wrong_budget = WRONG_BUDGET_LOOSE if target >= LOOSE_TARGET else WRONG_BUDGET_STRICT
+    best = exact
+    best_cost = exact_cost * EXACT_SAMPLE_COST
+    for c, candidate in enumerate(profile.candidates):
+        pixel_over = np.maximum(over[c, below], over[c, above])
+        pixel_wrong = np.maximum(wrong[c, below], wrong[c, above])
+        pixel_samples = np.maximum(profile.samples[c, below], profile.samples[c, above])
+        if not np.isfinite(pixel_samples[share > 0]).all():
+            continue
+        predicted_over = float(np.sum(share * pixel_over))
+        predicted_wrong = float(np.sum(share * pixel_wrong))
+        if predicted_over > EXCEED_BUDGET or predicted_wrong > wrong_budget:
+            continue
+        samples = float(np.sum(share * np.where(share > 0, pixel_samples, 0.0)))
+        unit = SECANT_SAMPLE_COST if candidate.method_id == "SECANT" else 1.0
+        if samples * unit < best_cost:
+            best = Choice(candidate, predicted_over, samples, exact_cost, travel_p50, travel_p99)
+            best_cost = samples * unit
+    return best
+
+
+# ---- Per surface and view ------------------------------------------------------------------------
+
+# Triangles sampled per surface and view: the pixel-weighted travel distribution needs no more, and a
+# dense mesh then costs the same per frame as a light one.
+MAX_VIEW_TRIANGLES = 4096
+SUBDIVISIONS = 2  # each triangle judged as 4**2 pieces
+_PROFILES: dict[str, MapProfile] = {}
+_PROFILES_KEPT = 16  # height maps whose profile is kept (a few MB each at the default ray count)
+
+
+def profile_for(surface) -> MapProfile:
+    """The surface's map profile, computed once per height map (by content key)."""
+    profile = _PROFILES.get(surface.height_key)
+    if profile is None:
+        profile = map_profile(surface.field)
+        if len(_PROFILES) >= _PROFILES_KEPT:
+            _PROFILES.pop(next(iter(_PROFILES)))
+        _PROFILES[surface.height_key] = profile
+    return profile
+
+
+def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
+    """view_travels for a core.records.Surface's base triangles (at most MAX_VIEW_TRIANGLES of them)."""
+    shell = surface.shell
+    count = shell.triangle_count
+    stride = max(1, math.ceil(count / MAX_VIEW_TRIANGLES))
+    picked = np.arange(0, count, stride)
+    # The shell's first 3 T vertices are its cap, one triangle per base triangle in order; one unit of
+    # texture-space z below it (the map's z column) is the shell's bottom.
+    top = np.asarray(shell.position[: 3 * count], dtype=np.float64).reshape(count, 3, 3)[picked]
+    bottom = top - np.asarray(shell.tri_world_from_tex[picked, :, 2], dtype=np.float64)[:, None, :]
+    rows = np.array(shell.tri_tex_from_world[picked], dtype=np.float64)
+    rows[:, 0] *= surface.field.width  # uv -> texels
+    rows[:, 1] *= surface.field.height
+    return view_travels(rows, top, bottom, view)
+
+
+def choose_for_view(surface, view, target: float) -> Choice:
+    travel, weight = surface_travels(surface, view)
+    return choose(profile_for(surface), travel, weight, target)
+
+
+def settings_for_view(settings, surface, view):
+    """The Automatic method's settings for this surface and view (``settings``: its exact fallback)."""
+    from .step_policy import budgets
+
+    if not settings.automatic:
+        return settings
+    choice = choose_for_view(surface, view, settings.error_target)
+    candidate = choice.candidate
+    if candidate.method_id == EXACT:
+        return settings.with_(chosen_by=f"{candidate.label()}: {choice.reason}")
+    size = max(surface.field.width, surface.field.height)
+    u0, v0, u1, v1 = surface.shell.uv_domain
+    travel_texels = max(u1 - u0, v1 - v0, 1e-6) * size
+    fields = budgets(
+        candidate.method_id,
+        settings.error_target,
+        size,
+        travel_texels,
+        density=candidate.density,
+        refine=candidate.refine,
+    )
+    return settings.with_(
+        method_id=candidate.method_id, chosen_by=f"{candidate.label()}: {choice.reason}", **fields
+    )

@@ -1,0 +1,101 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The Automatic method's model (core/method_choice.py), in plain numpy.
+
+The GPU check of what it picks is tests/test_auto_method.py; here: the numpy twins of the shader's
+searches converge to the exact reference, a view's travel is the geometry's, and the choice behaves
+(nothing seen -> exact, a looser target never costs more, smooth and steep -> an approximate search,
+single-texel spikes at grazing -> exact).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pixel_displacement.core import camera, height_maps, heightfield, method_choice
+from pixel_displacement.core.records import View
+from pixel_displacement.core.shell import grid_mesh
+from pixel_displacement.core.surfaces import build_surface
+
+
+def _field(name: str, size: int = 128) -> heightfield.HeightField:
+    return heightfield.from_raw(height_maps.make(name, size))
+
+
+@pytest.fixture(scope="module")
+def smooth_profile():
+    return method_choice.map_profile(_field("smooth_noise"), rays=256)
+
+
+def test_the_numpy_searches_converge_to_the_exact_hit(smooth_profile):
+    """A dense linear stage (2 steps per texel) and 6 secant iterations leave float rounding only: the
+    twins bracket and refine the same function the reference solves (a wrong twin would not converge)."""
+    p = smooth_profile
+    c = p.candidates.index(method_choice.Candidate("SECANT", 2.0, 6))
+    for k, travel in enumerate(p.travels):
+        if travel <= 64 and np.isfinite(p.errors[c, k]).all():
+            assert np.percentile(p.errors[c, k], 99) < 2e-3, travel
+
+
+def test_errors_shrink_with_more_steps(smooth_profile):
+    p = smooth_profile
+    k = int(np.flatnonzero(p.travels == 16.0)[0])
+    p99 = [
+        np.percentile(p.errors[p.candidates.index(method_choice.Candidate("POM", d)), k], 99)
+        for d in (0.25, 2.0)
+    ]
+    assert p99[1] < p99[0]
+
+
+def _plane_surface(thickness: float, size: int = 64):
+    raw = height_maps.make("rock_noise", size)
+    field = heightfield.from_raw(raw, scale=thickness)
+    surface, problems = build_surface(
+        "plane", grid_mesh(2, 2), np.eye(4), field, midlevel=0.5, scale=thickness, model="FACETED"
+    )
+    assert surface is not None, problems
+    return surface
+
+
+@pytest.mark.parametrize("elevation", [20.0, 45.0, 70.0])
+def test_a_plane_seen_orthographically_has_its_analytic_travel(elevation):
+    """2 x 2 units, UV 0..1, a 64-texel map, shell `thickness` deep: travel = thickness * W / 2 * cot(elevation)."""
+    thickness = 0.1
+    surface = _plane_surface(thickness)
+    eye = camera.orbit_eye((0, 0, 0), 6.0, elevation, -30.0)
+    view = View(camera.look_at(eye, (0, 0, 0)), camera.orthographic(3.0, 1.0, 0.1, 20.0), 64, 64)
+    travel, weight = method_choice.surface_travels(surface, view)
+    span = surface.field.raw_max - surface.field.raw_min  # the shell spans the map's range, times the scale
+    expected = thickness * span * 64 / 2.0 / math.tan(math.radians(elevation))
+    seen = weight > 0
+    assert seen.mean() > 0.9
+    np.testing.assert_allclose(travel[seen], expected, rtol=1e-6)
+    # The pieces' projected areas add up to the plane's: 2 x 2 units at sin(elevation), 64 px per 3 units.
+    np.testing.assert_allclose(
+        weight.sum(), 4.0 * math.sin(math.radians(elevation)) * (64 / 3.0) ** 2, rtol=1e-6
+    )
+
+
+def test_nothing_seen_chooses_exact(smooth_profile):
+    choice = method_choice.choose(smooth_profile, np.array([4.0, 8.0]), np.zeros(2), 0.5)
+    assert choice.candidate.method_id == method_choice.EXACT
+
+
+def test_a_looser_target_never_costs_more(smooth_profile):
+    costs = []
+    for target in (0.01, 0.05, 0.2, 0.5, 1.0):
+        c = method_choice.choose(smooth_profile, np.full(10, 8.0), np.ones(10), target)
+        unit = method_choice.EXACT_SAMPLE_COST if c.candidate.method_id == method_choice.EXACT else 1.0
+        unit = method_choice.SECANT_SAMPLE_COST if c.candidate.method_id == "SECANT" else unit
+        costs.append(c.predicted_samples * unit)
+    assert costs == sorted(costs, reverse=True)
+
+
+def test_smooth_and_steep_takes_a_cheap_search_spikes_at_grazing_take_the_exact_grid(smooth_profile):
+    steep = method_choice.choose(smooth_profile, np.full(10, 2.0), np.ones(10), 0.05)
+    assert steep.candidate.method_id in {"POM", "SECANT"}
+    assert steep.predicted_samples < steep.exact_samples
+    spikes = method_choice.map_profile(_field("spikes"), rays=256)
+    grazing = method_choice.choose(spikes, np.full(10, 256.0), np.ones(10), 0.05)
+    assert grazing.candidate.method_id == method_choice.EXACT

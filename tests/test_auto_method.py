@@ -1,0 +1,90 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The Automatic method is checked, not trusted: its pick for each view, rendered on the GPU, meets the target.
+
+For every canonical scene (render/synthetic.canonical_scenes: the benchmark's planes at 60, 30 and 10
+degrees, tiled and clamped maps, a near edge, a curved mesh) and every hard scene (tests/hard_scenes.py:
+grazing views down to 1 degree, single-texel spikes, unit steps, a checker, spheres and cylinders,
+orthographic and distant views, degenerate scales and images), at a strict and a loose error target,
+the setting core/method_choice picks for that view is rendered and judged against the exact reference:
+
+* p99 uv error <= the target (the panel's promise: its Error Target is a p99, in texels);
+* wrong hits (> 1 texel off) and holes under the benchmark's allowance at that accuracy (0.1% strict,
+  1% loose), plus one pixel: a scene of a few thousand pixels cannot state a rate finer than that.
+
+And the choice is not degenerate: at the loose target most views pick an approximate search, and where
+a fixed-step search fails (grazing, single-texel spikes) the strict target picks the exact grid.
+"""
+
+from __future__ import annotations
+
+import hard_scenes
+import pytest
+from pixel_displacement.core import method_choice, step_policy
+from pixel_displacement.core.records import MethodSettings
+from pixel_displacement.render import accuracy, synthetic
+
+STRICT, LOOSE = 0.05, 0.5
+WRONG_ALLOWANCE = {STRICT: 0.001, LOOSE: 0.01}
+
+
+def _scenes():
+    out = {name: (surfaces, view, False, False) for name, surfaces, view in synthetic.canonical_scenes()}
+    for name in hard_scenes.NAMES:
+        scene = hard_scenes.build(name)
+        out[f"hard:{name}"] = (scene.surfaces, scene.view, scene.flip_u, scene.flip_v)
+    return out
+
+
+SCENES = _scenes()
+
+
+def automatic_settings(surface, view, target, flip_u=False, flip_v=False) -> MethodSettings:
+    u0, v0, u1, v1 = surface.shell.uv_domain
+    base = step_policy.settings_for(
+        {"method": "AUTO", "error_target": target, "flip_tangent": flip_u, "flip_bitangent": flip_v},
+        texture_size=(surface.field.width, surface.field.height),
+        max_travel_uv=max(u1 - u0, v1 - v0, 1e-6),
+    )
+    return method_choice.settings_for_view(MethodSettings(**base), surface, view)
+
+
+@pytest.fixture(scope="module")
+def picks(gpu_info):
+    out = {}
+    for name, (surfaces, view, flip_u, flip_v) in SCENES.items():
+        for target in (STRICT, LOOSE):
+            settings = automatic_settings(surfaces[0], view, target, flip_u, flip_v)
+            out[(name, target)] = (settings, accuracy.evaluate_view(surfaces, view, settings).metrics)
+    return out
+
+
+@pytest.mark.parametrize("target", [STRICT, LOOSE])
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_the_pick_meets_the_target(picks, name, target):
+    settings, m = picks[(name, target)]
+    line = (
+        f"{name} at {target}: {settings.label()} -- p99 {m['uv_error_texels']['p99']:.4f} "
+        f"wrong {m['wrong_hit_rate']:.4f} holes {m['hole_rate']:.4f} ({settings.chosen_by})"
+    )
+    print(line)
+    assert settings.chosen_by, line
+    if m["common_hits"] == 0:
+        return  # a flat or empty scene: nothing to judge (the hard-scene suite covers what it draws)
+    one_pixel = 1.0 / m["common_hits"]
+    assert m["uv_error_texels"]["p99"] <= target, line
+    assert m["wrong_hit_rate"] <= WRONG_ALLOWANCE[target] + one_pixel, line
+    assert m["hole_rate"] <= WRONG_ALLOWANCE[target] + 1.0 / max(m["reference_hits"], 1), line
+
+
+def _approximate(settings) -> bool:
+    return settings.method_id in {"POM", "SECANT"}
+
+
+def test_the_choice_is_not_degenerate(picks):
+    """Loose targets save work on most views; where a fixed step count fails, strict takes the exact grid."""
+    loose = [name for name in SCENES if _approximate(picks[(name, LOOSE)][0])]
+    assert len(loose) >= 0.4 * len(SCENES), loose
+    for name in ("hard:grazing_1deg", "hard:grazing_3deg", "hard:single_texel_spikes", "plane_rock_10deg"):
+        assert not _approximate(picks[(name, STRICT)][0]), name
+    for name in ("plane_rock_60deg", "curved_smooth_noise"):  # smooth enough, steep enough
+        assert _approximate(picks[(name, STRICT)][0]), name
