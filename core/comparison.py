@@ -42,6 +42,8 @@ class PlanEntry:
 
     @property
     def family(self) -> str:
+        if self.method_id == method_catalogue.AUTOMATIC:
+            return method_catalogue.AUTOMATIC_LABEL
         if self.method_id == "INTERVAL":
             inner = self.params.get("inner", method_catalogue.INTERVAL_INNER_METHODS[0])
             return f"Interval grid + {method_catalogue.method(inner).label}"
@@ -53,6 +55,15 @@ class PlanEntry:
         return "".join(c if c.isalnum() else "_" for c in text).strip("_")
 
 
+# The Automatic method's rows: the benchmark's strict and loose accuracies (p99 texels).
+AUTOMATIC_TARGETS = (0.05, 0.5)
+EXACT_INNER = method_catalogue.INTERVAL_INNER_METHODS[0]
+
+
+def automatic_entry(target: float) -> PlanEntry:
+    return PlanEntry(method_catalogue.AUTOMATIC, f"target {target:g} texel", {"error_target": float(target)})
+
+
 def _steps(method_id: str, counts, **extra) -> list[PlanEntry]:
     return [PlanEntry(method_id, f"{n} steps", {"steps": n, **extra}) for n in counts]
 
@@ -60,10 +71,15 @@ def _steps(method_id: str, counts, **extra) -> list[PlanEntry]:
 def default_plan() -> list[PlanEntry]:
     """Every default method at one to three quality settings (the speed-vs-error curves).
 
-    The interval grid appears twice: as the default (exact cell walk inside each block's interval,
-    at two block sizes) and with a secant search at two step densities, the cheap approximate use.
+    First the Automatic method (the panel's default) at a strict and a loose error target: what it picks
+    for the camera's view, judged like every other row.  The interval grid appears twice: exact (its
+    default inner search, cell walk then max-mip, at two block sizes) and with a secant search at two
+    step densities, the cheap approximate use.
     """
-    plan = [PlanEntry("INTERVAL", f"exact, {b}x{b} blocks", {"inner": "CELLS", "block": b}) for b in (8, 4)]
+    plan = [automatic_entry(target) for target in AUTOMATIC_TARGETS]
+    plan += [
+        PlanEntry("INTERVAL", f"exact, {b}x{b} blocks", {"inner": EXACT_INNER, "block": b}) for b in (8, 4)
+    ]
     plan += [
         PlanEntry(
             "INTERVAL",
@@ -83,9 +99,9 @@ def default_plan() -> list[PlanEntry]:
 
 def parse_methods(tokens: list[str]) -> list[PlanEntry]:
     """``ID`` (every default setting of that method) or ``ID:N`` (N steps; for INTERVAL, the default exact
-    interval grid with N x N blocks)."""
+    interval grid with N x N blocks; for AUTO, the Automatic method at an error target of N texels)."""
     plan = default_plan()
-    known = {"INTERVAL", *method_catalogue.METHODS_BY_ID}
+    known = {method_catalogue.AUTOMATIC, "INTERVAL", *method_catalogue.METHODS_BY_ID}
     out: list[PlanEntry] = []
     for token in tokens:
         for part in token.split(","):
@@ -113,7 +129,13 @@ def parse_methods(tokens: list[str]) -> list[PlanEntry]:
                 number = float(value)
             except ValueError:
                 raise ValueError(f"method setting {part!r}: expected ID:NUMBER") from None
-            if name == "INTERVAL":
+            if name == method_catalogue.AUTOMATIC:
+                if not number > 0:
+                    raise ValueError(
+                        f"method setting {part!r}: AUTO:N takes an error target in texels, above 0"
+                    )
+                out.append(automatic_entry(number))
+            elif name == "INTERVAL":
                 block = int(number)
                 if block not in method_catalogue.BLOCK_SIZES:
                     raise ValueError(
@@ -121,7 +143,7 @@ def parse_methods(tokens: list[str]) -> list[PlanEntry]:
                         f"{', '.join(map(str, method_catalogue.BLOCK_SIZES))}"
                     )
                 out.append(
-                    PlanEntry(name, f"exact, {block}x{block} blocks", {"inner": "CELLS", "block": block})
+                    PlanEntry(name, f"exact, {block}x{block} blocks", {"inner": EXACT_INNER, "block": block})
                 )
             else:
                 if number != int(number) or not 1 <= number <= MAX_STEPS:

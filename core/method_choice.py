@@ -65,6 +65,13 @@ SECANT_SAMPLE_COST = 1.15
 # quick sweep measured 12.1 fetches per pixel for max-mip alone, median, on 1024^2 maps: 11 levels).
 EXACT_PASS1_SAMPLES = 2.0
 
+# Pieces of the base triangles judged per surface and view: the pixel-weighted travel distribution needs
+# no more, and a dense mesh then costs the same per frame as a light one (about 10 ms in numpy).  A
+# light mesh's triangles are cut into up to 4**MAX_SUBDIVISIONS pieces (a big triangle spans head-on and
+# grazing pixels alike); a dense one's are sampled, every n-th.
+MAX_VIEW_PIECES = 4096
+MAX_SUBDIVISIONS = 2
+
 EXACT = "EXACT"
 
 
@@ -100,10 +107,13 @@ class MapProfile:
     exact_samples: np.ndarray  # (K,) the exact default's modelled samples per ray
 
     def exceed(self, threshold: float) -> np.ndarray:
-        """(C, K) share of rays whose error is over ``threshold``."""
-        rays = self.errors.shape[-1]
-        below = np.apply_along_axis(np.searchsorted, -1, self.errors, threshold, side="right")
-        return 1.0 - below / rays
+        """(C, K) share of rays whose error is over ``threshold`` (kept per threshold: asked every frame)."""
+        cache = self.__dict__.setdefault("_exceed", {})
+        if threshold not in cache:
+            rays = self.errors.shape[-1]
+            below = np.apply_along_axis(np.searchsorted, -1, self.errors, threshold, side="right")
+            cache[threshold] = 1.0 - below / rays
+        return cache[threshold]
 
 
 @dataclass(frozen=True)
@@ -276,17 +286,22 @@ def _subdivide(corners: np.ndarray, levels: int) -> np.ndarray:
     return corners
 
 
-def view_travels(tex_from_world: np.ndarray, top: np.ndarray, bottom: np.ndarray, view) -> tuple:
+def view_travels(
+    tex_from_world: np.ndarray,
+    top: np.ndarray,
+    bottom: np.ndarray,
+    view,
+    subdivisions: int = MAX_SUBDIVISIONS,
+) -> tuple:
     """Travel (texels per unit height) and pixel weight of pieces of the base triangles as ``view`` sees them.
 
     ``tex_from_world``: (T, 3, 4) rows of each triangle's world -> texture map with uv scaled to texels
     (u * W, v * H); ``top``, ``bottom``: (T, 3, 3) world corners of each triangle at the top and the
-    bottom of the shell.  Each triangle is cut into 16 pieces (a big triangle spans head-on and grazing
-    pixels alike); a piece's weight is its projected area in pixels (0 behind the camera, off screen or
+    bottom of the shell.  Each triangle is cut into 4**subdivisions pieces; a piece's weight is its projected area in pixels (0 behind the camera, off screen or
     seen from below the shell), its travel the larger of the rays' to its top and to its bottom centre
     (an eye inside the shell looks down at the surface at a grazing angle).
     """
-    levels = SUBDIVISIONS
+    levels = subdivisions
     pieces = 4**levels
     top, bottom = _subdivide(top, levels), _subdivide(bottom, levels)
     rows = np.repeat(tex_from_world, pieces, axis=0)
@@ -330,54 +345,68 @@ def _rungs(profile: MapProfile, travel: np.ndarray) -> tuple[np.ndarray, np.ndar
     return below, above, beyond
 
 
-def choose(profile: MapProfile, travel: np.ndarray, weight: np.ndarray, target: float) -> Choice:
-    """The cheapest candidate whose predicted share of pixels over ``target`` texels is in budget."""
-    total = float(weight.sum())
+def _weighted_percentile(values: np.ndarray, share: np.ndarray, q: float) -> float:
+    if values.size == 0:
+        return 0.0
+    order = np.argsort(values)
+    cumulative = np.cumsum(share[order])
+    return float(values[order][min(int(np.searchsorted(cumulative, q)), values.size - 1)])
+
+
+def choose(parts: list[tuple[MapProfile, np.ndarray, np.ndarray]], target: float) -> Choice:
+    """The cheapest candidate whose predicted share of pixels over ``target`` texels is in budget.
+
+    ``parts``: (profile, travel, weight) per surface drawn with the one setting (view_travels' output
+    with the surface's map profile); the budgets hold over all their pixels together.  Pixels are
+    first summed per rung pair, so a frame costs a few small array operations per candidate.
+    """
+    total = float(sum(weight.sum() for _, _, weight in parts))
     if total <= 0.0:  # the view shows none of it (or the model cannot tell what): nothing to save on
         return Choice(Candidate(EXACT), 0.0, 0.0, 0.0, 0.0, 0.0)
-    share = weight / total
-    order = np.argsort(travel)
-    cumulative = np.cumsum(share[order])
-    travel_p50 = (
-        float(travel[order][min(np.searchsorted(cumulative, 0.5), travel.size - 1)]) if travel.size else 0.0
-    )
-    travel_p99 = (
-        float(travel[order][min(np.searchsorted(cumulative, 0.99), travel.size - 1)]) if travel.size else 0.0
-    )
-    below, above, beyond = _rungs(profile, travel)
-    exact_cost = float(np.sum(share * np.maximum(profile.exact_samples[below], profile.exact_samples[above])))
-    exact = Choice(Candidate(EXACT), 0.0, exact_cost, exact_cost, travel_p50, travel_p99)
-    if beyond.any() and share[beyond].sum() > EXCEED_BUDGET:
-        return exact
-    over = profile.exceed(target)
-    wrong = profile.exceed(max(WRONG_TEXELS, target))
+    travel = np.concatenate([t for _, t, _ in parts])
+    share_all = np.concatenate([w for _, _, w in parts]) / total
+    p50, p99 = _weighted_percentile(travel, share_all, 0.5), _weighted_percentile(travel, share_all, 0.99)
+    # Per part: the share of its pixels whose worse rung pair is (k, k + 1), as a (K,) histogram.
+    histograms = []
+    beyond_share = 0.0
+    for profile, t, w in parts:
+        below, _, beyond = _rungs(profile, t)
+        histograms.append(np.bincount(below, weights=w / total, minlength=len(profile.travels)))
+        beyond_share += float(w[beyond].sum() / total)
+
+    def pair_worst(table: np.ndarray) -> np.ndarray:
+        """(..., K) per rung -> the worse of rungs k and k + 1 (the last rung stands alone)."""
+        return np.maximum(table, np.concatenate([table[..., 1:], table[..., -1:]], axis=-1))
+
+    def mean_over_pixels(table_of) -> np.ndarray:
+        """Σ over parts of histogram · pair_worst(table): tables (C, K) or (K,) -> (C,) or scalar."""
+        return sum(np.nansum(pair_worst(table_of(p)) * h, axis=-1) for (p, _, _), h in zip(parts, histograms))
+
+    exact_cost = float(mean_over_pixels(lambda p: p.exact_samples))
+    best = Choice(Candidate(EXACT), 0.0, exact_cost, exact_cost, p50, p99)
+    if beyond_share > EXCEED_BUDGET:
+        return best
     wrong_budget = WRONG_BUDGET_LOOSE if target >= LOOSE_TARGET else WRONG_BUDGET_STRICT
-    best = exact
-    best_cost = exact_cost * EXACT_SAMPLE_COST
-    for c, candidate in enumerate(profile.candidates):
-        pixel_over = np.maximum(over[c, below], over[c, above])
-        pixel_wrong = np.maximum(wrong[c, below], wrong[c, above])
-        pixel_samples = np.maximum(profile.samples[c, below], profile.samples[c, above])
-        if not np.isfinite(pixel_samples[share > 0]).all():
-            continue
-        predicted_over = float(np.sum(share * pixel_over))
-        predicted_wrong = float(np.sum(share * pixel_wrong))
-        if predicted_over > EXCEED_BUDGET or predicted_wrong > wrong_budget:
-            continue
-        samples = float(np.sum(share * np.where(share > 0, pixel_samples, 0.0)))
-        unit = SECANT_SAMPLE_COST if candidate.method_id == "SECANT" else 1.0
-        if samples * unit < best_cost:
-            best = Choice(candidate, predicted_over, samples, exact_cost, travel_p50, travel_p99)
-            best_cost = samples * unit
+    # Unsimulated (too many steps) wherever some pixel needs it: infinite samples rule the candidate out.
+    needed = [h > 0 for h in histograms]
+    simulated = np.all(
+        [np.isfinite(pair_worst(p.samples)[:, need]).all(axis=1) for (p, _, _), need in zip(parts, needed)],
+        axis=0,
+    )
+    finite = lambda table: np.where(np.isfinite(table), table, 0.0)  # noqa: E731  (masked by `simulated`)
+    samples = mean_over_pixels(lambda p: finite(p.samples))
+    over = mean_over_pixels(lambda p: p.exceed(target))
+    wrong = mean_over_pixels(lambda p: p.exceed(max(WRONG_TEXELS, target)))
+    unit = np.array([SECANT_SAMPLE_COST if c.method_id == "SECANT" else 1.0 for c in CANDIDATES])
+    cost = np.where(simulated & (over <= EXCEED_BUDGET) & (wrong <= wrong_budget), samples * unit, np.inf)
+    c = int(np.argmin(cost))
+    if cost[c] < exact_cost * EXACT_SAMPLE_COST:
+        best = Choice(CANDIDATES[c], float(over[c]), float(samples[c]), exact_cost, p50, p99)
     return best
 
 
 # ---- Per surface and view ------------------------------------------------------------------------
 
-# Triangles sampled per surface and view: the pixel-weighted travel distribution needs no more, and a
-# dense mesh then costs the same per frame as a light one.
-MAX_VIEW_TRIANGLES = 4096
-SUBDIVISIONS = 2  # each triangle judged as 4**2 pieces
 _PROFILES: dict[str, MapProfile] = {}
 _PROFILES_KEPT = 16  # height maps whose profile is kept (a few MB each at the default ray count)
 
@@ -394,10 +423,13 @@ def profile_for(surface) -> MapProfile:
 
 
 def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
-    """view_travels for a core.records.Surface's base triangles (at most MAX_VIEW_TRIANGLES of them)."""
+    """view_travels for a core.records.Surface's base triangles (about MAX_VIEW_PIECES pieces of them)."""
     shell = surface.shell
     count = shell.triangle_count
-    stride = max(1, math.ceil(count / MAX_VIEW_TRIANGLES))
+    subdivisions = 0
+    while subdivisions < MAX_SUBDIVISIONS and count * 4 ** (subdivisions + 1) <= MAX_VIEW_PIECES:
+        subdivisions += 1
+    stride = max(1, math.ceil(count / MAX_VIEW_PIECES))
     picked = np.arange(0, count, stride)
     # The shell's first 3 T vertices are its cap, one triangle per base triangle in order; one unit of
     # texture-space z below it (the map's z column) is the shell's bottom.
@@ -406,27 +438,31 @@ def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
     rows = np.array(shell.tri_tex_from_world[picked], dtype=np.float64)
     rows[:, 0] *= surface.field.width  # uv -> texels
     rows[:, 1] *= surface.field.height
-    return view_travels(rows, top, bottom, view)
+    return view_travels(rows, top, bottom, view, subdivisions)
 
 
-def choose_for_view(surface, view, target: float) -> Choice:
-    travel, weight = surface_travels(surface, view)
-    return choose(profile_for(surface), travel, weight, target)
+def choose_for_view(surfaces: list, view, target: float) -> Choice:
+    """One setting for these core.records.Surface records drawn together in ``view``."""
+    parts = [(profile_for(surface), *surface_travels(surface, view)) for surface in surfaces]
+    return choose(parts, target)
 
 
-def settings_for_view(settings, surface, view):
-    """The Automatic method's settings for this surface and view (``settings``: its exact fallback)."""
+def settings_for_view(settings, surfaces: list, view):
+    """The Automatic method's settings for these surfaces in this view (``settings``: its exact fallback)."""
     from .step_policy import budgets
 
     if not settings.automatic:
         return settings
-    choice = choose_for_view(surface, view, settings.error_target)
+    choice = choose_for_view(surfaces, view, settings.error_target)
     candidate = choice.candidate
+    chosen_by = f"{candidate.label()}: {choice.reason}"
     if candidate.method_id == EXACT:
-        return settings.with_(chosen_by=f"{candidate.label()}: {choice.reason}")
-    size = max(surface.field.width, surface.field.height)
-    u0, v0, u1, v1 = surface.shell.uv_domain
-    travel_texels = max(u1 - u0, v1 - v0, 1e-6) * size
+        return settings.with_(chosen_by=chosen_by)
+    size = max(max(s.field.width, s.field.height) for s in surfaces)
+    travel_texels = size * max(
+        max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1], 1e-6)
+        for s in surfaces
+    )
     fields = budgets(
         candidate.method_id,
         settings.error_target,
@@ -435,6 +471,4 @@ def settings_for_view(settings, surface, view):
         density=candidate.density,
         refine=candidate.refine,
     )
-    return settings.with_(
-        method_id=candidate.method_id, chosen_by=f"{candidate.label()}: {choice.reason}", **fields
-    )
+    return settings.with_(method_id=candidate.method_id, chosen_by=chosen_by, **fields)

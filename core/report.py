@@ -218,6 +218,12 @@ def recommend(rows: list[dict], *, max_error: float = 0.5, max_holes: float = 0.
     return min(ok, key=lambda r: r["time_ms"]) if ok else None
 
 
+def _setting_cell(row: dict) -> str:
+    """The row's setting; for the Automatic method, what it picked too."""
+    picked = row.get("chosen_by", "").partition(": ")[0]
+    return f"{row['setting']} → {picked}" if picked else row["setting"]
+
+
 def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
     rows = results.get("methods", [])
     gt = results.get("ground_truth", {})
@@ -246,6 +252,18 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         parts.append(
             "<p>No render here stays under half a texel of error at the 99th percentile; raise the quality "
             "settings (more steps) or use the interval grid.</p>"
+        )
+    automatic = [r for r in rows if r.get("chosen_by")]
+    if automatic:
+        items = "".join(
+            f"<li>{e(r['setting'])}: <b>{e(r['chosen_by'].partition(': ')[0])}</b>, because "
+            f"{e(r['chosen_by'].partition(': ')[2])}; measured p99 "
+            f"{_num(r['vs_reference']['uv_error_texels']['p99'])} texels vs exact, {_num(r['time_ms'])} ms</li>"
+            for r in automatic
+        )
+        parts.append(
+            "<p>The <b>Automatic</b> method (the panel's default) picked, for this camera's view:</p>"
+            f"<ul>{items}</ul>"
         )
     parts.append(
         "<p>Read the plot left to right: further left is faster, lower is more accurate. Points ringed in black are "
@@ -331,7 +349,7 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         test = r.get("image_test", {})
         parts.append(
             f"<tr class='{'front' if id(r) in front else ''}'><td class='l'>{e(r['method'])}</td>"
-            f"<td class='l'>{e(r['setting'])}</td><td>{_num(r['time_ms'])}</td><td>{_num(r['fetches_per_pixel'])}</td>"
+            f"<td class='l'>{e(_setting_cell(r))}</td><td>{_num(r['time_ms'])}</td><td>{_num(r['fetches_per_pixel'])}</td>"
             f"<td>{_num(r['iterations_per_pixel'])}</td><td>{_num(ref['uv_error_texels']['p99'])}</td>"
             f"<td>{_num(ref['coverage']['hole_rate'] * 100, 2)}%</td><td>{_num(mesh['uv_error_texels']['p99'])}{mark}</td>"
             f"<td>{_num(mesh['depth_error_relative']['p99'])}</td><td>{_num(mesh.get('normal_error_deg', {}).get('p50'))}</td>"

@@ -61,7 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="METHOD",
         help="methods to compare: ID for its default quality settings, or ID:N for N steps "
-        "(steps per texel for INTERVAL); e.g. INTERVAL POM:16 BUMP. Default: interval grid, "
+        "(N x N blocks for INTERVAL, an error target of N texels for AUTO); e.g. AUTO:0.1 INTERVAL POM:16 BUMP. "
+        "Default: the Automatic method at 0.05 and 0.5 texel, the interval grid, "
         f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {comparison.MAX_STEPS} "
         "(a second per frame past that)",
     )

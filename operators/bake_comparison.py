@@ -15,6 +15,8 @@ from . import bake_job, open_report
 
 
 def _method_label(method_id: str) -> str:
+    if method_id == methods.AUTOMATIC:
+        return methods.AUTOMATIC_LABEL
     return "Interval Grid" if method_id == "INTERVAL" else title_case(methods.method(method_id).label)
 
 

@@ -24,7 +24,17 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import comparison, curved_reference, displaced_mesh, evaluate, images, report
+from ..core import (
+    comparison,
+    curved_reference,
+    displaced_mesh,
+    evaluate,
+    images,
+    method_choice,
+    methods,
+    report,
+    step_policy,
+)
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
 from ..core.records import MethodSettings, View
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
@@ -470,8 +480,22 @@ class BakeJob:
         report.write_results(self.out_dir, self.results)
         yield 1.0, f"report written: {self.out_dir / 'report.html'}"
 
+    def _settings(self, entry: PlanEntry) -> MethodSettings:
+        if entry.method_id != methods.AUTOMATIC:
+            return MethodSettings(method_id=entry.method_id, **entry.params)
+        # The Automatic method: what it picks for the camera's view of these surfaces, as the viewport does.
+        size = max(max(s.field.width, s.field.height) for s in self.surfaces)
+        travel = max(
+            max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1])
+            for s in self.surfaces
+        )
+        base = step_policy.settings_for(
+            {"method": methods.AUTOMATIC, **entry.params}, texture_size=(size, size), max_travel_uv=travel
+        )
+        return method_choice.settings_for_view(MethodSettings(**base), self.surfaces, self.view)
+
     def _run_method(self, entry: PlanEntry) -> dict:
-        settings = MethodSettings(method_id=entry.method_id, **entry.params)
+        settings = self._settings(entry)
         result = offscreen.render(self.surfaces, self.view, settings)
         times = offscreen.time_frames(
             self.surfaces, self.view, settings, repeats=self.options.repeats, warmup=1
@@ -521,6 +545,7 @@ class BakeJob:
             "setting": entry.setting,
             "params": entry.params,
             "label": settings.label(),
+            "chosen_by": settings.chosen_by,
             "time_ms": 1000 * statistics.median(times),
             "times_ms": [1000 * t for t in times],
             "backend": gpu.platform.backend_type_get(),

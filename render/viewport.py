@@ -141,6 +141,7 @@ class _Entry:
     curved_basis: tuple = ()
     debug_view: str = "SHADED"
     chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn
+    chosen_key: tuple = ()  # what it was picked for (settings, surface, view)
     problems: list = field(default_factory=list)
     error: str = ""
 
@@ -561,11 +562,22 @@ def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_k
         mode = entry.debug_view if entry.debug_view in debug_views.DEBUG_MODES else "SHADED"
         settings = entry.settings
         if settings.automatic:  # the cheapest setting for this view (the map's profile: once per map)
-            try:
-                settings = method_choice.settings_for_view(settings, entry.surface, view)
-            except Exception as error:  # keep the exact fallback, say why once
-                _record_error(entry, f"automatic method: {type(error).__name__}: {error}")
-            entry.chosen = settings
+            key = (
+                settings,
+                id(entry.surface),
+                view.view_matrix.tobytes(),
+                view.projection.tobytes(),
+                view.width,
+                view.height,
+            )
+            if key != entry.chosen_key:  # a redraw of an unchanged view keeps its pick (about 10 ms each)
+                try:
+                    entry.chosen = method_choice.settings_for_view(settings, [entry.surface], view)
+                except Exception as error:  # keep the exact fallback, say why once
+                    _record_error(entry, f"automatic method: {type(error).__name__}: {error}")
+                    entry.chosen = settings
+                entry.chosen_key = key
+            settings = entry.chosen
         groups.setdefault((settings, mode), []).append(entry)
     drawn = 0
     legends: list[str] = []

@@ -38,14 +38,15 @@ def _scenes():
 SCENES = _scenes()
 
 
-def automatic_settings(surface, view, target, flip_u=False, flip_v=False) -> MethodSettings:
+def automatic_settings(surfaces, view, target, flip_u=False, flip_v=False) -> MethodSettings:
+    surface = surfaces[0]
     u0, v0, u1, v1 = surface.shell.uv_domain
     base = step_policy.settings_for(
         {"method": "AUTO", "error_target": target, "flip_tangent": flip_u, "flip_bitangent": flip_v},
         texture_size=(surface.field.width, surface.field.height),
         max_travel_uv=max(u1 - u0, v1 - v0, 1e-6),
     )
-    return method_choice.settings_for_view(MethodSettings(**base), surface, view)
+    return method_choice.settings_for_view(MethodSettings(**base), surfaces, view)
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,7 @@ def picks(gpu_info):
     out = {}
     for name, (surfaces, view, flip_u, flip_v) in SCENES.items():
         for target in (STRICT, LOOSE):
-            settings = automatic_settings(surfaces[0], view, target, flip_u, flip_v)
+            settings = automatic_settings(surfaces, view, target, flip_u, flip_v)
             out[(name, target)] = (settings, accuracy.evaluate_view(surfaces, view, settings).metrics)
     return out
 

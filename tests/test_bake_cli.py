@@ -409,3 +409,24 @@ def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_pat
     assert not (out / "cycles.png").exists()  # the interrupted render is not kept as the reference
     assert json.loads((out / "results.json").read_text())["complete"] is False
     assert "Incomplete bake" in (out / "report.html").read_text()
+
+
+def test_the_automatic_method_is_baked_with_what_it_picked_and_why(addon, gpu_info, tmp_path, capsys):
+    """AUTO:N bakes the Automatic method at an error target of N texels: its row names the pick and the
+    reason, the report says it, and its error against the exact reference meets the target."""
+    import json
+
+    tiny_scene()
+    args = ["bake", "--out", str(tmp_path), "--methods", "AUTO:0.5", "AUTO:0.05", *FAST[2:]]
+    assert cli.main(args) == 0, capsys.readouterr().err
+    results = json.loads((tmp_path / "results.json").read_text())
+    rows = results["methods"]
+    assert [r["setting"] for r in rows] == ["target 0.5 texel", "target 0.05 texel"]
+    for row, target in zip(rows, (0.5, 0.05)):
+        assert row["method"] == "Automatic" and row["label"].startswith("Automatic: ")
+        assert "because" not in row["chosen_by"] and ": " in row["chosen_by"]
+        assert row["vs_reference"]["uv_error_texels"]["p99"] <= target
+    html = (tmp_path / "report.html").read_text()
+    assert "The <b>Automatic</b> method" in html and rows[0]["chosen_by"].partition(": ")[0] in html
+    with pytest.raises(ValueError, match="error target"):
+        comparison.parse_methods(["AUTO:0"])

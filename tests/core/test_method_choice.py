@@ -78,14 +78,14 @@ def test_a_plane_seen_orthographically_has_its_analytic_travel(elevation):
 
 
 def test_nothing_seen_chooses_exact(smooth_profile):
-    choice = method_choice.choose(smooth_profile, np.array([4.0, 8.0]), np.zeros(2), 0.5)
+    choice = method_choice.choose([(smooth_profile, np.array([4.0, 8.0]), np.zeros(2))], 0.5)
     assert choice.candidate.method_id == method_choice.EXACT
 
 
 def test_a_looser_target_never_costs_more(smooth_profile):
     costs = []
     for target in (0.01, 0.05, 0.2, 0.5, 1.0):
-        c = method_choice.choose(smooth_profile, np.full(10, 8.0), np.ones(10), target)
+        c = method_choice.choose([(smooth_profile, np.full(10, 8.0), np.ones(10))], target)
         unit = method_choice.EXACT_SAMPLE_COST if c.candidate.method_id == method_choice.EXACT else 1.0
         unit = method_choice.SECANT_SAMPLE_COST if c.candidate.method_id == "SECANT" else unit
         costs.append(c.predicted_samples * unit)
@@ -93,9 +93,9 @@ def test_a_looser_target_never_costs_more(smooth_profile):
 
 
 def test_smooth_and_steep_takes_a_cheap_search_spikes_at_grazing_take_the_exact_grid(smooth_profile):
-    steep = method_choice.choose(smooth_profile, np.full(10, 2.0), np.ones(10), 0.05)
+    steep = method_choice.choose([(smooth_profile, np.full(10, 2.0), np.ones(10))], 0.05)
     assert steep.candidate.method_id in {"POM", "SECANT"}
     assert steep.predicted_samples < steep.exact_samples
     spikes = method_choice.map_profile(_field("spikes"), rays=256)
-    grazing = method_choice.choose(spikes, np.full(10, 256.0), np.ones(10), 0.05)
+    grazing = method_choice.choose([(spikes, np.full(10, 256.0), np.ones(10))], 0.05)
     assert grazing.candidate.method_id == method_choice.EXACT
