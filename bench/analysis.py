@@ -24,8 +24,10 @@ TARGETS: dict[str, dict[str, float]] = {
     "strict": {"p99_texels": 0.05, "wrong_hit_rate": 0.001, "hole_rate": 0.001},
 }
 
-# Which family the issue's targets compare the default against.
-DEFAULT_FAMILY = "INTERVAL+CELLS_MAXMIP"  # MethodSettings() and the panel's default
+# Which family the issues' targets compare the default against: the panel's default, the Automatic
+# method (bench/sweep.py asks it for each target); the exact default it falls back to is its own row.
+DEFAULT_FAMILY = "AUTO"
+EXACT_DEFAULT_FAMILY = "INTERVAL+CELLS_MAXMIP"  # MethodSettings(): the exact interval grid
 POM_FAMILY = "POM"
 NO_PREPROCESSING_FAMILIES = ("POM", "RELIEF", "SECANT", "CELLS")
 MAXMIP_FAMILY = "MAXMIP"
@@ -157,6 +159,7 @@ def equal_error_rows(records: list[dict]) -> list[dict]:
                         "wrong_hit_rate": c["wrong_hit_rate"],
                         "hole_rate": c["hole_rate"],
                         "interval_violation_rate": c.get("interval_violation_rate"),
+                        "iterations_slowest_lane_8x4": c.get("iterations_slowest_lane_8x4"),
                     }
                 )
     return rows
@@ -177,7 +180,7 @@ def target_checks(rows: list[dict]) -> list[dict]:
     scenes = sorted({r["scene"] for r in rows})
     checks = []
 
-    def speedups(target: str, others: Sequence[str], fetches: bool = False):
+    def speedups(target: str, others: Sequence[str], measure: str = "frame_ms"):
         values, default_missing, other_missing = [], [], []
         for scene in scenes:
             d = by.get((scene, target, DEFAULT_FAMILY))
@@ -188,16 +191,17 @@ def target_checks(rows: list[dict]) -> list[dict]:
             if not cands:
                 other_missing.append(scene)
                 continue
-            if fetches:
-                best = min(c["fetches_per_pixel"] for c in cands)
-                values.append(best / max(d["fetches_per_pixel"], 1e-9))
-            else:
-                best = min(c["frame_ms"] for c in cands)
-                values.append(best / d["frame_ms"])
+            known = [c[measure] for c in cands if c.get(measure) is not None]
+            if not known or d.get(measure) is None:
+                other_missing.append(scene)
+                continue
+            values.append(min(known) / max(d[measure], 1e-9))
         return values, default_missing, other_missing
 
-    def add(name: str, target: str, others: Sequence[str], stat: str, bound: float, fetches: bool = False):
-        values, dmiss, omiss = speedups(target, others, fetches)
+    def add(
+        name: str, target: str, others: Sequence[str], stat: str, bound: float, measure: str = "frame_ms"
+    ):
+        values, dmiss, omiss = speedups(target, others, measure)
         med = _median(values)
         worst = min(values) if values else None
         figure = med if stat == "median" else worst
@@ -232,7 +236,7 @@ def target_checks(rows: list[dict]) -> list[dict]:
         NO_PREPROCESSING_FAMILIES,
         "median",
         10.0,
-        fetches=True,
+        measure="fetches_per_pixel",
     )
     add("loose: default >= 1.5x faster than POM (median)", "loose", (POM_FAMILY,), "median", 1.5)
     add("loose: default never slower than POM (every scene)", "loose", (POM_FAMILY,), "min", 1.0)
@@ -244,6 +248,34 @@ def target_checks(rows: list[dict]) -> list[dict]:
             "min",
             1.0,
         )
+    # Issue 13 (the Automatic method): strict everywhere, never more work than max-mip, far less than the
+    # fixed-step searches; at loose, as fast as POM.
+    add(
+        "strict: default never more fetches than max-mip alone (every scene)",
+        "strict",
+        (MAXMIP_FAMILY,),
+        "min",
+        1.0,
+        measure="fetches_per_pixel",
+    )
+    add(
+        "strict: default never more slowest-lane (8x4) iterations than max-mip alone (every scene)",
+        "strict",
+        (MAXMIP_FAMILY,),
+        "min",
+        1.0,
+        measure="iterations_slowest_lane_8x4",
+    )
+    add(
+        "strict: default >= 2x fewer fetches than the best of POM, relief and secant where they reach it (median)",
+        "strict",
+        ("POM", "RELIEF", "SECANT"),
+        "median",
+        2.0,
+        measure="fetches_per_pixel",
+    )
+    add("loose: default's time within 10% of POM's (every scene)", "loose", (POM_FAMILY,), "min", 1 / 1.1)
+    add("loose: default faster than POM (median)", "loose", (POM_FAMILY,), "median", 1.0)
     return checks
 
 
@@ -289,7 +321,7 @@ def readme_table(doc: dict) -> str:
             "|---|---|---|---|---|",
         ]
         sel = [r for r in rows if r["target"] == target]
-        families = sorted({r["family"] for r in sel}, key=lambda f: (f != DEFAULT_FAMILY, f))
+        families = sorted({r["family"] for r in sel}, key=lambda f: (f != DEFAULT_FAMILY, f != EXACT_DEFAULT_FAMILY, f))
         all_families = sorted({r["family"] for r in doc["records"] if r["family"] != PLAIN_FAMILY})
         for family in families + [f for f in all_families if f not in families]:
             fr = [r for r in sel if r["family"] == family]
@@ -300,7 +332,7 @@ def readme_table(doc: dict) -> str:
                 f"{_fmt(_median([r['fetches_per_pixel'] for r in fr]), 1)} |"
             )
         lines.append("")
-    lines += ["Targets (issue 4):", ""]
+    lines += ["Targets (issues 4 and 13; the default is the Automatic method, AUTO):", ""]
     for c in doc.get("targets", []):
         verdict = "met" if c["met"] else "**missed**"
         extra = []

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..core import camera, height_maps, heightfield, pyramids
+from ..core import camera, height_maps, heightfield, method_choice, methods, pyramids, step_policy
 from ..core import shell as shell_mod
 from ..render import accuracy, gpu_context, gpu_resources, offscreen
 from ..render.passes import MethodSettings, Surface, View
@@ -33,7 +33,13 @@ from . import analysis
 # shading, no shadow): the practical lower limit of any per-pixel method.
 PLAIN = MethodSettings(method_id="BUMP", shadow=False)
 
+# The Automatic method (the panel's default) has no ladder of its own: per scene it is asked for the
+# strict and the loose target and draws what it picks for that view (automatic_ladder).
+AUTOMATIC_FAMILY = "AUTO"
+AUTOMATIC_TARGETS = (0.5, 0.05)  # loose first: a ladder runs from cheap to expensive
+
 FAMILIES: dict[str, MethodSettings] = {
+    AUTOMATIC_FAMILY: MethodSettings(automatic=True),
     "POM": MethodSettings(method_id="POM"),
     "RELIEF": MethodSettings(method_id="RELIEF", refine=6),
     "SECANT": MethodSettings(method_id="SECANT", refine=4),
@@ -157,6 +163,25 @@ def full_config() -> Config:
         full_ladders=True,
         time_all=True,
     )
+
+
+def automatic_ladder(surfs: list[Surface], view_: View) -> list[tuple[str, MethodSettings]]:
+    """The Automatic method at the loose and the strict target: its pick for this view, as the viewport does."""
+    size = max(max(s.field.width, s.field.height) for s in surfs)
+    travel = max(
+        max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1])
+        for s in surfs
+    )
+    out = []
+    for target in AUTOMATIC_TARGETS:
+        base = step_policy.settings_for(
+            {"method": methods.AUTOMATIC, "error_target": target},
+            texture_size=(size, size),
+            max_travel_uv=travel,
+        )
+        picked = method_choice.settings_for_view(MethodSettings(**base), surfs, view_)
+        out.append((f"target={target:g}: {picked.chosen_by.partition(': ')[0]}", picked))
+    return out
 
 
 def ladders(family: str, full: bool) -> list[list[tuple[str, MethodSettings]]]:
@@ -337,7 +362,12 @@ def run_scene(scene: Scene, cfg: Config, families: list[str], info: dict) -> lis
     judged.append((analysis.PLAIN_FAMILY, "shadow=off", PLAIN, _metrics(plain_ev, PLAIN)))
     timed = [0]
     for family in families:
-        for ladder in ladders(family, cfg.full_ladders):
+        family_ladders = (
+            [automatic_ladder(surfs, v_acc)]
+            if family == AUTOMATIC_FAMILY
+            else ladders(family, cfg.full_ladders)
+        )
+        for ladder in family_ladders:
             rungs = []
             for label, s in ladder:
                 m = _metrics(accuracy.evaluate_view(surfs, v_acc, s, ref=ref), s)
@@ -513,6 +543,8 @@ def run(cfg: Config, families: list[str] | None = None) -> dict:
     chosen: dict[str, MethodSettings] = {}
     ref_scene = Scene("smooth_noise", elevation=30.0).name
     for family in families:
+        if family == AUTOMATIC_FAMILY:
+            continue  # picked per view: a scaled copy of one pick would not be what it draws
         rec = [r for r in records if r["scene"] == ref_scene and r["family"] == family]
         pick = analysis.cheapest(rec, "strict") or analysis.cheapest(rec, "loose")
         pick = pick or (rec[-1] if rec else None)
