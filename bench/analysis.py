@@ -321,7 +321,9 @@ def readme_table(doc: dict) -> str:
             "|---|---|---|---|---|",
         ]
         sel = [r for r in rows if r["target"] == target]
-        families = sorted({r["family"] for r in sel}, key=lambda f: (f != DEFAULT_FAMILY, f != EXACT_DEFAULT_FAMILY, f))
+        families = sorted(
+            {r["family"] for r in sel}, key=lambda f: (f != DEFAULT_FAMILY, f != EXACT_DEFAULT_FAMILY, f)
+        )
         all_families = sorted({r["family"] for r in doc["records"] if r["family"] != PLAIN_FAMILY})
         for family in families + [f for f in all_families if f not in families]:
             fr = [r for r in sel if r["family"] == family]

@@ -34,6 +34,7 @@ import numpy as np
 
 from . import methods
 from .heightfield import HeightField
+from .pyramids import MinMaxPyramid, build_minmax_pyramid
 from .reference import first_hit
 
 # Travel ladder, texels per unit height: head-on (0.25) to grazing (4096, beyond ~86 degrees on a shell
@@ -63,7 +64,11 @@ SECANT_SAMPLE_COST = 1.15
 # The exact default's samples per pixel: pass 1 (about 2 per pixel, amortised over its block), then the
 # cell walk until the hit, at most what max-mip costs (about one node per level and a few leaves: the
 # quick sweep measured 12.1 fetches per pixel for max-mip alone, median, on 1024^2 maps: 11 levels).
-EXACT_PASS1_SAMPLES = 2.0
+# Pass 1 bounds blocks of 4 x 4 pixels (the default block); a block's beam is 4 pixels' footprint wide,
+# 2**level cells: the profile keeps the exact default's cost for each of these levels.
+BLOCK_SIDE = 4
+BLOCK_PIXELS = BLOCK_SIDE * BLOCK_SIDE
+BLOCK_LEVELS = tuple(range(0, 8))
 
 # Pieces of the base triangles judged per surface and view: the pixel-weighted travel distribution needs
 # no more, and a dense mesh then costs the same per frame as a light one (about 10 ms in numpy).  A
@@ -72,7 +77,8 @@ EXACT_PASS1_SAMPLES = 2.0
 MAX_VIEW_PIECES = 4096
 MAX_SUBDIVISIONS = 2
 
-EXACT = "EXACT"
+EXACT = "EXACT"  # the interval grid with its default exact inner search
+EXACT_MAXMIP = "MAXMIP"  # max-mip alone
 
 
 @dataclass(frozen=True)
@@ -81,9 +87,15 @@ class Candidate:
     density: float = 0.0  # linear steps per texel of travel
     refine: int = 0
 
+    @property
+    def exact(self) -> bool:
+        return self.method_id in (EXACT, EXACT_MAXMIP)
+
     def label(self) -> str:
         if self.method_id == EXACT:
             return "exact interval grid"
+        if self.method_id == EXACT_MAXMIP:
+            return "exact max-mip traversal"
         name = methods.method(self.method_id).label
         steps = f"{self.density:g} steps per texel"
         return f"{name}, {steps}" + (f", {self.refine} refinements" if self.refine else "")
@@ -104,7 +116,8 @@ class MapProfile:
     candidates: tuple[Candidate, ...]
     errors: np.ndarray  # (C, K, R) sorted; inf where the setting was not simulated
     samples: np.ndarray  # (C, K) mean height samples per ray
-    exact_samples: np.ndarray  # (K,) the exact default's modelled samples per ray
+    exact_samples: np.ndarray  # (J, K) the exact default's samples per ray, per block beam level
+    maxmip_samples: np.ndarray  # (K,) max-mip alone: node visits and leaf tests, replayed per ray
 
     def exceed(self, threshold: float) -> np.ndarray:
         """(C, K) share of rays whose error is over ``threshold`` (kept per threshold: asked every frame)."""
@@ -124,16 +137,17 @@ class Choice:
     exact_samples: float  # the exact default's, for the reason
     travel_p50: float
     travel_p99: float
+    exact_candidate: Candidate = Candidate(EXACT)  # the cheaper exact walk, the one it is weighed against
 
     @property
     def reason(self) -> str:
         view = f"travel {self.travel_p50:.3g}-{self.travel_p99:.3g} texels per height (median-p99)"
-        if self.candidate.method_id == EXACT:
+        if self.candidate.exact:
             return f"no approximate search meets the target at this view ({view})"
         return (
             f"predicted {100 * self.predicted_exceed:.2g}% of pixels over the target, "
             f"{self.predicted_samples:.3g} samples per pixel against {self.exact_samples:.3g} "
-            f"for the exact interval grid ({view})"
+            f"for the {self.exact_candidate.label()} ({view})"
         )
 
 
@@ -244,12 +258,141 @@ def _uv_error(field: HeightField, o, d, t, ref) -> np.ndarray:
     return np.where(ref.hit, err, np.inf)
 
 
-def _exact_samples(field: HeightField, o, d, ref) -> float:
-    """The exact default's modelled samples: pass 1, then cells to the hit, capped at max-mip's cost."""
-    levels = math.ceil(math.log2(max(field.width, field.height, 1))) + 1
-    t = np.where(ref.hit, ref.t, 1.0)
-    cells = (np.abs(d[:, 0]) * field.width + np.abs(d[:, 1]) * field.height) * t + 1.0
-    return float(EXACT_PASS1_SAMPLES + np.minimum(cells, levels + 2.0).mean())
+def _maxmip_samples(
+    pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, t_start=None, start_level=None
+) -> np.ndarray:
+    """Per ray, the node visits and leaf tests of ``methods/maxmip.glsl``'s traversal over t in [0, 1].
+
+    The traversal is replayed step for step (start level from the travel, skip a node the ray passes
+    above, descend where it may touch, climb after a leaf); a leaf ends the walk where the exact hit
+    (``ref``) lies in it, so only the cost is modelled, not the leaf's own intersection."""
+    width, height = pyramid.texels
+    size = np.array([width, height], dtype=np.float64)
+    top = pyramid.max_level_repeat if pyramid.wrap == "REPEAT" else len(pyramid.levels) - 1
+    levels = [pyramid.level(k)[1] for k in range(top + 1)]  # max per node
+    co = o[:, :2] * size - 0.5 + pyramid.cell_offset
+    cd = d[:, :2] * size
+    sign = np.where(cd >= 0.0, 1.0, -1.0)
+    with np.errstate(divide="ignore"):
+        inv = np.where(np.abs(cd) > 1e-30, 1.0 / np.where(cd == 0.0, 1.0, cd), 1e30)
+    t = np.zeros(o.shape[0]) if t_start is None else np.array(t_start, dtype=np.float64)
+    travel = np.abs(cd).max(axis=1) * np.maximum(1.0 - t, 0.0)
+    level = np.clip(np.ceil(np.log2(np.maximum(travel, 1.0))), 0, top).astype(np.int64)
+    if start_level is not None:
+        level = np.clip(np.asarray(start_level, dtype=np.int64), 0, top)
+    t_hit = np.where(ref.hit, ref.t, np.inf)
+    count = np.zeros(o.shape[0])
+    active = np.ones(o.shape[0], dtype=bool)
+    budget = int(3 * (np.abs(cd).max() * 2 + 2) + 4 * top + 16)
+    for _ in range(budget):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        count[idx] += 1.0
+        lv, tt = level[idx], t[idx]
+        pc = co[idx] + tt[:, None] * cd[idx]
+        probe = pc + sign[idx] * np.maximum(1e-4, np.abs(pc) * 5e-7)
+        scale = np.exp2(lv.astype(np.float64))[:, None]
+        node = np.floor(probe / scale)
+        node_max = np.empty(idx.size)
+        for k in np.unique(lv):
+            sel = lv == k
+            grid = levels[k]
+            nx, ny = node[sel, 0].astype(np.int64), node[sel, 1].astype(np.int64)
+            if pyramid.wrap == "REPEAT":
+                nx, ny = nx % grid.shape[1], ny % grid.shape[0]
+            else:
+                nx, ny = np.clip(nx, 0, grid.shape[1] - 1), np.clip(ny, 0, grid.shape[0] - 1)
+            node_max[sel] = grid[ny, nx]
+        far = (node + np.maximum(sign[idx], 0.0)) * scale
+        t_side = (far - co[idx]) * inv[idx]
+        t_exit = np.minimum(t_side.min(axis=1), 1.0)
+        t_top = o[idx, 2] - node_max
+        skip = t_top > t_exit
+        done = np.zeros(idx.size, dtype=bool)
+        # Passes above the node: on to the next one, a level up.
+        t[idx[skip]] = np.maximum(t_exit[skip], tt[skip])
+        done |= skip & (t_exit >= 1.0)
+        level[idx[skip]] = np.minimum(lv[skip] + 1, top)
+        touch = ~skip
+        t[idx[touch]] = np.maximum(tt[touch], t_top[touch])
+        descend = touch & (lv > 0)
+        level[idx[descend]] = lv[descend] - 1
+        leaf = touch & (lv == 0)
+        count[idx[leaf]] += 1.0  # the leaf's patch test
+        found = leaf & (t_hit[idx] <= t_exit + 1e-9)
+        done |= found | (leaf & (t_exit >= 1.0))
+        moved = leaf & ~found
+        t[idx[moved]] = t_exit[moved]
+        level[idx[moved]] = np.minimum(lv[moved] + 1, top)
+        active[idx[done]] = False
+    return count
+
+
+def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: int) -> tuple:
+    """Per ray, the first t where it drops under the max of the level-``level`` node it is over (where
+    the interval grid's pass 1 bounds a block whose beam is about 2**level cells wide), and the nodes
+    visited on the way."""
+    width, height = pyramid.texels
+    size = np.array([width, height], dtype=np.float64)
+    level = min(level, (pyramid.max_level_repeat if pyramid.wrap == "REPEAT" else len(pyramid.levels) - 1))
+    grid = pyramid.level(level)[1]
+    co = o[:, :2] * size - 0.5 + pyramid.cell_offset
+    cd = d[:, :2] * size
+    sign = np.where(cd >= 0.0, 1.0, -1.0)
+    with np.errstate(divide="ignore"):
+        inv = np.where(np.abs(cd) > 1e-30, 1.0 / np.where(cd == 0.0, 1.0, cd), 1e30)
+    scale = float(2**level)
+    t = np.zeros(o.shape[0])
+    steps = np.zeros(o.shape[0])
+    active = np.ones(o.shape[0], dtype=bool)
+    for _ in range(int(np.abs(cd).max() / scale * 2 + 8)):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        steps[idx] += 1.0
+        pc = co[idx] + t[idx, None] * cd[idx]
+        node = np.floor((pc + sign[idx] * np.maximum(1e-4, np.abs(pc) * 5e-7)) / scale)
+        nx, ny = node[:, 0].astype(np.int64), node[:, 1].astype(np.int64)
+        if pyramid.wrap == "REPEAT":
+            nx, ny = nx % grid.shape[1], ny % grid.shape[0]
+        else:
+            nx, ny = np.clip(nx, 0, grid.shape[1] - 1), np.clip(ny, 0, grid.shape[0] - 1)
+        t_exit = np.minimum(((node + np.maximum(sign[idx], 0.0)) * scale - co[idx]) * inv[idx], np.inf).min(
+            axis=1
+        )
+        t_top = o[idx, 2] - grid[ny, nx]
+        under = t_top <= t_exit
+        t[idx[under]] = np.maximum(t[idx[under]], t_top[under])
+        t[idx[~under]] = t_exit[~under]
+        active[idx[under | (t_exit >= 1.0)]] = False
+    return np.minimum(t, 1.0), steps
+
+
+def _interval_samples(
+    pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, block_level: int
+) -> np.ndarray:
+    """Per ray, the exact default's cost for a block beam ``2**block_level`` cells wide: pass 1's share
+    (reading the block's interval, and 2 x 2 pyramid nodes per step of its beam shared by the block's
+    pixels), then the cell walk from the block's bound for l + 2 cells, then max-mip from level l
+    (``methods/cells_maxmip.glsl``)."""
+    width, height = pyramid.texels
+    t0, pass1_steps = _first_touch(pyramid, o, d, block_level)
+    pass1 = 1.0 + 4.0 * pass1_steps / BLOCK_PIXELS
+    per_t = np.abs(d[:, 0]) * width + np.abs(d[:, 1]) * height  # cells crossed per unit t
+    t_hit = np.where(ref.hit, ref.t, 1.0)
+    to_hit = per_t * np.maximum(t_hit - t0, 0.0) + 1.0
+    span = np.maximum(np.abs(d[:, :2] * [width, height]).max(axis=1) * (1.0 - t0), 1.0)
+    level = np.ceil(np.log2(span))
+    walk = level + 2.0
+    near = to_hit <= walk
+    cost = np.where(near, to_hit, walk)
+    far = np.flatnonzero(~near)
+    if far.size:
+        t_walked = t0[far] + walk[far] / np.maximum(per_t[far], 1e-30)
+        sub = type(ref)(ref.hit[far], ref.t[far], ref.uv[far], ref.z[far])
+        cost[far] += _maxmip_samples(pyramid, o[far], d[far], sub, t_walked, level[far])
+    return pass1 + cost
 
 
 def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) -> MapProfile:
@@ -259,11 +402,15 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
     index = {(c.method_id, c.density, c.refine): k for k, c in enumerate(CANDIDATES)}
     errors = np.full((len(CANDIDATES), len(TRAVELS), rays), np.inf)
     samples = np.full((len(CANDIDATES), len(TRAVELS)), np.inf)
-    exact = np.zeros(len(TRAVELS))
+    exact = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
+    maxmip = np.zeros(len(TRAVELS))
+    pyramid = build_minmax_pyramid(field)
     for k, travel in enumerate(TRAVELS):
         o, d = _rays(field, travel, rays, rng)
         ref = first_hit(field, o, d, 1.0)
-        exact[k] = _exact_samples(field, o, d, ref)
+        for j in BLOCK_LEVELS:
+            exact[j, k] = float(_interval_samples(pyramid, o, d, ref, j).mean())
+        maxmip[k] = float(_maxmip_samples(pyramid, o, d, ref).mean())
         for density in DENSITIES:
             n = _linear_steps(field, d, density)
             if int(n.max()) > MAX_SIMULATED_STEPS:
@@ -272,7 +419,9 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
                 c = index[(method_id, density, refine)]
                 errors[c, k] = np.sort(_uv_error(field, o, d, t, ref))
                 samples[c, k] = float(used.mean())
-    return MapProfile((field.width, field.height), np.array(TRAVELS), CANDIDATES, errors, samples, exact)
+    return MapProfile(
+        (field.width, field.height), np.array(TRAVELS), CANDIDATES, errors, samples, exact, maxmip
+    )
 
 
 def _subdivide(corners: np.ndarray, levels: int) -> np.ndarray:
@@ -332,7 +481,15 @@ def view_travels(
     )
     on_screen = (ndc.min(axis=1) <= 1.0).all(axis=1) & (ndc.max(axis=1) >= -1.0).all(axis=1)
     weight = np.where(seen[1] & ahead & on_screen, area, 0.0)
-    return travel, weight
+    # Texels per pixel from the piece's texel-space and screen areas: a block's beam is that times its
+    # side wide, which sets how tight pass 1's bound is (the profile's block levels).
+    texel = np.einsum("tij,tcj->tci", rows[:, :2, :3], middle) + rows[:, None, :2, 3]
+    f1, f2 = texel[:, 1] - texel[:, 0], texel[:, 2] - texel[:, 0]
+    texel_area = 0.5 * np.abs(f1[:, 0] * f2[:, 1] - f1[:, 1] * f2[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beam = BLOCK_SIDE * np.sqrt(texel_area / np.maximum(area, 1e-12))
+        level = np.clip(np.ceil(np.log2(np.maximum(beam, 1.0))), BLOCK_LEVELS[0], BLOCK_LEVELS[-1])
+    return travel, weight, np.nan_to_num(level, nan=BLOCK_LEVELS[-1]).astype(np.int64)
 
 
 def _rungs(profile: MapProfile, travel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -353,26 +510,34 @@ def _weighted_percentile(values: np.ndarray, share: np.ndarray, q: float) -> flo
     return float(values[order][min(int(np.searchsorted(cumulative, q)), values.size - 1)])
 
 
-def choose(parts: list[tuple[MapProfile, np.ndarray, np.ndarray]], target: float) -> Choice:
+def choose(parts: list[tuple], target: float) -> Choice:
     """The cheapest candidate whose predicted share of pixels over ``target`` texels is in budget.
 
-    ``parts``: (profile, travel, weight) per surface drawn with the one setting (view_travels' output
-    with the surface's map profile); the budgets hold over all their pixels together.  Pixels are
+    ``parts``: (profile, travel, weight, block level) per surface drawn with the one setting (its map
+    profile and view_travels' output); the budgets hold over all their pixels together.  Pixels are
     first summed per rung pair, so a frame costs a few small array operations per candidate.
     """
-    total = float(sum(weight.sum() for _, _, weight in parts))
+    total = float(sum(part[2].sum() for part in parts))
     if total <= 0.0:  # the view shows none of it (or the model cannot tell what): nothing to save on
         return Choice(Candidate(EXACT), 0.0, 0.0, 0.0, 0.0, 0.0)
-    travel = np.concatenate([t for _, t, _ in parts])
-    share_all = np.concatenate([w for _, _, w in parts]) / total
+    travel = np.concatenate([part[1] for part in parts])
+    share_all = np.concatenate([part[2] for part in parts]) / total
     p50, p99 = _weighted_percentile(travel, share_all, 0.5), _weighted_percentile(travel, share_all, 0.99)
     # Per part: the share of its pixels whose worse rung pair is (k, k + 1), as a (K,) histogram.
     histograms = []
     beyond_share = 0.0
-    for profile, t, w in parts:
-        below, _, beyond = _rungs(profile, t)
+    exact_cost = 0.0
+    maxmip_cost = 0.0
+    for profile, t, w, block_level in parts:
+        below, above, beyond = _rungs(profile, t)
         histograms.append(np.bincount(below, weights=w / total, minlength=len(profile.travels)))
         beyond_share += float(w[beyond].sum() / total)
+        exact = np.maximum(
+            profile.exact_samples[block_level, below], profile.exact_samples[block_level, above]
+        )
+        exact_cost += float(np.sum(w / total * exact))
+        maxmip = np.maximum(profile.maxmip_samples[below], profile.maxmip_samples[above])
+        maxmip_cost += float(np.sum(w / total * maxmip))
 
     def pair_worst(table: np.ndarray) -> np.ndarray:
         """(..., K) per rung -> the worse of rungs k and k + 1 (the last rung stands alone)."""
@@ -380,17 +545,23 @@ def choose(parts: list[tuple[MapProfile, np.ndarray, np.ndarray]], target: float
 
     def mean_over_pixels(table_of) -> np.ndarray:
         """Σ over parts of histogram · pair_worst(table): tables (C, K) or (K,) -> (C,) or scalar."""
-        return sum(np.nansum(pair_worst(table_of(p)) * h, axis=-1) for (p, _, _), h in zip(parts, histograms))
+        return sum(
+            np.nansum(pair_worst(table_of(part[0])) * h, axis=-1) for part, h in zip(parts, histograms)
+        )
 
-    exact_cost = float(mean_over_pixels(lambda p: p.exact_samples))
-    best = Choice(Candidate(EXACT), 0.0, exact_cost, exact_cost, p50, p99)
+    # The exact walks: the interval grid, or max-mip alone where the model says it does less (grazing
+    # views of sparse maps, where pass 1's bounds are loose).
+    exact_candidate, exact_cost = Candidate(EXACT), exact_cost
+    if maxmip_cost < exact_cost:
+        exact_candidate, exact_cost = Candidate(EXACT_MAXMIP), maxmip_cost
+    best = Choice(exact_candidate, 0.0, exact_cost, exact_cost, p50, p99)
     if beyond_share > EXCEED_BUDGET:
         return best
     wrong_budget = WRONG_BUDGET_LOOSE if target >= LOOSE_TARGET else WRONG_BUDGET_STRICT
     # Unsimulated (too many steps) wherever some pixel needs it: infinite samples rule the candidate out.
     needed = [h > 0 for h in histograms]
     simulated = np.all(
-        [np.isfinite(pair_worst(p.samples)[:, need]).all(axis=1) for (p, _, _), need in zip(parts, needed)],
+        [np.isfinite(pair_worst(part[0].samples)[:, need]).all(axis=1) for part, need in zip(parts, needed)],
         axis=0,
     )
     finite = lambda table: np.where(np.isfinite(table), table, 0.0)  # noqa: E731  (masked by `simulated`)
@@ -401,7 +572,7 @@ def choose(parts: list[tuple[MapProfile, np.ndarray, np.ndarray]], target: float
     cost = np.where(simulated & (over <= EXCEED_BUDGET) & (wrong <= wrong_budget), samples * unit, np.inf)
     c = int(np.argmin(cost))
     if cost[c] < exact_cost * EXACT_SAMPLE_COST:
-        best = Choice(CANDIDATES[c], float(over[c]), float(samples[c]), exact_cost, p50, p99)
+        best = Choice(CANDIDATES[c], float(over[c]), float(samples[c]), exact_cost, p50, p99, exact_candidate)
     return best
 
 
@@ -443,7 +614,7 @@ def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
 
 def choose_for_view(surfaces: list, view, target: float) -> Choice:
     """One setting for these core.records.Surface records drawn together in ``view``."""
-    parts = [(profile_for(surface), *surface_travels(surface, view)) for surface in surfaces]
+    parts = [(profile_for(surface), *surface_travels(surface, view)) for surface in surfaces]  # 4-tuples
     return choose(parts, target)
 
 
@@ -458,6 +629,8 @@ def settings_for_view(settings, surfaces: list, view):
     chosen_by = f"{candidate.label()}: {choice.reason}"
     if candidate.method_id == EXACT:
         return settings.with_(chosen_by=chosen_by)
+    if candidate.method_id == EXACT_MAXMIP:
+        return settings.with_(method_id="MAXMIP", chosen_by=chosen_by)
     size = max(max(s.field.width, s.field.height) for s in surfaces)
     travel_texels = size * max(
         max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1], 1e-6)

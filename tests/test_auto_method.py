@@ -18,6 +18,7 @@ a fixed-step search fails (grazing, single-texel spikes) the strict target picks
 from __future__ import annotations
 
 import hard_scenes
+import numpy as np
 import pytest
 from pixel_displacement.core import method_choice, step_policy
 from pixel_displacement.core.records import MethodSettings
@@ -89,3 +90,71 @@ def test_the_choice_is_not_degenerate(picks):
         assert not _approximate(picks[(name, STRICT)][0]), name
     for name in ("plane_rock_60deg", "curved_smooth_noise"):  # smooth enough, steep enough
         assert _approximate(picks[(name, STRICT)][0]), name
+
+
+COST_SCENES = (
+    "plane_rock_60deg",
+    "plane_rock_30deg",
+    "plane_rock_10deg",
+    "plane_bricks_tiled_x2",
+    "plane_steps_clamped",
+    "curved_smooth_noise",
+    "hard:grazing_5deg",
+    "hard:single_texel_spikes",
+    "hard:sphere",
+    "hard:orthographic_grazing",
+    "hard:distant_minification",
+)
+
+
+def _predicted(surface, view, table) -> float:
+    profile = method_choice.profile_for(surface)
+    travel, weight, level = method_choice.surface_travels(surface, view)
+    share = weight / weight.sum()
+    below, above, _ = method_choice._rungs(profile, travel)
+    values = table(profile, level)
+    return float(
+        np.sum(
+            share
+            * np.maximum(
+                values[..., below] if values.ndim == 1 else values[level, below],
+                values[..., above] if values.ndim == 1 else values[level, above],
+            )
+        )
+    )
+
+
+@pytest.fixture(scope="module")
+def costs(gpu_info):
+    out = {}
+    for name in COST_SCENES:
+        surfaces, view, _, _ = SCENES[name]
+        measured = {
+            key: accuracy.evaluate_view(surfaces, view, settings).metrics["fetches_per_pixel"]
+            for key, settings in (
+                ("interval", MethodSettings()),
+                ("maxmip", MethodSettings(method_id="MAXMIP")),
+            )
+        }
+        predicted = {
+            "interval": _predicted(surfaces[0], view, lambda p, lv: p.exact_samples),
+            "maxmip": _predicted(surfaces[0], view, lambda p, lv: p.maxmip_samples),
+        }
+        out[name] = (predicted, measured)
+    return out
+
+
+def test_the_exact_walks_cost_model_tracks_the_shaders_counters(costs):
+    """The profile's replay of the exact walks (pass 1's beam, the cell walk, max-mip's node visits) against
+    the GPU's fetch counters: within 0.8x-1.6x (it counts a leaf test as one sample where the shader may
+    read more or fewer texels), and where the two walks differ by more than a quarter it ranks them as
+    the shader's counters do, so the exact fallback it picks is the cheaper one."""
+    for name, (predicted, measured) in costs.items():
+        for key in ("interval", "maxmip"):
+            ratio = predicted[key] / measured[key]
+            assert 0.8 <= ratio <= 1.6, (
+                f"{name} {key}: predicted {predicted[key]:.1f}, measured {measured[key]:.1f}"
+            )
+        gap = measured["interval"] / measured["maxmip"]
+        if gap > 1.25 or gap < 0.8:
+            assert (predicted["interval"] < predicted["maxmip"]) == (gap < 1.0), (name, predicted, measured)

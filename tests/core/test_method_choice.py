@@ -65,7 +65,7 @@ def test_a_plane_seen_orthographically_has_its_analytic_travel(elevation):
     surface = _plane_surface(thickness)
     eye = camera.orbit_eye((0, 0, 0), 6.0, elevation, -30.0)
     view = View(camera.look_at(eye, (0, 0, 0)), camera.orthographic(3.0, 1.0, 0.1, 20.0), 64, 64)
-    travel, weight = method_choice.surface_travels(surface, view)
+    travel, weight, _ = method_choice.surface_travels(surface, view)
     span = surface.field.raw_max - surface.field.raw_min  # the shell spans the map's range, times the scale
     expected = thickness * span * 64 / 2.0 / math.tan(math.radians(elevation))
     seen = weight > 0
@@ -77,25 +77,30 @@ def test_a_plane_seen_orthographically_has_its_analytic_travel(elevation):
     )
 
 
+def _uniform(profile, travel: float, block_level: int = 2) -> tuple:
+    """A view of 10 equal pixels at one travel (a block beam 2**block_level cells wide)."""
+    return (profile, np.full(10, travel), np.ones(10), np.full(10, block_level))
+
+
 def test_nothing_seen_chooses_exact(smooth_profile):
-    choice = method_choice.choose([(smooth_profile, np.array([4.0, 8.0]), np.zeros(2))], 0.5)
-    assert choice.candidate.method_id == method_choice.EXACT
+    choice = method_choice.choose([(smooth_profile, np.array([4.0, 8.0]), np.zeros(2), np.full(2, 2))], 0.5)
+    assert choice.candidate.exact
 
 
 def test_a_looser_target_never_costs_more(smooth_profile):
     costs = []
     for target in (0.01, 0.05, 0.2, 0.5, 1.0):
-        c = method_choice.choose([(smooth_profile, np.full(10, 8.0), np.ones(10))], target)
-        unit = method_choice.EXACT_SAMPLE_COST if c.candidate.method_id == method_choice.EXACT else 1.0
+        c = method_choice.choose([_uniform(smooth_profile, 8.0)], target)
+        unit = method_choice.EXACT_SAMPLE_COST if c.candidate.exact else 1.0
         unit = method_choice.SECANT_SAMPLE_COST if c.candidate.method_id == "SECANT" else unit
         costs.append(c.predicted_samples * unit)
     assert costs == sorted(costs, reverse=True)
 
 
 def test_smooth_and_steep_takes_a_cheap_search_spikes_at_grazing_take_the_exact_grid(smooth_profile):
-    steep = method_choice.choose([(smooth_profile, np.full(10, 2.0), np.ones(10))], 0.05)
+    steep = method_choice.choose([_uniform(smooth_profile, 2.0)], 0.05)
     assert steep.candidate.method_id in {"POM", "SECANT"}
     assert steep.predicted_samples < steep.exact_samples
     spikes = method_choice.map_profile(_field("spikes"), rays=256)
-    grazing = method_choice.choose([(spikes, np.full(10, 256.0), np.ones(10))], 0.05)
-    assert grazing.candidate.method_id == method_choice.EXACT
+    grazing = method_choice.choose([_uniform(spikes, 256.0)], 0.05)
+    assert grazing.candidate.exact
