@@ -31,6 +31,7 @@ import gpu  # noqa: E402
 import numpy as np  # noqa: E402
 import pixel_displacement  # noqa: E402
 from pixel_displacement.core import camera, height_maps  # noqa: E402
+from pixel_displacement.core.records import View  # noqa: E402
 from pixel_displacement.render import gpu_context, gpu_resources, viewport  # noqa: E402
 
 SIZE = 8
@@ -88,7 +89,7 @@ def measure(count: int, repeats: int) -> dict:
         viewport.draw_view(view_matrix, projection, (SIZE, SIZE), depsgraph, target=target)
         frames.append(time.perf_counter() - start)
         start = time.perf_counter()
-        viewport.visible_entries(viewport.View(view_matrix, projection, SIZE, SIZE), depsgraph)
+        viewport.visible_entries(View(view_matrix, projection, SIZE, SIZE), depsgraph)
         syncs.append(time.perf_counter() - start)
     target.texture_color.read()
     assert viewport.stats()["rebuilds"] == rebuilds, "an unchanged frame rebuilt something"

@@ -141,15 +141,15 @@ def panel_state(material: bpy.types.Material | None, obj: bpy.types.Object | Non
             )
         node_source = material.pixel_displacement.height_source == "NODE"
         state.offer_bake = node_source and _height_is_procedural(material)
-        from . import viewport  # the viewport's own findings: errors met while drawing
+        from . import scene_cache  # the viewport's own findings: errors met while drawing
 
         if obj is not None:
-            errors = viewport.errors()
+            errors = scene_cache.errors()
             where = f"{obj.name} / {material.name}"
             if where in errors:
                 state.messages.append(Message("ERROR", f"Viewport: {errors[where]}"))
             known = {m.text for m in state.messages}
-            for p in viewport.entry_problems(obj.name, material.name):
+            for p in scene_cache.entry_problems(obj.name, material.name):
                 if p.message not in known:
                     state.messages.append(Message(p.severity, p.message))
                     known.add(p.message)

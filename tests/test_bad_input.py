@@ -29,10 +29,12 @@ from pixel_displacement.render import (
     gpu_resources,
     offscreen,
     panel_messages,
+    scene_cache,
     scene_reading,
     shaders,
     viewport,
 )
+from pixel_displacement.ui import viewport_feedback
 
 W, H = 64, 48
 COLLECTIONS = ("objects", "meshes", "materials", "images", "node_groups", "cameras", "textures")
@@ -242,6 +244,7 @@ def counts() -> dict[str, int]:
 def data(addon, gpu_info):
     """Starts from the data as it is; removes every datablock the test made; checks the counts."""
     viewport.free_all()
+    viewport_feedback.clear()
     before = counts()
     names = {name: {b.name for b in getattr(bpy.data, name)} for name in COLLECTIONS}
     yield
@@ -509,7 +512,7 @@ def test_absurd_panel_values_are_clamped_or_refused(data):
     assert pg.block_size == str(methods.DEFAULT_BLOCK_SIZE)
     # Whatever was typed, the settings the viewport derives are drawable.
     pg.quality_mode = "FIXED"
-    settings = viewport.settings_from_material(mat)
+    settings = scene_cache.settings_from_material(mat)
     assert settings.steps >= 1 and settings.refine >= 0 and settings.block >= 1
 
 
@@ -583,14 +586,14 @@ def test_viewport_reports_a_failing_shader_and_draws_the_others(data, tmp_path):
         shaders.free_all()
     assert drawn == 1
     assert pixels[..., 3].any(), "the good object was not drawn"
-    message = viewport.errors().get(f"Bad / {bad_mat.name}", "")
-    assert "ShaderCompileError" in message and failing.key in message, viewport.errors()
-    assert f"Good / {good_mat.name}" not in viewport.errors()
+    message = scene_cache.errors().get(f"Bad / {bad_mat.name}", "")
+    assert "ShaderCompileError" in message and failing.key in message, scene_cache.errors()
+    assert f"Good / {good_mat.name}" not in scene_cache.errors()
     # Once in the status bar too: queued by the draw callback, reported by a one-shot timer through an operator.
-    queued = viewport.pending_reports()
+    queued = viewport_feedback.pending_reports()
     assert len(queued) == 1 and failing.key in queued[0], queued
-    assert bpy.app.timers.is_registered(viewport.flush_reports)
-    assert viewport.flush_reports() is None and viewport.pending_reports() == []
+    assert bpy.app.timers.is_registered(viewport_feedback.flush_reports)
+    assert viewport_feedback.flush_reports() is None and viewport_feedback.pending_reports() == []
     again = offscreen_target()
     try:
         viewport.draw_view(
@@ -598,7 +601,7 @@ def test_viewport_reports_a_failing_shader_and_draws_the_others(data, tmp_path):
         )
     finally:
         again.free()
-    assert viewport.pending_reports() == [], "an error already reported is not reported again"
+    assert viewport_feedback.pending_reports() == [], "an error already reported is not reported again"
     state = panel_messages.panel_state(bad_mat, bad_obj)
     assert any(
         t.startswith("Viewport: ShaderCompileError") and failing.key in t for t in texts(state, "ERROR")

@@ -59,8 +59,8 @@ def test_the_import_reader_sees_relative_absolute_and_function_level_imports():
     assert {"bpy", "core.records", "core.surfaces"} <= imports(folder / "scene_reading.py")
     # "import gpu" and "from ..core import displaced_mesh" and "from . import shaders".
     assert {"gpu", "core.displaced_mesh", "render.shaders"} <= imports(folder / "ground_truth.py")
-    # "from . import viewport" inside a function.
-    assert "render.viewport" in imports(folder / "panel_messages.py")
+    # "from . import scene_cache" inside a function.
+    assert "render.scene_cache" in imports(folder / "panel_messages.py")
     # "from pixel_displacement.render import ..." in a test, as absolute names.
     assert "render.accuracy" in imports(REPO / "tests" / "test_bake.py")
 

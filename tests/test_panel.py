@@ -213,7 +213,7 @@ def test_bake_height_to_image(scene):
 
 
 def test_bump_only_previews_as_bump_and_says_so(scene):
-    from pixel_displacement.render import viewport
+    from pixel_displacement.render import scene_cache
 
     mat = material()
     mat.displacement_method = "BUMP"  # Blender's default
@@ -221,10 +221,10 @@ def test_bump_only_previews_as_bump_and_says_so(scene):
     assert state.displacement_method == "Bump Only" and state.previews_as_bump
     assert "no relief" in state.final_render
     assert any("Previewing as bump" in t for t in texts(state))
-    assert viewport.material_settings(mat)["method"] == "BUMP"
+    assert scene_cache.material_settings(mat)["method"] == "BUMP"
     mat.pixel_displacement.preview_displacement = True
     state = panel_messages.panel_state(mat)
-    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"
+    assert not state.previews_as_bump and scene_cache.material_settings(mat)["method"] == "INTERVAL"
     assert any("the final render will not have" in t for t in texts(state, "WARNING"))
 
 
@@ -232,13 +232,13 @@ def test_bump_only_previews_as_bump_and_says_so(scene):
     ("method", "label"), [("DISPLACEMENT", "Displacement Only"), ("BOTH", "Displacement and Bump")]
 )
 def test_a_displacing_material_previews_its_relief(scene, method, label):
-    from pixel_displacement.render import viewport
+    from pixel_displacement.render import scene_cache
 
     mat = material()
     mat.displacement_method = method
     state = panel_messages.panel_state(mat)
     assert state.displacement_method == label and "true displacement" in state.final_render
-    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "INTERVAL"
+    assert not state.previews_as_bump and scene_cache.material_settings(mat)["method"] == "INTERVAL"
 
 
 def test_enum_labels_are_title_case_as_in_blender(scene):

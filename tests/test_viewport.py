@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from conftest import reset_factory_settings
 from pixel_displacement.core import camera, height_maps
-from pixel_displacement.render import gpu_resources, offscreen, scene_reading, shaders, viewport
+from pixel_displacement.render import gpu_resources, offscreen, scene_cache, scene_reading, shaders, viewport
+from pixel_displacement.ui import viewport_feedback
 
 W, H = 96, 72
 # Every test here also runs on Blender 4.5 LTS (make test: -m compat).
@@ -99,7 +100,7 @@ def test_draw_view_matches_offscreen_render(scene, ortho):
     got = read_color(target)
     read = scene_reading.read_surfaces(depsgraph)
     assert len(read.surfaces) == 1, read.messages()
-    settings = viewport.settings_from_material(mat, read.surfaces[0])
+    settings = scene_cache.settings_from_material(mat, read.surfaces[0])
     assert settings.uses_interval and settings.auto_steps
     expected = offscreen.render(read.surfaces, view, settings)
     mask = got[..., 3] > 0
@@ -140,7 +141,7 @@ def test_resources_reused_rebuilt_and_freed(scene):
 
     assert frame() == 1
     first = (gpu_resources.stats(), shaders.compiled_keys(), viewport.stats()["rebuilds"])
-    entry = next(iter(viewport._state.entries.values()))
+    entry = next(iter(scene_cache._state.entries.values()))
     shell_key, height_key = entry.surface.shell_key, entry.surface.height_key
     assert frame() == 1  # unchanged frame: nothing new
     assert (gpu_resources.stats(), shaders.compiled_keys(), viewport.stats()["rebuilds"]) == first
@@ -195,7 +196,7 @@ def test_failing_object_skipped_others_drawn(scene):
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
     assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 1
-    problems = viewport.entry_problems("Bad", bad_mat.name)
+    problems = scene_cache.entry_problems("Bad", bad_mat.name)
     assert any(p.severity == "ERROR" and "UV" in p.message for p in problems)
     target.free()
 
@@ -222,16 +223,16 @@ def test_outside_view_not_drawn_and_hidden_not_drawn(scene):
 
 def test_register_unregister_leaves_no_handler(addon):
     for _ in range(3):
-        assert viewport.handler_installed()
+        assert viewport.handler_installed() and viewport_feedback.handler_installed()
         handlers = (len(bpy.app.handlers.depsgraph_update_post), len(bpy.app.handlers.load_pre))
         addon.unregister()
-        assert not viewport.handler_installed()
-        assert viewport._depsgraph_handler not in bpy.app.handlers.depsgraph_update_post
+        assert not viewport.handler_installed() and not viewport_feedback.handler_installed()
+        assert scene_cache._depsgraph_handler not in bpy.app.handlers.depsgraph_update_post
         assert viewport._load_pre_handler not in bpy.app.handlers.load_pre
         addon.register()
         assert (len(bpy.app.handlers.depsgraph_update_post), len(bpy.app.handlers.load_pre)) == handlers
     addon.register()  # registering twice does not add a second handler
-    assert bpy.app.handlers.depsgraph_update_post[:].count(viewport._depsgraph_handler) == 1
+    assert bpy.app.handlers.depsgraph_update_post[:].count(scene_cache._depsgraph_handler) == 1
 
 
 def make_smooth_sphere():
@@ -255,7 +256,9 @@ def test_a_smooth_sphere_draws_with_the_curved_march(scene):
     got = read_color(target)
     read = scene_reading.read_surfaces(depsgraph)
     assert read.surfaces[0].curved is not None, "a smooth sphere needs Blender's curved surface"
-    expected = offscreen.render(read.surfaces, view, viewport.settings_from_material(mat, read.surfaces[0]))
+    expected = offscreen.render(
+        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
+    )
     mask = got[..., 3] > 0
     assert mask.sum() > 0.1 * W * H
     assert np.mean(mask != expected.mask) < 0.002
@@ -271,7 +274,7 @@ def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(sce
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
     viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
-    before = next(e for e in viewport._state.entries.values() if e.curved is not None)
+    before = next(e for e in scene_cache._state.entries.values() if e.curved is not None)
     first = before.curved
     sphere.location.x += 0.3
     depsgraph = bpy.context.evaluated_depsgraph_get()
@@ -279,11 +282,13 @@ def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(sce
     target.free()
     target = offscreen_target()  # a cleared frame
     viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
-    after = next(e for e in viewport._state.entries.values() if e.curved is not None).curved
+    after = next(e for e in scene_cache._state.entries.values() if e.curved is not None).curved
     assert after is not first and after.face_data is first.face_data  # placed again, not rebuilt
     assert after.bounds[0][0] == pytest.approx(first.bounds[0][0] + 0.3, abs=1e-6)
     read = scene_reading.read_surfaces(depsgraph)
     got = read_color(target)
-    expected = offscreen.render(read.surfaces, view, viewport.settings_from_material(mat, read.surfaces[0]))
+    expected = offscreen.render(
+        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
+    )
     assert np.mean((got[..., 3] > 0) != expected.mask) < 0.002
     target.free()

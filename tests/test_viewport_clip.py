@@ -15,7 +15,7 @@ import pytest
 from gpu_extras.batch import batch_for_shader
 from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.gpu_shaders import assemble
-from pixel_displacement.render import offscreen, shaders, synthetic, viewport
+from pixel_displacement.render import offscreen, scene_cache, shaders, synthetic, viewport
 from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, view_for
 
 pytestmark = pytest.mark.compat
@@ -137,7 +137,7 @@ def test_draw_view_clips_like_the_offscreen_render(addon, gpu_info):
         from pixel_displacement.render import scene_reading
 
         read = scene_reading.read_surfaces(depsgraph)
-        settings = viewport.settings_from_material(mat, read.surfaces[0])
+        settings = scene_cache.settings_from_material(mat, read.surfaces[0])
         expected = offscreen.render(read.surfaces, _clipped(view, [PLANE]), settings)
         unclipped = offscreen.render(read.surfaces, view, settings)
         mask = got[..., 3] > 0

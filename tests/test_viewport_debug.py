@@ -8,7 +8,7 @@ from __future__ import annotations
 import gpu
 import numpy as np
 import pytest
-from pixel_displacement.render import accuracy, debug_views, offscreen, scene_reading, viewport
+from pixel_displacement.render import accuracy, debug_views, offscreen, scene_cache, scene_reading, viewport
 from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, scene, view_for  # noqa: F401
 
 pytestmark = pytest.mark.compat
@@ -60,9 +60,9 @@ def test_debug_view_colours_the_buffer_where_the_surface_is(scene, mode):  # noq
     assert not np.allclose(got[mask, :3], shaded[mask, :3], atol=0.05)  # and not the shaded colours
 
     read = scene_reading.read_surfaces(depsgraph)
-    settings = viewport.settings_from_material(mat, read.surfaces[0])
+    settings = scene_cache.settings_from_material(mat, read.surfaces[0])
     result = offscreen.render(read.surfaces, view, settings)
-    entry = next(iter(viewport._state.entries.values()))
+    entry = next(iter(scene_cache._state.entries.values()))
     expected = _expected(mode, result, view, entry.corners[None], settings.block, read.surfaces, settings)
     both = mask & result.mask
     np.testing.assert_allclose(got[both, :3], expected[both], atol=2e-3)

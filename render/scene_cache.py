@@ -1,0 +1,435 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The viewport's scene cache: what each drawn surface was built from, rebuilt only when it changes.
+
+Kept between frames, one ``_Entry`` per (object, material slot): the mesh
+arrays (re-read on a geometry update), the height field (re-read when the
+material, its node tree or the image changes), the shell (rebuilt from the
+cached arrays on a transform-only update), the world bounding box and the
+MethodSettings.
+
+Change detection: ``depsgraph_update_post`` reports geometry, transform and
+shading updates of objects, materials, node trees and images.  Setting a
+Python property from a script reports nothing, so each frame also compares a
+small signature of each enabled material's settings and of its image (size,
+source, file, dirty flag): a few attribute reads per material, not per object.
+
+Never raises per frame: a failing object is skipped, its error kept in
+``errors`` (the panel shows it), printed once and passed to the error
+listeners (ui/viewport_feedback.py puts it in the status bar); the others
+still draw.  This module draws nothing: render/viewport.py does.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from ..core import records, step_policy
+from ..core.heightfield import HeightField
+from ..core.records import MethodSettings, Surface
+from ..core.shell import MeshArrays
+from ..core.surfaces import build_surface
+from . import gpu_resources, scene_reading
+
+# Settings fields read per frame into the material signature.
+_SETTING_NAMES = (
+    "enabled",
+    "method",
+    "interval_inner",
+    "interval_bounds",
+    "block_size",
+    "quality_mode",
+    "error_target",
+    "steps",
+    "refine_steps",
+    "height_source",
+    "uv_map",
+    "scale",
+    "midlevel",
+    "invert_height",
+    "flip_tangent",
+    "flip_bitangent",
+    "lock_to_object_scale",
+    "fade_distance",
+    "self_shadow",
+    "silhouettes",
+    "debug_view",
+    "preview_displacement",
+)
+# Triangle ids are float in the shader: exact below 2**24.  Past this the ids are reallocated.
+_ID_LIMIT = 1 << 23
+
+
+def material_settings(mat: bpy.types.Material) -> dict:
+    """The PropertyGroup as a plain dict (what core.step_policy reads)."""
+    pg = mat.pixel_displacement
+    out = {name: getattr(pg, name) for name in _SETTING_NAMES}
+    out["height_image"] = pg.height_image.name if pg.height_image is not None else ""
+    out["displacement_method"] = scene_reading.displacement_method(mat)
+    if scene_reading.previews_as_bump(mat):
+        out["method"] = "BUMP"  # what the final render will show (Bump Only), unless relief is asked for
+    return out
+
+
+def settings_from_material(mat: bpy.types.Material, surface: Surface | None = None) -> MethodSettings:
+    """MethodSettings of a material; with a surface, AUTO quality uses its texture size and UV extent."""
+    values = material_settings(mat)
+    size, travel = (1024, 1024), 1.0
+    if surface is not None:
+        size = (surface.field.width, surface.field.height)
+        u0, v0, u1, v1 = surface.shell.uv_domain
+        travel = max(u1 - u0, v1 - v0, 1e-6)
+    return MethodSettings(**step_policy.settings_for(values, texture_size=size, max_travel_uv=travel))
+
+
+def _image_signature(image) -> tuple:
+    if image is None:
+        return ()
+    try:
+        return (
+            image.name,
+            tuple(image.size),
+            image.source,
+            image.filepath,
+            image.is_dirty,
+            image.packed_file is not None,
+            image.colorspace_settings.name,
+        )
+    except ReferenceError:
+        return ("removed",)
+
+
+@dataclass
+class _Entry:
+    obj_name: str
+    slot: int
+    mat_name: str
+    where: str
+    geometry_dirty: bool = True
+    transform_dirty: bool = True
+    source_dirty: bool = True
+    arrays: MeshArrays | None = None
+    arrays_uv: str | None = None
+    matrix: np.ndarray | None = None
+    src: scene_reading.HeightSource | None = None
+    height: HeightField | None = None
+    signature: tuple = ()
+    surface: Surface | None = None
+    settings: MethodSettings | None = None
+    albedo: np.ndarray | None = None
+    albedo_key: str = ""
+    corners: np.ndarray | None = None  # (8, 4) homogeneous world corners of the shell's bounding box
+    # The curved shell and what it was built from (mesh arrays, source signature, lock): a move only
+    # places its polytopes again (curved_shell.moved), as the flat shell rebuilds only its world arrays.
+    curved: object = None
+    curved_basis: tuple = ()
+    debug_view: str = "SHADED"
+    problems: list = field(default_factory=list)
+    error: str = ""
+
+
+class _State:
+    def __init__(self) -> None:
+        self.entries: dict[tuple[str, int], _Entry] = {}
+        self.candidates_dirty = True
+        self.enabled_materials: tuple[str, ...] = ()
+        self.next_id = 0
+        self.errors: dict[str, str] = {}  # "object / material" -> message, printed once
+        self.rebuilds = 0  # entries rebuilt (any part), for tests and the benchmark
+
+
+_state = _State()
+
+# Called with ("object / material", message) for each new error of a surface: the status bar's report
+# (ui/viewport_feedback.py) listens here, since render/ never imports ui/.
+error_listeners: list[Callable[[str, str], None]] = []
+
+
+def errors() -> dict[str, str]:
+    """Errors recorded per "object / material" by the draw callback (the panel shows them)."""
+    return dict(_state.errors)
+
+
+def entry_problems(obj_name: str, mat_name: str) -> list:
+    """Problems of the drawn surface of an object's material, as last read by the viewport."""
+    return [
+        p
+        for e in _state.entries.values()
+        if e.obj_name == obj_name and e.mat_name == mat_name
+        for p in e.problems
+    ]
+
+
+def stats() -> dict:
+    return {"entries": len(_state.entries), "rebuilds": _state.rebuilds, "errors": len(_state.errors)}
+
+
+def note_error(where: str, message: str) -> bool:
+    """Keep an error under ``where`` and print it once; True when it is new (not the one kept)."""
+    if _state.errors.get(where) == message:
+        return False
+    _state.errors[where] = message
+    print(f"Pixel Displacement: {where}: {message}", file=sys.stderr)
+    return True
+
+
+def record_error(entry: _Entry, message: str) -> None:
+    """A surface that cannot be drawn: kept for the panel, printed and passed to the listeners once."""
+    entry.error = message
+    if note_error(entry.where, message):
+        for listener in list(error_listeners):
+            listener(entry.where, message)
+
+
+# ---------------------------------------------------------------------------
+# Change tracking
+# ---------------------------------------------------------------------------
+
+
+def _enabled_materials() -> tuple[str, ...]:
+    return tuple(m.name for m in bpy.data.materials if m.pixel_displacement.enabled)
+
+
+def _rebuild_candidates(depsgraph) -> None:
+    """Entries for every mesh object with an enabled material slot (kept entries keep their caches)."""
+    wanted: dict[tuple[str, int], str] = {}
+    for obj in depsgraph.view_layer.objects:
+        if obj.type != "MESH":
+            continue
+        for index, mat in scene_reading.enabled_material_slots(obj):
+            wanted[(obj.name, index)] = mat.name
+    for key in [k for k, e in _state.entries.items() if wanted.get(k) != e.mat_name]:
+        del _state.entries[key]
+    for key, mat_name in wanted.items():
+        if key not in _state.entries:
+            _state.entries[key] = _Entry(key[0], key[1], mat_name, f"{key[0]} / {mat_name}")
+    _state.candidates_dirty = False
+
+
+def _mark(predicate, *, geometry=False, transform=False, source=False) -> None:
+    for entry in _state.entries.values():
+        if predicate(entry):
+            entry.geometry_dirty |= geometry
+            entry.transform_dirty |= transform
+            entry.source_dirty |= source
+
+
+def on_depsgraph_update(depsgraph) -> None:
+    """Turn depsgraph updates into dirty flags; the rebuild happens at the next draw."""
+    for update in depsgraph.updates:
+        id_ = update.id
+        original = getattr(id_, "original", id_)
+        if isinstance(id_, bpy.types.Object):
+            name = original.name
+            if update.is_updated_geometry:
+                _mark(lambda e: e.obj_name == name, geometry=True)
+            elif update.is_updated_transform:
+                _mark(lambda e: e.obj_name == name, transform=True)
+            if update.is_updated_shading or not (update.is_updated_geometry or update.is_updated_transform):
+                # Material assignment and visibility come as shading / plain object updates.
+                _state.candidates_dirty = True
+        elif isinstance(id_, (bpy.types.Material, bpy.types.NodeTree)):
+            _state.candidates_dirty = True
+            _mark(lambda e: True, source=True)
+        elif isinstance(id_, bpy.types.Image):
+            _mark(lambda e: True, source=True)
+        elif isinstance(id_, (bpy.types.Scene, bpy.types.Collection)):
+            _state.candidates_dirty = True
+
+
+# ---------------------------------------------------------------------------
+# Building entries
+# ---------------------------------------------------------------------------
+
+
+def _allocate_ids(count: int) -> int:
+    if _state.next_id + count > _ID_LIMIT:
+        # Ids only need to be unique among the surfaces drawn together: start over, rebuilding every shell.
+        _state.next_id = 0
+        _mark(lambda e: True, transform=True)
+    offset = _state.next_id
+    _state.next_id += count
+    return offset
+
+
+def _build_surface(entry: _Entry, settings_pg) -> Surface:
+    src = entry.src
+    # Allocate ids for every input triangle (an upper bound of those kept): one build, not two.
+    offset = _allocate_ids(int(len(entry.arrays.tri_loops)))
+    lock = src.object_space and settings_pg.lock_to_object_scale
+    # A move keeps the curved shell's face data: same arrays (held, compared by identity), source
+    # signature, lock and height; build_surface then only places its polytopes again.
+    basis = (entry.arrays, entry.signature, lock, gpu_resources.height_key(entry.height))
+    same = (
+        bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
+    )
+    surface, problems = build_surface(
+        entry.where,
+        entry.arrays,
+        entry.matrix,
+        entry.height,
+        midlevel=src.midlevel,
+        scale=src.scale,
+        lock_to_object_scale=lock,
+        id_offset=offset,
+        albedo=entry.albedo,
+        albedo_key_=entry.albedo_key,
+        curved_from=entry.curved if same else None,
+    )
+    entry.curved = surface.curved if surface is not None else None
+    entry.curved_basis = basis
+    for problem in problems:
+        if problem.severity == "ERROR":
+            raise ValueError(problem.message)
+        if problem not in entry.problems:  # once, not once per transform rebuild
+            entry.problems.append(problem)
+    return surface
+
+
+def _update_entry(
+    entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material, depsgraph, signature: tuple
+) -> None:
+    """Rebuild what is dirty; ``signature`` is (settings, image signature) of the material this frame."""
+    if signature != entry.signature:
+        entry.source_dirty = True
+    if not (entry.source_dirty or entry.geometry_dirty or entry.transform_dirty):
+        return
+    _state.rebuilds += 1
+    obj_eval = obj.evaluated_get(depsgraph)
+    pg = mat.pixel_displacement
+    rebuild_shell = entry.transform_dirty
+    if entry.source_dirty:
+        entry.problems = []
+        src = scene_reading.read_height_source(mat)
+        entry.src = src
+        entry.problems.extend(src.problems)
+        entry.signature = (signature[0], _image_signature(src.image))
+        entry.height = None
+        entry.albedo, entry.albedo_key = None, ""
+        if src.albedo_image is not None:
+            entry.albedo, _ = scene_reading.image_pixels(src.albedo_image)
+            entry.albedo_key = records.albedo_key(entry.albedo)
+        if src.ok:
+            entry.height, field_problems = scene_reading.read_height_field(src, pg.invert_height)
+            entry.problems.extend(field_problems)
+        if entry.arrays_uv != src.uv_map:
+            entry.geometry_dirty = True
+        rebuild_shell = True
+        entry.source_dirty = False
+    if entry.geometry_dirty:
+        entry.arrays = None
+        if entry.src is not None and entry.src.ok:
+            index = entry.slot if len(obj.material_slots) > 1 else None
+            arrays, message = scene_reading.mesh_arrays(obj_eval.data, entry.src.uv_map, index)
+            if arrays is None:
+                entry.problems.append(scene_reading.Problem("ERROR", message))
+            entry.arrays, entry.arrays_uv = arrays, entry.src.uv_map
+        rebuild_shell = True
+        entry.geometry_dirty = False
+    entry.transform_dirty = False
+    if not rebuild_shell:
+        return
+    entry.matrix = np.array(obj_eval.matrix_world)
+    entry.surface = None
+    entry.corners = None
+    entry.error = ""
+    _state.errors.pop(entry.where, None)
+    if entry.height is None or entry.arrays is None:
+        return
+    entry.surface = _build_surface(entry, pg)
+    shell, curved = entry.surface.shell, entry.surface.curved
+    entry.settings = settings_from_material(mat, entry.surface)
+    entry.debug_view = pg.debug_view
+    lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
+    if curved is not None:  # face polytopes reach a little past the shell's cap
+        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
+    corners = np.array(
+        [[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+    entry.corners = corners
+
+
+def _sync(depsgraph) -> None:
+    enabled = _enabled_materials()
+    if enabled != _state.enabled_materials:
+        _state.enabled_materials = enabled
+        _state.candidates_dirty = True
+    if _state.candidates_dirty:
+        _rebuild_candidates(depsgraph)
+
+
+def _visible(obj, depsgraph, space) -> bool:
+    if not obj.visible_get(view_layer=depsgraph.view_layer):
+        return False
+    if space is not None and not obj.visible_in_viewport_get(space):
+        return False  # local view, viewport-local collections and hidden-in-viewport
+    return True
+
+
+def current_entries(depsgraph, *, space=None) -> list[_Entry]:
+    """Sync the cache with the scene; the visible entries with a surface to draw (not culled yet)."""
+    _sync(depsgraph)
+    kept: list[_Entry] = []
+    objects = depsgraph.view_layer.objects
+    # Per material, once per frame: a few attribute reads per material, not per object.
+    signatures: dict[str, tuple] = {}
+    for entry in list(_state.entries.values()):
+        obj = objects.get(entry.obj_name)
+        if obj is None:
+            _state.candidates_dirty = True
+            continue
+        try:
+            if not _visible(obj, depsgraph, space):
+                continue
+            mat = obj.material_slots[entry.slot].material if entry.slot < len(obj.material_slots) else None
+            if mat is None or mat.name != entry.mat_name:
+                _state.candidates_dirty = True
+                continue
+            signature = signatures.get(mat.name)
+            if signature is None:
+                image = entry.src.image if entry.src is not None else None
+                signature = (tuple(material_settings(mat).values()), _image_signature(image))
+                signatures[mat.name] = signature
+            _update_entry(entry, obj, mat, depsgraph, signature)
+        except Exception as error:  # never raise per frame: skip this object, say why once
+            entry.surface = None
+            record_error(entry, f"{type(error).__name__}: {error}")
+            continue
+        if entry.surface is not None and entry.corners is not None:
+            kept.append(entry)
+    return kept
+
+
+def free_all() -> None:
+    """Drop every cached entry and error (unregister, file load)."""
+    _state.__init__()
+
+
+# ---------------------------------------------------------------------------
+# Handlers
+# ---------------------------------------------------------------------------
+
+
+@bpy.app.handlers.persistent
+def _depsgraph_handler(scene, depsgraph) -> None:
+    try:
+        on_depsgraph_update(depsgraph)
+    except Exception as error:  # a handler that raises is reported by Blender on every update
+        _state.candidates_dirty = True
+        _mark(lambda e: True, geometry=True, source=True)
+        print(f"Pixel Displacement: depsgraph update: {error}", file=sys.stderr)
+
+
+def register() -> None:
+    if _depsgraph_handler not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(_depsgraph_handler)
+
+
+def unregister() -> None:
+    while _depsgraph_handler in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(_depsgraph_handler)
+    free_all()
