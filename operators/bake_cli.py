@@ -10,9 +10,9 @@ from pathlib import Path
 
 import bpy
 
-from ..core import comparison, displaced_mesh
+from ..bake import job as bake_job
+from ..core import comparison
 from ..render import ground_truth
-from . import bake_job
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"bake: {error}", file=sys.stderr)
         return 2
     if args.demo:
-        from . import demo_scenes
+        from ..bake import demo_scenes
 
         scene = demo_scenes.build()
         print(f"demo scene built: {scene.name}", flush=True)
@@ -170,12 +170,12 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         results = bake_job.run_all(scene, options, progress=lambda text: print(text, flush=True))
-    except (bake_job.BakeError, displaced_mesh.TooManyTriangles) as error:
+    except bake_job.BakeError as error:
         print(f"bake: {error}", file=sys.stderr)
         return 1
     finally:
         if args.demo:
-            from . import demo_scenes
+            from ..bake import demo_scenes
 
             demo_scenes.remove(scene)
     if args.docs is not None:

@@ -8,10 +8,12 @@ from pathlib import Path
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from ..core import comparison, displaced_mesh, methods
+from ..bake import job as bake_job
+from ..bake import result_images
+from ..core import comparison, methods
 from ..properties import title_case
 from ..render import ground_truth
-from . import bake_job, open_report
+from . import open_report
 
 
 def _method_label(method_id: str) -> str:
@@ -22,45 +24,6 @@ _METHOD_ITEMS = [
     (m, _method_label(m), f"Compare {_method_label(m)} at its default quality settings")
     for m in dict.fromkeys(e.method_id for e in comparison.default_plan())
 ]
-
-
-IMAGE_OWNER = "pixel_displacement_bake"  # custom property marking the images a bake loaded
-
-
-def load_result_images(results: dict, out_dir: Path) -> list[str]:
-    """Load the bake's sheets, error buffers and reference images as Image datablocks; returns their names.
-
-    Each is a new image linked to its file, named 'PD ...' (Blender adds .001 rather than take a
-    name in use), so no image of the user's is ever replaced; a later bake reloads the images an
-    earlier one loaded from the same files.
-    """
-    wanted = [
-        ("PD ground truth", results.get("ground_truth", {}).get("image")),
-        ("PD Cycles reference", results.get("cycles", {}).get("image")),
-    ]
-    for r in results.get("methods", []):  # the sheet to look at, the error buffer (float EXR) to measure
-        wanted += [
-            (f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]),
-            (f"PD {r['method']} ({r['setting']}) error", r["files"]["error"]),
-        ]
-    data = {r["files"]["error"] for r in results.get("methods", [])}  # texels, not colours
-    ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
-    names = []
-    for name, file in wanted:
-        path = out_dir / file if file else None
-        if path is None or not path.is_file():
-            continue
-        image = ours.get(str(path))
-        if image is not None:
-            image.reload()
-        else:
-            image = bpy.data.images.load(str(path), check_existing=False)
-            image.name = name
-            image[IMAGE_OWNER] = True
-            if file in data:
-                image.colorspace_settings.name = "Non-Color"
-        names.append(image.name)
-    return names
 
 
 class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
@@ -166,7 +129,7 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
                 for fraction, text in job.steps():
                     progress(fraction, text)
                 results = job.results
-            except (bake_job.BakeError, displaced_mesh.TooManyTriangles, OSError) as error:
+            except (bake_job.BakeError, OSError) as error:
                 self.report({"ERROR"}, f"Bake Comparison: {error}")
                 return {"CANCELLED"}
             except KeyboardInterrupt:
@@ -197,7 +160,7 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
         open_report.last_report = out / "report.html"
         for warning in results.get("warnings", []):
             self.report({"WARNING"}, warning)
-        loaded = load_result_images(results, out) if self.load_images else []
+        loaded = result_images.load_result_images(results, out) if self.load_images else []
         images = f"; {len(loaded)} images loaded ('PD ...' in the Image Editor)" if loaded else ""
         self.report({"INFO"}, f"Bake Comparison written to {out / 'report.html'}{images}")
 
@@ -243,7 +206,7 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
             self._finish(context)
             self._report_done(self._job.results)
             return {"FINISHED"}
-        except (bake_job.BakeError, displaced_mesh.TooManyTriangles, OSError) as error:
+        except (bake_job.BakeError, OSError) as error:
             self._finish(context)
             self.report({"ERROR"}, f"Bake Comparison: {error}")
             return {"CANCELLED"}

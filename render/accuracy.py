@@ -31,7 +31,7 @@ def surface_maps(surfaces: list[Surface], settings: MethodSettings) -> list[eval
     ]
 
 
-def _on_curved(surfaces: list[Surface], map_id: np.ndarray) -> np.ndarray:
+def on_curved(surfaces: list[Surface], map_id: np.ndarray) -> np.ndarray:
     """Pixels whose map id names a curved surface (the curved march writes the surface's first id)."""
     out = np.zeros(map_id.shape, dtype=bool)
     for s in surfaces:
@@ -74,6 +74,15 @@ def curved_view(surfaces: list[Surface], view: View) -> tuple[curved_reference.C
     return cv, index
 
 
+def curved_is_nearer(
+    cv: curved_reference.CurvedView, flat_mask: np.ndarray, flat_depth: np.ndarray
+) -> np.ndarray:
+    """Pixels whose reference is the curved one: it hits, and the flat reference misses or hits farther.
+
+    The one merge rule of the two references (this module's ``reference`` and the bake's buffers)."""
+    return cv.mask & (~flat_mask | (np.nan_to_num(cv.depth, nan=np.inf) < flat_depth))
+
+
 def reference(
     surfaces: list[Surface],
     view: View,
@@ -88,7 +97,7 @@ def reference(
     ids = offscreen.render_shell_ids(surfaces, view, settings)
     traced = None
     if result is not None:
-        flat_hit = result.mask & ~_on_curved(surfaces, result.map_id)
+        flat_hit = result.mask & ~on_curved(surfaces, result.map_id)
         ids = np.where(flat_hit, result.map_id, ids)
         traced = evaluate.TracedRays(flat_hit, result.ray_origin, result.ray_dir, result.ray_end)
     ref = evaluate.reference_view(
@@ -106,7 +115,7 @@ def reference(
     if curved is None:
         return ref
     cv, index = curved
-    take = cv.mask & (np.nan_to_num(cv.depth, nan=np.inf) < _flat_depth(surfaces, ref, ids, view))
+    take = curved_is_nearer(cv, ref.mask, _flat_depth(surfaces, ref, ids, view))
     return evaluate.ReferenceView(
         mask=ref.mask | take,
         uv=np.where(take[..., None], cv.uv, ref.uv),

@@ -9,12 +9,12 @@ import bpy
 import numpy as np
 import pytest
 from pixel_displacement import cli
+from pixel_displacement.bake import demo_scenes
 from pixel_displacement.core import camera as camera_mod
 from pixel_displacement.core import comparison, displaced_mesh, height_maps, heightfield, metrics
 from pixel_displacement.core import shell as shell_mod
 from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.core.surfaces import build_surface
-from pixel_displacement.operators import demo_scenes
 from pixel_displacement.render import accuracy, ground_truth
 
 pytestmark = pytest.mark.compat  # Blender 4.5 runs these too (make test: -m compat)

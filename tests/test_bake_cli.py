@@ -10,8 +10,9 @@ import bpy
 import numpy as np
 import pytest
 from pixel_displacement import cli
+from pixel_displacement.bake import demo_scenes, result_images
+from pixel_displacement.bake import job as bake_job
 from pixel_displacement.core import comparison, report
-from pixel_displacement.operators import bake_job, demo_scenes
 
 pytestmark = pytest.mark.compat
 
@@ -296,7 +297,7 @@ def test_objects_can_be_chosen_and_unknown_names_list_what_there_is(addon, gpu_i
 def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(
     addon, gpu_info, tmp_path, capsys
 ):
-    from pixel_displacement.operators import bake_comparison, open_report
+    from pixel_displacement.operators import open_report
 
     tiny_scene()
     mine = bpy.data.images.new(
@@ -318,7 +319,7 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(
     assert result == {"FINISHED"}
     out = capsys.readouterr().out
     assert "Bake Comparison: [100.0%] report written" in out and out.count("Bake Comparison: [") >= 4
-    loaded = [im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]
+    loaded = [im for im in bpy.data.images if im.get(result_images.IMAGE_OWNER)]
     assert {im.name for im in loaded} == {
         "PD ground truth.001",
         "PD Bump / normal only (no search)",
@@ -327,7 +328,7 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(
     assert all(im.size[0] > 0 for im in loaded)
     px = np.empty(64, np.float32)
     mine.pixels.foreach_get(px)
-    assert np.array_equal(px, theirs) and not mine.get(bake_comparison.IMAGE_OWNER)
+    assert np.array_equal(px, theirs) and not mine.get(result_images.IMAGE_OWNER)
     assert (
         open_report.last_report == tmp_path / "report.html" and bpy.ops.pixel_displacement.open_report.poll()
     )
@@ -342,7 +343,7 @@ def test_the_operator_loads_its_images_as_new_datablocks_and_prints_each_step(
         width=48,
         height=32,
     )
-    assert len([im for im in bpy.data.images if im.get(bake_comparison.IMAGE_OWNER)]) == 3
+    assert len([im for im in bpy.data.images if im.get(result_images.IMAGE_OWNER)]) == 3
 
 
 def test_the_render_properties_hold_the_scene_wide_bake(addon):

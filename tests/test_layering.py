@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The layers import only downwards, read from the source with ast (nothing is imported):
 
-core/            pure numpy: no bpy, no gpu, nothing of render/, operators/ or ui/
+core/            pure numpy: no bpy, no gpu, nothing of render/, bake/, operators/ or ui/
 gpu_shaders/     pure Python tables and the source assembler: no bpy, no gpu
-render/          never operators/ or ui/; scene reading (Blender data in) never the draw layer
+render/          never bake/, operators/ or ui/; scene reading (Blender data in) never the draw layer
+bake/            the bake pipeline: core/ and render/, never operators/ or ui/
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ def test_core_imports_no_blender_no_gpu_and_no_upper_layer(path):
             "blf",
             "bmesh",
             "render",
+            "bake",
             "operators",
             "ui",
             "properties",
@@ -98,3 +100,13 @@ def test_scene_reading_and_the_synthetic_scenes_do_not_import_the_draw_layer():
 @pytest.mark.parametrize("path", _files("core") + _files("render"), ids=lambda p: p.name)
 def test_core_and_render_never_import_operators_or_ui(path):
     assert not _hits(imports(path), {"operators", "ui"}), path
+
+
+@pytest.mark.parametrize("path", _files("core") + _files("render"), ids=lambda p: p.name)
+def test_core_and_render_never_import_the_bake(path):
+    assert not _hits(imports(path), {"bake"}), path
+
+
+@pytest.mark.parametrize("path", _files("bake"), ids=lambda p: p.name)
+def test_the_bake_never_imports_operators_or_ui(path):
+    assert not _hits(imports(path), {"operators", "ui", "properties"}), path

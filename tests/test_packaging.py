@@ -42,6 +42,8 @@ REQUIRED = (
     "core/__init__.py",
     "core/methods.py",
     "operators/__init__.py",
+    "bake/__init__.py",
+    "bake/job.py",
     "ui/__init__.py",
     "gpu_shaders/assemble.py",
     "gpu_shaders/displace_frag.glsl",

@@ -262,8 +262,9 @@ def test_quality_shading_and_debug_are_sub_panels_of_the_material_panel(scene):
 
 
 def test_bake_sheets_and_the_operator_name_methods_as_the_readme_does(scene):
+    from pixel_displacement.bake import job as bake_job
     from pixel_displacement.core import comparison
-    from pixel_displacement.operators import bake_comparison, bake_job
+    from pixel_displacement.operators import bake_comparison
 
     titles = [bake_job.sheet_title(e) for e in comparison.parse_methods(["POM:8", "CELLS"])]
     assert titles == ["Parallax occlusion mapping (8 steps)", "Exact cell walk (exact)"]

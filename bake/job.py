@@ -263,12 +263,7 @@ class BakeJob:
         """The reference traced in the map each pixel's method hit in (shell entry elsewhere)."""
         # Pixels the method hit on a curved surface take the curved reference; their map id names no
         # texture-space map, so the flat part of the reference keeps the shell's own id there.
-        on_curved = np.zeros(result.mask.shape, dtype=bool)
-        for s in self.surfaces:
-            if s.curved is not None:
-                on_curved |= (result.map_id >= s.shell.id_offset) & (
-                    result.map_id < s.shell.id_offset + s.shell.map_count
-                )
+        on_curved = accuracy.on_curved(self.surfaces, result.map_id)
         ids = np.where(result.mask & ~on_curved, result.map_id, self.shell_ids)
         differ = ids != self.shell_ids
         ref = self.ref
@@ -301,7 +296,9 @@ class BakeJob:
         cv = self.curved_ref
         if cv is None:
             return flat
-        take = cv.mask & (~flat.mask | (np.nan_to_num(cv.depth, nan=np.inf) < flat.view_depth))
+        take = accuracy.curved_is_nearer(
+            cv, flat.mask, flat.view_depth
+        )  # the rule accuracy.reference merges by
         return Buffers(
             mask=flat.mask | cv.mask,
             uv=np.where(take[..., None], np.nan_to_num(cv.uv), flat.uv),
