@@ -4,7 +4,7 @@
     job = BakeJob(scene, BakeOptions(out_dir=Path("out")))
     for fraction, message in job.steps():
         print(message)
-    job.results  # what results.json holds
+    job.results  # a core.results.Results: what results.json holds
 
 Every failure a user can act on is a BakeError with a message; nothing in the
 user's data is changed (the ground truth is built in numpy, the Cycles
@@ -13,6 +13,7 @@ reference works on temporary copies and restores every setting).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -27,6 +28,7 @@ import numpy as np
 from ..core import comparison, curved_reference, displaced_mesh, evaluate, images, report
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
 from ..core.records import MethodSettings, View
+from ..core.results import JSON_NAME, GroundTruthResult, MethodResult, Results
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
 
 STEP_HEATMAP_UNIT = "fetches"
@@ -116,7 +118,7 @@ class BakeJob:
         self.scene = scene
         self.options = options
         self.depsgraph = depsgraph
-        self.results: dict = {}
+        self.results = Results()
         self.warnings: list[str] = []
         self.out_dir = Path(options.out_dir)
 
@@ -328,10 +330,12 @@ class BakeJob:
                 self._write_incomplete()
 
     def _write_incomplete(self) -> None:
-        stale = any((self.out_dir / name).exists() for name in ("report.html", "results.json"))
+        stale = any((self.out_dir / name).exists() for name in ("report.html", JSON_NAME))
         if not self.out_dir.is_dir() or (self.last_step == "nothing" and not stale):
             return  # refused before any work, and no earlier report to mistake for this one
-        results = dict(self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings)
+        results = dataclasses.replace(
+            self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings
+        )
         try:
             report.write_results(self.out_dir, results)
             (self.out_dir / "report.html").write_text(report.incomplete_html(results), encoding="utf-8")
@@ -369,20 +373,20 @@ class BakeJob:
         images.write_exr(
             self.out_dir / "ground_truth_depth.exr", np.where(gt_result.mask, gt_result.view_depth, np.nan)
         )
-        self.results = {
-            "scene": self.scene.name,
-            "camera": self.camera.name,
-            "width": self.view.width,
-            "height": self.view.height,
-            "backend": gpu.platform.backend_type_get(),
-            "renderer": gpu.platform.renderer_get(),
-            "blender": bpy.app.version_string,
-            "fail_threshold": comparison.FAIL_THRESHOLD,
-            "fail_percent": comparison.FAIL_PERCENT,
-            "surfaces": [s.name for s in self.surfaces],
+        self.results = Results(
+            scene=self.scene.name,
+            camera=self.camera.name,
+            width=self.view.width,
+            height=self.view.height,
+            backend=gpu.platform.backend_type_get(),
+            renderer=gpu.platform.renderer_get(),
+            blender=bpy.app.version_string,
+            fail_threshold=comparison.FAIL_THRESHOLD,
+            fail_percent=comparison.FAIL_PERCENT,
+            surfaces=[s.name for s in self.surfaces],
             # How each surface is drawn: the flat march (every face affine) or Blender's curved surface
             # face by face, with how many of its faces are curved (core/curved_shell.py).
-            "surface_models": {
+            surface_models={
                 s.name: (
                     {"model": "curved", **s.curved.stats()}
                     if s.curved is not None
@@ -390,22 +394,22 @@ class BakeJob:
                 )
                 for s in self.surfaces
             },
-            "ground_truth": {
-                "triangles": self.gt.triangles,
-                "levels": self.gt.levels,
-                "build_seconds": self.gt.build_seconds,
-                "time_ms": 1000 * statistics.median(gt_times),
-                "texels_per_segment": self.options.texels_per_segment,
-                "needed_levels": self.gt.needed_levels,
-                "coarser_than_asked": self.gt.coarser_than_asked(),
-                "vs_reference": gt_ref,
-                "image": "ground_truth.png",
-                "depth": "ground_truth_depth.exr",
-            },
-            "methods": [],
-            "cycles": {},
-            "warnings": self.warnings,
-        }
+            ground_truth=GroundTruthResult(
+                triangles=self.gt.triangles,
+                levels=self.gt.levels,
+                build_seconds=self.gt.build_seconds,
+                time_ms=1000 * statistics.median(gt_times),
+                texels_per_segment=self.options.texels_per_segment,
+                needed_levels=self.gt.needed_levels,
+                coarser_than_asked=self.gt.coarser_than_asked(),
+                vs_reference=gt_ref,
+                image="ground_truth.png",
+                depth="ground_truth_depth.exr",
+            ),
+            methods=[],
+            cycles={},
+            warnings=self.warnings,
+        )
         yield (
             2 / total,
             (
@@ -439,10 +443,10 @@ class BakeJob:
                     self.options.cycles_samples,
                     objects=self.objects,
                 )
-                self.results["cycles"] = info
+                self.results.cycles = info
                 message = f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}"
             except cycles_reference.CyclesUnavailable as error:
-                self.results["cycles"] = {"skipped": str(error)}
+                self.results.cycles = {"skipped": str(error)}
                 self.warnings.append(f"Cycles reference skipped: {error}")
                 message = f"Cycles reference skipped: {error}"
             yield 3 / total, message
@@ -450,24 +454,24 @@ class BakeJob:
         done = total - len(plan) - 1
         for entry in plan:
             row = self._run_method(entry)
-            self.results["methods"].append(row)
+            self.results.methods.append(row)
             done += 1
             yield (
                 done / total,
                 (
-                    f"{entry.family} ({entry.setting}): {row['time_ms']:.3g} ms, p99 "
-                    f"{row['vs_reference']['uv_error_texels']['p99']:.3g} texels vs exact, "
-                    f"{row['vs_ground_truth']['uv_error_texels']['p99']:.3g} vs mesh"
+                    f"{entry.family} ({entry.setting}): {row.time_ms:.3g} ms, p99 "
+                    f"{row.p99_vs_reference:.3g} texels vs exact, "
+                    f"{row.vs_ground_truth['uv_error_texels']['p99']:.3g} vs mesh"
                 ),
             )
 
-        self.results["seconds"] = time.perf_counter() - start
-        self.results["complete"] = True
+        self.results.seconds = time.perf_counter() - start
+        self.results.complete = True
         self._write_report()
         report.write_results(self.out_dir, self.results)
         yield 1.0, f"report written: {self.out_dir / 'report.html'}"
 
-    def _run_method(self, entry: PlanEntry) -> dict:
+    def _run_method(self, entry: PlanEntry) -> MethodResult:
         settings = MethodSettings(method_id=entry.method_id, **entry.params)
         result = offscreen.render(self.surfaces, self.view, settings)
         times = offscreen.time_frames(
@@ -512,44 +516,36 @@ class BakeJob:
         )
         if not drawn["labels"] and "no font for sheet labels" not in self.warnings:
             self.warnings.append("no font for sheet labels")
-        return {
-            "method": entry.family,
-            "method_id": entry.method_id,
-            "setting": entry.setting,
-            "params": entry.params,
-            "label": settings.label(),
-            "time_ms": 1000 * statistics.median(times),
-            "times_ms": [1000 * t for t in times],
-            "backend": gpu.platform.backend_type_get(),
-            "fetches_per_pixel": result.fetches_per_pixel(),
-            "iterations_per_pixel": float(result.iterations[result.mask].mean())
-            if result.mask.any()
-            else 0.0,
-            "vs_ground_truth": vs_gt,
-            "vs_reference": vs_ref,
-            "image_test": test,
-            "files": files,
-        }
+        return MethodResult(
+            method=entry.family,
+            method_id=entry.method_id,
+            setting=entry.setting,
+            params=entry.params,
+            label=settings.label(),
+            time_ms=1000 * statistics.median(times),
+            times_ms=[1000 * t for t in times],
+            backend=gpu.platform.backend_type_get(),
+            fetches_per_pixel=result.fetches_per_pixel(),
+            iterations_per_pixel=float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0,
+            vs_ground_truth=vs_gt,
+            vs_reference=vs_ref,
+            image_test=test,
+            files=files,
+        )
 
     def _write_report(self) -> None:
-        rows = self.results["methods"]
         points = [
-            {
-                "method": r["method"],
-                "setting": r["setting"],
-                "time_ms": r["time_ms"],
-                "error": r["vs_reference"]["uv_error_texels"]["p99"],
-            }
-            for r in rows
+            {"method": r.method, "setting": r.setting, "time_ms": r.time_ms, "error": r.p99_vs_reference}
+            for r in self.results.rows
         ]
         svg = report.speed_error_svg(
-            points, title=f"Speed vs error · {self.view.width}x{self.view.height} · {self.results['backend']}"
+            points, title=f"Speed vs error · {self.view.width}x{self.view.height} · {self.results.backend}"
         )
         (self.out_dir / "speed_error.svg").write_text(svg, encoding="utf-8")
         (self.out_dir / "report.html").write_text(report.report_html(self.results), encoding="utf-8")
 
 
-def run_all(scene: bpy.types.Scene, options: BakeOptions, progress=print) -> dict:
+def run_all(scene: bpy.types.Scene, options: BakeOptions, progress=print) -> Results:
     """Run every step (background mode and the command line), reporting each with `progress(text)`."""
     job = BakeJob(scene, options)
     for fraction, message in job.steps():

@@ -7,26 +7,29 @@ from pathlib import Path
 
 import bpy
 
+from ..core.results import Results, as_results
+
 IMAGE_OWNER = "pixel_displacement_bake"  # custom property marking the images a bake loaded
 
 
-def load_result_images(results: dict, out_dir: Path) -> list[str]:
+def load_result_images(results: Results | dict, out_dir: Path) -> list[str]:
     """Load the bake's sheets, error buffers and reference images as Image datablocks; returns their names.
 
     Each is a new image linked to its file, named 'PD ...' (Blender adds .001 rather than take a
     name in use), so no image of the user's is ever replaced; a later bake reloads the images an
     earlier one loaded from the same files.
     """
+    results = as_results(results)
     wanted = [
-        ("PD ground truth", results.get("ground_truth", {}).get("image")),
-        ("PD Cycles reference", results.get("cycles", {}).get("image")),
+        ("PD ground truth", results.ground_truth.image if results.ground_truth is not None else None),
+        ("PD Cycles reference", (results.cycles or {}).get("image")),
     ]
-    for r in results.get("methods", []):  # the sheet to look at, the error buffer (float EXR) to measure
+    for r in results.rows:  # the sheet to look at, the error buffer (float EXR) to measure
         wanted += [
-            (f"PD {r['method']} ({r['setting']})", r["files"]["sheet"]),
-            (f"PD {r['method']} ({r['setting']}) error", r["files"]["error"]),
+            (f"PD {r.method} ({r.setting})", r.files["sheet"]),
+            (f"PD {r.method} ({r.setting}) error", r.files["error"]),
         ]
-    data = {r["files"]["error"] for r in results.get("methods", [])}  # texels, not colours
+    data = {r.files["error"] for r in results.rows}  # texels, not colours
     ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
     names = []
     for name, file in wanted:

@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 
 from .comparison import pareto_front
+from .results import CSV_NAME, JSON_NAME, GroundTruthResult, MethodResult, Results, as_results
 
 PALETTE = (
     "#1f77b4",
@@ -176,14 +177,15 @@ def _json_safe(value):
     return value
 
 
-def write_results(out_dir: Path, results: dict) -> tuple[Path, Path]:
+def write_results(out_dir: Path, results: Results | dict) -> tuple[Path, Path]:
     """results.json (everything) and results.csv (one row per method render, every figure a column)."""
     out_dir = Path(out_dir)
-    json_path = out_dir / "results.json"
-    json_path.write_text(json.dumps(_json_safe(results), indent=2), encoding="utf-8")
-    rows = [flatten(r) for r in results.get("methods", [])]
+    results = as_results(results)
+    json_path = out_dir / JSON_NAME
+    json_path.write_text(json.dumps(_json_safe(results.to_dict()), indent=2), encoding="utf-8")
+    rows = [flatten(r.to_dict()) for r in results.rows]
     columns = list(dict.fromkeys(k for r in rows for k in r))
-    csv_path = out_dir / "results.csv"
+    csv_path = out_dir / CSV_NAME
     with csv_path.open("w", newline="", encoding="utf-8") as file:
         writer = csv.DictWriter(file, fieldnames=columns)
         writer.writeheader()
@@ -207,20 +209,23 @@ def _num(value, digits: int = 3) -> str:
     return html.escape(str(value))
 
 
-def recommend(rows: list[dict], *, max_error: float = 0.5, max_holes: float = 0.001) -> dict | None:
+def recommend(
+    rows: list[MethodResult], *, max_error: float = 0.5, max_holes: float = 0.001
+) -> MethodResult | None:
     """The fastest render whose p99 uv error (vs the exact reference) and hole rate are within the bounds."""
     ok = [
         r
         for r in rows
-        if r["vs_reference"]["uv_error_texels"]["p99"] <= max_error
-        and r["vs_reference"]["coverage"]["hole_rate"] <= max_holes
+        if r.p99_vs_reference <= max_error and r.vs_reference["coverage"]["hole_rate"] <= max_holes
     ]
-    return min(ok, key=lambda r: r["time_ms"]) if ok else None
+    return min(ok, key=lambda r: r.time_ms) if ok else None
 
 
-def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
-    rows = results.get("methods", [])
-    gt = results.get("ground_truth", {})
+def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") -> str:
+    results = as_results(results)
+    rows = results.rows
+    gt = results.ground_truth or GroundTruthResult()
+    cycles = results.cycles or {}
     pick = recommend(rows)
     e = html.escape
     parts = [
@@ -230,16 +235,16 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         "th{background:#f2f2f2}td.l{text-align:left}tr.front{background:#eef7ee}img{max-width:100%}"
         ".note{color:#555;font-size:13px}</style></head><body>",
         "<h1>Pixel Displacement: bake comparison</h1>",
-        f"<p class='note'>{e(results.get('scene', ''))} · {results.get('width')}×{results.get('height')} pixels · "
-        f"camera {e(str(results.get('camera', '')))} · GPU backend {e(str(results.get('backend', '')))} "
-        f"({e(str(results.get('renderer', '')))}) · Blender {e(str(results.get('blender', '')))}</p>",
+        f"<p class='note'>{e(results.scene or '')} · {results.width}×{results.height} pixels · "
+        f"camera {e(str(results.camera or ''))} · GPU backend {e(str(results.backend or ''))} "
+        f"({e(str(results.renderer or ''))}) · Blender {e(str(results.blender or ''))}</p>",
         "<h2>Which method to pick</h2>",
     ]
     if pick is not None:
         parts.append(
-            f"<p><b>{e(pick['method'])} ({e(pick['setting'])})</b> is the fastest render here whose "
+            f"<p><b>{e(pick.method)} ({e(pick.setting)})</b> is the fastest render here whose "
             f"99th-percentile error stays under half a height texel with (almost) no holes: "
-            f"{pick['time_ms']:.3g} ms per frame, p99 error {pick['vs_reference']['uv_error_texels']['p99']:.3g}"
+            f"{pick.time_ms:.3g} ms per frame, p99 error {pick.p99_vs_reference:.3g}"
             " texels.</p>"
         )
     else:
@@ -260,15 +265,15 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
     parts.append("<h2>Ground truth</h2>")
     parts.append(
         f"<p>A: the surfaces subdivided and displaced as Blender's Subdivision (Simple) + Displace modifiers do, "
-        f"{gt.get('triangles', 0):,} triangles (levels {e(json.dumps(gt.get('levels', {})))}), built in "
-        f"{gt.get('build_seconds', 0):.2f} s, one frame {gt.get('time_ms', float('nan')):.3g} ms, rasterised "
+        f"{gt.triangles:,} triangles (levels {e(json.dumps(gt.levels))}), built in "
+        f"{gt.build_seconds:.2f} s, one frame {gt.time_ms:.3g} ms, rasterised "
         "with the same shading into the same buffers. Its own distance from the exact per-pixel reference: p99 "
-        f"{_num(gt.get('vs_reference', {}).get('uv_error_texels', {}).get('p99'))} texels, coverage mismatch "
-        f"{_num(gt.get('vs_reference', {}).get('coverage', {}).get('holes'))} holes / "
-        f"{_num(gt.get('vs_reference', {}).get('coverage', {}).get('extra'))} extra pixels. Errors against the "
+        f"{_num(gt.vs_reference.get('uv_error_texels', {}).get('p99'))} texels, coverage mismatch "
+        f"{_num(gt.vs_reference.get('coverage', {}).get('holes'))} holes / "
+        f"{_num(gt.vs_reference.get('coverage', {}).get('extra'))} extra pixels. Errors against the "
         "mesh below that level are the mesh's own tessellation, not the method's.</p>"
     )
-    capped = gt.get("coarser_than_asked") or {}
+    capped = gt.coarser_than_asked or {}
     if capped:
         detail = "; ".join(
             f"{e(name)}: level {c['level']} (the map needs {c['needed_level']}), one micro-triangle "
@@ -281,8 +286,8 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
             "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> are not "
             "limited.</p>"
         )
-    if results.get("cycles", {}).get("image"):
-        c = results["cycles"]
+    if cycles.get("image"):
+        c = cycles
         parts.append(
             f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, {c.get('samples')} samples, "
             f"{c.get('seconds', 0):.1f} s): the final look. It uses the material's own shading, so compare "
@@ -299,8 +304,8 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
                 "<p class='note'>Scene settings set for the render and restored after it: "
                 f"{e(', '.join(c['scene_settings_restored']))}.</p>"
             )
-    elif results.get("cycles", {}).get("skipped"):
-        parts.append(f"<p class='note'>Cycles reference: {e(results['cycles']['skipped'])}</p>")
+    elif cycles.get("skipped"):
+        parts.append(f"<p class='note'>Cycles reference: {e(cycles['skipped'])}</p>")
     parts.append(
         "<h2>Results</h2><table><tr><th>method</th><th>setting</th><th>frame ms</th>"
         "<th>fetches/px</th><th>iter/px</th><th>p99 uv err<br>vs exact (texels)</th>"
@@ -312,13 +317,7 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         {
             id(rows[i])
             for i in pareto_front(
-                [
-                    {
-                        "time_ms": r["time_ms"],
-                        "error": max(r["vs_reference"]["uv_error_texels"]["p99"], ERROR_FLOOR),
-                    }
-                    for r in rows
-                ]
+                [{"time_ms": r.time_ms, "error": max(r.p99_vs_reference, ERROR_FLOOR)} for r in rows]
             )
         }
         if rows
@@ -326,13 +325,13 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
     )
     mark = LIMITED_MARK if capped else ""
     for r in rows:
-        ref, mesh = r["vs_reference"], r["vs_ground_truth"]
+        ref, mesh = r.vs_reference, r.vs_ground_truth
         cov = mesh["coverage"]
-        test = r.get("image_test", {})
+        test = r.image_test
         parts.append(
-            f"<tr class='{'front' if id(r) in front else ''}'><td class='l'>{e(r['method'])}</td>"
-            f"<td class='l'>{e(r['setting'])}</td><td>{_num(r['time_ms'])}</td><td>{_num(r['fetches_per_pixel'])}</td>"
-            f"<td>{_num(r['iterations_per_pixel'])}</td><td>{_num(ref['uv_error_texels']['p99'])}</td>"
+            f"<tr class='{'front' if id(r) in front else ''}'><td class='l'>{e(r.method)}</td>"
+            f"<td class='l'>{e(r.setting)}</td><td>{_num(r.time_ms)}</td><td>{_num(r.fetches_per_pixel)}</td>"
+            f"<td>{_num(r.iterations_per_pixel)}</td><td>{_num(ref['uv_error_texels']['p99'])}</td>"
             f"<td>{_num(ref['coverage']['hole_rate'] * 100, 2)}%</td><td>{_num(mesh['uv_error_texels']['p99'])}{mark}</td>"
             f"<td>{_num(mesh['depth_error_relative']['p99'])}</td><td>{_num(mesh.get('normal_error_deg', {}).get('p50'))}</td>"
             f"<td>{cov['holes'] + cov['extra']}</td><td>{_num(mesh.get('color_psnr'))}</td>"
@@ -340,8 +339,8 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
         )
     parts.append(
         "</table><p class='note'>Green rows are on the Pareto front. Image test: OpenImageIO compare "
-        f"against the mesh's colour image, a pixel fails above {results.get('fail_threshold', 0.016)}, the "
-        f"image fails above {results.get('fail_percent', 1.0)}% failing pixels (Blender's render tests). "
+        f"against the mesh's colour image, a pixel fails above {_or(results.fail_threshold, 0.016)}, the "
+        f"image fails above {_or(results.fail_percent, 1.0)}% failing pixels (Blender's render tests). "
         "Relative depth error is in units of the displacement range.</p>"
     )
     parts.append(
@@ -350,35 +349,39 @@ def report_html(results: dict, *, plot_file: str = "speed_error.svg") -> str:
     )
     for r in rows:
         parts.append(
-            f"<h3>{e(r['method'])} · {e(r['setting'])}</h3><p><img src='{e(r['files']['sheet'])}' "
-            f"alt='{e(r['method'])}'></p>"
+            f"<h3>{e(r.method)} · {e(r.setting)}</h3><p><img src='{e(r.files['sheet'])}' "
+            f"alt='{e(r.method)}'></p>"
         )
-    for w in results.get("warnings", []):
+    for w in results.warnings:
         parts.append(f"<p class='note'>Warning: {e(w)}</p>")
     parts.append(_files_html(results, plot_file))
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
-def written_files(results: dict, plot_file: str = "speed_error.svg") -> list[tuple[str, str]]:
+def written_files(results: Results | dict, plot_file: str = "speed_error.svg") -> list[tuple[str, str]]:
     """(label, file name) of every file a bake wrote, report.html aside."""
-    gt = results.get("ground_truth", {})
+    results = as_results(results)
+    gt = results.ground_truth
     out = [
-        ("results (everything, JSON)", "results.json"),
-        ("results (one row per render, CSV)", "results.csv"),
+        ("results (everything, JSON)", JSON_NAME),
+        ("results (one row per render, CSV)", CSV_NAME),
         ("speed vs error plot", plot_file),
     ]
-    out += [(f"ground truth: {key}", gt[key]) for key in ("image", "depth") if gt.get(key)]
-    if results.get("cycles", {}).get("image"):
-        out.append(("Cycles reference", results["cycles"]["image"]))
-    for r in results.get("methods", []):
-        out += [
-            (f"{r['method']} ({r['setting']}): {kind}", name) for kind, name in r.get("files", {}).items()
-        ]
+    if gt is not None:
+        out += [(f"ground truth: {key}", getattr(gt, key)) for key in ("image", "depth") if getattr(gt, key)]
+    if (results.cycles or {}).get("image"):
+        out.append(("Cycles reference", results.cycles["image"]))
+    for r in results.rows:
+        out += [(f"{r.method} ({r.setting}): {kind}", name) for kind, name in r.files.items()]
     return out
 
 
-def _files_html(results: dict, plot_file: str) -> str:
+def _or(value, default):
+    return default if value is None else value
+
+
+def _files_html(results: Results, plot_file: str) -> str:
     e = html.escape
     items = "".join(
         f"<li><a href='{e(name)}'>{e(name)}</a> <span class='note'>{e(label)}</span></li>"
@@ -387,13 +390,14 @@ def _files_html(results: dict, plot_file: str) -> str:
     return f"<h2>Files</h2><ul>{items}</ul>"
 
 
-def incomplete_html(results: dict) -> str:
+def incomplete_html(results: Results | dict) -> str:
     """report.html of a bake that was stopped: says so first, then links what was written."""
+    results = as_results(results)
     e = html.escape
     return (
         "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Pixel Displacement: incomplete bake</title>"
         "</head><body style='font-family:sans-serif'><h1>Incomplete bake</h1>"
-        f"<p><b>This bake was stopped</b> after: {e(str(results.get('stopped_after', '')))}. The files in this "
+        f"<p><b>This bake was stopped</b> after: {e(str(results.stopped_after or ''))}. The files in this "
         "folder are partial and some may be from an earlier bake; run it again for a report.</p>"
         f"{_files_html(results, 'speed_error.svg')}</body></html>"
     )

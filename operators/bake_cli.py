@@ -12,6 +12,7 @@ import bpy
 
 from ..bake import job as bake_job
 from ..core import comparison
+from ..core.results import Results
 from ..render import ground_truth
 
 
@@ -180,23 +181,23 @@ def run(args: argparse.Namespace) -> int:
             demo_scenes.remove(scene)
     if args.docs is not None:
         _copy_docs(results, out, args.docs)
-    for warning in results.get("warnings", []):
+    for warning in results.warnings:
         print(f"warning: {warning}", file=sys.stderr)
-    print(f"done in {results.get('seconds', 0):.1f} s: {out / 'report.html'}")
+    print(f"done in {results.seconds or 0:.1f} s: {out / 'report.html'}")
     return 0
 
 
-def _copy_docs(results: dict, out: Path, docs: Path) -> None:
+def _copy_docs(results: Results, out: Path, docs: Path) -> None:
     """The README's demo images: one sheet (the interval grid's, else the first) scaled down, and the plot."""
     from ..core import images
 
     docs.mkdir(parents=True, exist_ok=True)
-    rows = results.get("methods", [])
+    rows = results.rows
     if not rows:
         return
-    interval = [r for r in rows if r["method_id"] == "INTERVAL"]
+    interval = [r for r in rows if r.method_id == "INTERVAL"]
     row = interval[len(interval) // 2] if interval else rows[0]
-    sheet = images.read_image(out / row["files"]["sheet"])
+    sheet = images.read_image(out / row.files["sheet"])
     images.write_png_encoded(docs / "demo_sheet.png", images.resize(sheet, 960))
     (docs / "demo_speed_error.svg").write_text(
         (out / "speed_error.svg").read_text(encoding="utf-8"), encoding="utf-8"

@@ -11,6 +11,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from ..bake import job as bake_job
 from ..bake import result_images
 from ..core import comparison, methods
+from ..core.results import Results
 from ..properties import title_case
 from ..render import ground_truth
 from . import open_report
@@ -155,10 +156,10 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
             return self.execute(context)
         return context.window_manager.invoke_props_dialog(self)
 
-    def _report_done(self, results: dict) -> None:
+    def _report_done(self, results: Results) -> None:
         out = Path(bpy.path.abspath(self.directory))
         open_report.last_report = out / "report.html"
-        for warning in results.get("warnings", []):
+        for warning in results.warnings:
             self.report({"WARNING"}, warning)
         loaded = result_images.load_result_images(results, out) if self.load_images else []
         images = f"; {len(loaded)} images loaded ('PD ...' in the Image Editor)" if loaded else ""
