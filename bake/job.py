@@ -5,6 +5,7 @@
     for fraction, message in job.steps():
         print(message)
     job.results  # a core.results.Results: what results.json holds
+    job.log  # a core.log.Log: the warnings, replayed by the operator (reports) and the CLI (stderr)
 
 Every failure a user can act on is a BakeError with a message; nothing in the
 user's data is changed (the ground truth is built in numpy, the Cycles
@@ -27,6 +28,7 @@ import numpy as np
 
 from ..core import comparison, curved_reference, displaced_mesh, evaluate, images, report
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
+from ..core.log import WARNING, Entry, Log
 from ..core.records import MethodSettings, View
 from ..core.results import JSON_NAME, GroundTruthResult, MethodResult, Results
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
@@ -119,7 +121,7 @@ class BakeJob:
         self.options = options
         self.depsgraph = depsgraph
         self.results = Results()
-        self.warnings: list[str] = []
+        self.log = Log()  # results.json's warnings are its texts
         self.out_dir = Path(options.out_dir)
 
     # ---- set-up ----------------------------------------------------------------------------
@@ -210,7 +212,8 @@ class BakeJob:
         width, height = self.resolution()
         self.view: View = scene_reading.camera_view(self.depsgraph, self.camera, width, height)
         read = scene_reading.read_surfaces(self.depsgraph, self.objects)
-        self.warnings += read.messages()
+        # The bake goes on without a surface it cannot read: for the bake, each problem is a warning.
+        self.log.extend(Entry(WARNING, e.message, e.where) for e in read.log())
         if not read.surfaces:
             detail = (
                 "; ".join(read.errors()) or "enable Pixel Displacement on a material with a Displacement node"
@@ -248,10 +251,11 @@ class BakeJob:
         except displaced_mesh.TooManyTriangles as error:
             raise BakeError(str(error)) from error
         for name, cap in self.gt.coarser_than_asked().items():
-            self.warnings.append(
-                f"{name}: the ground truth mesh is capped at level {cap['level']} (the height map needs "
+            self.log.warning(
+                f"the ground truth mesh is capped at level {cap['level']} (the height map needs "
                 f"{cap['needed_level']}): one micro-triangle edge per {cap['texels_per_segment']:.3g} texels, so "
-                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's"
+                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's",
+                where=name,
             )
 
     # ---- the exact reference ---------------------------------------------------------------
@@ -334,7 +338,7 @@ class BakeJob:
         if not self.out_dir.is_dir() or (self.last_step == "nothing" and not stale):
             return  # refused before any work, and no earlier report to mistake for this one
         results = dataclasses.replace(
-            self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings
+            self.results, complete=False, stopped_after=self.last_step, warnings=self.log.texts()
         )
         try:
             report.write_results(self.out_dir, results)
@@ -408,7 +412,7 @@ class BakeJob:
             ),
             methods=[],
             cycles={},
-            warnings=self.warnings,
+            warnings=self.log.texts(),
         )
         yield (
             2 / total,
@@ -447,7 +451,7 @@ class BakeJob:
                 message = f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}"
             except cycles_reference.CyclesUnavailable as error:
                 self.results.cycles = {"skipped": str(error)}
-                self.warnings.append(f"Cycles reference skipped: {error}")
+                self.log.warning(f"Cycles reference skipped: {error}")
                 message = f"Cycles reference skipped: {error}"
             yield 3 / total, message
 
@@ -467,6 +471,7 @@ class BakeJob:
 
         self.results.seconds = time.perf_counter() - start
         self.results.complete = True
+        self.results.warnings = self.log.texts()
         self._write_report()
         report.write_results(self.out_dir, self.results)
         yield 1.0, f"report written: {self.out_dir / 'report.html'}"
@@ -514,8 +519,8 @@ class BakeJob:
             ],
             bars={2: (scale, "texels"), 3: (round(fetch_max), STEP_HEATMAP_UNIT)},
         )
-        if not drawn["labels"] and "no font for sheet labels" not in self.warnings:
-            self.warnings.append("no font for sheet labels")
+        if not drawn["labels"]:
+            self.log.add(WARNING, "no font for sheet labels", once=True)
         return MethodResult(
             method=entry.family,
             method_id=entry.method_id,
@@ -544,10 +549,13 @@ class BakeJob:
         (self.out_dir / "speed_error.svg").write_text(svg, encoding="utf-8")
         (self.out_dir / "report.html").write_text(report.report_html(self.results), encoding="utf-8")
 
+    def run(self, progress=print) -> Results:
+        """Run every step (background mode and the command line), reporting each with `progress(text)`."""
+        for fraction, message in self.steps():
+            progress(f"[{fraction * 100:5.1f}%] {message}")
+        return self.results
+
 
 def run_all(scene: bpy.types.Scene, options: BakeOptions, progress=print) -> Results:
-    """Run every step (background mode and the command line), reporting each with `progress(text)`."""
-    job = BakeJob(scene, options)
-    for fraction, message in job.steps():
-        progress(f"[{fraction * 100:5.1f}%] {message}")
-    return job.results
+    """BakeJob(scene, options).run(progress): the results of a whole bake."""
+    return BakeJob(scene, options).run(progress)

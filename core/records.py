@@ -9,7 +9,7 @@ glTF-Blender-IO keeps its data classes in ``io/com/``:
   ``core/surfaces.build_surface`` returns), with the base mesh it came from;
 * :class:`View`: a camera (matrices and pixel size, optional clipping planes);
 * :class:`MethodSettings`: which search draws it, and its budgets;
-* :class:`Problem`: something an artist can act on (an error or a warning);
+* ``Problem``: something an artist can act on (an error or a warning): core/log.py's Entry;
 * ``fingerprint`` and the ``*_key`` helpers: a content hash, so a changed
   image or mesh gives a new key and stale resources are never drawn.
 """
@@ -24,13 +24,12 @@ import numpy as np
 from . import methods as method_catalogue
 from .curved_shell import CurvedShell
 from .heightfield import HeightField
+from .log import Entry
 from .shell import MeshArrays, Shell
 
-
-@dataclass(frozen=True)
-class Problem:
-    severity: str  # "ERROR": the surface is not drawn; "WARNING": drawn, but differs from Blender
-    message: str
+# A problem of a surface is a log entry: "ERROR": the surface is not drawn; "WARNING": drawn, but it
+# differs from Blender.  One type, so the panel, the viewport, the bake and the CLI show the same records.
+Problem = Entry
 
 
 @dataclass(frozen=True)

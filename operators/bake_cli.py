@@ -170,7 +170,8 @@ def run(args: argparse.Namespace) -> int:
         enable_preview=args.enable_preview,
     )
     try:
-        results = bake_job.run_all(scene, options, progress=lambda text: print(text, flush=True))
+        job = bake_job.BakeJob(scene, options)
+        results = job.run(progress=lambda text: print(text, flush=True))
     except bake_job.BakeError as error:
         print(f"bake: {error}", file=sys.stderr)
         return 1
@@ -181,8 +182,7 @@ def run(args: argparse.Namespace) -> int:
             demo_scenes.remove(scene)
     if args.docs is not None:
         _copy_docs(results, out, args.docs)
-    for warning in results.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
+    job.log.replay(lambda entry: print(f"{entry.severity.lower()}: {entry.text}", file=sys.stderr))
     print(f"done in {results.seconds or 0:.1f} s: {out / 'report.html'}")
     return 0
 

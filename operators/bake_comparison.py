@@ -11,7 +11,6 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from ..bake import job as bake_job
 from ..bake import result_images
 from ..core import comparison, methods
-from ..core.results import Results
 from ..properties import title_case
 from ..render import ground_truth
 from . import open_report
@@ -129,7 +128,6 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
                 job = bake_job.BakeJob(context.scene, self._options())
                 for fraction, text in job.steps():
                     progress(fraction, text)
-                results = job.results
             except (bake_job.BakeError, OSError) as error:
                 self.report({"ERROR"}, f"Bake Comparison: {error}")
                 return {"CANCELLED"}
@@ -140,7 +138,7 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
                 return {"CANCELLED"}
             finally:
                 wm.progress_end()
-            self._report_done(results)
+            self._report_done(job)
             return {"FINISHED"}
         # In the UI: one step per timer tick, so Blender stays responsive and Esc cancels.
         self._job = bake_job.BakeJob(context.scene, self._options())
@@ -156,12 +154,13 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
             return self.execute(context)
         return context.window_manager.invoke_props_dialog(self)
 
-    def _report_done(self, results: Results) -> None:
+    def _report_done(self, job: bake_job.BakeJob) -> None:
         out = Path(bpy.path.abspath(self.directory))
         open_report.last_report = out / "report.html"
-        for warning in results.warnings:
-            self.report({"WARNING"}, warning)
-        loaded = result_images.load_result_images(results, out) if self.load_images else []
+        # The bake's log replayed as reports; the bake finished, so nothing in it is an ERROR report
+        # (which a Python call would also turn into an exception).
+        job.log.replay(lambda e: self.report({"INFO" if e.severity == "INFO" else "WARNING"}, e.text))
+        loaded = result_images.load_result_images(job.results, out) if self.load_images else []
         images = f"; {len(loaded)} images loaded ('PD ...' in the Image Editor)" if loaded else ""
         self.report({"INFO"}, f"Bake Comparison written to {out / 'report.html'}{images}")
 
@@ -205,7 +204,7 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
             return self._cancelled(context)
         except StopIteration:
             self._finish(context)
-            self._report_done(self._job.results)
+            self._report_done(self._job)
             return {"FINISHED"}
         except (bake_job.BakeError, OSError) as error:
             self._finish(context)

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..core import records, step_policy
 from ..core.heightfield import HeightField
+from ..core.log import ERROR, Entry, Log
 from ..core.records import MethodSettings, Surface
 from ..core.shell import MeshArrays
 from ..core.surfaces import build_surface
@@ -138,20 +139,20 @@ class _State:
         self.candidates_dirty = True
         self.enabled_materials: tuple[str, ...] = ()
         self.next_id = 0
-        self.errors: dict[str, str] = {}  # "object / material" -> message, printed once
+        self.errors = Log()  # one entry per "object / material" (or "viewport", "legend"), printed once
         self.rebuilds = 0  # entries rebuilt (any part), for tests and the benchmark
 
 
 _state = _State()
 
-# Called with ("object / material", message) for each new error of a surface: the status bar's report
+# Called with each new error of a surface (its where: "object / material"): the status bar's report
 # (ui/viewport_feedback.py) listens here, since render/ never imports ui/.
-error_listeners: list[Callable[[str, str], None]] = []
+error_listeners: list[Callable[[Entry], None]] = []
 
 
-def errors() -> dict[str, str]:
-    """Errors recorded per "object / material" by the draw callback (the panel shows them)."""
-    return dict(_state.errors)
+def errors() -> Log:
+    """Errors recorded by the draw callback, one per where ("object / material"; the panel shows them)."""
+    return Log(_state.errors)
 
 
 def entry_problems(obj_name: str, mat_name: str) -> list:
@@ -170,9 +171,8 @@ def stats() -> dict:
 
 def note_error(where: str, message: str) -> bool:
     """Keep an error under ``where`` and print it once; True when it is new (not the one kept)."""
-    if _state.errors.get(where) == message:
+    if not _state.errors.set_at(where, ERROR, message):
         return False
-    _state.errors[where] = message
     print(f"Pixel Displacement: {where}: {message}", file=sys.stderr)
     return True
 
@@ -182,7 +182,7 @@ def record_error(entry: _Entry, message: str) -> None:
     entry.error = message
     if note_error(entry.where, message):
         for listener in list(error_listeners):
-            listener(entry.where, message)
+            listener(Entry(ERROR, message, entry.where))
 
 
 # ---------------------------------------------------------------------------
@@ -326,7 +326,7 @@ def _update_entry(
             index = entry.slot if len(obj.material_slots) > 1 else None
             arrays, message = scene_reading.mesh_arrays(obj_eval.data, entry.src.uv_map, index)
             if arrays is None:
-                entry.problems.append(scene_reading.Problem("ERROR", message))
+                entry.problems.append(Entry(ERROR, message))
             entry.arrays, entry.arrays_uv = arrays, entry.src.uv_map
         rebuild_shell = True
         entry.geometry_dirty = False
@@ -337,7 +337,7 @@ def _update_entry(
     entry.surface = None
     entry.corners = None
     entry.error = ""
-    _state.errors.pop(entry.where, None)
+    _state.errors.drop(entry.where)
     if entry.height is None or entry.arrays is None:
         return
     entry.surface = _build_surface(entry, pg)

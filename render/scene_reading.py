@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 
 from ..core import heightfield
+from ..core.log import ERROR, Log
 from ..core.records import Problem, Surface, View
 from ..core.shell import MeshArrays
 from ..core.surfaces import build_surface
@@ -327,16 +328,18 @@ class SceneRead:
     surfaces: list[Surface] = field(default_factory=list)
     problems: dict[str, list[Problem]] = field(default_factory=dict)  # "object / material" -> problems
 
+    def log(self) -> Log:
+        """Every problem as a log entry placed at its "object / material"."""
+        out = Log()
+        for where, ps in self.problems.items():
+            out.extend(ps, where=where)
+        return out
+
     def messages(self) -> list[str]:
-        return [f"{where}: {p.message}" for where, ps in self.problems.items() for p in ps]
+        return self.log().texts()
 
     def errors(self) -> list[str]:
-        return [
-            f"{where}: {p.message}"
-            for where, ps in self.problems.items()
-            for p in ps
-            if p.severity == "ERROR"
-        ]
+        return self.log().texts(ERROR)
 
 
 # One bake's choice of materials (the command line's --materials / --enable-preview), by name:

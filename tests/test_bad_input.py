@@ -586,9 +586,10 @@ def test_viewport_reports_a_failing_shader_and_draws_the_others(data, tmp_path):
         shaders.free_all()
     assert drawn == 1
     assert pixels[..., 3].any(), "the good object was not drawn"
-    message = scene_cache.errors().get(f"Bad / {bad_mat.name}", "")
-    assert "ShaderCompileError" in message and failing.key in message, scene_cache.errors()
-    assert f"Good / {good_mat.name}" not in scene_cache.errors()
+    (error,) = scene_cache.errors().at(f"Bad / {bad_mat.name}")
+    assert error.severity == "ERROR", error
+    assert "ShaderCompileError" in error.message and failing.key in error.message, scene_cache.errors()
+    assert f"Good / {good_mat.name}" not in scene_cache.errors().wheres()
     # Once in the status bar too: queued by the draw callback, reported by a one-shot timer through an operator.
     queued = viewport_feedback.pending_reports()
     assert len(queued) == 1 and failing.key in queued[0], queued
@@ -730,7 +731,7 @@ def test_nan_and_inf_texels_are_replaced_and_shown(data, tmp_path):
         target.free()
     state = panel_messages.panel_state(mat, obj)
     assert state.ok and field_.warnings[0] in texts(state, "WARNING"), texts(state)
-    assert any(m.icon == "INFO" for m in state.messages if m.text == field_.warnings[0])
+    assert any(panel_messages.icon(m) == "INFO" for m in state.messages if m.text == field_.warnings[0])
     ev = accuracy.evaluate_view(result.surfaces, view, MAXMIP)
     assert_finite(ev.result, "NaN/Inf image")
     assert ev.metrics["hole_rate"] == 0.0 and ev.metrics["uv_error_texels"]["p99"] < 1e-3, ev.metrics

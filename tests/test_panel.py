@@ -73,7 +73,8 @@ def test_good_setup_reads_image_uv_midlevel_scale(scene):
 def test_no_image(scene):
     state = panel_messages.panel_state(material(image=False), plane())
     assert any("has no image" in t for t in texts(state, "ERROR"))
-    assert state.messages[0].icon == "ERROR"
+    assert panel_messages.icon(state.messages[0]) == "ERROR"
+    assert state.rows[0] == (state.messages[0].text, "ERROR")  # what the panel draws
 
 
 def test_image_with_missing_file(scene, tmp_path):
@@ -94,7 +95,7 @@ def test_packed_image_is_an_info_line(scene, tmp_path):
     image.pack()
     assert image.packed_file is not None
     state = panel_messages.panel_state(mat, plane())
-    assert any("packed" in m.text and m.icon == "INFO" for m in state.messages), texts(state)
+    assert any("packed" in m.text and panel_messages.icon(m) == "INFO" for m in state.messages), texts(state)
     assert state.ok
 
 

@@ -88,8 +88,8 @@ class PIXELDISP_PT_material(bpy.types.Panel):
         col.label(text=state.final_render)
         if state.displacement_method == "Bump Only":
             col.prop(s, "preview_displacement")
-        for message in state.messages:
-            box.label(text=message.text, icon=message.icon)
+        for text, icon in state.rows:  # the panel's replay of its log
+            box.label(text=text, icon=icon)
         if state.offer_bake:
             box.label(text="Height comes from nodes the preview cannot evaluate per pixel.", icon="INFO")
             op = box.operator("pixel_displacement.bake_height", icon="RENDER_STILL")

@@ -14,33 +14,34 @@ import sys
 
 import bpy
 
+from ..core.log import Entry, Log
 from ..render import scene_cache, viewport
 
-_pending: list[str] = []  # new errors the status bar has not shown yet (flush_reports)
+_pending = Log()  # new errors the status bar has not shown yet (flush_reports)
 
 
-def _queue(where: str, message: str) -> None:
+def _queue(entry: Entry) -> None:
     """scene_cache's listener: queue a new error and start the timer that reports it."""
-    _pending.append(f"{where}: {message}")
+    _pending.entries.append(entry)
     if not bpy.app.timers.is_registered(flush_reports):
         bpy.app.timers.register(flush_reports, first_interval=0.0)
 
 
 def pending_reports() -> list[str]:
-    """Errors waiting for the status bar (flush_reports shows them)."""
-    return list(_pending)
+    """Errors waiting for the status bar (flush_reports shows them), as they will read."""
+    return _pending.texts()
 
 
 def clear() -> None:
     """Forget the queued reports (with render/viewport.py's free_all: a fresh start, as in the tests)."""
-    _pending.clear()
+    _pending.entries.clear()
 
 
 def flush_reports() -> None:
     """Timer: new errors to the status bar, once each, outside the draw callback (an operator's report;
     the status bar's own text is left alone, since a running tool may be showing it)."""
-    messages = list(_pending)
-    _pending.clear()
+    messages = _pending.texts()
+    clear()
     if not messages:
         return None
     text = (
