@@ -25,6 +25,7 @@ PASS_INTERVAL = "interval"  # interval grid pass 1: one fragment per block
 PASS_RASTER = "raster"  # ground truth: a real (subdivided) mesh through the same shading
 PASS_IDS = "ids"  # evaluation: the map id of the shell each pixel's ray enters
 PASS_CURVED = "curved"  # full resolution on curved meshes: one polytope per face, traced in chords
+PASS_DEBUG_VIEW = "debug_view"  # a debug view: one full-region triangle turns a march buffer into colour
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,8 @@ class ShaderSpec:
             parts.append(self.bounds)
             if not self.far_bound:
                 parts.append("nofar")
+        if self.pass_name == PASS_DEBUG_VIEW:
+            return self.pass_name  # one shader: the mode is a push constant
         parts.append("full" if self.full_outputs else "lean")
         if self.albedo:
             parts.append("albedo")
@@ -121,6 +124,8 @@ def search_function(method_id: str) -> str:
 
 def defines(spec: ShaderSpec) -> dict[str, str]:
     out: dict[str, str] = {}
+    if spec.pass_name == PASS_DEBUG_VIEW:
+        return out
     if spec.full_outputs:
         out["PD_FULL_OUTPUTS"] = ""
     if spec.albedo:
@@ -154,6 +159,8 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
 def fragment_files(spec: ShaderSpec) -> list[str]:
     if spec.pass_name == PASS_IDS:
         return ["shell_ids_frag.glsl"]
+    if spec.pass_name == PASS_DEBUG_VIEW:
+        return ["debug_view_frag.glsl"]
     files = ["lib_common.glsl", "lib_height.glsl"]
     if spec.pass_name == PASS_RASTER:
         return files + ["lib_shading.glsl", "raster_frag.glsl"]
@@ -188,6 +195,8 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
 def vertex_file(spec: ShaderSpec) -> str:
     if spec.pass_name == PASS_CURVED:
         return "curved_vert.glsl"
+    if spec.pass_name == PASS_DEBUG_VIEW:
+        return "debug_view_vert.glsl"
     return "raster_vert.glsl" if spec.pass_name == PASS_RASTER else "displace_vert.glsl"
 
 
@@ -197,7 +206,7 @@ def fragment_source(spec: ShaderSpec) -> str:
 
 def vertex_source(spec: ShaderSpec) -> str:
     name = vertex_file(spec)
-    if name == "raster_vert.glsl":
+    if name in ("raster_vert.glsl", "debug_view_vert.glsl"):
         return read(name)
     # The shells' vertex stages share the clipping region's distances (lib_clip_vert.glsl).
     return "\n".join(f"/* ---- {n} ---- */\n{read(n)}" for n in ("lib_clip_vert.glsl", name))

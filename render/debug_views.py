@@ -6,7 +6,9 @@ the other views the passes run with full outputs into targets of the
 region's size (offscreen.draw), and one full-screen triangle
 (gpu_shaders/debug_view_*.glsl) turns the chosen buffer into colour through a
 fixed ramp, writing gl_FragDepth from the hit's world position and nothing
-where there is no hit, so other objects hide it and are hidden by it.
+where there is no hit, so other objects hide it and are hidden by it.  That
+shader is one more permutation of render/shaders.py's cache (PASS_DEBUG_VIEW),
+compiled on first use and freed with the others.
 
 ERROR runs the exact reference (render.accuracy, numpy: slow), so its
 per-pixel error image is kept and recomputed only when the view, the
@@ -26,7 +28,6 @@ from gpu_extras.batch import batch_for_shader
 
 from ..core import evaluate
 from ..core.records import MethodSettings, Surface, View
-from ..gpu_shaders import assemble
 from ..gpu_shaders.interface import DEBUG_MODES
 from . import accuracy, offscreen, passes, shaders
 
@@ -95,30 +96,11 @@ def stats() -> dict:
     return {"error_evaluations": _state.error_evaluations, "error_caches": len(_state.errors)}
 
 
-_SAMPLERS = ("u_color", "u_position", "u_stats", "u_intervals", "u_block_stats", "u_error")
-
-
 def _shader():
-    if _state.shader is None:
-        info = gpu.types.GPUShaderCreateInfo()
-        info.vertex_in(0, "VEC2", "pos")
-        for slot, name in enumerate(_SAMPLERS):
-            info.sampler(slot, "FLOAT_2D", name)
-        info.push_constant("MAT4", "u_view_proj")
-        info.push_constant("VEC2", "u_depth_range")
-        info.push_constant("FLOAT", "u_scale")
-        info.push_constant("INT", "u_mode")
-        info.push_constant("INT", "u_block")
-        info.fragment_out(0, "VEC4", "out_color")
-        info.depth_write("ANY")
-        for name, value in shaders.INTERFACE_DEFINES.items():
-            info.define(name, value)
-        info.vertex_source(assemble.read("debug_view_vert.glsl"))
-        info.fragment_source(assemble.read("debug_view_frag.glsl"))
-        try:
-            _state.shader = gpu.shader.create_from_info(info)
-        except Exception as error:  # Blender raises a bare Exception with the compiler log
-            raise shaders.ShaderCompileError(f"debug view shader failed to compile: {error}") from error
+    # Compiled (once, failures remembered) through the same cache as the passes: render/shaders.py.
+    shader = shaders.get(shaders.ShaderSpec(shaders.PASS_DEBUG_VIEW))
+    if _state.shader is not shader:
+        _state.shader = shader
         _state.batch = batch_for_shader(
             _state.shader, "TRIS", {"pos": ((-1.0, -1.0), (3.0, -1.0), (-1.0, 3.0))}
         )

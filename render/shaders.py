@@ -13,7 +13,14 @@ import gpu
 
 from ..core import methods as method_catalogue
 from ..gpu_shaders import assemble, interface
-from ..gpu_shaders.assemble import PASS_CURVED, PASS_INTERVAL, PASS_MARCH, PASS_RASTER, ShaderSpec
+from ..gpu_shaders.assemble import (
+    PASS_CURVED,
+    PASS_DEBUG_VIEW,
+    PASS_INTERVAL,
+    PASS_MARCH,
+    PASS_RASTER,
+    ShaderSpec,
+)
 
 # Whether a texture's wrap mode can be set from Python (Blender 5.x, not 4.5): the shaders then gather a
 # cell's four heights in one fetch (PD_GATHER in lib_height.glsl; render/gpu_resources.py sets the wrap).
@@ -24,6 +31,8 @@ MARCH_OUTPUTS_FULL = ("color", "surface", "position", "normal", "stats", "ray_di
 MARCH_OUTPUTS_LEAN = ("color",)
 INTERVAL_OUTPUTS = ("interval", "block_stats")
 IDS_OUTPUTS = ("ids",)
+# The debug view's inputs: full march outputs, the interval grid's two targets and the error texture.
+DEBUG_VIEW_SAMPLERS = ("u_color", "u_position", "u_stats", "u_intervals", "u_block_stats", "u_error")
 
 # One uniform block per draw, generated from gpu_shaders/interface.PASS_PARAMS (std140, no hidden padding):
 # the struct, the u_* #defines that keep the GLSL reading like plain uniforms, and the packing.
@@ -69,7 +78,29 @@ def sampler_names(spec: ShaderSpec) -> list[tuple[str, str]]:
     return samplers
 
 
+def _debug_view_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
+    """The debug view (render/debug_views.py): push constants, not the passes' uniform block."""
+    info = gpu.types.GPUShaderCreateInfo()
+    info.vertex_in(0, "VEC2", "pos")
+    for slot, name in enumerate(DEBUG_VIEW_SAMPLERS):
+        info.sampler(slot, "FLOAT_2D", name)
+    info.push_constant("MAT4", "u_view_proj")
+    info.push_constant("VEC2", "u_depth_range")
+    info.push_constant("FLOAT", "u_scale")
+    info.push_constant("INT", "u_mode")
+    info.push_constant("INT", "u_block")
+    info.fragment_out(0, "VEC4", "out_color")
+    info.depth_write("ANY")
+    for name, value in INTERFACE_DEFINES.items():
+        info.define(name, value)
+    info.vertex_source(assemble.vertex_source(spec))
+    info.fragment_source(assemble.fragment_source(spec))
+    return info
+
+
 def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
+    if spec.pass_name == PASS_DEBUG_VIEW:
+        return _debug_view_info(spec)
     iface = gpu.types.GPUStageInterfaceInfo(f"pd_iface_{spec.key}")
     info = gpu.types.GPUShaderCreateInfo()
     if spec.pass_name == PASS_RASTER:
@@ -174,6 +205,7 @@ def free_all() -> None:
 
 
 __all__ = [
+    "PASS_DEBUG_VIEW",
     "PASS_INTERVAL",
     "PASS_MARCH",
     "PASS_RASTER",

@@ -8,7 +8,15 @@ from __future__ import annotations
 import gpu
 import numpy as np
 import pytest
-from pixel_displacement.render import accuracy, debug_views, offscreen, scene_cache, scene_reading, viewport
+from pixel_displacement.render import (
+    accuracy,
+    debug_views,
+    offscreen,
+    scene_cache,
+    scene_reading,
+    shaders,
+    viewport,
+)
 from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, scene, view_for  # noqa: F401
 
 pytestmark = pytest.mark.compat
@@ -58,6 +66,7 @@ def test_debug_view_colours_the_buffer_where_the_surface_is(scene, mode):  # noq
     assert mask.sum() > 0.2 * W * H
     assert np.mean(mask != shaded_mask) < 0.002  # drawn exactly where the surface is
     assert not np.allclose(got[mask, :3], shaded[mask, :3], atol=0.05)  # and not the shaded colours
+    assert "debug_view" in shaders.compiled_keys()  # compiled through the one shader cache
 
     read = scene_reading.read_surfaces(depsgraph)
     settings = scene_cache.settings_from_material(mat, read.surfaces[0])
