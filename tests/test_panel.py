@@ -73,7 +73,8 @@ def test_good_setup_reads_image_uv_midlevel_scale(scene):
 def test_no_image(scene):
     state = panel_messages.panel_state(material(image=False), plane())
     assert any("has no image" in t for t in texts(state, "ERROR"))
-    assert state.messages[0].icon == "ERROR"
+    assert panel_messages.icon(state.messages[0]) == "ERROR"
+    assert state.rows[0] == (state.messages[0].text, "ERROR")  # what the panel draws
 
 
 def test_image_with_missing_file(scene, tmp_path):
@@ -94,7 +95,7 @@ def test_packed_image_is_an_info_line(scene, tmp_path):
     image.pack()
     assert image.packed_file is not None
     state = panel_messages.panel_state(mat, plane())
-    assert any("packed" in m.text and m.icon == "INFO" for m in state.messages), texts(state)
+    assert any("packed" in m.text and panel_messages.icon(m) == "INFO" for m in state.messages), texts(state)
     assert state.ok
 
 
@@ -213,7 +214,7 @@ def test_bake_height_to_image(scene):
 
 
 def test_bump_only_previews_as_bump_and_says_so(scene):
-    from pixel_displacement.render import viewport
+    from pixel_displacement.render import scene_cache
 
     mat = material()
     mat.displacement_method = "BUMP"  # Blender's default
@@ -221,10 +222,10 @@ def test_bump_only_previews_as_bump_and_says_so(scene):
     assert state.displacement_method == "Bump Only" and state.previews_as_bump
     assert "no relief" in state.final_render
     assert any("Previewing as bump" in t for t in texts(state))
-    assert viewport.material_settings(mat)["method"] == "BUMP"
+    assert scene_cache.material_settings(mat)["method"] == "BUMP"
     mat.pixel_displacement.preview_displacement = True
     state = panel_messages.panel_state(mat)
-    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "AUTO"
+    assert not state.previews_as_bump and scene_cache.material_settings(mat)["method"] == "AUTO"
     assert any("the final render will not have" in t for t in texts(state, "WARNING"))
 
 
@@ -232,13 +233,13 @@ def test_bump_only_previews_as_bump_and_says_so(scene):
     ("method", "label"), [("DISPLACEMENT", "Displacement Only"), ("BOTH", "Displacement and Bump")]
 )
 def test_a_displacing_material_previews_its_relief(scene, method, label):
-    from pixel_displacement.render import viewport
+    from pixel_displacement.render import scene_cache
 
     mat = material()
     mat.displacement_method = method
     state = panel_messages.panel_state(mat)
     assert state.displacement_method == label and "true displacement" in state.final_render
-    assert not state.previews_as_bump and viewport.material_settings(mat)["method"] == "AUTO"
+    assert not state.previews_as_bump and scene_cache.material_settings(mat)["method"] == "AUTO"
 
 
 def test_enum_labels_are_title_case_as_in_blender(scene):
@@ -262,8 +263,9 @@ def test_quality_shading_and_debug_are_sub_panels_of_the_material_panel(scene):
 
 
 def test_bake_sheets_and_the_operator_name_methods_as_the_readme_does(scene):
+    from pixel_displacement.bake import job as bake_job
     from pixel_displacement.core import comparison
-    from pixel_displacement.operators import bake_comparison, bake_job
+    from pixel_displacement.operators import bake_comparison
 
     titles = [bake_job.sheet_title(e) for e in comparison.parse_methods(["POM:8", "CELLS"])]
     assert titles == ["Parallax occlusion mapping (8 steps)", "Exact cell walk (exact)"]

@@ -13,7 +13,7 @@ import textwrap
 import bpy
 
 from ..core import methods
-from ..render import panel_messages, viewport
+from ..render import panel_messages, scene_cache
 
 # Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
 _COMPARISON = "PIXEL_DISPLACEMENT_OT_bake_comparison"
@@ -23,7 +23,7 @@ _BENCHMARK = "PIXEL_DISPLACEMENT_OT_benchmark"
 def _draw_chosen(layout, context, mat) -> None:
     """What the Automatic method drew the active object with at its last viewport frame, and why."""
     obj = getattr(context, "object", None)
-    chosen = viewport.chosen_settings(obj.name, mat.name) if obj is not None else None
+    chosen = scene_cache.chosen_settings(obj.name, mat.name) if obj is not None else None
     box = layout.box()
     if chosen is None or not chosen.chosen_by:
         box.label(text="Chosen per view when the viewport draws it", icon="INFO")
@@ -107,8 +107,8 @@ class PIXELDISP_PT_material(bpy.types.Panel):
         col.label(text=state.final_render)
         if state.displacement_method == "Bump Only":
             col.prop(s, "preview_displacement")
-        for message in state.messages:
-            box.label(text=message.text, icon=message.icon)
+        for text, icon in state.rows:  # the panel's replay of its log
+            box.label(text=text, icon=icon)
         if state.offer_bake:
             box.label(text="Height comes from nodes the preview cannot evaluate per pixel.", icon="INFO")
             op = box.operator("pixel_displacement.bake_height", icon="RENDER_STILL")

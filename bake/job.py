@@ -4,7 +4,8 @@
     job = BakeJob(scene, BakeOptions(out_dir=Path("out")))
     for fraction, message in job.steps():
         print(message)
-    job.results  # what results.json holds
+    job.results  # a core.results.Results: what results.json holds
+    job.log  # a core.log.Log: the warnings, replayed by the operator (reports) and the CLI (stderr)
 
 Every failure a user can act on is a BakeError with a message; nothing in the
 user's data is changed (the ground truth is built in numpy, the Cycles
@@ -13,6 +14,7 @@ reference works on temporary copies and restores every setting).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -36,7 +38,9 @@ from ..core import (
     step_policy,
 )
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
+from ..core.log import WARNING, Entry, Log
 from ..core.records import MethodSettings, View
+from ..core.results import JSON_NAME, GroundTruthResult, MethodResult, Results
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
 
 STEP_HEATMAP_UNIT = "fetches"
@@ -126,8 +130,8 @@ class BakeJob:
         self.scene = scene
         self.options = options
         self.depsgraph = depsgraph
-        self.results: dict = {}
-        self.warnings: list[str] = []
+        self.results = Results()
+        self.log = Log()  # results.json's warnings are its texts
         self.out_dir = Path(options.out_dir)
 
     # ---- set-up ----------------------------------------------------------------------------
@@ -218,7 +222,8 @@ class BakeJob:
         width, height = self.resolution()
         self.view: View = scene_reading.camera_view(self.depsgraph, self.camera, width, height)
         read = scene_reading.read_surfaces(self.depsgraph, self.objects)
-        self.warnings += read.messages()
+        # The bake goes on without a surface it cannot read: for the bake, each problem is a warning.
+        self.log.extend(Entry(WARNING, e.message, e.where) for e in read.log())
         if not read.surfaces:
             detail = (
                 "; ".join(read.errors()) or "enable Pixel Displacement on a material with a Displacement node"
@@ -256,10 +261,11 @@ class BakeJob:
         except displaced_mesh.TooManyTriangles as error:
             raise BakeError(str(error)) from error
         for name, cap in self.gt.coarser_than_asked().items():
-            self.warnings.append(
-                f"{name}: the ground truth mesh is capped at level {cap['level']} (the height map needs "
+            self.log.warning(
+                f"the ground truth mesh is capped at level {cap['level']} (the height map needs "
                 f"{cap['needed_level']}): one micro-triangle edge per {cap['texels_per_segment']:.3g} texels, so "
-                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's"
+                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's",
+                where=name,
             )
 
     # ---- the exact reference ---------------------------------------------------------------
@@ -273,12 +279,7 @@ class BakeJob:
         """The reference traced in the map each pixel's method hit in (shell entry elsewhere)."""
         # Pixels the method hit on a curved surface take the curved reference; their map id names no
         # texture-space map, so the flat part of the reference keeps the shell's own id there.
-        on_curved = np.zeros(result.mask.shape, dtype=bool)
-        for s in self.surfaces:
-            if s.curved is not None:
-                on_curved |= (result.map_id >= s.shell.id_offset) & (
-                    result.map_id < s.shell.id_offset + s.shell.map_count
-                )
+        on_curved = accuracy.on_curved(self.surfaces, result.map_id)
         ids = np.where(result.mask & ~on_curved, result.map_id, self.shell_ids)
         differ = ids != self.shell_ids
         ref = self.ref
@@ -311,7 +312,9 @@ class BakeJob:
         cv = self.curved_ref
         if cv is None:
             return flat
-        take = cv.mask & (~flat.mask | (np.nan_to_num(cv.depth, nan=np.inf) < flat.view_depth))
+        take = accuracy.curved_is_nearer(
+            cv, flat.mask, flat.view_depth
+        )  # the rule accuracy.reference merges by
         return Buffers(
             mask=flat.mask | cv.mask,
             uv=np.where(take[..., None], np.nan_to_num(cv.uv), flat.uv),
@@ -341,10 +344,12 @@ class BakeJob:
                 self._write_incomplete()
 
     def _write_incomplete(self) -> None:
-        stale = any((self.out_dir / name).exists() for name in ("report.html", "results.json"))
+        stale = any((self.out_dir / name).exists() for name in ("report.html", JSON_NAME))
         if not self.out_dir.is_dir() or (self.last_step == "nothing" and not stale):
             return  # refused before any work, and no earlier report to mistake for this one
-        results = dict(self.results, complete=False, stopped_after=self.last_step, warnings=self.warnings)
+        results = dataclasses.replace(
+            self.results, complete=False, stopped_after=self.last_step, warnings=self.log.texts()
+        )
         try:
             report.write_results(self.out_dir, results)
             (self.out_dir / "report.html").write_text(report.incomplete_html(results), encoding="utf-8")
@@ -382,20 +387,20 @@ class BakeJob:
         images.write_exr(
             self.out_dir / "ground_truth_depth.exr", np.where(gt_result.mask, gt_result.view_depth, np.nan)
         )
-        self.results = {
-            "scene": self.scene.name,
-            "camera": self.camera.name,
-            "width": self.view.width,
-            "height": self.view.height,
-            "backend": gpu.platform.backend_type_get(),
-            "renderer": gpu.platform.renderer_get(),
-            "blender": bpy.app.version_string,
-            "fail_threshold": comparison.FAIL_THRESHOLD,
-            "fail_percent": comparison.FAIL_PERCENT,
-            "surfaces": [s.name for s in self.surfaces],
+        self.results = Results(
+            scene=self.scene.name,
+            camera=self.camera.name,
+            width=self.view.width,
+            height=self.view.height,
+            backend=gpu.platform.backend_type_get(),
+            renderer=gpu.platform.renderer_get(),
+            blender=bpy.app.version_string,
+            fail_threshold=comparison.FAIL_THRESHOLD,
+            fail_percent=comparison.FAIL_PERCENT,
+            surfaces=[s.name for s in self.surfaces],
             # How each surface is drawn: the flat march (every face affine) or Blender's curved surface
             # face by face, with how many of its faces are curved (core/curved_shell.py).
-            "surface_models": {
+            surface_models={
                 s.name: (
                     {"model": "curved", **s.curved.stats()}
                     if s.curved is not None
@@ -403,22 +408,22 @@ class BakeJob:
                 )
                 for s in self.surfaces
             },
-            "ground_truth": {
-                "triangles": self.gt.triangles,
-                "levels": self.gt.levels,
-                "build_seconds": self.gt.build_seconds,
-                "time_ms": 1000 * statistics.median(gt_times),
-                "texels_per_segment": self.options.texels_per_segment,
-                "needed_levels": self.gt.needed_levels,
-                "coarser_than_asked": self.gt.coarser_than_asked(),
-                "vs_reference": gt_ref,
-                "image": "ground_truth.png",
-                "depth": "ground_truth_depth.exr",
-            },
-            "methods": [],
-            "cycles": {},
-            "warnings": self.warnings,
-        }
+            ground_truth=GroundTruthResult(
+                triangles=self.gt.triangles,
+                levels=self.gt.levels,
+                build_seconds=self.gt.build_seconds,
+                time_ms=1000 * statistics.median(gt_times),
+                texels_per_segment=self.options.texels_per_segment,
+                needed_levels=self.gt.needed_levels,
+                coarser_than_asked=self.gt.coarser_than_asked(),
+                vs_reference=gt_ref,
+                image="ground_truth.png",
+                depth="ground_truth_depth.exr",
+            ),
+            methods=[],
+            cycles={},
+            warnings=self.log.texts(),
+        )
         yield (
             2 / total,
             (
@@ -452,30 +457,31 @@ class BakeJob:
                     self.options.cycles_samples,
                     objects=self.objects,
                 )
-                self.results["cycles"] = info
+                self.results.cycles = info
                 message = f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}"
             except cycles_reference.CyclesUnavailable as error:
-                self.results["cycles"] = {"skipped": str(error)}
-                self.warnings.append(f"Cycles reference skipped: {error}")
+                self.results.cycles = {"skipped": str(error)}
+                self.log.warning(f"Cycles reference skipped: {error}")
                 message = f"Cycles reference skipped: {error}"
             yield 3 / total, message
 
         done = total - len(plan) - 1
         for entry in plan:
             row = self._run_method(entry)
-            self.results["methods"].append(row)
+            self.results.methods.append(row)
             done += 1
             yield (
                 done / total,
                 (
-                    f"{entry.family} ({entry.setting}): {row['time_ms']:.3g} ms, p99 "
-                    f"{row['vs_reference']['uv_error_texels']['p99']:.3g} texels vs exact, "
-                    f"{row['vs_ground_truth']['uv_error_texels']['p99']:.3g} vs mesh"
+                    f"{entry.family} ({entry.setting}): {row.time_ms:.3g} ms, p99 "
+                    f"{row.p99_vs_reference:.3g} texels vs exact, "
+                    f"{row.vs_ground_truth['uv_error_texels']['p99']:.3g} vs mesh"
                 ),
             )
 
-        self.results["seconds"] = time.perf_counter() - start
-        self.results["complete"] = True
+        self.results.seconds = time.perf_counter() - start
+        self.results.complete = True
+        self.results.warnings = self.log.texts()
         self._write_report()
         report.write_results(self.out_dir, self.results)
         yield 1.0, f"report written: {self.out_dir / 'report.html'}"
@@ -494,7 +500,7 @@ class BakeJob:
         )
         return method_choice.settings_for_view(MethodSettings(**base), self.surfaces, self.view)
 
-    def _run_method(self, entry: PlanEntry) -> dict:
+    def _run_method(self, entry: PlanEntry) -> MethodResult:
         settings = self._settings(entry)
         result = offscreen.render(self.surfaces, self.view, settings)
         times = offscreen.time_frames(
@@ -537,49 +543,44 @@ class BakeJob:
             ],
             bars={2: (scale, "texels"), 3: (round(fetch_max), STEP_HEATMAP_UNIT)},
         )
-        if not drawn["labels"] and "no font for sheet labels" not in self.warnings:
-            self.warnings.append("no font for sheet labels")
-        return {
-            "method": entry.family,
-            "method_id": entry.method_id,
-            "setting": entry.setting,
-            "params": entry.params,
-            "label": settings.label(),
-            "chosen_by": settings.chosen_by,
-            "time_ms": 1000 * statistics.median(times),
-            "times_ms": [1000 * t for t in times],
-            "backend": gpu.platform.backend_type_get(),
-            "fetches_per_pixel": result.fetches_per_pixel(),
-            "iterations_per_pixel": float(result.iterations[result.mask].mean())
-            if result.mask.any()
-            else 0.0,
-            "vs_ground_truth": vs_gt,
-            "vs_reference": vs_ref,
-            "image_test": test,
-            "files": files,
-        }
+        if not drawn["labels"]:
+            self.log.add(WARNING, "no font for sheet labels", once=True)
+        return MethodResult(
+            method=entry.family,
+            method_id=entry.method_id,
+            setting=entry.setting,
+            params=entry.params,
+            label=settings.label(),
+            time_ms=1000 * statistics.median(times),
+            times_ms=[1000 * t for t in times],
+            backend=gpu.platform.backend_type_get(),
+            fetches_per_pixel=result.fetches_per_pixel(),
+            iterations_per_pixel=float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0,
+            vs_ground_truth=vs_gt,
+            vs_reference=vs_ref,
+            image_test=test,
+            files=files,
+            chosen_by=settings.chosen_by,
+        )
 
     def _write_report(self) -> None:
-        rows = self.results["methods"]
         points = [
-            {
-                "method": r["method"],
-                "setting": r["setting"],
-                "time_ms": r["time_ms"],
-                "error": r["vs_reference"]["uv_error_texels"]["p99"],
-            }
-            for r in rows
+            {"method": r.method, "setting": r.setting, "time_ms": r.time_ms, "error": r.p99_vs_reference}
+            for r in self.results.rows
         ]
         svg = report.speed_error_svg(
-            points, title=f"Speed vs error · {self.view.width}x{self.view.height} · {self.results['backend']}"
+            points, title=f"Speed vs error · {self.view.width}x{self.view.height} · {self.results.backend}"
         )
         (self.out_dir / "speed_error.svg").write_text(svg, encoding="utf-8")
         (self.out_dir / "report.html").write_text(report.report_html(self.results), encoding="utf-8")
 
+    def run(self, progress=print) -> Results:
+        """Run every step (background mode and the command line), reporting each with `progress(text)`."""
+        for fraction, message in self.steps():
+            progress(f"[{fraction * 100:5.1f}%] {message}")
+        return self.results
 
-def run_all(scene: bpy.types.Scene, options: BakeOptions, progress=print) -> dict:
-    """Run every step (background mode and the command line), reporting each with `progress(text)`."""
-    job = BakeJob(scene, options)
-    for fraction, message in job.steps():
-        progress(f"[{fraction * 100:5.1f}%] {message}")
-    return job.results
+
+def run_all(scene: bpy.types.Scene, options: BakeOptions, progress=print) -> Results:
+    """BakeJob(scene, options).run(progress): the results of a whole bake."""
+    return BakeJob(scene, options).run(progress)
