@@ -582,8 +582,14 @@ _PROFILES: dict[str, MapProfile] = {}
 _PROFILES_KEPT = 16  # height maps whose profile is kept (a few MB each at the default ray count)
 
 
+def cached_profile(surface) -> MapProfile | None:
+    """The surface's map profile if it was computed already (profile_for computes it)."""
+    return _PROFILES.get(surface.height_key)
+
+
 def profile_for(surface) -> MapProfile:
-    """The surface's map profile, computed once per height map (by content key)."""
+    """The surface's map profile, computed once per height map (by content key).  Pure numpy on data it
+    does not change, so a worker thread may run it (render/choice_profiles.py)."""
     profile = _PROFILES.get(surface.height_key)
     if profile is None:
         profile = map_profile(surface.field)
@@ -612,19 +618,21 @@ def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
     return view_travels(rows, top, bottom, view, subdivisions)
 
 
-def choose_for_view(surfaces: list, view, target: float) -> Choice:
-    """One setting for these core.records.Surface records drawn together in ``view``."""
-    parts = [(profile_for(surface), *surface_travels(surface, view)) for surface in surfaces]  # 4-tuples
+def choose_for_view(surfaces: list, view, target: float, profiles: list | None = None) -> Choice:
+    """One setting for these core.records.Surface records drawn together in ``view`` (``profiles``: their
+    map profiles, computed here when not given)."""
+    profiles = profiles or [profile_for(surface) for surface in surfaces]
+    parts = [(profile, *surface_travels(surface, view)) for profile, surface in zip(profiles, surfaces)]
     return choose(parts, target)
 
 
-def settings_for_view(settings, surfaces: list, view):
+def settings_for_view(settings, surfaces: list, view, profiles: list | None = None):
     """The Automatic method's settings for these surfaces in this view (``settings``: its exact fallback)."""
     from .step_policy import budgets
 
     if not settings.automatic:
         return settings
-    choice = choose_for_view(surfaces, view, settings.error_target)
+    choice = choose_for_view(surfaces, view, settings.error_target, profiles)
     candidate = choice.candidate
     chosen_by = f"{candidate.label()}: {choice.reason}"
     if candidate.method_id == EXACT:

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..core import method_choice
 from ..core.records import MethodSettings, Surface, View
-from . import debug_views, gpu_resources, passes, scene_cache, shaders
+from . import choice_profiles, debug_views, gpu_resources, passes, scene_cache, shaders
 
 
 @dataclass
@@ -159,6 +159,40 @@ def draw_view(
     return draw_region_view(view, depsgraph, target, space=space, region_key=region_key)
 
 
+def _automatic_pick(entry: scene_cache._Entry, view: View) -> MethodSettings:
+    """The Automatic method's setting for this entry and view: the cheapest predicted to meet its target.
+
+    A redraw of an unchanged view keeps its pick (about 10 ms each); until the height map's profile is
+    computed (a worker thread, seconds) the exact fallback is drawn and the panel says why."""
+    settings = entry.settings
+    key = (
+        settings,
+        entry.surface.shell_key,
+        entry.surface.height_key,
+        view.view_matrix.tobytes(),
+        view.projection.tobytes(),
+        view.width,
+        view.height,
+    )
+    if key == entry.chosen_key:
+        return entry.chosen
+    try:
+        profile = choice_profiles.ready(entry.surface)
+        if profile is None:
+            entry.chosen = settings.with_(chosen_by=f"{PROFILING}: {PROFILING_REASON}")
+            return entry.chosen  # no key kept: the next frame asks again
+        entry.chosen = method_choice.settings_for_view(settings, [entry.surface], view, [profile])
+    except Exception as error:  # keep the exact fallback, say why once
+        scene_cache.record_error(entry, f"automatic method: {type(error).__name__}: {error}")
+        entry.chosen = settings
+    entry.chosen_key = key
+    return entry.chosen
+
+
+PROFILING = "exact interval grid"
+PROFILING_REASON = "the height map is being profiled (a few seconds, once per map)"
+
+
 def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_key="offscreen") -> int:
     """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies)."""
     _state.frames += 1
@@ -172,23 +206,8 @@ def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_k
     for entry in entries:
         mode = entry.debug_view if entry.debug_view in debug_views.DEBUG_MODES else "SHADED"
         settings = entry.settings
-        if settings.automatic:  # the cheapest setting for this view (the map's profile: once per map)
-            key = (
-                settings,
-                id(entry.surface),
-                view.view_matrix.tobytes(),
-                view.projection.tobytes(),
-                view.width,
-                view.height,
-            )
-            if key != entry.chosen_key:  # a redraw of an unchanged view keeps its pick (about 10 ms each)
-                try:
-                    entry.chosen = method_choice.settings_for_view(settings, [entry.surface], view)
-                except Exception as error:  # keep the exact fallback, say why once
-                    scene_cache.record_error(entry, f"automatic method: {type(error).__name__}: {error}")
-                    entry.chosen = settings
-                entry.chosen_key = key
-            settings = entry.chosen
+        if settings.automatic:
+            settings = _automatic_pick(entry, view)
         groups.setdefault((settings, mode), []).append(entry)
     drawn = 0
     legends: list[str] = []
@@ -297,6 +316,7 @@ def unregister() -> None:
     while _load_pre_handler in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
     scene_cache.unregister()
+    choice_profiles.shutdown()
     free_all()
     gpu_resources.free_all()
 

@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 from conftest import reset_factory_settings
 from pixel_displacement.core import camera, height_maps
-from pixel_displacement.render import gpu_resources, offscreen, scene_cache, scene_reading, shaders, viewport
+from pixel_displacement.render import (
+    choice_profiles,
+    gpu_resources,
+    offscreen,
+    scene_cache,
+    scene_reading,
+    shaders,
+    viewport,
+)
 from pixel_displacement.ui import viewport_feedback
 
 W, H = 96, 72
@@ -101,14 +109,34 @@ def test_draw_view_matches_offscreen_render(scene, ortho):
     read = scene_reading.read_surfaces(depsgraph)
     assert len(read.surfaces) == 1, read.messages()
     settings = scene_cache.settings_from_material(mat, read.surfaces[0])
-    assert settings.uses_interval and settings.auto_steps
-    expected = offscreen.render(read.surfaces, view, settings)
+    assert settings.automatic and settings.uses_interval and settings.auto_steps  # the exact fallback
+    # What the viewport drew with: the Automatic method's pick for this view (or its fallback).
+    chosen = scene_cache.chosen_settings(obj.name, mat.name)
+    assert chosen is not None and chosen.chosen_by
+    expected = offscreen.render(read.surfaces, view, chosen)
     mask = got[..., 3] > 0
     assert mask.sum() > 0.2 * W * H  # the plane fills a good part of the view
     # Same coverage, same colours: one code path (lean vs full outputs differ only in alpha).
     assert np.mean(mask != expected.mask) < 0.002
     both = mask & expected.mask
     assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
+    target.free()
+
+
+def test_the_automatic_method_draws_exact_while_its_map_is_profiled(scene):
+    """A map seen for the first time is profiled by a worker thread, not in the draw callback: that
+    frame draws the exact fallback and says why; once the worker is done the next frame takes the pick."""
+    obj, mat, _ = make_scene(image_size=40)  # a size no other test uses: its profile is not cached
+    view, depsgraph = view_for(make_camera())
+    target = offscreen_target()
+    assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 1
+    first = scene_cache.chosen_settings(obj.name, mat.name)
+    assert viewport.PROFILING_REASON in first.chosen_by and first.uses_interval
+    choice_profiles.wait(timeout=120)
+    assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 1
+    picked = scene_cache.chosen_settings(obj.name, mat.name)
+    assert viewport.PROFILING_REASON not in picked.chosen_by and picked.chosen_by
+    assert choice_profiles.pending() == 0
     target.free()
 
 
@@ -174,8 +202,12 @@ def test_resources_reused_rebuilt_and_freed(scene):
     assert entry.surface.height_key != height_key
     assert gpu_resources.stats()["heights"] == heights + 1
 
-    # The Automatic method (the default) picks per frame; the panel reads what it drew with.
+    # The Automatic method (the default) picks per frame; the panel reads what it drew with.  A map not
+    # profiled yet is profiled by a worker while the exact fallback draws; the next frame takes the pick.
     assert entry.settings.automatic and entry.chosen is not None and entry.chosen.chosen_by
+    choice_profiles.wait(timeout=120)
+    frame()
+    assert entry.chosen.chosen_by and viewport.PROFILING_REASON not in entry.chosen.chosen_by
     assert scene_cache.chosen_settings(entry.obj_name, entry.mat_name) is entry.chosen
 
     # A settings change from a script (no depsgraph update) is seen by the per-frame signature.
