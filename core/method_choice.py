@@ -43,6 +43,9 @@ TRAVELS = tuple(2.0**k for k in range(-2, 13))
 # Linear steps per texel of travel tried for the approximate searches (the shader's u_step_density).
 DENSITIES = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)
 SECANT_REFINES = (2, 4, 6)
+# Fixed step counts over the whole height, as a game's POM is set: at grazing views of a map that is
+# mostly flat floor (sparse spikes) a few steps bracket the floor, where interpolation is exact.
+FIXED_STEPS = (2, 4, 8, 16, 32)
 # Past this many linear steps a setting is not simulated: an exact walk is then cheaper anyway
 # (max-mip over a 4096^2 map needs about 2 * 13 + 4 fetches), so it is never the cheapest.
 MAX_SIMULATED_STEPS = 256
@@ -57,10 +60,10 @@ WRONG_BUDGET_STRICT = 0.0005
 WRONG_BUDGET_LOOSE = 0.005
 LOOSE_TARGET = 0.5
 # Cost per height sample relative to one POM layer, from the quick sweep on llvmpipe (README's
-# benchmark table, loose: the exact default 9.4 fetches at 3.08x POM's time, POM 7.0, secant 6.7 at
-# 1.11x): an exact walk's sample carries its cell-edge and pyramid bookkeeping.
-EXACT_SAMPLE_COST = 2.3
-SECANT_SAMPLE_COST = 1.15
+# benchmark table, loose, medians: POM 7.0 fetches at 1.00x POM's time, secant 6.7 at 1.11x, the
+# interval grid with its exact inner search 9.4 at 3.08x, max-mip alone 12.1 at 3.23x): an exact walk's
+# sample carries its cell-edge and pyramid bookkeeping, the interval grid's also pass 1's.
+SAMPLE_COST = {"POM": 1.0, "SECANT": 1.15, "EXACT": 2.3, "MAXMIP": 1.85}  # keys: Candidate.method_id
 # The exact default's samples per pixel: pass 1 (about 2 per pixel, amortised over its block), then the
 # cell walk until the hit, at most what max-mip costs (about one node per level and a few leaves: the
 # quick sweep measured 12.1 fetches per pixel for max-mip alone, median, on 1024^2 maps: 11 levels).
@@ -84,8 +87,9 @@ EXACT_MAXMIP = "MAXMIP"  # max-mip alone
 @dataclass(frozen=True)
 class Candidate:
     method_id: str  # "POM", "SECANT" or EXACT (the interval grid with its default exact inner search)
-    density: float = 0.0  # linear steps per texel of travel
+    density: float = 0.0  # linear steps per texel of travel (0: `steps` over the whole height instead)
     refine: int = 0
+    steps: int = 0  # fixed linear steps over the shell's height (a flat floor or a smooth map needs few)
 
     @property
     def exact(self) -> bool:
@@ -97,13 +101,15 @@ class Candidate:
         if self.method_id == EXACT_MAXMIP:
             return "exact max-mip traversal"
         name = methods.method(self.method_id).label
-        steps = f"{self.density:g} steps per texel"
+        steps = f"{self.steps} steps" if self.steps else f"{self.density:g} steps per texel"
         return f"{name}, {steps}" + (f", {self.refine} refinements" if self.refine else "")
 
 
 CANDIDATES: tuple[Candidate, ...] = tuple(
     [Candidate("POM", d) for d in DENSITIES]
     + [Candidate("SECANT", d, r) for d in DENSITIES for r in SECANT_REFINES]
+    + [Candidate("POM", steps=n) for n in FIXED_STEPS]
+    + [Candidate("SECANT", refine=r, steps=n) for n in FIXED_STEPS for r in SECANT_REFINES]
 )
 
 
@@ -399,7 +405,7 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
     """Every candidate's error and cost on this map at every rung of the travel ladder (seconds, once)."""
     rng = np.random.default_rng(seed)
     sample = _Sampler(field)
-    index = {(c.method_id, c.density, c.refine): k for k, c in enumerate(CANDIDATES)}
+    index = {(c.method_id, c.density, c.refine, c.steps): k for k, c in enumerate(CANDIDATES)}
     errors = np.full((len(CANDIDATES), len(TRAVELS), rays), np.inf)
     samples = np.full((len(CANDIDATES), len(TRAVELS)), np.inf)
     exact = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
@@ -411,12 +417,13 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
         for j in BLOCK_LEVELS:
             exact[j, k] = float(_interval_samples(pyramid, o, d, ref, j).mean())
         maxmip[k] = float(_maxmip_samples(pyramid, o, d, ref).mean())
-        for density in DENSITIES:
-            n = _linear_steps(field, d, density)
+        stages = [(density, 0, _linear_steps(field, d, density)) for density in DENSITIES]
+        stages += [(0.0, n, np.full(rays, n, dtype=np.int64)) for n in FIXED_STEPS]
+        for density, fixed, n in stages:
             if int(n.max()) > MAX_SIMULATED_STEPS:
                 continue
             for (method_id, refine), (t, used) in _searches(sample, o, d, n).items():
-                c = index[(method_id, density, refine)]
+                c = index[(method_id, density, refine, fixed)]
                 errors[c, k] = np.sort(_uv_error(field, o, d, t, ref))
                 samples[c, k] = float(used.mean())
     return MapProfile(
@@ -493,13 +500,19 @@ def view_travels(
 
 
 def _rungs(profile: MapProfile, travel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each travel's rungs below and above (it is judged by the worse), and whether it is past the ladder."""
+    """Each travel's rung below, its fraction of the way (in log2 travel) to the rung above, and whether
+    it lies past the ladder (no rung speaks for it)."""
     rungs = np.log2(profile.travels)
     position = np.clip(np.log2(np.maximum(travel, profile.travels[0])), rungs[0], rungs[-1])
-    below = np.clip(np.searchsorted(rungs, position, side="right") - 1, 0, len(rungs) - 1)
-    above = np.clip(below + 1, 0, len(rungs) - 1)
-    beyond = np.log2(np.maximum(travel, 1e-30)) > rungs[-1] + 0.5  # past the ladder: no rung speaks for it
-    return below, above, beyond
+    below = np.clip(np.searchsorted(rungs, position, side="right") - 1, 0, len(rungs) - 2)
+    fraction = np.clip((position - rungs[below]) / (rungs[below + 1] - rungs[below]), 0.0, 1.0)
+    beyond = np.log2(np.maximum(travel, 1e-30)) > rungs[-1] + 0.5
+    return below, fraction, beyond
+
+
+def _interpolate(table: np.ndarray, below: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+    """(..., K) per rung -> (..., pixels) at each pixel's travel (linear in log2 travel)."""
+    return table[..., below] * (1.0 - fraction) + table[..., below + 1] * fraction
 
 
 def _weighted_percentile(values: np.ndarray, share: np.ndarray, q: float) -> float:
@@ -510,12 +523,27 @@ def _weighted_percentile(values: np.ndarray, share: np.ndarray, q: float) -> flo
     return float(values[order][min(int(np.searchsorted(cumulative, q)), values.size - 1)])
 
 
+def exact_walk_samples(
+    profile: MapProfile, travel: np.ndarray, share: np.ndarray, block_level: np.ndarray
+) -> tuple[float, float]:
+    """The interval grid's and max-mip's samples summed over pixels weighted by ``share`` (Σ share = the
+    part's share of the view): the profile's replays, each pixel at its travel and block beam level."""
+    below, fraction, _ = _rungs(profile, travel)
+    rows = profile.exact_samples[block_level]  # (pixels, K): each pixel's own block beam level
+    pixels = np.arange(travel.size)
+    interval = rows[pixels, below] * (1.0 - fraction) + rows[pixels, below + 1] * fraction
+    maxmip = _interpolate(profile.maxmip_samples, below, fraction)
+    return float(np.sum(share * interval)), float(np.sum(share * maxmip))
+
+
 def choose(parts: list[tuple], target: float) -> Choice:
     """The cheapest candidate whose predicted share of pixels over ``target`` texels is in budget.
 
     ``parts``: (profile, travel, weight, block level) per surface drawn with the one setting (its map
-    profile and view_travels' output); the budgets hold over all their pixels together.  Pixels are
-    first summed per rung pair, so a frame costs a few small array operations per candidate.
+    profile and view_travels' output); the budgets hold over all their pixels together.  Each pixel's
+    figures are the profile's, interpolated in log2 travel between the rungs around it; the pixels are
+    first summed into per-rung weights, so a frame costs a few small array operations per candidate.
+    Costs are weighed in POM layers (SAMPLE_COST).
     """
     total = float(sum(part[2].sum() for part in parts))
     if total <= 0.0:  # the view shows none of it (or the model cannot tell what): nothing to save on
@@ -523,56 +551,54 @@ def choose(parts: list[tuple], target: float) -> Choice:
     travel = np.concatenate([part[1] for part in parts])
     share_all = np.concatenate([part[2] for part in parts]) / total
     p50, p99 = _weighted_percentile(travel, share_all, 0.5), _weighted_percentile(travel, share_all, 0.99)
-    # Per part: the share of its pixels whose worse rung pair is (k, k + 1), as a (K,) histogram.
-    histograms = []
-    beyond_share = 0.0
-    exact_cost = 0.0
-    maxmip_cost = 0.0
+    rung_weights = []  # per part: (K,) each rung's share of the pixels, split by the interpolation
+    beyond_share = interval_samples = maxmip_samples = 0.0
     for profile, t, w, block_level in parts:
-        below, above, beyond = _rungs(profile, t)
-        histograms.append(np.bincount(below, weights=w / total, minlength=len(profile.travels)))
-        beyond_share += float(w[beyond].sum() / total)
-        exact = np.maximum(
-            profile.exact_samples[block_level, below], profile.exact_samples[block_level, above]
+        below, fraction, beyond = _rungs(profile, t)
+        share = w / total
+        k = len(profile.travels)
+        rung_weights.append(
+            np.bincount(below, share * (1.0 - fraction), minlength=k)
+            + np.bincount(below + 1, share * fraction, minlength=k)
         )
-        exact_cost += float(np.sum(w / total * exact))
-        maxmip = np.maximum(profile.maxmip_samples[below], profile.maxmip_samples[above])
-        maxmip_cost += float(np.sum(w / total * maxmip))
-
-    def pair_worst(table: np.ndarray) -> np.ndarray:
-        """(..., K) per rung -> the worse of rungs k and k + 1 (the last rung stands alone)."""
-        return np.maximum(table, np.concatenate([table[..., 1:], table[..., -1:]], axis=-1))
+        beyond_share += float(share[beyond].sum())
+        interval, maxmip = exact_walk_samples(profile, t, share, block_level)
+        interval_samples += interval
+        maxmip_samples += maxmip
 
     def mean_over_pixels(table_of) -> np.ndarray:
-        """Σ over parts of histogram · pair_worst(table): tables (C, K) or (K,) -> (C,) or scalar."""
-        return sum(
-            np.nansum(pair_worst(table_of(part[0])) * h, axis=-1) for part, h in zip(parts, histograms)
-        )
+        """Σ over parts of rung weights · table: tables (C, K) -> (C,)."""
+        return sum(table_of(part[0]) @ weights for part, weights in zip(parts, rung_weights))
 
-    # The exact walks: the interval grid, or max-mip alone where the model says it does less (grazing
-    # views of sparse maps, where pass 1's bounds are loose).
-    exact_candidate, exact_cost = Candidate(EXACT), exact_cost
-    if maxmip_cost < exact_cost:
-        exact_candidate, exact_cost = Candidate(EXACT_MAXMIP), maxmip_cost
-    best = Choice(exact_candidate, 0.0, exact_cost, exact_cost, p50, p99)
+    # The exact walks: the interval grid, or max-mip alone where it costs less (grazing views and
+    # minified maps, where pass 1's beams are loose).
+    exact_candidate, exact_samples = Candidate(EXACT), interval_samples
+    if maxmip_samples * SAMPLE_COST[EXACT_MAXMIP] < interval_samples * SAMPLE_COST[EXACT]:
+        exact_candidate, exact_samples = Candidate(EXACT_MAXMIP), maxmip_samples
+    exact_cost = exact_samples * SAMPLE_COST[exact_candidate.method_id]
+    best = Choice(exact_candidate, 0.0, exact_samples, exact_samples, p50, p99)
     if beyond_share > EXCEED_BUDGET:
         return best
     wrong_budget = WRONG_BUDGET_LOOSE if target >= LOOSE_TARGET else WRONG_BUDGET_STRICT
-    # Unsimulated (too many steps) wherever some pixel needs it: infinite samples rule the candidate out.
-    needed = [h > 0 for h in histograms]
+    # Unsimulated (too many steps) at a rung some pixel leans on: infinite samples rule the candidate out.
     simulated = np.all(
-        [np.isfinite(pair_worst(part[0].samples)[:, need]).all(axis=1) for part, need in zip(parts, needed)],
+        [
+            np.isfinite(part[0].samples[:, weights > 0]).all(axis=1)
+            for part, weights in zip(parts, rung_weights)
+        ],
         axis=0,
     )
     finite = lambda table: np.where(np.isfinite(table), table, 0.0)  # noqa: E731  (masked by `simulated`)
     samples = mean_over_pixels(lambda p: finite(p.samples))
     over = mean_over_pixels(lambda p: p.exceed(target))
     wrong = mean_over_pixels(lambda p: p.exceed(max(WRONG_TEXELS, target)))
-    unit = np.array([SECANT_SAMPLE_COST if c.method_id == "SECANT" else 1.0 for c in CANDIDATES])
+    unit = np.array([SAMPLE_COST[c.method_id] for c in CANDIDATES])
     cost = np.where(simulated & (over <= EXCEED_BUDGET) & (wrong <= wrong_budget), samples * unit, np.inf)
     c = int(np.argmin(cost))
-    if cost[c] < exact_cost * EXACT_SAMPLE_COST:
-        best = Choice(CANDIDATES[c], float(over[c]), float(samples[c]), exact_cost, p50, p99, exact_candidate)
+    if cost[c] < exact_cost:
+        best = Choice(
+            CANDIDATES[c], float(over[c]), float(samples[c]), exact_samples, p50, p99, exact_candidate
+        )
     return best
 
 
@@ -644,12 +670,20 @@ def settings_for_view(settings, surfaces: list, view, profiles: list | None = No
         max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1], 1e-6)
         for s in surfaces
     )
-    fields = budgets(
-        candidate.method_id,
-        settings.error_target,
-        size,
-        travel_texels,
-        density=candidate.density,
-        refine=candidate.refine,
-    )
+    if candidate.steps:  # fixed steps over the height, as the panel's Fixed Steps quality draws them
+        fields = {
+            "steps": candidate.steps,
+            "refine": candidate.refine,
+            "auto_steps": False,
+            "step_density": 1.0,
+        }
+    else:
+        fields = budgets(
+            candidate.method_id,
+            settings.error_target,
+            size,
+            travel_texels,
+            density=candidate.density,
+            refine=candidate.refine,
+        )
     return settings.with_(method_id=candidate.method_id, chosen_by=chosen_by, **fields)

@@ -18,7 +18,6 @@ a fixed-step search fails (grazing, single-texel spikes) the strict target picks
 from __future__ import annotations
 
 import hard_scenes
-import numpy as np
 import pytest
 from pixel_displacement.core import method_choice, step_policy
 from pixel_displacement.core.records import MethodSettings
@@ -107,21 +106,12 @@ COST_SCENES = (
 )
 
 
-def _predicted(surface, view, table) -> float:
-    profile = method_choice.profile_for(surface)
+def _predicted(surface, view) -> dict[str, float]:
     travel, weight, level = method_choice.surface_travels(surface, view)
-    share = weight / weight.sum()
-    below, above, _ = method_choice._rungs(profile, travel)
-    values = table(profile, level)
-    return float(
-        np.sum(
-            share
-            * np.maximum(
-                values[..., below] if values.ndim == 1 else values[level, below],
-                values[..., above] if values.ndim == 1 else values[level, above],
-            )
-        )
+    interval, maxmip = method_choice.exact_walk_samples(
+        method_choice.profile_for(surface), travel, weight / weight.sum(), level
     )
+    return {"interval": interval, "maxmip": maxmip}
 
 
 @pytest.fixture(scope="module")
@@ -136,11 +126,7 @@ def costs(gpu_info):
                 ("maxmip", MethodSettings(method_id="MAXMIP")),
             )
         }
-        predicted = {
-            "interval": _predicted(surfaces[0], view, lambda p, lv: p.exact_samples),
-            "maxmip": _predicted(surfaces[0], view, lambda p, lv: p.maxmip_samples),
-        }
-        out[name] = (predicted, measured)
+        out[name] = (_predicted(surfaces[0], view), measured)
     return out
 
 

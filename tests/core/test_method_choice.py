@@ -91,9 +91,7 @@ def test_a_looser_target_never_costs_more(smooth_profile):
     costs = []
     for target in (0.01, 0.05, 0.2, 0.5, 1.0):
         c = method_choice.choose([_uniform(smooth_profile, 8.0)], target)
-        unit = method_choice.EXACT_SAMPLE_COST if c.candidate.exact else 1.0
-        unit = method_choice.SECANT_SAMPLE_COST if c.candidate.method_id == "SECANT" else unit
-        costs.append(c.predicted_samples * unit)
+        costs.append(c.predicted_samples * method_choice.SAMPLE_COST[c.candidate.method_id])
     assert costs == sorted(costs, reverse=True)
 
 
