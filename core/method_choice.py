@@ -46,9 +46,8 @@ SECANT_REFINES = (2, 4, 6)
 # Fixed step counts over the whole height, as a game's POM is set: at grazing views of a map that is
 # mostly flat floor (sparse spikes) a few steps bracket the floor, where interpolation is exact.
 FIXED_STEPS = (2, 4, 8, 16, 32)
-# Past this many linear steps a setting is not simulated: an exact walk is then cheaper anyway
-# (max-mip over a 4096^2 map needs about 2 * 13 + 4 fetches), so it is never the cheapest.
-MAX_SIMULATED_STEPS = 256
+# Past this many linear steps a setting is not replayed: the panel's (and the shader's) step cap.
+MAX_SIMULATED_STEPS = 1024
 PROFILE_RAYS = 768
 # The share of pixels allowed over the target: the target is a p99 (1%); half of it goes to the
 # model's own error (a few hundred rays per rung, float32 on the GPU, curved faces between rungs).
@@ -120,8 +119,8 @@ class MapProfile:
     size: tuple[int, int]
     travels: np.ndarray  # (K,)
     candidates: tuple[Candidate, ...]
-    errors: np.ndarray  # (C, K, R) sorted; inf where the setting was not simulated
-    samples: np.ndarray  # (C, K) mean height samples per ray
+    errors: np.ndarray  # (C, K, R) sorted; inf where the setting was not replayed (too many steps)
+    samples: np.ndarray  # (C, K) mean height samples per ray (not replayed: the steps it would take)
     exact_samples: np.ndarray  # (J, K) the exact default's samples per ray, per block beam level
     maxmip_samples: np.ndarray  # (K,) max-mip alone: node visits and leaf tests, replayed per ray
 
@@ -421,6 +420,10 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
         stages += [(0.0, n, np.full(rays, n, dtype=np.int64)) for n in FIXED_STEPS]
         for density, fixed, n in stages:
             if int(n.max()) > MAX_SIMULATED_STEPS:
+                # Not replayed: its rays count as over the target, its cost as every step taken.
+                for c, candidate in enumerate(CANDIDATES):
+                    if (candidate.density, candidate.steps) == (density, fixed) and not candidate.exact:
+                        samples[c, k] = float(n.mean()) + 1.0 + candidate.refine
                 continue
             for (method_id, refine), (t, used) in _searches(sample, o, d, n).items():
                 c = index[(method_id, density, refine, fixed)]
@@ -580,20 +583,11 @@ def choose(parts: list[tuple], target: float) -> Choice:
     if beyond_share > EXCEED_BUDGET:
         return best
     wrong_budget = WRONG_BUDGET_LOOSE if target >= LOOSE_TARGET else WRONG_BUDGET_STRICT
-    # Unsimulated (too many steps) at a rung some pixel leans on: infinite samples rule the candidate out.
-    simulated = np.all(
-        [
-            np.isfinite(part[0].samples[:, weights > 0]).all(axis=1)
-            for part, weights in zip(parts, rung_weights)
-        ],
-        axis=0,
-    )
-    finite = lambda table: np.where(np.isfinite(table), table, 0.0)  # noqa: E731  (masked by `simulated`)
-    samples = mean_over_pixels(lambda p: finite(p.samples))
+    samples = mean_over_pixels(lambda p: p.samples)
     over = mean_over_pixels(lambda p: p.exceed(target))
     wrong = mean_over_pixels(lambda p: p.exceed(max(WRONG_TEXELS, target)))
     unit = np.array([SAMPLE_COST[c.method_id] for c in CANDIDATES])
-    cost = np.where(simulated & (over <= EXCEED_BUDGET) & (wrong <= wrong_budget), samples * unit, np.inf)
+    cost = np.where((over <= EXCEED_BUDGET) & (wrong <= wrong_budget), samples * unit, np.inf)
     c = int(np.argmin(cost))
     if cost[c] < exact_cost:
         best = Choice(
