@@ -405,7 +405,7 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
     rng = np.random.default_rng(seed)
     sample = _Sampler(field)
     index = {(c.method_id, c.density, c.refine, c.steps): k for k, c in enumerate(CANDIDATES)}
-    errors = np.full((len(CANDIDATES), len(TRAVELS), rays), np.inf)
+    errors = np.full((len(CANDIDATES), len(TRAVELS), rays), np.inf, dtype=np.float32)  # 2 MB at the defaults
     samples = np.full((len(CANDIDATES), len(TRAVELS)), np.inf)
     exact = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
     maxmip = np.zeros(len(TRAVELS))
@@ -599,7 +599,7 @@ def choose(parts: list[tuple], target: float) -> Choice:
 # ---- Per surface and view ------------------------------------------------------------------------
 
 _PROFILES: dict[str, MapProfile] = {}
-_PROFILES_KEPT = 16  # height maps whose profile is kept (a few MB each at the default ray count)
+_PROFILES_KEPT = 16  # height maps whose profile is kept (about 2 MB each at the default ray count)
 
 
 def cached_profile(surface) -> MapProfile | None:
