@@ -7,18 +7,19 @@ Pure numpy (no bpy).  Two halves:
   are traced on the CPU by the exact reference and by numpy twins of the
   shader's POM and secant searches (``gpu_shaders/lib_search.glsl``:
   ``linear_bracket``, one interpolation, ``refine_secant``) at a ladder of
-  step densities.  Per (setting, angle) it keeps the rays' sorted uv errors
-  against the exact hit and their mean height samples.  The angle is the
-  ray's *travel*: texels of uv footprint per unit of texture-space height
-  (0 head-on, large at grazing; a map's slopes and feature sizes enter
-  through the errors, not through a formula).
+  step densities and fixed step counts.  Per (setting, angle) it keeps the
+  rays' sorted uv errors against the exact hit and their mean height
+  samples; the two exact walks (the interval grid, max-mip alone) have
+  their cost replayed on the same rays.  The angle is the ray's *travel*:
+  texels of uv footprint per unit of texture-space height (0 head-on, large
+  at grazing; a map's slopes and feature sizes enter through the errors,
+  not through a formula).
 * :func:`choose`, per frame: the view's distribution of travel over the
-  object's pixels (:func:`view_travels`, each base triangle weighted by its
-  projected area) mixes the profile's rows into a predicted share of pixels
-  over the target and of wrong hits per setting, and a predicted cost; the
-  cheapest setting inside both budgets wins, else the exact default (the
-  interval grid with its cell walk / max-mip inner search, error zero by
-  construction).
+  object's pixels (:func:`view_travels`, pieces of the base triangles
+  weighted by their projected area) mixes the profile's rows into a
+  predicted share of pixels over the target and of wrong hits per setting,
+  and a predicted cost; the cheapest setting inside both budgets wins, else
+  the cheaper exact walk (error zero by construction).
 
 The prediction is checked, not trusted: ``tests/test_auto_method.py``
 renders the chosen setting on the GPU and judges it against the exact
@@ -34,11 +35,14 @@ import numpy as np
 
 from . import methods
 from .heightfield import HeightField
+from .metrics import uv_error_texels
 from .pyramids import MinMaxPyramid, build_minmax_pyramid
+from .records import MethodSettings, Surface, View
 from .reference import first_hit
+from .step_policy import budgets
 
 # Travel ladder, texels per unit height: head-on (0.25) to grazing (4096, beyond ~86 degrees on a shell
-# 1/64 of the map deep).  A view's travel is judged by the two rungs around it (the worse of them).
+# 1/64 of the map deep).  A view's pixel takes the figures of the two rungs around it, interpolated.
 TRAVELS = tuple(2.0**k for k in range(-2, 13))
 # Linear steps per texel of travel tried for the approximate searches (the shader's u_step_density).
 DENSITIES = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)
@@ -63,9 +67,6 @@ LOOSE_TARGET = 0.5
 # interval grid with its exact inner search 9.4 at 3.08x, max-mip alone 12.1 at 3.23x): an exact walk's
 # sample carries its cell-edge and pyramid bookkeeping, the interval grid's also pass 1's.
 SAMPLE_COST = {"POM": 1.0, "SECANT": 1.15, "EXACT": 2.3, "MAXMIP": 1.85}  # keys: Candidate.method_id
-# The exact default's samples per pixel: pass 1 (about 2 per pixel, amortised over its block), then the
-# cell walk until the hit, at most what max-mip costs (about one node per level and a few leaves: the
-# quick sweep measured 12.1 fetches per pixel for max-mip alone, median, on 1024^2 maps: 11 levels).
 # Pass 1 bounds blocks of 4 x 4 pixels (the default block); a block's beam is 4 pixels' footprint wide,
 # 2**level cells: the profile keeps the exact default's cost for each of these levels.
 BLOCK_SIDE = 4
@@ -73,7 +74,7 @@ BLOCK_PIXELS = BLOCK_SIDE * BLOCK_SIDE
 BLOCK_LEVELS = tuple(range(0, 8))
 
 # Pieces of the base triangles judged per surface and view: the pixel-weighted travel distribution needs
-# no more, and a dense mesh then costs the same per frame as a light one (about 10 ms in numpy).  A
+# no more, and a dense mesh then costs the same per frame as a light one (about 6 ms in numpy).  A
 # light mesh's triangles are cut into up to 4**MAX_SUBDIVISIONS pieces (a big triangle spans head-on and
 # grazing pixels alike); a dense one's are sampled, every n-th.
 MAX_VIEW_PIECES = 4096
@@ -85,7 +86,7 @@ EXACT_MAXMIP = "MAXMIP"  # max-mip alone
 
 @dataclass(frozen=True)
 class Candidate:
-    method_id: str  # "POM", "SECANT" or EXACT (the interval grid with its default exact inner search)
+    method_id: str  # "POM", "SECANT", EXACT or EXACT_MAXMIP
     density: float = 0.0  # linear steps per texel of travel (0: `steps` over the whole height instead)
     refine: int = 0
     steps: int = 0  # fixed linear steps over the shell's height (a flat floor or a smooth map needs few)
@@ -139,7 +140,7 @@ class Choice:
     candidate: Candidate
     predicted_exceed: float  # share of pixels over the target
     predicted_samples: float  # height samples per pixel
-    exact_samples: float  # the exact default's, for the reason
+    exact_samples: float  # the cheaper exact walk's, for the reason
     travel_p50: float
     travel_p99: float
     exact_candidate: Candidate = Candidate(EXACT)  # the cheaper exact walk, the one it is weighed against
@@ -256,8 +257,6 @@ def _searches(sample: _Sampler, o: np.ndarray, d: np.ndarray, n: np.ndarray) -> 
 
 
 def _uv_error(field: HeightField, o, d, t, ref) -> np.ndarray:
-    from .metrics import uv_error_texels
-
     uv = o[:, :2] + t[:, None] * d[:, :2]
     err = uv_error_texels(uv, ref.uv, (field.width, field.height), field.wrap)
     return np.where(ref.hit, err, np.inf)
@@ -602,12 +601,12 @@ _PROFILES: dict[str, MapProfile] = {}
 _PROFILES_KEPT = 16  # height maps whose profile is kept (about 2 MB each at the default ray count)
 
 
-def cached_profile(surface) -> MapProfile | None:
+def cached_profile(surface: Surface) -> MapProfile | None:
     """The surface's map profile if it was computed already (profile_for computes it)."""
     return _PROFILES.get(surface.height_key)
 
 
-def profile_for(surface) -> MapProfile:
+def profile_for(surface: Surface) -> MapProfile:
     """The surface's map profile, computed once per height map (by content key).  Pure numpy on data it
     does not change, so a worker thread may run it (render/choice_profiles.py)."""
     profile = _PROFILES.get(surface.height_key)
@@ -619,7 +618,7 @@ def profile_for(surface) -> MapProfile:
     return profile
 
 
-def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
+def surface_travels(surface: Surface, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """view_travels for a core.records.Surface's base triangles (about MAX_VIEW_PIECES pieces of them)."""
     shell = surface.shell
     count = shell.triangle_count
@@ -638,7 +637,9 @@ def surface_travels(surface, view) -> tuple[np.ndarray, np.ndarray]:
     return view_travels(rows, top, bottom, view, subdivisions)
 
 
-def choose_for_view(surfaces: list, view, target: float, profiles: list | None = None) -> Choice:
+def choose_for_view(
+    surfaces: list[Surface], view: View, target: float, profiles: list | None = None
+) -> Choice:
     """One setting for these core.records.Surface records drawn together in ``view`` (``profiles``: their
     map profiles, computed here when not given)."""
     profiles = profiles or [profile_for(surface) for surface in surfaces]
@@ -646,10 +647,10 @@ def choose_for_view(surfaces: list, view, target: float, profiles: list | None =
     return choose(parts, target)
 
 
-def settings_for_view(settings, surfaces: list, view, profiles: list | None = None):
+def settings_for_view(
+    settings: MethodSettings, surfaces: list[Surface], view: View, profiles: list | None = None
+) -> MethodSettings:
     """The Automatic method's settings for these surfaces in this view (``settings``: its exact fallback)."""
-    from .step_policy import budgets
-
     if not settings.automatic:
         return settings
     choice = choose_for_view(surfaces, view, settings.error_target, profiles)
