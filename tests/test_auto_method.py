@@ -23,6 +23,10 @@ from pixel_displacement.core import method_choice, step_policy
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy, synthetic
 
+pytestmark = (
+    pytest.mark.compat
+)  # Blender 4.5 runs these too (make test: -m compat): Automatic is its default too
+
 STRICT, LOOSE = 0.05, 0.5
 WRONG_ALLOWANCE = {STRICT: 0.001, LOOSE: 0.01}
 
