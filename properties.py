@@ -123,8 +123,9 @@ class PixelDisplacementSettings(bpy.types.PropertyGroup):
     )
     error_target: FloatProperty(
         name="Error Target",
-        description="Largest allowed hit error, in height-map texels. "
-        "Halving it roughly doubles the linear steps per pixel",
+        description="Allowed hit error (99th percentile of the pixels), in height-map texels. "
+        "Automatic draws the cheapest search predicted to stay under it; a fixed method's step counts "
+        "follow it (halving it roughly doubles the linear steps per pixel)",
         default=0.05,
         min=0.001,
         soft_max=2.0,

@@ -279,6 +279,36 @@ def target_checks(rows: list[dict]) -> list[dict]:
     return checks
 
 
+def automatic_target_checks(records: list[dict], family: str) -> list[dict]:
+    """Issue 13: the panel's quality target is met: the Automatic method asked for a target (its setting
+    reads ``target=T: ...``) has p99 <= T on every scene, with wrong hits and holes within the benchmark's
+    allowance at that accuracy."""
+    checks = []
+    for name, bound in TARGETS.items():
+        target = bound["p99_texels"]
+        asked = [
+            r for r in records if r["family"] == family and r["setting"].startswith(f"target={target:g}:")
+        ]
+        missing = sorted({r["scene"] for r in asked if not meets(r, name)})
+        checks.append(
+            {
+                "name": f"{name}: Automatic asked for {target:g} texel meets it (every scene)",
+                "target": name,
+                "against": [family],
+                "statistic": "count",
+                "bound": len(asked),
+                "value": float(len(asked) - len(missing)),
+                "median": None,
+                "min": None,
+                "scenes": len(asked),
+                "default_missing": missing,
+                "other_missing": [],
+                "met": bool(asked) and not missing,
+            }
+        )
+    return checks
+
+
 def _fmt(value: float | None, digits: int = 2) -> str:
     if value is None:
         return "-"

@@ -373,8 +373,8 @@ def run_scene(scene: Scene, cfg: Config, families: list[str], info: dict) -> lis
                 m = _metrics(accuracy.evaluate_view(surfs, v_acc, s, ref=ref), s)
                 rungs.append(len(judged))
                 judged.append((family, label, s, m))
-                if analysis.meets(m, "strict"):
-                    break
+                if analysis.meets(m, "strict") and family != AUTOMATIC_FAMILY:
+                    break  # (the Automatic method is judged at each target it is asked for)
             timed.extend(rungs if cfg.time_all else _candidates(rungs, [judged[i][3] for i in rungs]))
     eval_s = time.perf_counter() - start
     timed = sorted(set(timed))
@@ -573,7 +573,8 @@ def run(cfg: Config, families: list[str] | None = None) -> dict:
         "records": records,
         "equal_error": rows,
         "judged_untimed": judged_only,
-        "targets": analysis.target_checks([r for r in rows if r["scene"] in issue4]),
+        "targets": analysis.target_checks([r for r in rows if r["scene"] in issue4])
+        + analysis.automatic_target_checks(records + judged_only, AUTOMATIC_FAMILY),
         "preprocessing": preprocessing(cfg),
         "scaling": scale,
         "seconds": time.perf_counter() - started,

@@ -565,6 +565,8 @@ def test_viewport_reports_a_failing_shader_and_draws_the_others(data, tmp_path):
     good_obj, good_mat = textured("Good", image, x=-1.2)
     bad_obj, bad_mat = textured("Bad", image, x=1.2)
     bad_mat.pixel_displacement.method = "POM"  # its own permutation: the good one's still compiles
+    # A fixed method for the good one: Automatic could pick POM too for this view once its map is profiled.
+    good_mat.pixel_displacement.method = "INTERVAL"
     failing = shaders.ShaderSpec(shaders.PASS_MARCH, method_id="POM", full_outputs=False)
     view = orbit(4.0, 60.0, -90.0)
     target = offscreen_target()

@@ -267,3 +267,20 @@ def test_divergence_metrics_report_p99_max_and_both_group_sizes():
     mean = fetches[mask].mean()
     assert mean <= d["fetches_slowest_lane_4x2"] <= d["fetches_slowest_lane_8x4"] <= d["fetches_max"]
     assert d["iterations_slowest_lane_8x4"] == pytest.approx(d["fetches_slowest_lane_8x4"] / 2)
+
+
+def test_the_automatic_methods_target_check_names_the_scenes_it_misses():
+    records = [
+        rec("a", "AUTO", "target=0.5: POM, 2 steps", 5.0, 0.3),
+        rec("a", "AUTO", "target=0.05: exact interval grid", 9.0, 0.0),
+        rec("b", "AUTO", "target=0.5: POM, 2 steps", 5.0, 0.2, wrong=0.02),  # p99 fine, too many wrong hits
+        rec("b", "AUTO", "target=0.05: secant, 8 steps", 6.0, 0.04),
+        rec("b", "POM", "steps=2", 4.0, 0.9),  # other families are not judged here
+    ]
+    loose, strict = (
+        {c["target"]: c for c in analysis.automatic_target_checks(records, "AUTO")}[t]
+        for t in ("loose", "strict")
+    )
+    assert not loose["met"] and loose["default_missing"] == ["b"] and loose["scenes"] == 2
+    assert strict["met"] and strict["value"] == 2.0
+    assert not analysis.automatic_target_checks([], "AUTO")[0]["met"]  # nothing asked: nothing shown
