@@ -21,6 +21,7 @@ import gpu
 import numpy as np
 import OpenImageIO as oiio
 import pytest
+from conftest import reset_factory_settings
 from pixel_displacement import cli
 from pixel_displacement.core import camera, methods
 from pixel_displacement.core.records import MethodSettings, View
@@ -242,7 +243,9 @@ def counts() -> dict[str, int]:
 
 @pytest.fixture
 def data(addon, gpu_info):
-    """Starts from the data as it is; removes every datablock the test made; checks the counts."""
+    """Starts from factory settings (what earlier test files left would draw too); removes every datablock
+    the test made; checks the counts."""
+    reset_factory_settings()
     viewport.free_all()
     viewport_feedback.clear()
     before = counts()
