@@ -125,7 +125,13 @@ def settings_for(
 
 
 def budgets(
-    search: str, target: float, size: int, travel_texels: float, *, density: float | None = None, refine=None
+    search: str,
+    target: float,
+    size: int,
+    travel_texels: float,
+    *,
+    density: float | None = None,
+    refine: int | None = None,
 ) -> dict:
     """steps / refine / auto_steps / step_density for ``search`` at ``target`` texels (AUTO quality).
 
