@@ -35,7 +35,6 @@ from ..core import (
     method_choice,
     methods,
     report,
-    step_policy,
 )
 from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
 from ..core.log import WARNING, Entry, Log
@@ -490,15 +489,7 @@ class BakeJob:
         if entry.method_id != methods.AUTOMATIC:
             return MethodSettings(method_id=entry.method_id, **entry.params)
         # The Automatic method: what it picks for the camera's view of these surfaces, as the viewport does.
-        size = max(max(s.field.width, s.field.height) for s in self.surfaces)
-        travel = max(
-            max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1])
-            for s in self.surfaces
-        )
-        base = step_policy.settings_for(
-            {"method": methods.AUTOMATIC, **entry.params}, texture_size=(size, size), max_travel_uv=travel
-        )
-        return method_choice.settings_for_view(MethodSettings(**base), self.surfaces, self.view)
+        return method_choice.automatic_settings(self.surfaces, self.view, entry.params)
 
     def _run_method(self, entry: PlanEntry) -> MethodResult:
         settings = self._settings(entry)

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..core import camera, height_maps, heightfield, method_choice, methods, pyramids, step_policy
+from ..core import camera, height_maps, heightfield, method_choice, pyramids
 from ..core import shell as shell_mod
 from ..render import accuracy, gpu_context, gpu_resources, offscreen
 from ..render.passes import MethodSettings, Surface, View
@@ -167,19 +167,9 @@ def full_config() -> Config:
 
 def automatic_ladder(surfs: list[Surface], view_: View) -> list[tuple[str, MethodSettings]]:
     """The Automatic method at the loose and the strict target: its pick for this view, as the viewport does."""
-    size = max(max(s.field.width, s.field.height) for s in surfs)
-    travel = max(
-        max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1])
-        for s in surfs
-    )
     out = []
     for target in AUTOMATIC_TARGETS:
-        base = step_policy.settings_for(
-            {"method": methods.AUTOMATIC, "error_target": target},
-            texture_size=(size, size),
-            max_travel_uv=travel,
-        )
-        picked = method_choice.settings_for_view(MethodSettings(**base), surfs, view_)
+        picked = method_choice.automatic_settings(surfs, view_, {"error_target": target})
         out.append((f"target={target:g}: {picked.chosen_by.partition(': ')[0]}", picked))
     return out
 

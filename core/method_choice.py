@@ -29,6 +29,7 @@ reference on the benchmark's and the hard scenes.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,7 @@ from .metrics import uv_error_texels
 from .pyramids import MinMaxPyramid, build_minmax_pyramid
 from .records import MethodSettings, Surface, View
 from .reference import first_hit
-from .step_policy import budgets
+from .step_policy import budgets, settings_for
 
 # Travel ladder, texels per unit height: head-on (0.25) to grazing (4096, beyond ~86 degrees on a shell
 # 1/64 of the map deep).  A view's pixel takes the figures of the two rungs around it, interpolated.
@@ -262,6 +263,43 @@ def _uv_error(field: HeightField, o, d, t, ref) -> np.ndarray:
     return np.where(ref.hit, err, np.inf)
 
 
+def _top_level(pyramid: MinMaxPyramid) -> int:
+    """The coarsest level a traversal uses (lib_pyramid.glsl's pyramid_top_level)."""
+    return pyramid.max_level_repeat if pyramid.wrap == "REPEAT" else len(pyramid.levels) - 1
+
+
+class _CellRays:
+    """Rays in the pyramid's cell space, as maxmip.glsl sets them up: origin, direction, step signs and
+    inverse direction (a zero component sent far away, so it never bounds a node)."""
+
+    def __init__(self, pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray) -> None:
+        self.wrap = pyramid.wrap
+        size = np.array(pyramid.texels, dtype=np.float64)
+        self.co = o[:, :2] * size - 0.5 + pyramid.cell_offset
+        self.cd = d[:, :2] * size
+        self.sign = np.where(self.cd >= 0.0, 1.0, -1.0)
+        with np.errstate(divide="ignore"):
+            self.inv = np.where(np.abs(self.cd) > 1e-30, 1.0 / np.where(self.cd == 0.0, 1.0, self.cd), 1e30)
+
+    def node(self, idx: np.ndarray, t: np.ndarray, scale: np.ndarray | float) -> np.ndarray:
+        """The node (at ``scale`` cells) each ray enters at ``t``: nudged along the ray (boundary_nudge) so a
+        point on a node boundary belongs to the node ahead."""
+        pc = self.co[idx] + t[:, None] * self.cd[idx]
+        return np.floor((pc + self.sign[idx] * np.maximum(1e-4, np.abs(pc) * 5e-7)) / scale)
+
+    def exit(self, idx: np.ndarray, node: np.ndarray, scale: np.ndarray | float) -> np.ndarray:
+        """t where each ray leaves its node."""
+        far = (node + np.maximum(self.sign[idx], 0.0)) * scale
+        return ((far - self.co[idx]) * self.inv[idx]).min(axis=1)
+
+    def node_max(self, grid: np.ndarray, node: np.ndarray) -> np.ndarray:
+        """The max of each node in ``grid`` (one level), wrapped or clamped as lib_height.glsl's wrap_index."""
+        nx, ny = node[:, 0].astype(np.int64), node[:, 1].astype(np.int64)
+        if self.wrap == "REPEAT":
+            return grid[ny % grid.shape[0], nx % grid.shape[1]]
+        return grid[np.clip(ny, 0, grid.shape[0] - 1), np.clip(nx, 0, grid.shape[1] - 1)]
+
+
 def _maxmip_samples(
     pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, t_start=None, start_level=None
 ) -> np.ndarray:
@@ -270,47 +308,31 @@ def _maxmip_samples(
     The traversal is replayed step for step (start level from the travel, skip a node the ray passes
     above, descend where it may touch, climb after a leaf); a leaf ends the walk where the exact hit
     (``ref``) lies in it, so only the cost is modelled, not the leaf's own intersection."""
-    width, height = pyramid.texels
-    size = np.array([width, height], dtype=np.float64)
-    top = pyramid.max_level_repeat if pyramid.wrap == "REPEAT" else len(pyramid.levels) - 1
+    top = _top_level(pyramid)
     levels = [pyramid.level(k)[1] for k in range(top + 1)]  # max per node
-    co = o[:, :2] * size - 0.5 + pyramid.cell_offset
-    cd = d[:, :2] * size
-    sign = np.where(cd >= 0.0, 1.0, -1.0)
-    with np.errstate(divide="ignore"):
-        inv = np.where(np.abs(cd) > 1e-30, 1.0 / np.where(cd == 0.0, 1.0, cd), 1e30)
+    rays = _CellRays(pyramid, o, d)
     t = np.zeros(o.shape[0]) if t_start is None else np.array(t_start, dtype=np.float64)
-    travel = np.abs(cd).max(axis=1) * np.maximum(1.0 - t, 0.0)
+    travel = np.abs(rays.cd).max(axis=1) * np.maximum(1.0 - t, 0.0)
     level = np.clip(np.ceil(np.log2(np.maximum(travel, 1.0))), 0, top).astype(np.int64)
     if start_level is not None:
         level = np.clip(np.asarray(start_level, dtype=np.int64), 0, top)
     t_hit = np.where(ref.hit, ref.t, np.inf)
     count = np.zeros(o.shape[0])
     active = np.ones(o.shape[0], dtype=bool)
-    budget = int(3 * (np.abs(cd).max() * 2 + 2) + 4 * top + 16)
+    budget = int(3 * (np.abs(rays.cd).max() * 2 + 2) + 4 * top + 16)
     for _ in range(budget):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
         count[idx] += 1.0
         lv, tt = level[idx], t[idx]
-        pc = co[idx] + tt[:, None] * cd[idx]
-        probe = pc + sign[idx] * np.maximum(1e-4, np.abs(pc) * 5e-7)
         scale = np.exp2(lv.astype(np.float64))[:, None]
-        node = np.floor(probe / scale)
+        node = rays.node(idx, tt, scale)
         node_max = np.empty(idx.size)
         for k in np.unique(lv):
             sel = lv == k
-            grid = levels[k]
-            nx, ny = node[sel, 0].astype(np.int64), node[sel, 1].astype(np.int64)
-            if pyramid.wrap == "REPEAT":
-                nx, ny = nx % grid.shape[1], ny % grid.shape[0]
-            else:
-                nx, ny = np.clip(nx, 0, grid.shape[1] - 1), np.clip(ny, 0, grid.shape[0] - 1)
-            node_max[sel] = grid[ny, nx]
-        far = (node + np.maximum(sign[idx], 0.0)) * scale
-        t_side = (far - co[idx]) * inv[idx]
-        t_exit = np.minimum(t_side.min(axis=1), 1.0)
+            node_max[sel] = rays.node_max(levels[k], node[sel])
+        t_exit = np.minimum(rays.exit(idx, node, scale), 1.0)
         t_top = o[idx, 2] - node_max
         skip = t_top > t_exit
         done = np.zeros(idx.size, dtype=bool)
@@ -337,35 +359,21 @@ def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: in
     """Per ray, the first t where it drops under the max of the level-``level`` node it is over (where
     the interval grid's pass 1 bounds a block whose beam is about 2**level cells wide), and the nodes
     visited on the way."""
-    width, height = pyramid.texels
-    size = np.array([width, height], dtype=np.float64)
-    level = min(level, (pyramid.max_level_repeat if pyramid.wrap == "REPEAT" else len(pyramid.levels) - 1))
+    level = min(level, _top_level(pyramid))
     grid = pyramid.level(level)[1]
-    co = o[:, :2] * size - 0.5 + pyramid.cell_offset
-    cd = d[:, :2] * size
-    sign = np.where(cd >= 0.0, 1.0, -1.0)
-    with np.errstate(divide="ignore"):
-        inv = np.where(np.abs(cd) > 1e-30, 1.0 / np.where(cd == 0.0, 1.0, cd), 1e30)
+    rays = _CellRays(pyramid, o, d)
     scale = float(2**level)
     t = np.zeros(o.shape[0])
     steps = np.zeros(o.shape[0])
     active = np.ones(o.shape[0], dtype=bool)
-    for _ in range(int(np.abs(cd).max() / scale * 2 + 8)):
+    for _ in range(int(np.abs(rays.cd).max() / scale * 2 + 8)):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
         steps[idx] += 1.0
-        pc = co[idx] + t[idx, None] * cd[idx]
-        node = np.floor((pc + sign[idx] * np.maximum(1e-4, np.abs(pc) * 5e-7)) / scale)
-        nx, ny = node[:, 0].astype(np.int64), node[:, 1].astype(np.int64)
-        if pyramid.wrap == "REPEAT":
-            nx, ny = nx % grid.shape[1], ny % grid.shape[0]
-        else:
-            nx, ny = np.clip(nx, 0, grid.shape[1] - 1), np.clip(ny, 0, grid.shape[0] - 1)
-        t_exit = np.minimum(((node + np.maximum(sign[idx], 0.0)) * scale - co[idx]) * inv[idx], np.inf).min(
-            axis=1
-        )
-        t_top = o[idx, 2] - grid[ny, nx]
+        node = rays.node(idx, t[idx], scale)
+        t_exit = rays.exit(idx, node, scale)
+        t_top = o[idx, 2] - rays.node_max(grid, node)
         under = t_top <= t_exit
         t[idx[under]] = np.maximum(t[idx[under]], t_top[under])
         t[idx[~under]] = t_exit[~under]
@@ -647,6 +655,27 @@ def choose_for_view(
     return choose(parts, target)
 
 
+def map_extent(surfaces: list[Surface]) -> tuple[int, float]:
+    """The largest height-map side (texels) and the longest UV extent of these surfaces: what the step caps
+    of core/step_policy are sized by (a grazing ray can cross the whole extent)."""
+    size = max(max(s.field.width, s.field.height) for s in surfaces)
+    travel_uv = max(
+        max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1], 1e-6)
+        for s in surfaces
+    )
+    return size, travel_uv
+
+
+def automatic_settings(surfaces: list[Surface], view: View, material: Mapping) -> MethodSettings:
+    """The Automatic method's pick for these surfaces in ``view``; ``material``: settings by the
+    PropertyGroup's field names (error_target, flips, ...), the method being Automatic whatever it says."""
+    size, travel_uv = map_extent(surfaces)
+    base = settings_for(
+        {**material, "method": methods.AUTOMATIC}, texture_size=(size, size), max_travel_uv=travel_uv
+    )
+    return settings_for_view(MethodSettings(**base), surfaces, view)
+
+
 def settings_for_view(
     settings: MethodSettings, surfaces: list[Surface], view: View, profiles: list | None = None
 ) -> MethodSettings:
@@ -660,11 +689,7 @@ def settings_for_view(
         return settings.with_(chosen_by=chosen_by)
     if candidate.method_id == EXACT_MAXMIP:
         return settings.with_(method_id="MAXMIP", chosen_by=chosen_by)
-    size = max(max(s.field.width, s.field.height) for s in surfaces)
-    travel_texels = size * max(
-        max(s.shell.uv_domain[2] - s.shell.uv_domain[0], s.shell.uv_domain[3] - s.shell.uv_domain[1], 1e-6)
-        for s in surfaces
-    )
+    size, travel_uv = map_extent(surfaces)
     if candidate.steps:  # fixed steps over the height, as the panel's Fixed Steps quality draws them
         fields = {
             "steps": candidate.steps,
@@ -677,7 +702,7 @@ def settings_for_view(
             candidate.method_id,
             settings.error_target,
             size,
-            travel_texels,
+            travel_uv * size,
             density=candidate.density,
             refine=candidate.refine,
         )

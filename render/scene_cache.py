@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..core import records, step_policy
+from ..core import method_choice, records, step_policy
 from ..core.heightfield import HeightField
 from ..core.log import ERROR, Entry, Log
 from ..core.records import MethodSettings, Surface
@@ -79,12 +79,8 @@ def material_settings(mat: bpy.types.Material) -> dict:
 def settings_from_material(mat: bpy.types.Material, surface: Surface | None = None) -> MethodSettings:
     """MethodSettings of a material; with a surface, AUTO quality uses its texture size and UV extent."""
     values = material_settings(mat)
-    size, travel = (1024, 1024), 1.0
-    if surface is not None:
-        size = (surface.field.width, surface.field.height)
-        u0, v0, u1, v1 = surface.shell.uv_domain
-        travel = max(u1 - u0, v1 - v0, 1e-6)
-    return MethodSettings(**step_policy.settings_for(values, texture_size=size, max_travel_uv=travel))
+    size, travel = (1024, 1.0) if surface is None else method_choice.map_extent([surface])
+    return MethodSettings(**step_policy.settings_for(values, texture_size=(size, size), max_travel_uv=travel))
 
 
 def _image_signature(image) -> tuple:

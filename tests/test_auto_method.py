@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import hard_scenes
 import pytest
-from pixel_displacement.core import method_choice, step_policy
+from pixel_displacement.core import method_choice
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy, synthetic
 
@@ -43,14 +43,8 @@ SCENES = _scenes()
 
 
 def automatic_settings(surfaces, view, target, flip_u=False, flip_v=False) -> MethodSettings:
-    surface = surfaces[0]
-    u0, v0, u1, v1 = surface.shell.uv_domain
-    base = step_policy.settings_for(
-        {"method": "AUTO", "error_target": target, "flip_tangent": flip_u, "flip_bitangent": flip_v},
-        texture_size=(surface.field.width, surface.field.height),
-        max_travel_uv=max(u1 - u0, v1 - v0, 1e-6),
-    )
-    return method_choice.settings_for_view(MethodSettings(**base), surfaces, view)
+    material = {"error_target": target, "flip_tangent": flip_u, "flip_bitangent": flip_v}
+    return method_choice.automatic_settings(surfaces, view, material)
 
 
 @pytest.fixture(scope="module")
