@@ -136,6 +136,23 @@ def _bind_common(
     return ubo
 
 
+def _bound_shader(
+    spec: ShaderSpec,
+    frame: _FrameUniforms,
+    settings: MethodSettings,
+    surface: Surface,
+    ndc_scale=(1.0, 1.0),
+    albedo: bool = False,
+):
+    """The permutation ``spec`` compiled, bound, with the surface's maps and the uniform block set; returns
+    (shader, uniform buffer): the buffer must stay alive until the draw."""
+    shader = shaders.get(spec)
+    shader.bind()
+    res = _bind_maps(shader, spec, surface)
+    ubo = _bind_common(shader, frame, settings, surface, ndc_scale, albedo, map_params=res.map_params)
+    return shader, ubo
+
+
 def _bind_maps(shader, spec: ShaderSpec, surface: Surface):
     res = gpu_resources.height_resources(surface.field, surface.height_key, spec.maps)
     shader.uniform_sampler("u_height", res.height)
@@ -200,18 +217,7 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
             far_bound=far_bound,
             **_constants(settings, surface, albedo=False),
         )
-        shader = shaders.get(spec)
-        shader.bind()
-        res = _bind_maps(shader, spec, surface)
-        ubo = _bind_common(  # noqa: F841 (the uniform buffer must stay alive until drawn)
-            shader,
-            frame,
-            settings,
-            surface,
-            ndc_scale,
-            albedo=False,
-            map_params=res.map_params,
-        )
+        shader, ubo = _bound_shader(spec, frame, settings, surface, ndc_scale)  # noqa: F841 (ubo: kept alive)
         floor = _set_culling(surface, frame)
         gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
@@ -249,18 +255,7 @@ def draw_march_pass(
                 clip=bool(clip),
                 **_constants(settings, surface, albedo),
             )
-            shader = shaders.get(spec)
-            shader.bind()
-            res = _bind_maps(shader, spec, surface)
-            ubo = _bind_common(  # noqa: F841 (the uniform buffer must stay alive until drawn)
-                shader,
-                frame,
-                settings,
-                surface,
-                (1.0, 1.0),
-                albedo,
-                map_params=res.map_params,
-            )
+            shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo)  # noqa: F841 (ubo: kept alive)
             floor = _set_culling(surface, frame)
             if intervals is not None:
                 shader.uniform_sampler("u_intervals", intervals)
@@ -290,18 +285,7 @@ def _draw_curved(
         clip=clip,
         near_inside=near_inside,
     )
-    shader = shaders.get(spec)
-    shader.bind()
-    res = _bind_maps(shader, spec, surface)
-    ubo = _bind_common(  # noqa: F841 (the uniform buffer must stay alive until drawn)
-        shader,
-        frame,
-        settings,
-        surface,
-        (1.0, 1.0),
-        albedo,
-        map_params=res.map_params,
-    )
+    shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo)  # noqa: F841 (ubo: kept alive)
     shader.uniform_float(
         "u_disp_from_world", np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist()
     )
