@@ -32,7 +32,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 from mathutils import Vector
-from pixel_displacement.core import cycles_compare, height_maps, meshes
+from pixel_displacement.core import cycles_compare, height_maps, meshes, method_choice
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import MeshArrays
 from pixel_displacement.render import ground_truth, offscreen, scene_reading
@@ -361,3 +361,25 @@ def test_gpu_preview_agrees_with_cycles(built, name):
     assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
     assert fig["depth"]["p95"] <= MAX_DEPTH_P95, fig
     assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
+
+
+AUTOMATIC_TARGET = 0.05  # texels: the panel's default Error Target
+
+
+@pytest.mark.parametrize("name", CURVED_PREVIEW_SCENES)
+def test_the_automatic_pick_agrees_with_cycles(built, name):
+    """The panel's default, Automatic, as it picks for the view at the default target, against Cycles.
+
+    Its promise is in uv: p99 within the target of the exact surface, so against Cycles within the target
+    plus what the exact grid itself differs from Cycles on that scene (Cycles' dicing).  Coverage and the
+    p99 depth are held to issue 12's targets.  Issue 12's p95 depth target (0.2% of the range) is not a
+    consequence of a texel target (a shell a few texels deep turns 0.05 texel of height into 1% of its
+    range), so it is not asserted here: measured 0.06-0.24% (the README says where it is missed)."""
+    sc = built(name)
+    settings = method_choice.automatic_settings(sc.surfaces, sc.view, {"error_target": AUTOMATIC_TARGET})
+    fig = sc.compare(offscreen.render(sc.surfaces, sc.view, settings))
+    exact = sc.compare(offscreen.render(sc.surfaces, sc.view, MethodSettings()))
+    print(f"\n[{settings.label()} vs Cycles] {cycles_compare.format_row(name, fig)}")
+    assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
+    assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
+    assert fig["uv_texels"]["p99"] <= AUTOMATIC_TARGET + exact["uv_texels"]["p99"], (fig, exact)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pixel_displacement.core import camera, evaluate
+from pixel_displacement.core import camera, evaluate, method_choice
 from pixel_displacement.core.records import MethodSettings, View
 from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.render import accuracy, offscreen, synthetic
@@ -117,6 +117,29 @@ def test_exact_methods_are_strictly_accurate_along_float64_camera_rays(gpu_info,
     assert m["hole_rate"] <= STRICT_RATE, line
 
 
+# The benchmark's wrong-hit and hole allowances at the Automatic method's two targets (bench/analysis.py).
+AUTOMATIC_ALLOWANCE = {0.05: 1e-3, 0.5: 1e-2}
+
+
+@pytest.mark.parametrize("target", sorted(AUTOMATIC_ALLOWANCE))
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_automatic_methods_pick_meets_its_target_along_float64_camera_rays(gpu_info, case, target):
+    """The default (Automatic) at every clip range, its float32 set-up charged to it: what it picks for the
+    view meets the error target asked for (p99), wrong hits and holes within the benchmark's allowance."""
+    view, _ = case_view(case)
+    settings = method_choice.automatic_settings([case_surface(case)], view, {"error_target": target})
+    m = end_to_end_metrics(case, settings)
+    line = (
+        f"{case} at {target}: {settings.chosen_by.partition(': ')[0]}: p99 {m['uv_error_texels']['p99']:.4f} "
+        f"wrong {m['wrong_hit_rate']:.5f} holes {m['hole_rate']:.5f} hits {m['common_hits']}"
+    )
+    print(line)
+    assert m["common_hits"] > 5000, line
+    assert m["uv_error_texels"]["p99"] <= target, line
+    assert m["wrong_hit_rate"] <= AUTOMATIC_ALLOWANCE[target], line
+    assert m["hole_rate"] <= AUTOMATIC_ALLOWANCE[target], line
+
+
 def test_the_set_up_is_affine_in_the_pixel_and_on_the_camera_rays():
     """core.camera.ray_setup (what the shader evaluates) against the independent rays, in float64."""
     for case in CASES:
@@ -127,8 +150,9 @@ def test_the_set_up_is_affine_in_the_pixel_and_on_the_camera_rays():
         np.testing.assert_allclose(got_d, direction, atol=1e-12, err_msg=case)
 
 
+@pytest.mark.parametrize("automatic", [False, True], ids=["exact_default", "automatic_0.05"])
 @pytest.mark.parametrize("near", [0.01, 1e-4 * 3.6], ids=["viewport_default", "near_1e-4_of_distance"])
-def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near):
+def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near, automatic):
     """The curved march (issue 12) forms its rays with camera_ray too: at the viewport's clip start and at
     1e-4 of the distance it stays within the bounds tests/test_curved_accuracy.py states at clip 0.05 (the
     chords' 0.1-texel tolerance on the p99, 0.5% of pixels wrong or covered by one side only)."""
@@ -138,7 +162,10 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near):
     surface = synthetic.surface(meshes.uv_sphere(32, 16), field, scale=0.1, model="AUTO")
     base = synthetic.orbit_view(30.0, width=160, height=90, distance=3.6)
     view = View(base.view_matrix, camera.perspective(45.0, 160 / 90, near, 1000.0), 160, 90)
-    result = offscreen.render([surface], view, MethodSettings())
+    settings = MethodSettings()
+    if automatic:  # the default's pick at the strict target: held to the exact walks' bounds
+        settings = method_choice.automatic_settings([surface], view, {"error_target": 0.05})
+    result = offscreen.render([surface], view, settings)
     ref = curved_reference.reference_view(
         curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
         view.view_matrix,
@@ -150,7 +177,7 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near):
     one_side = int((result.mask ^ ref.mask).sum())
     err = metrics.uv_error_texels(result.uv[both], ref.uv[both], (field.width, field.height), field.wrap)
     line = (
-        f"curved at near {near:g}: hits {int(both.sum())}, one side only {one_side}, "
+        f"curved at near {near:g}, {settings.label()}: hits {int(both.sum())}, one side only {one_side}, "
         f"uv p99 {np.quantile(err, 0.99):.4f} max {err.max():.3f} texel"
     )
     print(line)
