@@ -23,14 +23,16 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 def register() -> None:
     _register_classes()
     from .. import cli
-    from . import bake_cli
+    from . import bake_cli, sweep_cli
 
     cli.SUBCOMMANDS["bake"] = (bake_cli.add_arguments, bake_cli.run)
+    cli.SUBCOMMANDS["bake-merge"] = (sweep_cli.add_merge_arguments, sweep_cli.run_merge)
 
 
 def unregister() -> None:
     from .. import cli
 
+    cli.SUBCOMMANDS.pop("bake-merge", None)
     cli.SUBCOMMANDS.pop("bake", None)
     _unregister_classes()
     from . import open_report

@@ -14,6 +14,7 @@ from ..bake import job as bake_job
 from ..core import comparison
 from ..core.results import Results
 from ..render import ground_truth
+from . import sweep_cli
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -139,14 +140,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="Cycles samples (default 16); 0 skips the Cycles reference, as in the operator",
     )
+    sweep_cli.add_task_arguments(parser)
+    sweep_cli.add_plan_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Compare the per-pixel methods with true subdivided displacement and write a report."""
     try:
         plan = comparison.parse_methods(args.methods) if args.methods else comparison.default_plan()
+        if args.blend and not args.plan:
+            sweep_cli.open_task_file(args.blend)  # first: a // folder is next to the opened file
         out = bake_job.resolve_out_dir(args.out)
-    except (ValueError, bake_job.BakeError) as error:
+        if args.plan:
+            return sweep_cli.run_plan(args, out.resolve())
+        if not sweep_cli.claim_task(args, out):
+            print(f"bake: task {args.sweep_task} is already done in {out}; nothing to do")
+            return 0
+    except (ValueError, bake_job.BakeError) as error:  # SweepError is a ValueError
         print(f"bake: {error}", file=sys.stderr)
         return 2
     if args.demo:
@@ -156,6 +166,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"demo scene built: {scene.name}", flush=True)
     else:
         scene = bpy.context.scene
+    if args.frame is not None:
+        scene.frame_set(args.frame)
     options = bake_job.BakeOptions(
         out_dir=out,
         plan=plan,
