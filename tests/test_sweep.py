@@ -23,6 +23,8 @@ from pixel_displacement.bake import demo_scenes
 from pixel_displacement.core import sweep
 from pixel_displacement.core.results import JSON_NAME, SCHEMA_VERSION
 
+pytestmark = pytest.mark.compat
+
 REPO = Path(__file__).resolve().parents[1]
 LAUNCHER = [sys.executable, os.fspath(REPO / "tools" / "blender_cli.py")]
 # Small and quick: two methods, no Cycles, one repeat (times are not compared, only the figures).
