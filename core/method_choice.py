@@ -29,7 +29,8 @@ reference on the benchmark's and the hard scenes.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -301,7 +302,7 @@ class _CellRays:
 
 
 def _maxmip_samples(
-    pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, t_start=None, start_level=None
+    pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, t_start=None, start_level=None, check=None
 ) -> np.ndarray:
     """Per ray, the node visits and leaf tests of ``methods/maxmip.glsl``'s traversal over t in [0, 1].
 
@@ -320,7 +321,9 @@ def _maxmip_samples(
     count = np.zeros(o.shape[0])
     active = np.ones(o.shape[0], dtype=bool)
     budget = int(3 * (np.abs(rays.cd).max() * 2 + 2) + 4 * top + 16)
+    check = check or _never
     for _ in range(budget):
+        check()
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
@@ -355,7 +358,7 @@ def _maxmip_samples(
     return count
 
 
-def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: int) -> tuple:
+def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: int, check=None) -> tuple:
     """Per ray, the first t where it drops under the max of the level-``level`` node it is over (where
     the interval grid's pass 1 bounds a block whose beam is about 2**level cells wide), and the nodes
     visited on the way."""
@@ -366,7 +369,9 @@ def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: in
     t = np.zeros(o.shape[0])
     steps = np.zeros(o.shape[0])
     active = np.ones(o.shape[0], dtype=bool)
+    check = check or _never
     for _ in range(int(np.abs(rays.cd).max() / scale * 2 + 8)):
+        check()
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
@@ -382,14 +387,14 @@ def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: in
 
 
 def _interval_samples(
-    pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, block_level: int
+    pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, block_level: int, check=None
 ) -> np.ndarray:
     """Per ray, the exact default's cost for a block beam ``2**block_level`` cells wide: pass 1's share
     (reading the block's interval, and 2 x 2 pyramid nodes per step of its beam shared by the block's
     pixels), then the cell walk from the block's bound for l + 2 cells, then max-mip from level l
     (``methods/cells_maxmip.glsl``)."""
     width, height = pyramid.texels
-    t0, pass1_steps = _first_touch(pyramid, o, d, block_level)
+    t0, pass1_steps = _first_touch(pyramid, o, d, block_level, check)
     pass1 = 1.0 + 4.0 * pass1_steps / BLOCK_PIXELS
     per_t = np.abs(d[:, 0]) * width + np.abs(d[:, 1]) * height  # cells crossed per unit t
     t_hit = np.where(ref.hit, ref.t, 1.0)
@@ -403,12 +408,47 @@ def _interval_samples(
     if far.size:
         t_walked = t0[far] + walk[far] / np.maximum(per_t[far], 1e-30)
         sub = type(ref)(ref.hit[far], ref.t[far], ref.uv[far], ref.z[far])
-        cost[far] += _maxmip_samples(pyramid, o[far], d[far], sub, t_walked, level[far])
+        cost[far] += _maxmip_samples(pyramid, o[far], d[far], sub, t_walked, level[far], check)
     return pass1 + cost
 
 
-def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) -> MapProfile:
-    """Every candidate's error and cost on this map at every rung of the travel ladder (seconds, once)."""
+class ProfileCancelled(Exception):
+    """map_profile was asked to stop (its ``should_stop`` answered True) before it finished."""
+
+
+class ProfileFailed(RuntimeError):
+    """A height map's profile failed before; the message is the first failure's (it is not recomputed)."""
+
+
+def _never() -> None:
+    """The stop check of a profile nobody can cancel."""
+
+
+def _stop_check(should_stop: Callable[[], bool] | None) -> Callable[[], None]:
+    """A check to call between steps: raises ProfileCancelled once ``should_stop()`` is True."""
+    if should_stop is None:
+        return _never
+
+    def check() -> None:
+        if should_stop():
+            raise ProfileCancelled
+
+    return check
+
+
+def map_profile(
+    field: HeightField,
+    *,
+    rays: int = PROFILE_RAYS,
+    seed: int = 0,
+    should_stop: Callable[[], bool] | None = None,
+) -> MapProfile:
+    """Every candidate's error and cost on this map at every rung of the travel ladder (seconds, once).
+
+    ``should_stop`` (a threading.Event's ``is_set``, say) is asked between steps: per rung and search,
+    and per numpy step of the exact walks inside them (a grazing rung's walks take up to a second on a
+    2048^2 map); once it answers True the profile raises ProfileCancelled within one step (a few ms)."""
+    check = _stop_check(should_stop)
     rng = np.random.default_rng(seed)
     sample = _Sampler(field)
     index = {(c.method_id, c.density, c.refine, c.steps): k for k, c in enumerate(CANDIDATES)}
@@ -416,16 +456,19 @@ def map_profile(field: HeightField, *, rays: int = PROFILE_RAYS, seed: int = 0) 
     samples = np.full((len(CANDIDATES), len(TRAVELS)), np.inf)
     exact = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
     maxmip = np.zeros(len(TRAVELS))
+    check()
     pyramid = build_minmax_pyramid(field)
     for k, travel in enumerate(TRAVELS):
+        check()
         o, d = _rays(field, travel, rays, rng)
-        ref = first_hit(field, o, d, 1.0)
+        ref = first_hit(field, o, d, 1.0, check=check)
         for j in BLOCK_LEVELS:
-            exact[j, k] = float(_interval_samples(pyramid, o, d, ref, j).mean())
-        maxmip[k] = float(_maxmip_samples(pyramid, o, d, ref).mean())
+            exact[j, k] = float(_interval_samples(pyramid, o, d, ref, j, check).mean())
+        maxmip[k] = float(_maxmip_samples(pyramid, o, d, ref, check=check).mean())
         stages = [(density, 0, _linear_steps(field, d, density)) for density in DENSITIES]
         stages += [(0.0, n, np.full(rays, n, dtype=np.int64)) for n in FIXED_STEPS]
         for density, fixed, n in stages:
+            check()
             if int(n.max()) > MAX_SIMULATED_STEPS:
                 # Not replayed: its rays count as over the target, its cost as every step taken.
                 for c, candidate in enumerate(CANDIDATES):
@@ -605,24 +648,68 @@ def choose(parts: list[tuple], target: float) -> Choice:
 
 # ---- Per surface and view ------------------------------------------------------------------------
 
+# Profiles by height-map content key, oldest first, and the keys whose profile failed (with the message).
+# The viewport's worker thread stores here while the draw callback reads: every access holds the lock.
 _PROFILES: dict[str, MapProfile] = {}
+_PROFILE_FAILURES: dict[str, str] = {}
+_PROFILES_LOCK = threading.Lock()
 _PROFILES_KEPT = 16  # height maps whose profile is kept (about 2 MB each at the default ray count)
 
 
 def cached_profile(surface: Surface) -> MapProfile | None:
     """The surface's map profile if it was computed already (profile_for computes it)."""
-    return _PROFILES.get(surface.height_key)
+    with _PROFILES_LOCK:
+        return _PROFILES.get(surface.height_key)
 
 
-def profile_for(surface: Surface) -> MapProfile:
+def profile_failure(surface: Surface) -> str | None:
+    """Why the surface's map profile failed, if it did (remembered until forget_profiles)."""
+    with _PROFILES_LOCK:
+        return _PROFILE_FAILURES.get(surface.height_key)
+
+
+def store_profile(key: str, profile: MapProfile) -> None:
+    """Keep a profile under its height key, dropping the oldest past _PROFILES_KEPT."""
+    with _PROFILES_LOCK:
+        _PROFILES.pop(key, None)
+        _PROFILES[key] = profile
+        while len(_PROFILES) > _PROFILES_KEPT:
+            del _PROFILES[next(iter(_PROFILES))]
+
+
+def remember_failure(key: str, message: str) -> None:
+    """A profile that failed is not recomputed at each view: profile_for raises ProfileFailed instead."""
+    with _PROFILES_LOCK:
+        _PROFILE_FAILURES[key] = message
+
+
+def forget_profiles(*, failures_only: bool = False) -> None:
+    """Drop the remembered failures (a file load may retry them) and, unless ``failures_only``, the profiles."""
+    with _PROFILES_LOCK:
+        _PROFILE_FAILURES.clear()
+        if not failures_only:
+            _PROFILES.clear()
+
+
+def profile_for(surface: Surface, should_stop: Callable[[], bool] | None = None) -> MapProfile:
     """The surface's map profile, computed once per height map (by content key).  Pure numpy on data it
-    does not change, so a worker thread may run it (render/choice_profiles.py)."""
-    profile = _PROFILES.get(surface.height_key)
-    if profile is None:
-        profile = map_profile(surface.field)
-        if len(_PROFILES) >= _PROFILES_KEPT:
-            _PROFILES.pop(next(iter(_PROFILES)))
-        _PROFILES[surface.height_key] = profile
+    does not change, so a worker thread may run it (render/choice_profiles.py runs map_profile itself, to
+    store only what is still wanted).  A failure is remembered: asked again, it raises ProfileFailed."""
+    key = surface.height_key
+    profile = cached_profile(surface)
+    if profile is not None:
+        return profile
+    failure = profile_failure(surface)
+    if failure is not None:
+        raise ProfileFailed(failure)
+    try:
+        profile = map_profile(surface.field, should_stop=should_stop)
+    except ProfileCancelled:
+        raise
+    except Exception as error:
+        remember_failure(key, f"{type(error).__name__}: {error}")
+        raise
+    store_profile(key, profile)
     return profile
 
 

@@ -23,6 +23,7 @@ analytically instead of sampling it:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,6 +122,7 @@ def first_hit(
     direction: np.ndarray,
     t_max,
     uv_domain: tuple[float, float, float, float] | None = None,
+    check: Callable[[], None] | None = None,
 ) -> RayHits:
     """Exact first intersection of N rays with the bilinear surface z = h(u, v).
 
@@ -130,7 +132,8 @@ def first_hit(
     origin at or below the surface gives t = 0.  With ``uv_domain`` =
     (u0, v0, u1, v1) a hit outside that closed rectangle is a miss (the search
     also stops where the ray leaves it).  Horizontal rays (dz == 0) under
-    ``REPEAT`` need a finite ``t_max`` or a ``uv_domain``.
+    ``REPEAT`` need a finite ``t_max`` or a ``uv_domain``.  ``check``, when given, is called once per
+    cell step and may raise to abandon the walk (a background profile asked to stop).
     """
     h = np.asarray(field.normalized, dtype=np.float64)
     H, W = h.shape
@@ -192,6 +195,8 @@ def first_hit(
         ix, iy = np.clip(ix, -1, W - 1), np.clip(iy, -1, H - 1)
 
     while active.size:
+        if check is not None:
+            check()
         with np.errstate(divide="ignore", invalid="ignore"):
             bx = np.where(dx_a > 0, ix + 1, ix)
             by = np.where(dy_a > 0, iy + 1, iy)
