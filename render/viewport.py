@@ -306,6 +306,7 @@ def register() -> None:
     scene_cache.register()
     if _load_pre_handler not in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.append(_load_pre_handler)
+    choice_profiles.register()
 
 
 def unregister() -> None:
@@ -316,7 +317,7 @@ def unregister() -> None:
     while _load_pre_handler in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
     scene_cache.unregister()
-    choice_profiles.shutdown()
+    choice_profiles.unregister()
     free_all()
     gpu_resources.free_all()
 
