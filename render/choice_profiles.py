@@ -31,9 +31,12 @@ from ..core.heightfield import HeightField
 from ..core.method_choice import MapProfile, ProfileCancelled, ProfileFailed
 
 WATCH_SECONDS = 0.25  # how often the timer looks for finished profiles
-# At interpreter exit the worker is given this long to leave its step (it checks every few ms): it then
-# returns before Python finalizes, rather than being frozen inside numpy as a daemon thread.
-EXIT_WAIT_SECONDS = 0.2
+# At interpreter exit the worker is waited for until it leaves its step (a few ms; up to the pyramid build,
+# about 0.6 s on a 2048^2 map, which has no step inside), so it returns before Python finalizes rather than
+# being frozen inside numpy as a daemon thread (once, on Blender 4.5 / Python 3.11 under load, with a 0.2 s
+# wait, the process hung after Blender's exit; the cause was not found, a worker still running at
+# finalization is the likely one).  The bound only matters if it never returns.
+EXIT_WAIT_SECONDS = 2.0
 
 
 @dataclass(eq=False)
@@ -67,6 +70,7 @@ _STOP_WORKER = None  # queued to end a worker thread
 def _worker(jobs: queue.SimpleQueue) -> None:
     while (job := jobs.get()) is not _STOP_WORKER:
         _run(job)
+    atexit.unregister(threading.current_thread().join)  # see _stop_worker
 
 
 def _run(job: Job) -> None:
@@ -201,6 +205,10 @@ def _stop_worker(wait_seconds: float = 0.0) -> None:
         jobs.put(_STOP_WORKER)
         if wait_seconds > 0.0:
             thread.join(wait_seconds)
+        elif thread.is_alive():
+            # Unregister returns at once; should the interpreter exit before the worker has left its step,
+            # exit waits for it (the worker drops this hook when it ends).
+            atexit.register(thread.join, EXIT_WAIT_SECONDS)
 
 
 def _at_exit() -> None:
