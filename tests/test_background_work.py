@@ -32,6 +32,8 @@ STOP_SHARE = 0.05
 # An exit is judged against the profile's duration too, with room for Blender's own teardown of the
 # scene (about 0.3-0.9 s on these machines with a 2048^2 image, with or without a profile running).
 EXIT_SHARE = 0.25
+# Every test here also runs on Blender 4.5 LTS (make test: -m compat).
+pytestmark = pytest.mark.compat
 
 
 @pytest.fixture
@@ -243,7 +245,12 @@ def _run_scenario(mode: str, tmp_path: Path) -> dict:
         env=env,
         cwd=tmp_path,
     )
-    out, err = proc.communicate(timeout=900)
+    try:
+        out, err = proc.communicate(timeout=300)  # minutes more than a profile: a hang at exit
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"{mode}: the process did not end within 300 s\n{out[-3000:]}\n{err[-3000:]}")
     ended = time.time()
     lines = [line for line in out.splitlines() if line.startswith("{")]
     assert proc.returncode == 0, f"{mode}: exit status {proc.returncode}\n{out[-3000:]}\n{err[-3000:]}"
