@@ -7,7 +7,9 @@ viewport's draw_view, which starts the Automatic method's profile in the worker 
 * ``--mode finish``: waits for the profile (its duration is the baseline the other modes are judged
   by), draws again with the pick, renders through the offscreen API and exits *without* unregistering;
 * ``--mode unregister``: once the worker is inside the profile, unregisters and exits;
-* ``--mode exit``: once the worker is inside the profile, exits without unregistering.
+* ``--mode exit``: once the worker is inside the profile, exits without unregistering;
+* ``--mode bake``: a small bake through the command line's ``bake`` (a 32^2 map, two methods, no
+  Cycles) into ``--out``, then exits without unregistering.
 
 The last stdout line is JSON: what was measured, and ``exit_asked`` (time.time() as the script ends,
 so the parent measures the exit from there to the process's end).
@@ -87,15 +89,29 @@ def draw(view, target) -> int:
     return viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
 
 
+def bake(out: str) -> None:
+    from pixel_displacement import cli
+
+    make_scene(32)
+    bpy.context.scene.camera = bpy.data.objects["Cam"]
+    argv = ["bake", "--out", out, "--methods", "POM:8", "BUMP", "--resolution", "64x48"]
+    code = cli.main([*argv, "--cycles-samples", "0", "--repeats", "1"])
+    print(json.dumps({"mode": "bake", "code": code, "exit_asked": time.time()}), flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--mode", choices=("finish", "unregister", "exit"), required=True)
+    parser.add_argument("--mode", choices=("finish", "unregister", "exit", "bake"), required=True)
     parser.add_argument("--size", type=int, default=2048)
+    parser.add_argument("--out", default="")
     args = parser.parse_args()
 
     gpu_context.ensure_gpu_context()
     bpy.ops.wm.read_factory_settings(use_empty=True)
     pixel_displacement.register()
+    if args.mode == "bake":
+        bake(args.out)
+        return
     obj, mat, cam = make_scene(args.size)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     view = scene_reading.camera_view(depsgraph, cam, W, H)

@@ -234,11 +234,11 @@ def test_undo_and_redo_of_a_mesh_edit_redraw_what_the_mesh_holds(scene):
 # ---- Exit, in subprocesses -----------------------------------------------------------------------------------
 
 
-def _run_scenario(mode: str, tmp_path: Path) -> dict:
+def _run_scenario(mode: str, tmp_path: Path, *extra: str) -> dict:
     env = {**os.environ, "BLENDER_USER_RESOURCES": os.fspath(tmp_path / f"user_{mode}")}
     env.pop("PD_PURE_PYTHON", None)
     proc = subprocess.Popen(
-        [sys.executable, os.fspath(SCENARIO), "--mode", mode, "--size", "2048"],
+        [sys.executable, os.fspath(SCENARIO), "--mode", mode, "--size", "2048", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -276,6 +276,13 @@ def test_exit_without_unregister_after_rendering_is_clean(finished_run):
         f"finish: profile {finished_run['profile_seconds']:.1f} s, exit {finished_run['exit_seconds']:.2f} s "
         "after the script ended (nothing running)"
     )
+
+
+def test_exit_without_unregister_after_a_bake_is_clean(tmp_path):
+    """The bake's GPU work (ground truth, passes, shaders) also leaves nothing to free after Blender's exit:
+    without the atexit hook this script ends with SIGSEGV (139)."""
+    result = _run_scenario("bake", tmp_path, "--out", os.fspath(tmp_path / "report"))
+    assert result["code"] == 0 and (tmp_path / "report" / "report.html").is_file()
 
 
 @pytest.mark.parametrize("mode", ["unregister", "exit"])
