@@ -6,7 +6,7 @@ viewport's draw_view, which starts the Automatic method's profile in the worker 
 
 * ``--mode finish``: waits for the profile (its duration is the baseline the other modes are judged
   by), draws again with the pick, renders through the offscreen API and exits *without* unregistering;
-* ``--mode unregister``: once the worker is inside the profile, unregisters and exits;
+* ``--mode unregister``: once the worker is inside the profile, unregisters and exits at once;
 * ``--mode exit``: once the worker is inside the profile, exits without unregistering;
 * ``--mode bake``: a small bake through the command line's ``bake`` (a 32^2 map, two methods, no
   Cycles) into ``--out``, then exits without unregistering.
@@ -138,8 +138,7 @@ def main() -> None:
             start = time.perf_counter()
             pixel_displacement.unregister()
             out["unregister_seconds"] = time.perf_counter() - start
-            out["stopped_within"] = job.done.wait(5.0) and job.finished - start
-            out["outcome"] = job.outcome
+            out["stop_asked"] = job.stop.is_set()  # and the script exits at once, as the did
         out["busy_at_exit"] = not job.done.is_set()
     target.free()
     out["exit_asked"] = time.time()
