@@ -59,6 +59,7 @@ class DisplacedMesh:
     tri_id: np.ndarray  # (V,) float32 global id of the shell triangle each vertex lies in (-1: none)
     indices: np.ndarray  # (F, 3) int32
     level: int
+    face: np.ndarray | None = None  # (V,) int32 patch (patches.PatchMesh face) each vertex was diced from
 
     @property
     def triangle_count(self) -> int:
@@ -255,13 +256,15 @@ def build(
     id_offset: int = 0,
     lock_to_object_scale: bool = True,
     pm: patches.PatchMesh | None = None,
+    tri_map: np.ndarray | None = None,
 ) -> DisplacedMesh:
     """Dice patches `faces` (default all) of the mesh at `level` segments per edge and displace them.
 
     ``displacement_range`` is (d_lo, d_hi) of the field (HeightField.displacement_range), so a
     vertex at texture height z moves by d_lo + z (d_hi - d_lo) = (raw - midlevel) * scale.
     ``kept_triangles`` are the shell's triangles (indices into ``mesh.tri_loops``): each vertex carries the id
-    (``id_offset`` + index among them) of the one it lies in.
+    (``id_offset`` + index among them) of the one it lies in; with ``tri_map`` (the shell's ``tri_map``: the
+    texture-space map of each kept triangle) the id of that triangle's map instead, as the shell's ids are.
     """
     if pm is None:
         pm = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
@@ -286,19 +289,28 @@ def build(
             disp = d_lo + z * (d_hi - d_lo)
             world = (pt.position + pt.normal * disp[:, None]) @ M[:3, :3].T + M[:3, 3]
             ids = _patch_ids(pm, mesh, kept_triangles, group, st).reshape(-1)
+            if tri_map is not None:
+                ids = np.where(ids >= 0, np.asarray(tri_map, np.int64)[np.maximum(ids, 0)], -1)
             tris = (pattern[None, :, :] + (base + np.arange(group.size) * k)[:, None, None]).reshape(-1, 3)
-            parts.append((world, pt.uv, z, ids, tris))
+            parts.append((world, pt.uv, z, ids, tris, face))
             base += group.size * k
     if not parts:
         empty = np.zeros((0, 3), np.float32)
         return DisplacedMesh(
-            empty, empty, empty, np.zeros(0, np.float32), np.zeros((0, 3), np.int32), int(level)
+            empty,
+            empty,
+            empty,
+            np.zeros(0, np.float32),
+            np.zeros((0, 3), np.int32),
+            int(level),
+            np.zeros(0, np.int32),
         )
     world = np.concatenate([p[0] for p in parts])
     uvs = np.concatenate([p[1] for p in parts])
     z = np.concatenate([p[2] for p in parts])
     ids = np.concatenate([p[3] for p in parts])
     faces_ = np.concatenate([p[4] for p in parts])
+    patch_of_vertex = np.concatenate([p[5] for p in parts]).astype(np.int32)
     if np.linalg.det(M[:3, :3]) < 0:
         faces_ = np.ascontiguousarray(
             faces_[:, [0, 2, 1]]
@@ -313,6 +325,7 @@ def build(
             faces_, dtype=np.int32
         ),  # GPUIndexBuf takes C order only; the mirror swap is not
         level=int(level),
+        face=patch_of_vertex,
     )
 
 

@@ -14,6 +14,7 @@ faces the camera can see.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Generator
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core import displaced_mesh, patches
+from ..core import curved_reference, displaced_mesh, patches
 from ..core.records import MethodSettings, Surface, View
 from ..core.shell import MeshArrays
 from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
@@ -68,6 +69,9 @@ class GroundTruth:
     visible_base_triangles: dict[str, int] = field(default_factory=dict)
     needed_levels: dict[str, int] = field(default_factory=dict)  # for the texel density asked, before the cap
     texel_edges: dict[str, float] = field(default_factory=dict)  # longest visible base edge, in height texels
+    # Per surface: the patches it was diced from and its displacement range (the preview's shading needs both).
+    patch_meshes: dict[str, patches.PatchMesh] = field(default_factory=dict)
+    displacement_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def coarser_than_asked(self) -> dict[str, dict]:
         """Surfaces whose level was capped: the truth there is coarser than the height map asks for."""
@@ -101,6 +105,7 @@ def _concatenate(parts: list[displaced_mesh.DisplacedMesh]) -> displaced_mesh.Di
         tri_id=np.concatenate([p.tri_id for p in parts]),
         indices=np.ascontiguousarray(indices, dtype=np.int32),
         level=parts[0].level,
+        face=np.concatenate([p.face for p in parts]),
     )
 
 
@@ -205,6 +210,7 @@ def build_ground_truth_steps(
                     id_offset=src.surface.shell.id_offset,
                     lock_to_object_scale=src.lock_to_object_scale,
                     pm=pm,
+                    tri_map=src.surface.shell.tri_map,  # the shell's ids are its maps'
                 )
             )
             built += parts[-1].triangle_count
@@ -214,6 +220,8 @@ def build_ground_truth_steps(
         gt.needed_levels[src.surface.name] = needed
         gt.texel_edges[src.surface.name] = edge
         gt.visible_base_triangles[src.surface.name] = int(vis.shape[0])
+        gt.patch_meshes[src.surface.name] = pm
+        gt.displacement_ranges[src.surface.name] = tuple(src.displacement_range)
     gt.triangles = sum(m.triangle_count for _, m in meshes)
     gt.build_seconds = time.perf_counter() - start
     return gt
@@ -320,6 +328,90 @@ def time_ground_truth(
         if i >= warmup:
             times.append(time.perf_counter() - start)
     return times
+
+
+# ---- The preview's shading on the mesh's hits -----------------------------------------------------
+
+# Newton steps from the mesh's hit back to its patch's (s, t): the hit lies on a micro-triangle, within a
+# fraction of a texel of the patch's surface, so a few steps settle it (patches.invert converges quadratically).
+SHADING_NEWTON_ITERATIONS = 8
+NEUTRAL_ALBEDO = 0.8  # lib_shading.glsl's grey where the material has no base-colour image
+
+
+def _albedo_at(albedo: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(N, 3) the base-colour image bilinearly at uv (texel centres at (i + 0.5) / W, repeating), as the
+    preview's linear sampler reads it."""
+    rows, cols = albedo.shape[:2]
+    x, y = uv[:, 0] * cols - 0.5, uv[:, 1] * rows - 0.5
+    i0, j0 = np.floor(x), np.floor(y)
+    fx, fy = (x - i0)[:, None], (y - j0)[:, None]
+    i0, j0 = i0.astype(np.int64) % cols, j0.astype(np.int64) % rows
+    i1, j1 = (i0 + 1) % cols, (j0 + 1) % rows
+    a = np.asarray(albedo, np.float64)[..., :3]
+    return (a[j0, i0] * (1 - fx) + a[j0, i1] * fx) * (1 - fy) + (a[j1, i0] * (1 - fx) + a[j1, i1] * fx) * fy
+
+
+def preview_shading(
+    gt: GroundTruth,
+    result: offscreen.RenderResult,
+    view: View,
+    settings: MethodSettings | None = None,
+) -> np.ndarray:
+    """(H, W, 3) the mesh's hits shaded with the preview's own model (gpu_shaders/lib_shading.glsl's
+    shade()): the normal of the displaced surface from the height map's gradient at the hit (the flat
+    march's and the curved march's normal alike: core/curved_reference.surface_normal), the same light,
+    no shadow.  The mesh's interpolated vertex normals differ from that at every texel kink, so the colours
+    of an exact method and of the mesh could never agree; this way a colour difference is a geometric one.
+
+    Each pixel's patch comes from a second draw of the mesh that writes the patch index where the first
+    wrote the map id; its (s, t) from the hit by Newton (patches.invert)."""
+    settings = settings or MethodSettings()
+    with_faces = dataclasses.replace(
+        gt,
+        meshes=[
+            (surface, dataclasses.replace(mesh, tri_id=mesh.face.astype(np.float32)))
+            for surface, mesh in gt.meshes
+        ],
+    )
+    colors = _draw_targets(with_faces, view, settings, True)
+    out = dict(zip(shaders.MARCH_OUTPUTS_FULL, (offscreen._read(c) for c in colors)))
+    face_of = np.rint(out["position"][..., 3]).astype(np.int64)
+    light = np.asarray(settings.light_dir, np.float64)
+    light = light / np.linalg.norm(light)
+    rgb = np.zeros(result.mask.shape + (3,))
+    for surface, _mesh in gt.meshes:
+        shell = surface.shell
+        sel = (
+            result.mask
+            & (result.map_id >= shell.id_offset)
+            & (result.map_id < shell.id_offset + shell.map_count)
+        )
+        if not sel.any():
+            continue
+        pm = gt.patch_meshes[surface.name]
+        d_lo, d_hi = gt.displacement_ranges[surface.name]
+        faces = np.clip(face_of[sel], 0, pm.face_count - 1)
+        s, t, _d, _ok = patches.invert(
+            pm,
+            faces,
+            _disp_space(pm, result.position[sel]),
+            iterations=SHADING_NEWTON_ITERATIONS,
+        )
+        normal = curved_reference.surface_normal(pm, surface.field, d_lo, d_hi, faces, s, t)
+        lambert = np.maximum(normal @ light, 0.0)[:, None]
+        albedo = (
+            _albedo_at(surface.albedo, result.uv[sel].astype(np.float64))
+            if surface.albedo is not None
+            else NEUTRAL_ALBEDO
+        )
+        rgb[sel] = albedo * (0.2 + 0.8 * lambert)
+    return rgb.astype(np.float32)
+
+
+def _disp_space(pm: patches.PatchMesh, world: np.ndarray) -> np.ndarray:
+    """World points in the patch mesh's displacement space (its to_world inverted)."""
+    M = np.asarray(pm.to_world, np.float64)
+    return (np.asarray(world, np.float64) - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T
 
 
 # ---- From the surfaces ---------------------------------------------------------------------------
