@@ -1,13 +1,22 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Ground truth B: Cycles' own displacement of the same view, as a final-look image.
+"""Ground truth B: Cycles' own displacement of the same view, a per-pixel judge and a final-look image.
 
 The user's objects and materials are never edited: each enabled object gets a
 temporary copy (sharing its mesh) whose material slots are linked to the
 object and filled with copies of the materials set to true displacement, with
-a Subdivision Surface modifier (adaptive where the version has it).  The
-originals are hidden from the render for the duration.  Every scene setting
-touched is saved first and restored in ``finally``; every temporary datablock
-(copies, the Render Result image if it was new) is removed.
+a Subdivision Surface modifier (Simple; adaptive, 0.5 px micro-polygons, where
+the version has it).  The originals, and every other object the bake does not
+compare, are hidden from the render for the duration, so Cycles covers exactly
+the surfaces the methods draw.  Every scene setting touched is saved first and
+restored in ``finally``; every temporary datablock (copies, the Render Result
+image if it was new) is removed.
+
+One render gives both: a box filter 0.01 px wide puts every sample's camera ray
+through the pixel's centre, so the Depth (planar Z), Normal, UV and Position
+passes and the transparent film's alpha are the centre ray's first hit, as the
+methods' buffers are, while the samples still average the lighting of the
+beauty image (aliased, as the preview is).  The passes come back in a
+multi-layer EXR read with OpenImageIO.
 """
 
 from __future__ import annotations
@@ -19,8 +28,20 @@ import time
 from pathlib import Path
 
 import bpy
+import numpy as np
 
+from ..core import images
+from ..core.comparison import Buffers
 from ..render import scene_reading
+
+# Cycles' micro-polygon size for adaptive subdivision, in pixels.  Half a pixel (its default, and the curved
+# proof's in tests/test_cycles_curved.py, on smooth maps) cuts the corners of a steep map's texel kinks: on
+# the flat bake test's bricks (64^2 over a 2 m plane, 192x144, the exact cell walk against Cycles), depth p99
+# was 4.0% of the range at 0.5 px, 0.92% at 0.25 px and 0.20% at 0.1 px, with Cycles taking 0.7, 3.2 and
+# 27 s.  A quarter pixel is the judge's default: the first under the 1% target at a few seconds.
+ADAPTIVE_PIXEL_SIZE = 0.25
+CENTRE_RAY_FILTER_PX = 0.01  # box filter width: every sample's ray through the pixel centre
+NO_HIT_DEPTH = 1e9  # Cycles' Z pass is 1e10 where the ray escapes
 
 
 class CyclesUnavailable(RuntimeError):
@@ -76,8 +97,11 @@ def render(
     size: tuple[int, int],
     samples: int = 16,
     objects=None,
-) -> dict:
-    """Render the scene's enabled objects with true displacement to `path` (PNG); returns what was done."""
+    view_layer=None,
+) -> tuple[dict, Buffers]:
+    """Render the scene's enabled objects with true displacement: the beauty to `path` (PNG), and the centre
+    rays' passes as Buffers (rows bottom-up, as the GPU's; no texture height or map id); returns what was
+    done and the passes."""
     if not hasattr(scene, "cycles"):
         raise CyclesUnavailable("Cycles is not available in this Blender")
     saved: list = []
@@ -93,16 +117,19 @@ def render(
         _set(saved, render_settings, "resolution_x", int(size[0]))
         _set(saved, render_settings, "resolution_y", int(size[1]))
         _set(saved, render_settings, "resolution_percentage", 100)
-        _set(saved, render_settings, "film_transparent", False)
+        _set(saved, render_settings, "film_transparent", True)  # alpha: coverage
         _set(saved, render_settings, "use_persistent_data", False)
         _set(saved, scene, "camera", camera)
         _set(saved, scene.cycles, "samples", int(samples))
         _set(saved, scene.cycles, "use_denoising", False)
         _set(saved, scene.cycles, "device", "CPU")
-        _set(
-            saved, scene.cycles, "dicing_rate", 2.0
-        )  # pixels per micro-polygon edge: coarse enough to be quick
         _set(saved, scene.cycles, "use_adaptive_sampling", False)
+        _set(saved, scene.cycles, "pixel_filter_type", "BOX")
+        _set(saved, scene.cycles, "filter_width", CENTRE_RAY_FILTER_PX)
+        view_layer = scene.view_layers[0] if view_layer is None else view_layer
+        for name in ("use_pass_z", "use_pass_normal", "use_pass_uv", "use_pass_position"):
+            _set(saved, view_layer, name, True)
+        _set(saved, view_layer, "use", True)
         candidates = objects if objects is not None else [o for o in scene.objects if o.visible_get()]
         for obj in [o for o in candidates if o.type == "MESH"]:
             slots = list(scene_reading.enabled_material_slots(obj))
@@ -124,10 +151,14 @@ def render(
             mod.subdivision_type = "SIMPLE"
             if hasattr(mod, "use_adaptive_subdivision"):  # 5.x: adaptive subdivision on the modifier
                 mod.use_adaptive_subdivision = True
+                mod.adaptive_space = "PIXEL"
+                mod.adaptive_pixel_size = ADAPTIVE_PIXEL_SIZE
+                _set(saved, scene.cycles, "dicing_rate", 1.0)  # 5.x: a multiplier of the modifier's size
                 adaptive = True
             elif hasattr(copy, "cycles") and hasattr(copy.cycles, "use_adaptive_subdivision"):
                 _set(saved, scene.cycles, "feature_set", "EXPERIMENTAL")  # 4.5: adaptive is experimental
                 copy.cycles.use_adaptive_subdivision = True
+                _set(saved, scene.cycles, "dicing_rate", ADAPTIVE_PIXEL_SIZE)  # 4.5: the pixel size itself
                 adaptive = True
             else:
                 mod.levels = mod.render_levels = 4
@@ -139,9 +170,27 @@ def render(
             _set(saved, obj, "hide_render", True)
         if not temp_objects:
             raise CyclesUnavailable("no enabled object to render")
+        # Only the compared surfaces: anything else would cover pixels no method draws.
+        others = [
+            o
+            for o in scene.objects
+            if o not in temp_objects and o.type not in {"CAMERA", "LIGHT"} and not o.hide_render
+        ]
+        for obj in others:
+            _set(saved, obj, "hide_render", True)
+        if others:
+            changes.append(
+                f"{len(others)} other object{'s' if len(others) != 1 else ''} hidden from the render "
+                "(only the compared surfaces are judged)"
+            )
         with tempfile.TemporaryDirectory(prefix="pd_cycles_") as tmp:
             _set(saved, render_settings, "filepath", str(Path(tmp) / "frame"))
-            _set(saved, render_settings.image_settings, "file_format", "PNG")
+            settings = render_settings.image_settings
+            if hasattr(settings, "media_type"):  # 5.x: multi-layer is a media type
+                _set(saved, settings, "media_type", "MULTI_LAYER_IMAGE")
+            _set(saved, settings, "file_format", "OPEN_EXR_MULTILAYER")
+            _set(saved, settings, "color_depth", "32")
+            _set(saved, settings, "exr_codec", "ZIP")
             # Cycles catches Ctrl-C / Esc itself and returns a partial image as if it had finished;
             # render_cancel is how it says so.
             # render_complete is how it says it finished (4.5 and 5.2 both send it).
@@ -166,13 +215,15 @@ def render(
                 raise CyclesCancelled("the Cycles render was interrupted")
             if "complete" not in events:
                 raise CyclesUnavailable("Cycles did not finish the render")
-            written = Path(tmp) / "frame.png"
-            if not written.exists():
-                candidates = sorted(Path(tmp).glob("*.png"))
-                if not candidates:
-                    raise CyclesUnavailable("Cycles wrote no image")
-                written = candidates[0]
-            Path(path).write_bytes(written.read_bytes())
+            written = sorted(Path(tmp).glob("*.exr"))
+            if not written:
+                raise CyclesUnavailable("Cycles wrote no image")
+            channels = read_exr_channels(written[0])
+        passes = centre_ray_passes(channels)
+        combined = _pass(channels, "Combined", "RGBA")
+        # The beauty over the film's grey: the transparent film was set for coverage only.
+        rgb = combined[..., :3] + (1.0 - combined[..., 3:4]) * BACKGROUND
+        images.write_png(Path(path), rgb)
     finally:
         for obj in temp_objects:
             bpy.data.objects.remove(obj, do_unlink=True)
@@ -182,7 +233,7 @@ def render(
             setattr(owner, attr, value)
         if not had_render_result and "Render Result" in bpy.data.images:
             bpy.data.images.remove(bpy.data.images["Render Result"])
-    return {
+    info = {
         "image": Path(path).name,
         "samples": int(samples),
         "width": int(size[0]),
@@ -191,4 +242,61 @@ def render(
         "method": f"true displacement, {'adaptive' if adaptive else 'fixed'} subdivision",
         "changed_on_copies": changes,
         "scene_settings_restored": sorted(dict.fromkeys(f"{type(o).__name__}.{a}" for o, a, _ in saved)),
+        "adaptive_pixel_size": ADAPTIVE_PIXEL_SIZE if adaptive else None,
+        "filter": f"box {CENTRE_RAY_FILTER_PX} px (centre rays)",
+        "covered_pixels": int(np.count_nonzero(passes.mask)),
     }
+    return info, passes
+
+
+BACKGROUND = 0.05  # linear grey under the beauty image's transparent film
+
+
+def read_exr_channels(path: Path) -> dict[str, np.ndarray]:
+    """Every channel of every subimage (part) of a multi-layer EXR, by its full name, rows top-down."""
+    oiio = images.oiio
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise CyclesUnavailable(f"cannot read Cycles' EXR: {oiio.geterror()}")
+    channels: dict[str, np.ndarray] = {}
+    try:
+        sub = 0
+        while inp.seek_subimage(sub, 0):
+            spec = inp.spec()
+            pixels = inp.read_image(sub, 0, 0, spec.nchannels, oiio.FLOAT)
+            if pixels is None:
+                raise CyclesUnavailable(f"cannot read Cycles' EXR: {inp.geterror()}")
+            pixels = np.asarray(pixels).reshape(spec.height, spec.width, spec.nchannels)
+            for k, name in enumerate(spec.channelnames):
+                channels[name] = pixels[..., k]
+            sub += 1
+    finally:
+        inp.close()
+    return channels
+
+
+def _pass(channels: dict, layer: str, names: str) -> np.ndarray:
+    """Channels ``<layer>.<X>`` (any view-layer prefix) stacked, rows flipped to bottom-up (the GPU's order)."""
+    out = []
+    for ch in names:
+        key = next((k for k in channels if k.endswith(f"{layer}.{ch}")), None)
+        if key is None:
+            raise CyclesUnavailable(f"Cycles wrote no {layer}.{ch} pass (has: {', '.join(sorted(channels))})")
+        out.append(channels[key][::-1])
+    return np.stack(out, axis=-1)
+
+
+def centre_ray_passes(channels: dict) -> Buffers:
+    """The judge's buffers from Cycles' passes: coverage from alpha, planar depth, world normal and UV."""
+    z = _pass(channels, "Depth", "Z")[..., 0].astype(np.float64)
+    alpha = _pass(channels, "Combined", "A")[..., 0]
+    mask = (alpha > 0.5) & (z < NO_HIT_DEPTH)
+    return Buffers(
+        mask=mask,
+        uv=_pass(channels, "UV", "UV").astype(np.float64),
+        height=None,
+        view_depth=np.where(mask, z, 0.0),
+        normal=_pass(channels, "Normal", "XYZ").astype(np.float64),
+        color=None,
+        map_id=None,
+    )

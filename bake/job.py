@@ -29,6 +29,7 @@ import numpy as np
 from ..core import (
     comparison,
     curved_reference,
+    cycles_compare,
     displaced_mesh,
     evaluate,
     images,
@@ -43,6 +44,13 @@ from ..core.results import JSON_NAME, GroundTruthResult, MethodResult, Results
 from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
 
 STEP_HEATMAP_UNIT = "fetches"
+IMAGE_TEST_SHADING = (
+    "the mesh's hits shaded as the preview shades its own: the displaced surface's normal from the height "
+    "map's gradient, the same light, no shadow"
+)
+# Top of the depth-error-vs-Cycles heatmap, % of the displacement range: twice the exact methods' p99 target
+# (1%), so a pixel at the target is mid-ramp.
+CYCLES_DEPTH_SCALE_PCT = 2.0
 
 
 class BakeError(RuntimeError):
@@ -73,7 +81,9 @@ class BakeOptions:
     repeats: int = 5
     cycles: bool = True
     cycles_samples: int = 16
-    cycles_scale: float = 0.5  # of the resolution: CPU Cycles is slow
+    # Of the resolution: 1 judges every method at the bake's own pixels (a smaller Cycles render re-renders
+    # each method at its size, and dices coarser in the world: 0.25 px of a half-size image is half a pixel).
+    cycles_scale: float = 1.0
     error_scale: float = 4.0  # texels at the top of the error heatmaps
     objects: tuple[str, ...] = ()  # only these objects (names); () for every visible one
     materials: tuple[str, ...] = ()  # only these materials (names); () for every enabled one
@@ -132,6 +142,7 @@ class BakeJob:
         self.results = Results()
         self.log = Log()  # results.json's warnings are its texts
         self.out_dir = Path(options.out_dir)
+        self.cycles_passes: Buffers | None = None  # Cycles' centre-ray passes, when it rendered
 
     # ---- set-up ----------------------------------------------------------------------------
 
@@ -369,6 +380,8 @@ class BakeJob:
         yield 1 / total, f"ground truth mesh: {self.gt.describe()}{note}"
 
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
+        # The image test compares like with like: the mesh's hits in the preview's own shading.
+        gt_result.color = ground_truth.preview_shading(self.gt, gt_result, self.view)
         self.gt_result = gt_result
         self.shell_ids = offscreen.render_shell_ids(self.surfaces, self.view, MethodSettings())
         self.ref = self._reference(self.shell_ids)
@@ -448,16 +461,37 @@ class BakeJob:
                 ),
             )
             try:
-                info = cycles_reference.render(
+                info, self.cycles_passes = cycles_reference.render(
                     self.scene,
                     self.camera,
                     self.out_dir / "cycles.png",
                     size,
                     self.options.cycles_samples,
                     objects=self.objects,
+                    view_layer=self.view_layer,
                 )
+                self.cycles_view = (
+                    self.view
+                    if size == (width, height)
+                    else scene_reading.camera_view(self.depsgraph, self.camera, *size)
+                )
+                gt_cycles = (
+                    gt_result
+                    if self.cycles_view is self.view
+                    else ground_truth.render_ground_truth(self.gt, self.cycles_view)
+                )
+                # Occlusion edges: a depth break larger than the thinnest surface's displacement range.
+                jump = min(info.thickness for info in self.infos)
+                self.cycles_edges = cycles_compare.occlusion_edges(
+                    self.cycles_passes.view_depth, self.cycles_passes.mask, jump
+                )
+                self.results.ground_truth.vs_cycles, _ = self._vs_cycles(gt_cycles)
                 self.results.cycles = info
-                message = f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}"
+                message = (
+                    f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}; the ground truth mesh "
+                    f"against it: depth p99 {self.results.ground_truth.vs_cycles['depth_p99_pct']:.3g}% of the "
+                    "displacement range"
+                )
             except cycles_reference.CyclesUnavailable as error:
                 self.results.cycles = {"skipped": str(error)}
                 self.log.warning(f"Cycles reference skipped: {error}")
@@ -491,6 +525,21 @@ class BakeJob:
         # The Automatic method: what it picks for the camera's view of these surfaces, as the viewport does.
         return method_choice.automatic_settings(self.surfaces, self.view, entry.params)
 
+    def _vs_cycles(self, result: offscreen.RenderResult) -> tuple[dict, np.ndarray]:
+        """A render at Cycles' view judged against Cycles' passes (results.json's vs_cycles: Cycles' occlusion
+        edges left out of the error statistics, and the p99s on every pixel too), and its depth error map
+        (fraction of the displacement range).  Cycles' Normal pass faces the viewer: the render's normals are
+        turned so too."""
+        eye = np.linalg.inv(np.asarray(self.cycles_view.view_matrix, np.float64))[:3, 3]
+        n = np.asarray(result.normal, np.float64)
+        away = np.sum(n * (eye - np.asarray(result.position, np.float64)), axis=-1) < 0
+        ours = dataclasses.replace(_buffers(result), normal=np.where(away[..., None], -n, n))
+        every, _ = comparison.compare_buffers(ours, self.cycles_passes, self.infos)
+        fig, err = comparison.compare_buffers(
+            ours, self.cycles_passes, self.infos, exclude=self.cycles_edges, error_map="depth"
+        )
+        return comparison.cycles_row(fig, every, int(np.count_nonzero(self.cycles_edges))), err
+
     def _run_method(self, entry: PlanEntry) -> MethodResult:
         settings = self._settings(entry)
         result = offscreen.render(self.surfaces, self.view, settings)
@@ -499,6 +548,16 @@ class BakeJob:
         )
         vs_gt, err_gt = comparison.compare_buffers(_buffers(result), _buffers(self.gt_result), self.infos)
         vs_ref, _ = comparison.compare_buffers(_buffers(result), self._reference_for(result), self.infos)
+        vs_cycles, err_cycles = {}, None
+        if self.cycles_passes is not None:
+            at_cycles = (
+                result
+                if self.cycles_view is self.view
+                else offscreen.render(self.surfaces, self.cycles_view, settings)
+            )
+            vs_cycles, err_cycles = self._vs_cycles(at_cycles)
+            cycles_mismatch = at_cycles.mask ^ self.cycles_passes.mask
+            cycles_shown = at_cycles.mask | self.cycles_passes.mask
         slug = entry.slug
         out = self.out_dir
         files = {
@@ -510,30 +569,43 @@ class BakeJob:
             "diff": f"{slug}_diff.png",
             "sheet": f"{slug}_sheet.png",
         }
+        if err_cycles is not None:
+            files["cycles_error"] = f"{slug}_cycles_error.exr"
         images.write_png(out / files["color"], result.color)
         images.write_exr(out / files["depth"], np.where(result.mask, result.view_depth, np.nan))
         images.write_exr(out / files["error"], err_gt)
         images.write_exr(out / files["fetches"], result.fetches)
         images.write_exr(out / files["iterations"], result.iterations)
+        if err_cycles is not None:
+            images.write_exr(out / files["cycles_error"], err_cycles)
         test = images.image_test(result.color, self.gt_result.color, out / files["diff"])
+        test["shading"] = IMAGE_TEST_SHADING
         mismatch = result.mask ^ self.gt_result.mask
         fetch_max = max(
             float(np.percentile(result.fetches[result.mask], 99)) if result.mask.any() else 1.0, 1.0
         )
         scale = self.options.error_scale
-        drawn = images.sheet(
-            out / files["sheet"],
-            [
-                (sheet_title(entry), result.color),
-                ("subdivided mesh (truth)", self.gt_result.color),
+        panels = [
+            (sheet_title(entry), result.color),
+            ("subdivided mesh (truth)", self.gt_result.color),
+            (
+                "uv error vs mesh",
+                images.colormap(err_gt, scale, result.mask | self.gt_result.mask, mismatch),
+            ),
+            ("height fetches per pixel", images.colormap(result.fetches, fetch_max, result.mask)),
+        ]
+        bars = {2: (scale, "texels"), 3: (round(fetch_max), STEP_HEATMAP_UNIT)}
+        if err_cycles is not None:
+            panels.append(
                 (
-                    "uv error vs mesh",
-                    images.colormap(err_gt, scale, result.mask | self.gt_result.mask, mismatch),
-                ),
-                ("height fetches per pixel", images.colormap(result.fetches, fetch_max, result.mask)),
-            ],
-            bars={2: (scale, "texels"), 3: (round(fetch_max), STEP_HEATMAP_UNIT)},
-        )
+                    "depth error vs Cycles",
+                    images.colormap(
+                        100.0 * err_cycles, CYCLES_DEPTH_SCALE_PCT, cycles_shown, cycles_mismatch
+                    ),
+                )
+            )
+            bars[4] = (CYCLES_DEPTH_SCALE_PCT, "% of range")
+        drawn = images.sheet(out / files["sheet"], panels, bars=bars)
         if not drawn["labels"]:
             self.log.add(WARNING, "no font for sheet labels", once=True)
         return MethodResult(
@@ -549,6 +621,7 @@ class BakeJob:
             iterations_per_pixel=float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0,
             vs_ground_truth=vs_gt,
             vs_reference=vs_ref,
+            vs_cycles=vs_cycles,
             image_test=test,
             files=files,
             chosen_by=settings.chosen_by,

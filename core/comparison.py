@@ -167,8 +167,8 @@ class Buffers:
 
     mask: np.ndarray  # (H, W) bool
     uv: np.ndarray  # (H, W, 2)
-    height: np.ndarray  # (H, W) texture-space z
-    view_depth: np.ndarray  # (H, W)
+    height: np.ndarray | None  # (H, W) texture-space z (None: Cycles' passes have none)
+    view_depth: np.ndarray  # (H, W) planar: distance along the camera's axis
     normal: np.ndarray | None = None  # (H, W, 3)
     color: np.ndarray | None = None  # (H, W, 3)
     map_id: np.ndarray | None = None  # (H, W) global base-triangle id
@@ -208,13 +208,34 @@ def _thickness_map(which: np.ndarray, surfaces: list[SurfaceInfo]) -> np.ndarray
     return values[np.where(which >= 0, which, len(surfaces))]
 
 
-def compare_buffers(method: Buffers, truth: Buffers, surfaces: list[SurfaceInfo]) -> tuple[dict, np.ndarray]:
-    """Every figure of `method` against `truth`, and the per-pixel uv error map (texels, nan off-surface)."""
+def compare_buffers(
+    method: Buffers,
+    truth: Buffers,
+    surfaces: list[SurfaceInfo],
+    *,
+    exclude: np.ndarray | None = None,
+    error_map: str = "uv",
+) -> tuple[dict, np.ndarray]:
+    """Every figure of `method` against `truth`, and one per-pixel error map (nan off-surface).
+
+    The one judge of the bake: the truth is the exact reference, the ground-truth mesh or Cycles' passes
+    (core/cycles_compare.py).  Pixels are told to their surface by the truth's map id, else the method's;
+    with neither (Cycles' passes against a bare buffer) there must be one surface.  ``exclude`` (H, W) drops
+    pixels from the error statistics, not from coverage.  ``error_map``: "uv" (texels) or "depth" (fraction
+    of the displacement range).
+    """
     ids = truth.map_id if truth.map_id is not None else method.map_id
-    which = surface_of(
-        np.where(truth.mask, ids, method.map_id if method.map_id is not None else ids), surfaces
-    )
+    if ids is None:
+        if len(surfaces) != 1:
+            raise ValueError("buffers without map ids can only be compared on one surface")
+        which = np.where(method.mask | truth.mask, 0, -1)
+    else:
+        which = surface_of(
+            np.where(truth.mask, ids, method.map_id if method.map_id is not None else ids), surfaces
+        )
     both = method.mask & truth.mask
+    if exclude is not None:
+        both = both & ~np.asarray(exclude, bool)
     uv_err = uv_error_map(method, truth, surfaces, which)
     depth = np.abs(method.view_depth.astype(np.float64) - truth.view_depth)
     rel = depth / _thickness_map(which, surfaces)
@@ -222,10 +243,11 @@ def compare_buffers(method: Buffers, truth: Buffers, surfaces: list[SurfaceInfo]
         "coverage": metrics.coverage(method.mask, truth.mask),
         "uv_error_texels": metrics.summarize(uv_err[both]),
         "wrong_hit_rate": metrics.wrong_hits(uv_err[both]),
-        "height_error": metrics.summarize(metrics.depth_error(method.height, truth.height)[both]),
         "depth_error_world": metrics.summarize(depth[both]),
         "depth_error_relative": metrics.summarize(rel[both]),
     }
+    if method.height is not None and truth.height is not None:  # Cycles has no texture-space height
+        out["height_error"] = metrics.summarize(metrics.depth_error(method.height, truth.height)[both])
     if method.normal is not None and truth.normal is not None:
         out["normal_error_deg"] = metrics.summarize(
             metrics.normal_angle_deg(method.normal, truth.normal)[both]
@@ -233,7 +255,38 @@ def compare_buffers(method: Buffers, truth: Buffers, surfaces: list[SurfaceInfo]
     if method.color is not None and truth.color is not None:
         out["color_rmse"] = metrics.rmse(method.color, truth.color)
         out["color_psnr"] = metrics.psnr(method.color, truth.color)
+    if error_map == "depth":
+        return out, np.where(both, rel, np.nan)
     return out, uv_err
+
+
+def cycles_row(figures: dict, every_pixel: dict | None = None, edge_pixels: int = 0) -> dict:
+    """The headline figures against Cycles (results.json's ``vs_cycles``), from compare_buffers' dict with
+    Cycles' occlusion edges excluded (``edge_pixels`` of them) and, when given, the same comparison on every
+    pixel both cover (``every_pixel``): percentages of the pixels Cycles covers and of the displacement
+    range."""
+    cov, depth = figures["coverage"], figures["depth_error_relative"]
+    extra = {}
+    if every_pixel is not None:
+        extra = {
+            "depth_p99_all_pct": 100.0 * every_pixel["depth_error_relative"]["p99"],
+            "uv_p99_all_texels": every_pixel["uv_error_texels"]["p99"],
+        }
+    return {
+        "coverage_mismatch_pct": 100.0 * cov["mismatch_rate"],
+        "depth_p50_pct": 100.0 * depth["p50"],
+        "depth_p95_pct": 100.0 * depth["p95"],
+        "depth_p99_pct": 100.0 * depth["p99"],
+        "normal_p95_deg": figures.get("normal_error_deg", {}).get("p95", float("nan")),
+        "uv_p99_texels": figures["uv_error_texels"]["p99"],
+        "covered": cov["ref_hits"],
+        "only_method": cov["extra"],
+        "only_cycles": cov["holes"],
+        "compared": depth["count"],
+        "edge_pixels": int(edge_pixels),
+        "edge_pct": 100.0 * edge_pixels / cov["ref_hits"] if cov["ref_hits"] else 0.0,
+        **extra,
+    }
 
 
 def reference_buffers(

@@ -1,6 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Per-pixel buffers against Cycles' own passes (no Blender): the figures of the curved-surface proof.
 
+The figures are comparison.compare_buffers' (the bake's one judge, whose truths are the exact reference,
+the ground-truth mesh and Cycles), in the shape the curved-surface tests print.
+
 Both sides give, per pixel of the same camera: a coverage mask, the planar
 view depth (distance along the camera's axis: Cycles' Z pass is this), a
 world-space normal and the UV.  Rows are in the same order (the caller flips
@@ -22,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import metrics
+from .comparison import Buffers, SurfaceInfo, compare_buffers
 
 
 @dataclass(frozen=True)
@@ -33,15 +36,9 @@ class PixelBuffers:
     uv: np.ndarray  # (H, W, 2)
 
 
-def _percentiles(values: np.ndarray, qs=(50, 95, 99)) -> dict:
-    v = np.asarray(values, dtype=np.float64).ravel()
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {f"p{q}": float("nan") for q in qs} | {"max": float("nan"), "count": 0}
-    out = {f"p{q}": float(np.percentile(v, q)) for q in qs}
-    out["max"] = float(v.max())
-    out["count"] = int(v.size)
-    return out
+def as_buffers(b: PixelBuffers) -> Buffers:
+    """The same pixels as the bake's judge reads them (comparison.Buffers: no texture height, no map id)."""
+    return Buffers(mask=np.asarray(b.mask, bool), uv=b.uv, height=None, view_depth=b.depth, normal=b.normal)
 
 
 def compare(
@@ -53,30 +50,26 @@ def compare(
     wrap: str = "REPEAT",
     exclude: np.ndarray | None = None,
 ) -> dict:
-    """Figures of ``ours`` against ``cycles``.  ``exclude`` (H, W) bool drops pixels from the error statistics
-    (not from coverage); callers state why."""
+    """Figures of ``ours`` against ``cycles``, by the bake's one judge (comparison.compare_buffers) on a single
+    surface.  ``exclude`` (H, W) bool drops pixels from the error statistics (not from coverage); callers
+    state why."""
     m, c = np.asarray(ours.mask, bool), np.asarray(cycles.mask, bool)
     if m.shape != c.shape:
         raise ValueError(f"buffers differ in size: {m.shape} vs {c.shape}")
-    covered = int(np.count_nonzero(c))
-    only_ours = int(np.count_nonzero(m & ~c))
-    only_cycles = int(np.count_nonzero(c & ~m))
-    both = m & c
-    if exclude is not None:
-        both = both & ~np.asarray(exclude, bool)
-    rng = float(displacement_range)
-    depth_rel = np.abs(np.asarray(ours.depth, np.float64) - np.asarray(cycles.depth, np.float64))[both] / rng
-    angle = metrics.normal_angle_deg(np.asarray(ours.normal)[both], np.asarray(cycles.normal)[both])
-    uv_err = metrics.uv_error_texels(np.asarray(ours.uv)[both], np.asarray(cycles.uv)[both], image_size, wrap)
+    surface = SurfaceInfo(
+        int(image_size[0]), int(image_size[1]), wrap, 0, 0, float(displacement_range)
+    )  # thickness: the world displacement range, so relative depth is a fraction of it
+    fig, _ = compare_buffers(as_buffers(ours), as_buffers(cycles), [surface], exclude=exclude)
+    cov = fig["coverage"]
     return {
-        "covered": covered,
-        "only_ours": only_ours,
-        "only_cycles": only_cycles,
-        "coverage_mismatch": (only_ours + only_cycles) / covered if covered else float("nan"),
-        "compared": int(np.count_nonzero(both)),
-        "depth": _percentiles(depth_rel),
-        "normal_deg": _percentiles(angle, (50, 95)),
-        "uv_texels": _percentiles(uv_err, (50, 99)),
+        "covered": cov["ref_hits"],
+        "only_ours": cov["extra"],
+        "only_cycles": cov["holes"],
+        "coverage_mismatch": cov["mismatch_rate"] if cov["ref_hits"] else float("nan"),
+        "compared": fig["depth_error_relative"]["count"],
+        "depth": fig["depth_error_relative"],
+        "normal_deg": fig["normal_error_deg"],
+        "uv_texels": fig["uv_error_texels"],
     }
 
 
@@ -97,6 +90,29 @@ def depth_edges(depth: np.ndarray, mask: np.ndarray, jump: float) -> np.ndarray:
             mn = mp[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
             with np.errstate(invalid="ignore"):
                 edge |= ~mn | (np.abs(zn - z) > jump)
+    return edge & m
+
+
+def occlusion_edges(depth: np.ndarray, mask: np.ndarray, jump: float | np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels of ``mask`` at a silhouette (a neighbour outside it) or an occlusion edge, where the
+    depth breaks off by more than ``jump`` from the straight line through the two opposite neighbours (in any
+    of the four directions).  Unlike a plain neighbour difference, a smooth surface seen at a grazing angle,
+    whose depth climbs steeply but evenly from pixel to pixel, is not an edge.
+
+    At such a pixel the centre ray passes within a fraction of a pixel of the edge: which side it hits
+    flips under any sub-pixel change of the surface, so the judge leaves these pixels out of its error
+    statistics (and says how many)."""
+    m = np.asarray(mask, bool)
+    z = np.where(m, np.asarray(depth, np.float64), np.nan)
+    h, w = m.shape
+    zp = np.pad(z, 1, constant_values=np.nan)
+    centre = zp[1 : 1 + h, 1 : 1 + w]
+    edge = np.zeros_like(m)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = zp[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
+        b = zp[1 - dy : 1 - dy + h, 1 - dx : 1 - dx + w]
+        with np.errstate(invalid="ignore"):
+            edge |= np.isnan(a) | np.isnan(b) | (np.abs(a + b - 2.0 * centre) > 2.0 * jump)
     return edge & m
 
 

@@ -27,16 +27,18 @@ def uv_error_texels(uv_a: np.ndarray, uv_b: np.ndarray, size: tuple[int, int], w
 
 
 def summarize(errors: np.ndarray) -> dict:
-    """mean, p50, p99, max and count of the finite errors (nan when empty)."""
+    """mean, p50, p95, p99, max and count of the finite errors (nan when empty)."""
     e = np.asarray(errors, dtype=np.float64).ravel()
     e = e[np.isfinite(e)]
     if e.size == 0:
         nan = float("nan")
-        return {"mean": nan, "p50": nan, "p99": nan, "max": nan, "count": 0}
+        return {"mean": nan, "p50": nan, "p95": nan, "p99": nan, "max": nan, "count": 0}
+    p50, p95, p99 = (float(v) for v in np.percentile(e, (50, 95, 99)))
     return {
         "mean": float(e.mean()),
-        "p50": float(np.percentile(e, 50)),
-        "p99": float(np.percentile(e, 99)),
+        "p50": p50,
+        "p95": p95,
+        "p99": p99,
         "max": float(e.max()),
         "count": int(e.size),
     }
@@ -58,6 +60,8 @@ def coverage(mask_method: np.ndarray, mask_ref: np.ndarray) -> dict:
         # Rates relative to the population each error can occur in.
         "hole_rate": holes / ref_hits if ref_hits else 0.0,
         "extra_rate": extra / ref_misses if ref_misses else 0.0,
+        # Pixels covered by one side only, over the pixels the reference covers (the Cycles judge's figure).
+        "mismatch_rate": (holes + extra) / ref_hits if ref_hits else 0.0,
     }
 
 

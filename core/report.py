@@ -221,6 +221,46 @@ def recommend(
     return min(ok, key=lambda r: r.time_ms) if ok else None
 
 
+def meets(row: MethodResult, target: float, max_holes: float = 0.001) -> bool:
+    """Whether the row's p99 uv error against the exact reference and its hole rate are within bounds."""
+    return row.p99_vs_reference <= target and row.vs_reference["coverage"]["hole_rate"] <= max_holes
+
+
+def _automatic_item(auto: MethodResult, rows: list[MethodResult]) -> str:
+    """One target's line: Automatic's pick, why, whether it met the target, and the fastest fixed row that
+    does, with what it costs against the pick."""
+    e = html.escape
+    target = float(auto.params.get("error_target", float("nan")))
+    picked, _, why = auto.chosen_by.partition(": ")
+    verdict = "meets it" if meets(auto, target) else "<b>misses it</b>"
+    text = (
+        f"<li>target {target:g} texel: <b>{e(picked)}</b>, because {e(why)}; measured p99 "
+        f"{_num(auto.p99_vs_reference)} texels vs exact, {_num(auto.time_ms)} ms ({verdict})"
+    )
+    fixed = [r for r in rows if not r.chosen_by and meets(r, target)]
+    if fixed:
+        best = min(fixed, key=lambda r: r.time_ms)
+        ratio = best.time_ms / auto.time_ms if auto.time_ms > 0 else float("nan")
+        text += (
+            f". The table's fastest row meeting {target:g} texel: {e(best.method)} ({e(best.setting)}), "
+            f"{_num(best.time_ms)} ms ({_num(ratio, 2)}× Automatic's time), p99 {_num(best.p99_vs_reference)}"
+        )
+    else:
+        text += f". No fixed row of the table meets {target:g} texel"
+    return text + ".</li>"
+
+
+def _cycles_cells(c: dict) -> str:
+    """The row's figures against Cycles' passes (– where Cycles did not judge it)."""
+    if not c:
+        return "<td>–</td>" * 4
+    return (
+        f"<td>{_num(c.get('coverage_mismatch_pct'), 2)}%</td><td>{_num(c.get('depth_p50_pct'), 2)} / "
+        f"{_num(c.get('depth_p95_pct'), 2)} / {_num(c.get('depth_p99_pct'), 2)}</td>"
+        f"<td>{_num(c.get('normal_p95_deg'))}</td><td>{_num(c.get('uv_p99_texels'))}</td>"
+    )
+
+
 def _setting_cell(row: MethodResult) -> str:
     """The row's setting; for the Automatic method, what it picked too."""
     picked = row.chosen_by.partition(": ")[0]
@@ -246,9 +286,18 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         f"({e(str(results.renderer or ''))}) · Blender {e(str(results.blender or ''))}</p>",
         "<h2>Which method to pick</h2>",
     ]
+    automatic = [r for r in rows if r.chosen_by]
+    if automatic:
+        parts.append(
+            "<p>Per error target (p99 uv error against the exact reference, with at most 0.1% holes): what the "
+            "<b>Automatic</b> method (the panel's default) picked for this camera's view and why, and the fastest "
+            "render in the table below meeting the same target.</p><ul>"
+            + "".join(_automatic_item(r, rows) for r in automatic)
+            + "</ul>"
+        )
     if pick is not None:
         parts.append(
-            f"<p><b>{e(pick.method)} ({e(pick.setting)})</b> is the fastest render here whose "
+            f"<p>Without a target: <b>{e(pick.method)} ({e(pick.setting)})</b> is the fastest render here whose "
             f"99th-percentile error stays under half a height texel with (almost) no holes: "
             f"{pick.time_ms:.3g} ms per frame, p99 error {pick.p99_vs_reference:.3g}"
             " texels.</p>"
@@ -257,18 +306,6 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         parts.append(
             "<p>No render here stays under half a texel of error at the 99th percentile; raise the quality "
             "settings (more steps) or use the interval grid.</p>"
-        )
-    automatic = [r for r in rows if r.chosen_by]
-    if automatic:
-        items = "".join(
-            f"<li>{e(r.setting)}: <b>{e(r.chosen_by.partition(': ')[0])}</b>, because "
-            f"{e(r.chosen_by.partition(': ')[2])}; measured p99 "
-            f"{_num(r.p99_vs_reference)} texels vs exact, {_num(r.time_ms)} ms</li>"
-            for r in automatic
-        )
-        parts.append(
-            "<p>The <b>Automatic</b> method (the panel's default) picked, for this camera's view:</p>"
-            f"<ul>{items}</ul>"
         )
     parts.append(
         "<p>Read the plot left to right: further left is faster, lower is more accurate. Points ringed in black are "
@@ -306,10 +343,22 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         )
     if cycles.get("image"):
         c = cycles
+        gt_c = gt.vs_cycles or {}
+        judged = (
+            f" The ground truth mesh against it: coverage mismatch {_num(gt_c.get('coverage_mismatch_pct'))}%, "
+            f"depth p99 {_num(gt_c.get('depth_p99_pct'))}% of the displacement range, uv p99 "
+            f"{_num(gt_c.get('uv_p99_texels'))} texels."
+            if gt_c
+            else ""
+        )
         parts.append(
-            f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, {c.get('samples')} samples, "
-            f"{c.get('seconds', 0):.1f} s): the final look. It uses the material's own shading, so compare "
-            f"shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>"
+            f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, micro-polygons of "
+            f"{_num(c.get('adaptive_pixel_size'))} px, {c.get('samples')} samples, {e(c.get('filter', ''))}, "
+            f"{c.get('width')}×{c.get('height')} pixels, {c.get('seconds', 0):.1f} s): a per-pixel judge. "
+            "Its Depth, Normal and UV passes and its alpha are the centre ray's first hit, as each method's "
+            "buffers are, so every method is compared with it pixel by pixel (the <i>vs Cycles</i> columns and "
+            "each sheet's last panel)." + judged + " The picture below uses the material's own shading: "
+            f"compare shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>"
         )
         if c.get("changed_on_copies"):
             items = "".join(f"<li>{e(x)}</li>" for x in c["changed_on_copies"])
@@ -329,7 +378,14 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         "<th>fetches/px</th><th>iter/px</th><th>p99 uv err<br>vs exact (texels)</th>"
         "<th>holes<br>vs exact</th><th>p99 uv err<br>vs mesh</th><th>p99 depth err<br>vs mesh (rel.)</th>"
         "<th>p50 normal err<br>vs mesh (°)</th><th>coverage<br>mismatch px</th><th>colour<br>PSNR dB</th>"
-        "<th>image test<br>(Blender's)</th></tr>"
+        "<th>image test<br>(Blender's)</th>"
+        + (
+            "<th>coverage<br>mismatch<br>vs Cycles</th><th>depth err<br>p50 / p95 / p99<br>vs Cycles "
+            "(% of range)</th><th>p95 normal err<br>vs Cycles (°)</th><th>p99 uv err<br>vs Cycles (texels)</th>"
+            if any(r.vs_cycles for r in rows)
+            else ""
+        )
+        + "</tr>"
     )
     front = (
         {
@@ -353,17 +409,28 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
             f"<td>{_num(ref['coverage']['hole_rate'] * 100, 2)}%</td><td>{_num(mesh['uv_error_texels']['p99'])}{mark}</td>"
             f"<td>{_num(mesh['depth_error_relative']['p99'])}</td><td>{_num(mesh.get('normal_error_deg', {}).get('p50'))}</td>"
             f"<td>{cov['holes'] + cov['extra']}</td><td>{_num(mesh.get('color_psnr'))}</td>"
-            f"<td>{'pass' if test.get('passed') else 'fail'} ({_num(test.get('fail_percent'), 2)}%)</td></tr>"
+            f"<td>{'pass' if test.get('passed') else 'fail'} ({_num(test.get('fail_percent'), 2)}%)</td>"
+            + (_cycles_cells(r.vs_cycles) if any(x.vs_cycles for x in rows) else "")
+            + "</tr>"
         )
     parts.append(
         "</table><p class='note'>Green rows are on the Pareto front. Image test: OpenImageIO compare "
         f"against the mesh's colour image, a pixel fails above {_or(results.fail_threshold, 0.016)}, the "
         f"image fails above {_or(results.fail_percent, 1.0)}% failing pixels (Blender's render tests). "
-        "Relative depth error is in units of the displacement range.</p>"
+        "Relative depth error is in units of the displacement range. <i>vs Cycles</i>: against Cycles' own "
+        "passes at its resolution; coverage mismatch is the pixels one side covers and the other does not, "
+        "in % of the pixels Cycles covers; depth is planar (Cycles' Z pass) in % of the displacement range; "
+        "normals are turned to face the camera, as Cycles' Normal pass does.</p>"
     )
     parts.append(
         "<h2>Sheets</h2><p class='note'>Each sheet: the method | the subdivided mesh | uv error against "
-        "the mesh (texels; magenta: coverage differs) | height fetches per pixel.</p>"
+        "the mesh (texels; magenta: coverage differs) | height fetches per pixel"
+        + (
+            " | depth error against Cycles (% of the displacement range; magenta: coverage differs)"
+            if any(r.vs_cycles for r in rows)
+            else ""
+        )
+        + ".</p>"
     )
     for r in rows:
         parts.append(

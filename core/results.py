@@ -4,8 +4,8 @@ line's summary and the tests.
 
 ``Results.to_dict()`` is the file's content (key order as written); ``Results.from_dict()`` reads it back,
 tolerating fields a stopped bake never reached (they are None, and a None field is left out of the file).
-The metric blocks (``vs_reference``, ``vs_ground_truth``: core/comparison.compare_buffers' dicts) and the
-Cycles block (render information, ``{"skipped": why}``, or ``{}`` when not asked) stay plain dicts: their
+The metric blocks (``vs_reference``, ``vs_ground_truth``: core/comparison.compare_buffers' dicts;
+``vs_cycles``: comparison.cycles_row's, empty when Cycles did not render) and the Cycles block (render information, ``{"skipped": why}``, or ``{}`` when not asked) stay plain dicts: their
 writers define them.
 """
 
@@ -14,11 +14,24 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-SCHEMA_VERSION = 1
+# 2: ``vs_cycles`` on every method row and on the ground truth (Cycles' passes as a per-pixel judge), the
+# ``cycles_error`` file, ``p95`` in every error summary, the ground truth's per-surface ``budget_shortfall``
+# and the image test's ``shading``.  Files of version 1 read back with those fields empty.
+SCHEMA_VERSION = 2
 JSON_NAME = "results.json"
 CSV_NAME = "results.csv"
-# The files a method's row names (MethodResult.files), in the order they are written.
-METHOD_FILE_KINDS = ("color", "depth", "error", "fetches", "iterations", "diff", "sheet")
+# The files a method's row may name (MethodResult.files), in the order they are written; "cycles_error" only
+# when Cycles rendered.
+METHOD_FILE_KINDS = ("color", "depth", "error", "fetches", "iterations", "diff", "sheet", "cycles_error")
+# The headline figures against Cycles (comparison.cycles_row), the issue's minimum.
+VS_CYCLES_KEYS = (
+    "coverage_mismatch_pct",
+    "depth_p50_pct",
+    "depth_p95_pct",
+    "depth_p99_pct",
+    "normal_p95_deg",
+    "uv_p99_texels",
+)
 
 
 def _known(cls, data: dict) -> dict:
@@ -47,6 +60,7 @@ class MethodResult:
     iterations_per_pixel: float
     vs_ground_truth: dict
     vs_reference: dict
+    vs_cycles: dict = field(default_factory=dict)  # {} when Cycles did not render (skipped or not asked)
     image_test: dict = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     # The Automatic method's pick for the bake's view and why ("<setting>: <reason>"); "" for fixed methods.
@@ -77,6 +91,7 @@ class GroundTruthResult:
     needed_levels: dict = field(default_factory=dict)
     coarser_than_asked: dict = field(default_factory=dict)
     vs_reference: dict = field(default_factory=dict)
+    vs_cycles: dict = field(default_factory=dict)
     image: str = ""
     depth: str = ""
 

@@ -391,3 +391,96 @@ def test_the_report_says_which_surfaces_are_curved(addon, gpu_info, tmp_path):
     assert by_model["PD_demo_tiny_plane"]["model"] == "flat"
     sphere = by_model["Sphere"]
     assert sphere["model"] == "curved" and sphere["curved_faces"] == sphere["faces"] == 72
+
+
+# Issue 21's targets for the exact methods against Cycles' passes (coverage mismatch in % of the pixels
+# Cycles covers, depth in % of the displacement range): issue 12's, which the ground truth meets on the curved
+# proof's scenes (tests/test_cycles_curved.py).
+CYCLES_MAX_MISMATCH_PCT = 0.5
+CYCLES_MAX_DEPTH_P99_PCT = 1.0
+
+
+def _cycles_scene(kind: str) -> None:
+    """A flat displaced plane (grazing toward the back) or a smooth UV sphere, each with its camera."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    if kind == "flat":
+        image = demo_scenes.height_image("tiny", "bricks", 64)
+        obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
+        obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+        scene.collection.objects.link(obj)
+        _add_camera(scene, (-2.6, 1.6), 58.0)
+    else:
+        image = demo_scenes.height_image("tiny", "smooth_noise", 64)
+        bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=1.0)
+        bpy.ops.object.shade_smooth()
+        bpy.context.object.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+        _add_camera(scene, (-3.2, 1.6), 63.0)
+
+
+@pytest.mark.parametrize("kind", ["flat", "curved"])
+def test_cycles_judges_every_method_pixel_by_pixel(addon, gpu_info, tmp_path, capsys, kind):
+    """Cycles' passes (true displacement, adaptive 0.5 px, centre rays) judge every row: the exact walk
+    meets the targets above, bump mapping (no relief) misses the depth target by far, and each row's
+    sheet gets the error image against Cycles."""
+    import json
+
+    _cycles_scene(kind)
+    out = tmp_path / "report"
+    code = cli.main(
+        ["bake", "--out", str(out), "--methods", "CELLS", "BUMP", "--resolution", "192x144"]
+        + ["--cycles-samples", "1", "--repeats", "1"]
+    )
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    results = json.loads((out / "results.json").read_text())
+    assert results["schema_version"] == 2
+    assert results["cycles"]["covered_pixels"] > 1500, results["cycles"]
+    rows = {row["method_id"]: row for row in results["methods"]}
+    for row in rows.values():
+        c = row["vs_cycles"]
+        print(kind, row["label"], c)
+        assert set(c) >= {
+            "coverage_mismatch_pct",
+            "depth_p50_pct",
+            "depth_p95_pct",
+            "depth_p99_pct",
+            "normal_p95_deg",
+            "uv_p99_texels",
+        }
+        assert (out / row["files"]["cycles_error"]).is_file()
+    print(kind, "ground truth", results["ground_truth"]["vs_cycles"])
+    exact = rows["CELLS"]["vs_cycles"]
+    assert exact["coverage_mismatch_pct"] <= CYCLES_MAX_MISMATCH_PCT, exact
+    assert exact["depth_p99_pct"] <= CYCLES_MAX_DEPTH_P99_PCT, exact
+    assert rows["BUMP"]["vs_cycles"]["depth_p99_pct"] > 5 * CYCLES_MAX_DEPTH_P99_PCT, rows["BUMP"]
+    html = (out / "report.html").read_text()
+    assert "vs Cycles" in html and "depth error against Cycles" in html
+
+
+def test_the_image_test_passes_an_exact_method_and_fails_a_wrong_one(addon, gpu_info, tmp_path, capsys):
+    """Blender's image test (0.016 per pixel, 1% of pixels) against the mesh shaded with the preview's own
+    model: the exact cell walk passes; bump mapping (no relief) and plain parallax (one fetch) fail.
+    The mesh is diced at a quarter texel so its own tessellation stays under the test's threshold."""
+    import json
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = demo_scenes.height_image("tiny", "bricks", 32)
+    obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
+    obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+    scene.collection.objects.link(obj)
+    _add_camera(scene, (-3.0, 2.0), 55.0)
+    out = tmp_path / "report"
+    code = cli.main(
+        ["bake", "--out", str(out), "--methods", "CELLS", "PARALLAX", "BUMP", "--resolution", "128x96"]
+        + ["--no-cycles", "--repeats", "1", "--texels-per-segment", "0.25"]
+    )
+    assert code == 0, capsys.readouterr().err
+    rows = {
+        r["method_id"]: r["image_test"] for r in json.loads((out / "results.json").read_text())["methods"]
+    }
+    for method, test in rows.items():
+        print(method, test)
+    assert rows["CELLS"]["passed"], rows["CELLS"]
+    assert not rows["BUMP"]["passed"] and not rows["PARALLAX"]["passed"], rows
