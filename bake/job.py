@@ -270,11 +270,14 @@ class BakeJob:
             self.gt = done.value
         except displaced_mesh.TooManyTriangles as error:
             raise BakeError(str(error)) from error
-        for name, cap in self.gt.coarser_than_asked().items():
+        for name, c in self.gt.coarser_than_asked().items():
             self.log.warning(
-                f"the ground truth mesh is capped at level {cap['level']} (the height map needs "
-                f"{cap['needed_level']}): one micro-triangle edge per {cap['texels_per_segment']:.3g} texels, so "
-                f"errors 'vs mesh' below about {cap['texels_per_segment']:.3g} texels are the mesh's, not the method's",
+                f"the ground truth mesh is coarser than asked: level {c['level']} where {c['needed_level']} "
+                f"would give micro-edges of at most {self.options.texels_per_segment:g} texel and "
+                f"{displaced_mesh.MAX_PIXELS_PER_SEGMENT:g} px ({c['needed_triangles']:,} triangles against the "
+                f"budget of {c['max_triangles']:,}: raise --max-triangles); its micro-edges are up to "
+                f"{c['texels_per_segment']:.3g} texels and {c['pixels_per_segment']:.3g} px, so errors 'vs mesh' "
+                f"below about {c['texels_per_segment']:.3g} texels are the mesh's, not the method's",
                 where=name,
             )
 
@@ -374,7 +377,7 @@ class BakeJob:
         yield from self._build_ground_truth(1 / total)
         capped = self.gt.coarser_than_asked()
         note = "".join(
-            f"; {name}: capped at level {c['level']}, the map needs {c['needed_level']} (see warnings)"
+            f"; {name}: level {c['level']} within the triangle budget, {c['needed_level']} asked (see warnings)"
             for name, c in capped.items()
         )
         yield 1 / total, f"ground truth mesh: {self.gt.describe()}{note}"

@@ -166,6 +166,82 @@ def choose_level(
     return level + (level % 2) if even else level
 
 
+# Cycles' adaptive subdivision dices to micro-edges of at most this many pixels on screen (its default,
+# Subdivision Surface > Adaptive > Pixel Size); the ground truth asks the same, and at most a texel.
+MAX_PIXELS_PER_SEGMENT = 0.5
+
+
+def pixel_edge_lengths(
+    pm: patches.PatchMesh, view_projection: np.ndarray, size: tuple[int, int], faces: np.ndarray
+) -> np.ndarray:
+    """Longest base edge (a quad's split diagonal included) of each patch on screen, in pixels, as Cycles
+    measures its dicing (on the undisplaced surface): each edge clipped to the camera's near side, and no
+    longer than the screen's diagonal (what lies off screen needs no finer dicing than what shows)."""
+    sel = np.asarray(faces, dtype=np.int64)
+    if sel.size == 0:
+        return np.zeros(0)
+    M = np.asarray(pm.to_world, dtype=np.float64)
+    world = pm.position[sel] @ M[:3, :3].T + M[:3, 3]  # (F, 4, 3); a triangle repeats its last corner
+    clip = np.concatenate([world, np.ones(world.shape[:2] + (1,))], axis=2) @ np.asarray(view_projection).T
+    width, height = size
+    pairs = ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2))
+    longest = np.zeros(sel.size)
+    w_min = 1e-6
+    for a, b in pairs:
+        ca, cb = clip[:, a], clip[:, b]
+        wa, wb = ca[:, 3], cb[:, 3]
+        # Clip the segment to w >= w_min (in front of the camera).
+        ta = np.where(wa < w_min, (w_min - wa) / np.where(wb != wa, wb - wa, 1.0), 0.0)
+        tb = np.where(wb < w_min, (w_min - wa) / np.where(wb != wa, wb - wa, 1.0), 1.0)
+        both_behind = (wa < w_min) & (wb < w_min)
+        pa = ca + np.clip(ta, 0, 1)[:, None] * (cb - ca)
+        pb = ca + np.clip(tb, 0, 1)[:, None] * (cb - ca)
+        xa = pa[:, :2] / pa[:, 3:4] * 0.5 * np.array([width, height])
+        xb = pb[:, :2] / pb[:, 3:4] * 0.5 * np.array([width, height])
+        length = np.where(both_behind, 0.0, np.linalg.norm(xb - xa, axis=1))
+        longest = np.maximum(longest, np.nan_to_num(length))
+    longest = np.minimum(longest, float(np.hypot(width, height)))
+    return np.where(
+        ngon_parts(pm)[sel], 2.0 * longest, longest
+    )  # an n-gon's quads are diced at half the level
+
+
+def budget_levels(
+    texel_levels: list[int], pixel_levels: list[int], count, max_triangles: int, *, even: list[bool]
+) -> list[int]:
+    """One level per surface within ``max_triangles`` (``count(i, level)``: surface i's triangles at a level).
+
+    The texel criterion first: when every surface's texel level fits, the pixel criterion is met as far as
+    the rest of the budget allows (each surface's level between its texel level and its pixel level, all
+    scaled by one factor); when even the texel levels do not fit, they are scaled down by one factor.
+    """
+
+    def scaled(levels: list[int], floor: list[int], f: float) -> list[int]:
+        out = []
+        for i, (lvl, lo) in enumerate(zip(levels, floor)):
+            v = max(int(lvl * f), lo, 1)
+            out.append(v + (v % 2) if even[i] else v)
+        return out
+
+    def total(levels: list[int]) -> int:
+        return sum(count(i, lvl) for i, lvl in enumerate(levels))
+
+    wanted = [max(t, p) for t, p in zip(texel_levels, pixel_levels)]
+    if total(wanted) <= max_triangles:
+        return wanted
+    floor, target = (
+        (texel_levels, wanted) if total(texel_levels) <= max_triangles else ([1] * len(wanted), texel_levels)
+    )
+    lo, hi = 0.0, 1.0
+    for _ in range(40):  # bisection on the common factor
+        mid = 0.5 * (lo + hi)
+        if total(scaled(target, floor, mid)) <= max_triangles:
+            lo = mid
+        else:
+            hi = mid
+    return scaled(target, floor, lo)
+
+
 def triangle_count(pm: patches.PatchMesh, faces: np.ndarray, level: int) -> int:
     """Micro-triangles of the given patches at ``level``: n^2 per triangle, 2 n^2 per quad."""
     faces = np.asarray(faces, dtype=np.int64)

@@ -319,8 +319,9 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
     parts.append(f"<p><img src='{e(plot_file)}' alt='speed versus error plot'></p>")
     parts.append("<h2>Ground truth</h2>")
     parts.append(
-        f"<p>A: the surfaces subdivided and displaced as Blender's Subdivision (Simple) + Displace modifiers do, "
-        f"{gt.triangles:,} triangles (levels {e(json.dumps(gt.levels))}), built in "
+        f"<p>A: the surfaces subdivided and displaced as Cycles' Subdivision (Simple) and true displacement do, "
+        "every face the camera may see diced to micro-edges of at most a texel and half a pixel where the "
+        f"triangle budget allows, {gt.triangles:,} triangles (levels {e(json.dumps(gt.levels))}), built in "
         f"{gt.build_seconds:.2f} s, one frame {gt.time_ms:.3g} ms, rasterised "
         "with the same shading into the same buffers. Its own distance from the exact per-pixel reference: p99 "
         f"{_num(gt.vs_reference.get('uv_error_texels', {}).get('p99'))} texels, coverage mismatch "
@@ -331,15 +332,17 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
     capped = gt.coarser_than_asked or {}
     if capped:
         detail = "; ".join(
-            f"{e(name)}: level {c['level']} (the map needs {c['needed_level']}), one micro-triangle "
-            f"edge per {c['texels_per_segment']:.3g} texels"
+            f"{e(name)}: level {c['level']} where {c['needed_level']} was asked "
+            f"({_num(c.get('needed_triangles'))} triangles against a budget of {_num(c.get('max_triangles'))}), "
+            f"micro-edges up to {c['texels_per_segment']:.3g} texels and {_num(c.get('pixels_per_segment'))} px"
             for name, c in capped.items()
         )
         parts.append(
-            f"<p><b>The ground truth is coarser than the height map</b> ({detail}): the mesh was capped. "
+            f"<p><b>The ground truth is coarser than asked</b> (at most a texel and half a pixel per micro-edge; "
+            f"{detail}): the triangle budget was met by dicing coarser. "
             f"Figures <i>vs mesh</i> marked {LIMITED_MARK} are limited by it: below about that many texels "
-            "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> are not "
-            "limited.</p>"
+            "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> and "
+            "<i>vs Cycles</i> are not limited by it.</p>"
         )
     if cycles.get("image"):
         c = cycles

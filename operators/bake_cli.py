@@ -108,7 +108,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_int_at_least(1, "at least 1"),
         default=ground_truth.DEFAULT_MAX_TRIANGLES,
         metavar="N",
-        help=f"refuse a ground-truth mesh above N triangles (default {ground_truth.DEFAULT_MAX_TRIANGLES:,})",
+        help="triangle budget of the ground-truth mesh: it is diced coarser (the report says by how much) "
+        f"where a texel and half a pixel per micro-edge would exceed it (default {ground_truth.DEFAULT_MAX_TRIANGLES:,})",
     )
     parser.add_argument(
         "--texels-per-segment",

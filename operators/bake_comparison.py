@@ -61,7 +61,8 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
         name="Max Triangles",
         default=ground_truth.DEFAULT_MAX_TRIANGLES,
         min=1000,
-        description="Refuse a ground-truth mesh with more triangles than this",
+        description="Triangle budget of the ground-truth mesh: where a texel and half a pixel per "
+        "micro-edge would take more, it is diced coarser and the report says by how much",
     )
     cycles_samples: IntProperty(
         name="Cycles Samples",

@@ -8,8 +8,9 @@
 The geometry is built in numpy: every face diced as its patch, Cycles' own
 surface for Simple subdivision + true displacement (core/displaced_mesh.py
 and core/patches.py say how); no datablock is created, so nothing can be left
-behind.  The dicing level follows the height image's texel density over the
-faces the camera can see.
+behind.  The dicing level follows the height image's texel density and the
+faces' size on screen, over the faces the camera can see (faces off screen are
+not diced at all), within a triangle budget; no level cap.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
 from . import gpu_resources, offscreen, passes, shaders
 
 DEFAULT_MAX_TRIANGLES = 6_000_000  # ~250 MiB of vertex data: fits a software rasteriser's memory comfortably
-DEFAULT_MAX_LEVEL = 512
 # Micro-triangles built between two cancel checks: about 0.2 s of numpy on one core, so Esc and
 # Ctrl-C answer quickly without the per-chunk overhead showing.
 CHUNK_TRIANGLES = 500_000
@@ -67,19 +67,29 @@ class GroundTruth:
     build_seconds: float
     levels: dict[str, int] = field(default_factory=dict)
     visible_base_triangles: dict[str, int] = field(default_factory=dict)
-    needed_levels: dict[str, int] = field(default_factory=dict)  # for the texel density asked, before the cap
-    texel_edges: dict[str, float] = field(default_factory=dict)  # longest visible base edge, in height texels
+    # Per surface: the level both criteria ask (a texel and half a pixel per micro-edge at most), before the
+    # budget; the longest visible base edge in height texels and in pixels; the triangles the asked level takes.
+    needed_levels: dict[str, int] = field(default_factory=dict)
+    texel_edges: dict[str, float] = field(default_factory=dict)
+    pixel_edges: dict[str, float] = field(default_factory=dict)
+    needed_triangles: dict[str, int] = field(default_factory=dict)
+    max_triangles: int = DEFAULT_MAX_TRIANGLES
     # Per surface: the patches it was diced from and its displacement range (the preview's shading needs both).
     patch_meshes: dict[str, patches.PatchMesh] = field(default_factory=dict)
     displacement_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def coarser_than_asked(self) -> dict[str, dict]:
-        """Surfaces whose level was capped: the truth there is coarser than the height map asks for."""
+        """Surfaces the triangle budget diced coarser than asked (a texel and half a pixel per micro-edge at
+        most), each with by how much: its level and the one asked, its micro-edges in texels and pixels, and
+        the triangles the asked level would take against the budget."""
         return {
             name: {
                 "level": lvl,
                 "needed_level": self.needed_levels[name],
                 "texels_per_segment": self.texel_edges[name] / lvl,
+                "pixels_per_segment": self.pixel_edges.get(name, 0.0) / lvl,
+                "needed_triangles": self.needed_triangles.get(name, 0),
+                "max_triangles": self.max_triangles,
             }
             for name, lvl in self.levels.items()
             if self.needed_levels.get(name, lvl) > lvl
@@ -115,21 +125,21 @@ def build_ground_truth(
     *,
     max_triangles: int = DEFAULT_MAX_TRIANGLES,
     texels_per_segment: float = 1.0,
-    max_level: int = DEFAULT_MAX_LEVEL,
     level: int | None = None,
 ) -> GroundTruth:
-    """Dice every face the camera may see as its patch (core/patches.py) to about one height texel per
-    micro-triangle edge.
+    """Dice every face the camera may see as its patch (core/patches.py), one level per surface, to
+    micro-triangle edges of at most `texels_per_segment` height texels and at most half a pixel on screen
+    (Cycles' adaptive dicing), within `max_triangles` (displaced_mesh.budget_levels: the texel criterion
+    first; GroundTruth.coarser_than_asked says by how much a surface fell short).
 
-    Raises displaced_mesh.TooManyTriangles (before allocating anything) when the mesh would
-    exceed `max_triangles`.  `level` forces a level (tests).
+    Raises displaced_mesh.TooManyTriangles (before allocating anything) only when even the coarsest
+    dicing exceeds `max_triangles`.  `level` forces a level (tests).
     """
     steps = build_ground_truth_steps(
         sources,
         view,
         max_triangles=max_triangles,
         texels_per_segment=texels_per_segment,
-        max_level=max_level,
         level=level,
     )
     while True:
@@ -145,7 +155,6 @@ def build_ground_truth_steps(
     *,
     max_triangles: int = DEFAULT_MAX_TRIANGLES,
     texels_per_segment: float = 1.0,
-    max_level: int = DEFAULT_MAX_LEVEL,
     level: int | None = None,
     chunk_triangles: int = CHUNK_TRIANGLES,
 ) -> Generator[float, None, GroundTruth]:
@@ -164,34 +173,48 @@ def build_ground_truth_steps(
         vis = displaced_mesh.visible_patches(pm, vp, src.displacement_range)
         vis = vis[displaced_mesh.kept_patches(pm, src.mesh, kept)[vis]]
         edges = displaced_mesh.texel_edge_lengths(pm, src.surface.field, vis)
+        pixels = displaced_mesh.pixel_edge_lengths(pm, vp, (view.width, view.height), vis)
         even = bool(displaced_mesh.ngon_parts(pm).any())
-        needed = displaced_mesh.choose_level(
+        texel_level = displaced_mesh.choose_level(
             edges, texels_per_segment=texels_per_segment, max_level=2**31, even=even
         )
-        lvl = (
-            level
-            if level is not None
-            else displaced_mesh.choose_level(
-                edges, texels_per_segment=texels_per_segment, max_level=max_level, even=even
-            )
+        pixel_level = displaced_mesh.choose_level(
+            pixels, texels_per_segment=displaced_mesh.MAX_PIXELS_PER_SEGMENT, max_level=2**31, even=even
         )
         plan.append(
-            (
-                src,
-                pm,
-                kept,
-                vis,
-                lvl,
-                needed if level is None else lvl,
-                float(edges.max()) if edges.size else 0.0,
-            )
+            {
+                "src": src,
+                "pm": pm,
+                "kept": kept,
+                "vis": vis,
+                "even": even,
+                "texel_level": texel_level,
+                "pixel_level": pixel_level,
+                "texel_edge": float(edges.max()) if edges.size else 0.0,
+                "pixel_edge": float(pixels.max()) if pixels.size else 0.0,
+            }
         )
-    total = sum(displaced_mesh.triangle_count(pm, vis, lvl) for _, pm, _, vis, lvl, _, _ in plan)
-    displaced_mesh.check_budget(total, max_triangles)
+
+    def count(i: int, lvl: int) -> int:
+        return displaced_mesh.triangle_count(plan[i]["pm"], plan[i]["vis"], lvl)
+
+    if level is not None:
+        levels = [level] * len(plan)
+    else:
+        levels = displaced_mesh.budget_levels(
+            [p["texel_level"] for p in plan],
+            [p["pixel_level"] for p in plan],
+            count,
+            max_triangles,
+            even=[p["even"] for p in plan],
+        )
+    total = sum(count(i, lvl) for i, lvl in enumerate(levels))
+    displaced_mesh.check_budget(total, max_triangles)  # even the coarsest dicing does not fit
     meshes = []
-    gt = GroundTruth(meshes=meshes, triangles=0, build_seconds=0.0)
+    gt = GroundTruth(meshes=meshes, triangles=0, build_seconds=0.0, max_triangles=max_triangles)
     built = 0
-    for src, pm, kept, vis, lvl, needed, edge in plan:
+    for p, lvl in zip(plan, levels):
+        src, pm, kept, vis = p["src"], p["pm"], p["kept"], p["vis"]
         if vis.size == 0:
             continue
         per_chunk = max(chunk_triangles // (2 * lvl * lvl), 1)  # base faces per chunk (a quad: 2 n^2)
@@ -215,13 +238,17 @@ def build_ground_truth_steps(
             )
             built += parts[-1].triangle_count
             yield built / max(total, 1)
+        name = src.surface.name
         meshes.append((src.surface, _concatenate(parts)))
-        gt.levels[src.surface.name] = lvl
-        gt.needed_levels[src.surface.name] = needed
-        gt.texel_edges[src.surface.name] = edge
-        gt.visible_base_triangles[src.surface.name] = int(vis.shape[0])
-        gt.patch_meshes[src.surface.name] = pm
-        gt.displacement_ranges[src.surface.name] = tuple(src.displacement_range)
+        gt.levels[name] = lvl
+        forced = level is not None
+        gt.needed_levels[name] = lvl if forced else max(p["texel_level"], p["pixel_level"])
+        gt.texel_edges[name] = p["texel_edge"]
+        gt.pixel_edges[name] = p["pixel_edge"]
+        gt.needed_triangles[name] = count(plan.index(p), gt.needed_levels[name])
+        gt.visible_base_triangles[name] = int(vis.shape[0])
+        gt.patch_meshes[name] = pm
+        gt.displacement_ranges[name] = tuple(src.displacement_range)
     gt.triangles = sum(m.triangle_count for _, m in meshes)
     gt.build_seconds = time.perf_counter() - start
     return gt

@@ -126,15 +126,35 @@ def test_fine_subdivision_agrees_with_the_exact_reference(gpu_info):
     assert cov["holes"] + cov["extra"] <= 0.001 * cov["ref_hits"]
 
 
-def test_too_many_triangles_is_refused_before_building():
+def test_a_triangle_budget_below_the_map_dices_coarser_and_says_by_how_much():
+    """No level cap: the budget decides.  256^2 bricks on one quad ask level 363 (the diagonal, a texel per
+    micro-edge; about 263k triangles); a 1000-triangle budget builds level 22 and states the shortfall; a
+    budget below the coarsest dicing (2 triangles) is refused before anything is built."""
     field_ = heightfield.from_raw(height_maps.make("bricks", 256), "REPEAT")
     _, src = _plane(field_)
+    gt = ground_truth.build_ground_truth([src], VIEW, max_triangles=1000)
+    assert 500 <= gt.triangles <= 1000
+    (short,) = gt.coarser_than_asked().values()
+    assert short["level"] < short["needed_level"] and short["needed_triangles"] > 1000
+    assert short["max_triangles"] == 1000 and short["texels_per_segment"] > 1.0
     try:
-        ground_truth.build_ground_truth([src], VIEW, max_triangles=1000)
+        ground_truth.build_ground_truth([src], VIEW, max_triangles=1)
     except displaced_mesh.TooManyTriangles as error:
         assert "--max-triangles" in str(error)
     else:
-        raise AssertionError("a 500k-triangle mesh passed a 1000-triangle limit")
+        raise AssertionError("a 2-triangle mesh passed a 1-triangle limit")
+
+
+def test_the_ground_truth_is_diced_to_half_a_pixel_where_the_budget_allows():
+    """A smooth map of 16^2 texels seen up close: a texel per micro-edge would be level 23 (the diagonal);
+    half a pixel on screen asks more, and the default budget gives it."""
+    field_ = heightfield.from_raw(height_maps.make("rock_noise", 16), "REPEAT")
+    _, src = _plane(field_)
+    gt = ground_truth.build_ground_truth([src], VIEW)
+    (name,) = gt.levels
+    assert gt.coarser_than_asked() == {}
+    assert gt.levels[name] == gt.needed_levels[name] > 23
+    assert gt.pixel_edges[name] / gt.levels[name] <= displaced_mesh.MAX_PIXELS_PER_SEGMENT
 
 
 def _snapshot() -> dict:

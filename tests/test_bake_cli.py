@@ -159,16 +159,19 @@ def _job(scene, out, **options) -> bake_job.BakeJob:
 def test_a_ground_truth_capped_below_the_map_is_stated_and_its_figures_marked(
     addon, gpu_info, tmp_path, capsys
 ):
-    """1024 texels on one quad need level 1449 (the diagonal); the cap is 512: the CLI and report say so."""
+    """1024 texels on one quad ask level 1449 (the diagonal), 4.2M triangles; within a budget of 100,000 the
+    mesh is diced coarser, and the CLI and report say by how much."""
     tiny_scene(1024)
-    assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--max-triangles", "100000"]) == 0
     err = capsys.readouterr().err
-    assert "capped at level 512 (the height map needs 1449)" in err
+    assert "coarser than asked: level" in err and "where 1449 would give" in err and "100,000" in err
     results = json.loads((tmp_path / "results.json").read_text())
     capped = results["ground_truth"]["coarser_than_asked"]
-    assert [c["level"] for c in capped.values()] == [512] and results["complete"] is True
+    (c,) = capped.values()
+    assert c["level"] < 1449 == c["needed_level"] and c["needed_triangles"] > 100_000
+    assert results["complete"] is True and results["ground_truth"]["triangles"] <= 100_000
     html = (tmp_path / "report.html").read_text()
-    assert "coarser than the height map" in html and f"{report.LIMITED_MARK}</td>" in html
+    assert "coarser than asked" in html and f"{report.LIMITED_MARK}</td>" in html
 
 
 def test_a_ground_truth_at_full_resolution_is_not_marked(addon, gpu_info, tmp_path):
