@@ -333,6 +333,7 @@ def build(
     lock_to_object_scale: bool = True,
     pm: patches.PatchMesh | None = None,
     tri_map: np.ndarray | None = None,
+    with_normals: bool = True,
 ) -> DisplacedMesh:
     """Dice patches `faces` (default all) of the mesh at `level` segments per edge and displace them.
 
@@ -341,6 +342,7 @@ def build(
     ``kept_triangles`` are the shell's triangles (indices into ``mesh.tri_loops``): each vertex carries the id
     (``id_offset`` + index among them) of the one it lies in; with ``tri_map`` (the shell's ``tri_map``: the
     texture-space map of each kept triangle) the id of that triangle's map instead, as the shell's ids are.
+    ``with_normals=False`` leaves the normals zero (a chunk whose normals are welded once over every chunk).
     """
     if pm is None:
         pm = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
@@ -391,7 +393,7 @@ def build(
         faces_ = np.ascontiguousarray(
             faces_[:, [0, 2, 1]]
         )  # keep the outside facing the camera under mirroring
-    normals = _smooth_normals(world, faces_)
+    normals = _smooth_normals(world, faces_) if with_normals else np.zeros_like(world)
     return DisplacedMesh(
         position=world.astype(np.float32),
         normal=normals.astype(np.float32),

@@ -218,6 +218,7 @@ def build_ground_truth_steps(
         if vis.size == 0:
             continue
         per_chunk = max(chunk_triangles // (2 * lvl * lvl), 1)  # base faces per chunk (a quad: 2 n^2)
+        one_chunk = vis.shape[0] <= per_chunk  # else the normals are welded once, over every chunk
         parts = []
         for first in range(0, vis.shape[0], per_chunk):
             faces = vis[first : first + per_chunk]
@@ -234,6 +235,7 @@ def build_ground_truth_steps(
                     lock_to_object_scale=src.lock_to_object_scale,
                     pm=pm,
                     tri_map=src.surface.shell.tri_map,  # the shell's ids are its maps'
+                    with_normals=one_chunk,
                 )
             )
             built += parts[-1].triangle_count
