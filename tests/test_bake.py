@@ -116,7 +116,9 @@ def test_fine_subdivision_agrees_with_the_exact_reference(gpu_info):
     field_ = heightfield.from_raw(height_maps.make("rock_noise", 64), "REPEAT")
     surf, src = _plane(field_)
     gt = ground_truth.build_ground_truth([src], VIEW, texels_per_segment=0.25)
-    assert gt.levels["plane"] == 363  # ceil(64 * sqrt(2) / 0.25): the diagonal edge sets the level
+    # ceil(64 * sqrt(2) / 0.25) = 363 for the texels; half a pixel asks 400 (the diagonal, clipped to the
+    # screen's 200 px): the finer wins, within the budget.
+    assert gt.levels["plane"] == gt.needed_levels["plane"] == 400
     result = ground_truth.render_ground_truth(gt, VIEW)
     ref = accuracy.reference([surf], VIEW, MethodSettings())
     both = result.mask & ref.mask
