@@ -431,6 +431,11 @@ def test_the_automatic_method_is_baked_with_what_it_picked_and_why(addon, gpu_in
         assert "because" not in row["chosen_by"] and ": " in row["chosen_by"]
         assert row["vs_reference"]["uv_error_texels"]["p99"] <= target
     html = (tmp_path / "report.html").read_text()
-    assert "The <b>Automatic</b> method" in html and rows[0]["chosen_by"].partition(": ")[0] in html
+    # "Which method to pick" per target: Automatic's pick, and the table's fastest fixed row meeting it (none
+    # here: the only rows are Automatic's).
+    assert "<b>Automatic</b> method (the panel's default) picked" in html
+    for row, target in zip(rows, ("0.5", "0.05")):
+        assert f"target {target} texel: <b>{row['chosen_by'].partition(': ')[0]}</b>" in html
+        assert f"No fixed row of the table meets {target} texel" in html
     with pytest.raises(ValueError, match="error target"):
         comparison.parse_methods(["AUTO:0"])
