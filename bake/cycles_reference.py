@@ -37,9 +37,10 @@ from ..render import scene_reading
 # Cycles' micro-polygon size for adaptive subdivision, in pixels.  Half a pixel (its default, and the curved
 # proof's in tests/test_cycles_curved.py, on smooth maps) cuts the corners of a steep map's texel kinks: on
 # the flat bake test's bricks (64^2 over a 2 m plane, 192x144, the exact cell walk against Cycles), depth p99
-# was 4.0% of the range at 0.5 px, 0.92% at 0.25 px and 0.20% at 0.1 px, with Cycles taking 0.7, 3.2 and
-# 27 s.  A quarter pixel is the judge's default: the first under the 1% target at a few seconds.
-ADAPTIVE_PIXEL_SIZE = 0.25
+# was 4.0% of the range at 0.5 px, 0.92% at 0.25 px, 0.65% at 0.2 px and 0.20% at 0.1 px (Cycles 0.7, 3.2,
+# 8.0 and 27 s on the shared machine); on the demo 1.15% at 0.25 px.  A fifth of a pixel is the judge's
+# default: under the 1% target on both at a few times the cost of Cycles' default.
+ADAPTIVE_PIXEL_SIZE = 0.2
 CENTRE_RAY_FILTER_PX = 0.01  # box filter width: every sample's ray through the pixel centre
 NO_HIT_DEPTH = 1e9  # Cycles' Z pass is 1e10 where the ray escapes
 
