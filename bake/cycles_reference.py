@@ -4,18 +4,20 @@
 The user's objects and materials are never edited: each enabled object gets a
 temporary copy (sharing its mesh) whose material slots are linked to the
 object and filled with copies of the materials set to true displacement, with
-a Subdivision Surface modifier (Simple; adaptive, 0.5 px micro-polygons, where
-the version has it).  The originals, and every other object the bake does not
+a Subdivision Surface modifier (Simple; adaptive, micro-polygons of
+ADAPTIVE_PIXEL_SIZE pixels, where the version has it).  The originals, and every other object the bake does not
 compare, are hidden from the render for the duration, so Cycles covers exactly
 the surfaces the methods draw.  Every scene setting touched is saved first and
 restored in ``finally``; every temporary datablock (copies, the Render Result
 image if it was new) is removed.
 
 One render gives both: a box filter 0.01 px wide puts every sample's camera ray
-through the pixel's centre, so the Depth (planar Z), Normal, UV and Position
-passes and the transparent film's alpha are the centre ray's first hit, as the
-methods' buffers are, while the samples still average the lighting of the
-beauty image (aliased, as the preview is).  The passes come back in a
+through the pixel's centre (depth of field and motion blur off for the render),
+so the Depth (planar Z), Normal, UV and Position passes and the transparent
+film's alpha are the centre ray's first hit, as the methods' buffers are, while
+the samples still average the lighting of the beauty image (aliased, as the
+preview is; sRGB-encoded from the linear Combined pass, not through the scene's
+view transform).  The passes come back in a
 multi-layer EXR read with OpenImageIO.
 """
 
@@ -127,6 +129,11 @@ def render(
         _set(saved, scene.cycles, "use_adaptive_sampling", False)
         _set(saved, scene.cycles, "pixel_filter_type", "BOX")
         _set(saved, scene.cycles, "filter_width", CENTRE_RAY_FILTER_PX)
+        _set(
+            saved, render_settings, "use_motion_blur", False
+        )  # centre rays: one instant, one point per pixel
+        if camera.type == "CAMERA" and hasattr(camera.data, "dof"):
+            _set(saved, camera.data.dof, "use_dof", False)
         view_layer = scene.view_layers[0] if view_layer is None else view_layer
         for name in ("use_pass_z", "use_pass_normal", "use_pass_uv", "use_pass_position"):
             _set(saved, view_layer, name, True)

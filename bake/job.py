@@ -82,7 +82,7 @@ class BakeOptions:
     cycles: bool = True
     cycles_samples: int = 16
     # Of the resolution: 1 judges every method at the bake's own pixels (a smaller Cycles render re-renders
-    # each method at its size, and dices coarser in the world: 0.25 px of a half-size image is half a pixel).
+    # each method at its size, and dices coarser in the world: its micro-polygons are sized in its pixels).
     cycles_scale: float = 1.0
     error_scale: float = 4.0  # texels at the top of the error heatmaps
     objects: tuple[str, ...] = ()  # only these objects (names); () for every visible one
@@ -484,7 +484,7 @@ class BakeJob:
                     else ground_truth.render_ground_truth(self.gt, self.cycles_view)
                 )
                 # Occlusion edges: a depth break larger than the thinnest surface's displacement range.
-                jump = min(info.thickness for info in self.infos)
+                jump = min(surface.thickness for surface in self.infos)
                 self.cycles_edges = cycles_compare.occlusion_edges(
                     self.cycles_passes.view_depth, self.cycles_passes.mask, jump
                 )
