@@ -24,12 +24,14 @@ def load_result_images(results: Results | dict, out_dir: Path) -> list[str]:
         ("PD ground truth", results.ground_truth.image if results.ground_truth is not None else None),
         ("PD Cycles reference", (results.cycles or {}).get("image")),
     ]
-    for r in results.rows:  # the sheet to look at, the error buffer (float EXR) to measure
+    for r in results.rows:  # the sheet to look at, the error buffers (float EXR) to measure
         wanted += [
             (f"PD {r.method} ({r.setting})", r.files["sheet"]),
             (f"PD {r.method} ({r.setting}) error", r.files["error"]),
+            (f"PD {r.method} ({r.setting}) error vs Cycles", r.files.get("cycles_error")),
         ]
-    data = {r.files["error"] for r in results.rows}  # texels, not colours
+    # Texels and fractions of the displacement range, not colours.
+    data = {r.files[k] for r in results.rows for k in ("error", "cycles_error") if k in r.files}
     ours = {bpy.path.abspath(im.filepath): im for im in bpy.data.images if im.get(IMAGE_OWNER)}
     names = []
     for name, file in wanted:
