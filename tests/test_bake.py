@@ -476,6 +476,14 @@ def test_cycles_judges_every_method_pixel_by_pixel(addon, gpu_info, tmp_path, ca
     assert exact["coverage_mismatch_pct"] <= CYCLES_MAX_MISMATCH_PCT, exact
     assert exact["depth_p99_pct"] <= CYCLES_MAX_DEPTH_P99_PCT, exact
     assert rows["BUMP"]["vs_cycles"]["depth_p99_pct"] > 5 * CYCLES_MAX_DEPTH_P99_PCT, rows["BUMP"]
+    # The mesh diced for the view (half a pixel here, within the budget) is a truth the exact walk meets to the
+    # issue's 0.1 texel (measured 0.089 flat, 0.0046 curved); on the curved scene Blender's image test passes
+    # too (0.03% failing), on the flat bricks it fails at 2.3% (the walls' texel kinks: see the image test
+    # below, which passes against a quarter-texel mesh).
+    assert rows["CELLS"]["vs_ground_truth"]["uv_error_texels"]["p99"] <= 0.1, rows["CELLS"]["vs_ground_truth"]
+    assert not results["ground_truth"]["coarser_than_asked"]
+    if kind == "curved":
+        assert rows["CELLS"]["image_test"]["passed"] and not rows["BUMP"]["image_test"]["passed"]
     html = (out / "report.html").read_text()
     assert "vs Cycles" in html and "depth error against Cycles" in html
 
