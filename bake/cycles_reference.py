@@ -43,6 +43,18 @@ from ..render import scene_reading
 # 8.0 and 27 s on the shared machine); on the demo 1.15% at 0.25 px.  A fifth of a pixel is the judge's
 # default: under the 1% target on both at a few times the cost of Cycles' default.
 ADAPTIVE_PIXEL_SIZE = 0.2
+# Micro-triangles Cycles may dice for the judge (about 2 per square of micro-polygon over the covered pixels):
+# at some 100 bytes each with its BVH, 12 M is about 1.2 GiB.  A larger view of more covered pixels gets
+# coarser micro-polygons (pixel_size_for), said in the report, rather than a render that runs out of memory.
+MAX_MICRO_TRIANGLES = 12_000_000
+
+
+def pixel_size_for(covered_pixels: int) -> float:
+    """The judge's micro-polygon size in pixels: ADAPTIVE_PIXEL_SIZE, coarser where that would dice more than
+    MAX_MICRO_TRIANGLES over `covered_pixels` (the surfaces' pixels in Cycles' image)."""
+    return max(ADAPTIVE_PIXEL_SIZE, float(np.sqrt(2.0 * max(covered_pixels, 0) / MAX_MICRO_TRIANGLES)))
+
+
 CENTRE_RAY_FILTER_PX = 0.01  # box filter width: every sample's ray through the pixel centre
 NO_HIT_DEPTH = 1e9  # Cycles' Z pass is 1e10 where the ray escapes
 
@@ -101,6 +113,7 @@ def render(
     samples: int = 16,
     objects=None,
     view_layer=None,
+    pixel_size: float = ADAPTIVE_PIXEL_SIZE,
 ) -> tuple[dict, Buffers]:
     """Render the scene's enabled objects with true displacement: the beauty to `path` (PNG), and the centre
     rays' passes as Buffers (rows bottom-up, as the GPU's; no texture height or map id); returns what was
@@ -160,13 +173,13 @@ def render(
             if hasattr(mod, "use_adaptive_subdivision"):  # 5.x: adaptive subdivision on the modifier
                 mod.use_adaptive_subdivision = True
                 mod.adaptive_space = "PIXEL"
-                mod.adaptive_pixel_size = ADAPTIVE_PIXEL_SIZE
+                mod.adaptive_pixel_size = pixel_size
                 _set(saved, scene.cycles, "dicing_rate", 1.0)  # 5.x: a multiplier of the modifier's size
                 adaptive = True
             elif hasattr(copy, "cycles") and hasattr(copy.cycles, "use_adaptive_subdivision"):
                 _set(saved, scene.cycles, "feature_set", "EXPERIMENTAL")  # 4.5: adaptive is experimental
                 copy.cycles.use_adaptive_subdivision = True
-                _set(saved, scene.cycles, "dicing_rate", ADAPTIVE_PIXEL_SIZE)  # 4.5: the pixel size itself
+                _set(saved, scene.cycles, "dicing_rate", pixel_size)  # 4.5: the pixel size itself
                 adaptive = True
             else:
                 mod.levels = mod.render_levels = 4
@@ -250,7 +263,7 @@ def render(
         "method": f"true displacement, {'adaptive' if adaptive else 'fixed'} subdivision",
         "changed_on_copies": changes,
         "scene_settings_restored": sorted(dict.fromkeys(f"{type(o).__name__}.{a}" for o, a, _ in saved)),
-        "adaptive_pixel_size": ADAPTIVE_PIXEL_SIZE if adaptive else None,
+        "adaptive_pixel_size": pixel_size if adaptive else None,
         "filter": f"box {CENTRE_RAY_FILTER_PX} px (centre rays)",
         "covered_pixels": int(np.count_nonzero(passes.mask)),
     }

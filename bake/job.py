@@ -472,6 +472,10 @@ class BakeJob:
                     self.options.cycles_samples,
                     objects=self.objects,
                     view_layer=self.view_layer,
+                    # The surfaces' pixels at Cycles' size bound how finely it may dice.
+                    pixel_size=cycles_reference.pixel_size_for(
+                        int(np.count_nonzero(gt_result.mask) * size[0] * size[1] / (width * height))
+                    ),
                 )
                 self.cycles_view = (
                     self.view

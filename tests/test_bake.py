@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 from pixel_displacement import cli
-from pixel_displacement.bake import demo_scenes
+from pixel_displacement.bake import cycles_reference, demo_scenes
 from pixel_displacement.core import camera as camera_mod
 from pixel_displacement.core import comparison, displaced_mesh, height_maps, heightfield, metrics
 from pixel_displacement.core import shell as shell_mod
@@ -422,6 +422,13 @@ CYCLES_MAX_MISMATCH_PCT = 0.5
 CYCLES_MAX_DEPTH_P99_PCT = 1.0
 
 
+def test_a_large_view_gets_coarser_cycles_micro_polygons_not_a_render_out_of_memory():
+    """Full HD fully covered would dice 100 M micro-triangles at 0.2 px: the judge coarsens to its budget."""
+    assert cycles_reference.pixel_size_for(20_000) == cycles_reference.ADAPTIVE_PIXEL_SIZE
+    size = cycles_reference.pixel_size_for(1920 * 1080)
+    assert size > 0.5 and 2 * 1920 * 1080 / size**2 <= cycles_reference.MAX_MICRO_TRIANGLES * 1.001
+
+
 def _cycles_scene(kind: str) -> None:
     """A flat displaced plane (grazing toward the back) or a smooth UV sphere, each with its camera."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -458,6 +465,7 @@ def test_cycles_judges_every_method_pixel_by_pixel(addon, gpu_info, tmp_path, ca
     results = json.loads((out / "results.json").read_text())
     assert results["schema_version"] == 2
     assert results["cycles"]["covered_pixels"] > 1500, results["cycles"]
+    assert results["cycles"]["adaptive_pixel_size"] == cycles_reference.ADAPTIVE_PIXEL_SIZE
     rows = {row["method_id"]: row for row in results["methods"]}
     for row in rows.values():
         c = row["vs_cycles"]
