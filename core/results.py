@@ -15,9 +15,9 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 # 2: ``vs_cycles`` on every method row and on the ground truth (Cycles' passes as a per-pixel judge), the
-# ``cycles_error`` file, ``p95`` in every error summary, the pixel criterion and the triangle budget in the ground
-# truth's ``coarser_than_asked`` (no level cap any more)
-# and the image test's ``shading``.  Files of version 1 read back with those fields empty.
+# ``cycles_error`` file, ``p95`` in every error summary, the pixel criterion and the triangle budget in the
+# ground truth's ``coarser_than_asked`` (no level cap any more) and the image test's ``shading``.  Files of
+# version 1 read back with those fields empty.
 SCHEMA_VERSION = 2
 JSON_NAME = "results.json"
 CSV_NAME = "results.csv"
