@@ -59,6 +59,7 @@ class DisplacedMesh:
     tri_id: np.ndarray  # (V,) float32 global id of the shell triangle each vertex lies in (-1: none)
     indices: np.ndarray  # (F, 3) int32
     level: int
+    face: np.ndarray | None = None  # (V,) int32 patch (patches.PatchMesh face) each vertex was diced from
 
     @property
     def triangle_count(self) -> int:
@@ -165,6 +166,82 @@ def choose_level(
     return level + (level % 2) if even else level
 
 
+# Cycles' adaptive subdivision dices to micro-edges of at most this many pixels on screen (its default,
+# Subdivision Surface > Adaptive > Pixel Size); the ground truth asks the same, and at most a texel.
+MAX_PIXELS_PER_SEGMENT = 0.5
+
+
+def pixel_edge_lengths(
+    pm: patches.PatchMesh, view_projection: np.ndarray, size: tuple[int, int], faces: np.ndarray
+) -> np.ndarray:
+    """Longest base edge (a quad's split diagonal included) of each patch on screen, in pixels, as Cycles
+    measures its dicing (on the undisplaced surface): each edge clipped to the camera's near side, and no
+    longer than the screen's diagonal (what lies off screen needs no finer dicing than what shows)."""
+    sel = np.asarray(faces, dtype=np.int64)
+    if sel.size == 0:
+        return np.zeros(0)
+    M = np.asarray(pm.to_world, dtype=np.float64)
+    world = pm.position[sel] @ M[:3, :3].T + M[:3, 3]  # (F, 4, 3); a triangle repeats its last corner
+    clip = np.concatenate([world, np.ones(world.shape[:2] + (1,))], axis=2) @ np.asarray(view_projection).T
+    width, height = size
+    pairs = ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2))
+    longest = np.zeros(sel.size)
+    w_min = 1e-6
+    for a, b in pairs:
+        ca, cb = clip[:, a], clip[:, b]
+        wa, wb = ca[:, 3], cb[:, 3]
+        # Clip the segment to w >= w_min (in front of the camera).
+        ta = np.where(wa < w_min, (w_min - wa) / np.where(wb != wa, wb - wa, 1.0), 0.0)
+        tb = np.where(wb < w_min, (w_min - wa) / np.where(wb != wa, wb - wa, 1.0), 1.0)
+        both_behind = (wa < w_min) & (wb < w_min)
+        pa = ca + np.clip(ta, 0, 1)[:, None] * (cb - ca)
+        pb = ca + np.clip(tb, 0, 1)[:, None] * (cb - ca)
+        xa = pa[:, :2] / pa[:, 3:4] * 0.5 * np.array([width, height])
+        xb = pb[:, :2] / pb[:, 3:4] * 0.5 * np.array([width, height])
+        length = np.where(both_behind, 0.0, np.linalg.norm(xb - xa, axis=1))
+        longest = np.maximum(longest, np.nan_to_num(length))
+    longest = np.minimum(longest, float(np.hypot(width, height)))
+    return np.where(
+        ngon_parts(pm)[sel], 2.0 * longest, longest
+    )  # an n-gon's quads are diced at half the level
+
+
+def budget_levels(
+    texel_levels: list[int], pixel_levels: list[int], count, max_triangles: int, *, even: list[bool]
+) -> list[int]:
+    """One level per surface within ``max_triangles`` (``count(i, level)``: surface i's triangles at a level).
+
+    The texel criterion first: when every surface's texel level fits, the pixel criterion is met as far as
+    the rest of the budget allows (each surface's level between its texel level and its pixel level, all
+    scaled by one factor); when even the texel levels do not fit, they are scaled down by one factor.
+    """
+
+    def scaled(levels: list[int], floor: list[int], f: float) -> list[int]:
+        out = []
+        for i, (lvl, lo) in enumerate(zip(levels, floor)):
+            v = max(int(lvl * f), lo, 1)
+            out.append(v + (v % 2) if even[i] else v)
+        return out
+
+    def total(levels: list[int]) -> int:
+        return sum(count(i, lvl) for i, lvl in enumerate(levels))
+
+    wanted = [max(t, p) for t, p in zip(texel_levels, pixel_levels)]
+    if total(wanted) <= max_triangles:
+        return wanted
+    floor, target = (
+        (texel_levels, wanted) if total(texel_levels) <= max_triangles else ([1] * len(wanted), texel_levels)
+    )
+    lo, hi = 0.0, 1.0
+    for _ in range(40):  # bisection on the common factor
+        mid = 0.5 * (lo + hi)
+        if total(scaled(target, floor, mid)) <= max_triangles:
+            lo = mid
+        else:
+            hi = mid
+    return scaled(target, floor, lo)
+
+
 def triangle_count(pm: patches.PatchMesh, faces: np.ndarray, level: int) -> int:
     """Micro-triangles of the given patches at ``level``: n^2 per triangle, 2 n^2 per quad."""
     faces = np.asarray(faces, dtype=np.int64)
@@ -255,13 +332,17 @@ def build(
     id_offset: int = 0,
     lock_to_object_scale: bool = True,
     pm: patches.PatchMesh | None = None,
+    tri_map: np.ndarray | None = None,
+    with_normals: bool = True,
 ) -> DisplacedMesh:
     """Dice patches `faces` (default all) of the mesh at `level` segments per edge and displace them.
 
     ``displacement_range`` is (d_lo, d_hi) of the field (HeightField.displacement_range), so a
     vertex at texture height z moves by d_lo + z (d_hi - d_lo) = (raw - midlevel) * scale.
     ``kept_triangles`` are the shell's triangles (indices into ``mesh.tri_loops``): each vertex carries the id
-    (``id_offset`` + index among them) of the one it lies in.
+    (``id_offset`` + index among them) of the one it lies in; with ``tri_map`` (the shell's ``tri_map``: the
+    texture-space map of each kept triangle) the id of that triangle's map instead, as the shell's ids are.
+    ``with_normals=False`` leaves the normals zero (a chunk whose normals are welded once over every chunk).
     """
     if pm is None:
         pm = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
@@ -286,24 +367,33 @@ def build(
             disp = d_lo + z * (d_hi - d_lo)
             world = (pt.position + pt.normal * disp[:, None]) @ M[:3, :3].T + M[:3, 3]
             ids = _patch_ids(pm, mesh, kept_triangles, group, st).reshape(-1)
+            if tri_map is not None:
+                ids = np.where(ids >= 0, np.asarray(tri_map, np.int64)[np.maximum(ids, 0)], -1)
             tris = (pattern[None, :, :] + (base + np.arange(group.size) * k)[:, None, None]).reshape(-1, 3)
-            parts.append((world, pt.uv, z, ids, tris))
+            parts.append((world, pt.uv, z, ids, tris, face))
             base += group.size * k
     if not parts:
         empty = np.zeros((0, 3), np.float32)
         return DisplacedMesh(
-            empty, empty, empty, np.zeros(0, np.float32), np.zeros((0, 3), np.int32), int(level)
+            empty,
+            empty,
+            empty,
+            np.zeros(0, np.float32),
+            np.zeros((0, 3), np.int32),
+            int(level),
+            np.zeros(0, np.int32),
         )
     world = np.concatenate([p[0] for p in parts])
     uvs = np.concatenate([p[1] for p in parts])
     z = np.concatenate([p[2] for p in parts])
     ids = np.concatenate([p[3] for p in parts])
     faces_ = np.concatenate([p[4] for p in parts])
+    patch_of_vertex = np.concatenate([p[5] for p in parts]).astype(np.int32)
     if np.linalg.det(M[:3, :3]) < 0:
         faces_ = np.ascontiguousarray(
             faces_[:, [0, 2, 1]]
         )  # keep the outside facing the camera under mirroring
-    normals = _smooth_normals(world, faces_)
+    normals = _smooth_normals(world, faces_) if with_normals else np.zeros_like(world)
     return DisplacedMesh(
         position=world.astype(np.float32),
         normal=normals.astype(np.float32),
@@ -313,6 +403,7 @@ def build(
             faces_, dtype=np.int32
         ),  # GPUIndexBuf takes C order only; the mirror swap is not
         level=int(level),
+        face=patch_of_vertex,
     )
 
 

@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 from pixel_displacement import cli
-from pixel_displacement.bake import demo_scenes
+from pixel_displacement.bake import cycles_reference, demo_scenes
 from pixel_displacement.core import camera as camera_mod
 from pixel_displacement.core import comparison, displaced_mesh, height_maps, heightfield, metrics
 from pixel_displacement.core import shell as shell_mod
@@ -116,7 +116,9 @@ def test_fine_subdivision_agrees_with_the_exact_reference(gpu_info):
     field_ = heightfield.from_raw(height_maps.make("rock_noise", 64), "REPEAT")
     surf, src = _plane(field_)
     gt = ground_truth.build_ground_truth([src], VIEW, texels_per_segment=0.25)
-    assert gt.levels["plane"] == 363  # ceil(64 * sqrt(2) / 0.25): the diagonal edge sets the level
+    # ceil(64 * sqrt(2) / 0.25) = 363 for the texels; half a pixel asks 400 (the diagonal, clipped to the
+    # screen's 200 px): the finer wins, within the budget.
+    assert gt.levels["plane"] == gt.needed_levels["plane"] == 400
     result = ground_truth.render_ground_truth(gt, VIEW)
     ref = accuracy.reference([surf], VIEW, MethodSettings())
     both = result.mask & ref.mask
@@ -126,15 +128,35 @@ def test_fine_subdivision_agrees_with_the_exact_reference(gpu_info):
     assert cov["holes"] + cov["extra"] <= 0.001 * cov["ref_hits"]
 
 
-def test_too_many_triangles_is_refused_before_building():
+def test_a_triangle_budget_below_the_map_dices_coarser_and_says_by_how_much():
+    """No level cap: the budget decides.  256^2 bricks on one quad ask level 363 (the diagonal, a texel per
+    micro-edge; about 263k triangles); a 1000-triangle budget builds level 22 and states the shortfall; a
+    budget below the coarsest dicing (2 triangles) is refused before anything is built."""
     field_ = heightfield.from_raw(height_maps.make("bricks", 256), "REPEAT")
     _, src = _plane(field_)
+    gt = ground_truth.build_ground_truth([src], VIEW, max_triangles=1000)
+    assert 500 <= gt.triangles <= 1000
+    (short,) = gt.coarser_than_asked().values()
+    assert short["level"] < short["needed_level"] and short["needed_triangles"] > 1000
+    assert short["max_triangles"] == 1000 and short["texels_per_segment"] > 1.0
     try:
-        ground_truth.build_ground_truth([src], VIEW, max_triangles=1000)
+        ground_truth.build_ground_truth([src], VIEW, max_triangles=1)
     except displaced_mesh.TooManyTriangles as error:
         assert "--max-triangles" in str(error)
     else:
-        raise AssertionError("a 500k-triangle mesh passed a 1000-triangle limit")
+        raise AssertionError("a 2-triangle mesh passed a 1-triangle limit")
+
+
+def test_the_ground_truth_is_diced_to_half_a_pixel_where_the_budget_allows():
+    """A smooth map of 16^2 texels seen up close: a texel per micro-edge would be level 23 (the diagonal);
+    half a pixel on screen asks more, and the default budget gives it."""
+    field_ = heightfield.from_raw(height_maps.make("rock_noise", 16), "REPEAT")
+    _, src = _plane(field_)
+    gt = ground_truth.build_ground_truth([src], VIEW)
+    (name,) = gt.levels
+    assert gt.coarser_than_asked() == {}
+    assert gt.levels[name] == gt.needed_levels[name] > 23
+    assert gt.pixel_edges[name] / gt.levels[name] <= displaced_mesh.MAX_PIXELS_PER_SEGMENT
 
 
 def _snapshot() -> dict:
@@ -391,3 +413,112 @@ def test_the_report_says_which_surfaces_are_curved(addon, gpu_info, tmp_path):
     assert by_model["PD_demo_tiny_plane"]["model"] == "flat"
     sphere = by_model["Sphere"]
     assert sphere["model"] == "curved" and sphere["curved_faces"] == sphere["faces"] == 72
+
+
+# Issue 21's targets for the exact methods against Cycles' passes (coverage mismatch in % of the pixels
+# Cycles covers, depth in % of the displacement range): issue 12's, which the ground truth meets on the curved
+# proof's scenes (tests/test_cycles_curved.py).
+CYCLES_MAX_MISMATCH_PCT = 0.5
+CYCLES_MAX_DEPTH_P99_PCT = 1.0
+
+
+def test_a_large_view_gets_coarser_cycles_micro_polygons_not_a_render_out_of_memory():
+    """Full HD fully covered would dice 100 M micro-triangles at 0.2 px: the judge coarsens to its budget."""
+    assert cycles_reference.pixel_size_for(20_000) == cycles_reference.ADAPTIVE_PIXEL_SIZE
+    size = cycles_reference.pixel_size_for(1920 * 1080)
+    assert size > 0.5 and 2 * 1920 * 1080 / size**2 <= cycles_reference.MAX_MICRO_TRIANGLES * 1.001
+
+
+def _cycles_scene(kind: str) -> None:
+    """A flat displaced plane (grazing toward the back) or a smooth UV sphere, each with its camera."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    if kind == "flat":
+        image = demo_scenes.height_image("tiny", "bricks", 64)
+        obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
+        obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+        scene.collection.objects.link(obj)
+        _add_camera(scene, (-2.6, 1.6), 58.0)
+    else:
+        image = demo_scenes.height_image("tiny", "smooth_noise", 64)
+        bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8, radius=1.0)
+        bpy.ops.object.shade_smooth()
+        bpy.context.object.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+        _add_camera(scene, (-3.2, 1.6), 63.0)
+
+
+@pytest.mark.parametrize("kind", ["flat", "curved"])
+def test_cycles_judges_every_method_pixel_by_pixel(addon, gpu_info, tmp_path, capsys, kind):
+    """Cycles' passes (true displacement, adaptive 0.5 px, centre rays) judge every row: the exact walk
+    meets the targets above, bump mapping (no relief) misses the depth target by far, and each row's
+    sheet gets the error image against Cycles."""
+    import json
+
+    _cycles_scene(kind)
+    out = tmp_path / "report"
+    code = cli.main(
+        ["bake", "--out", str(out), "--methods", "CELLS", "BUMP", "--resolution", "192x144"]
+        + ["--cycles-samples", "1", "--repeats", "1"]
+    )
+    printed = capsys.readouterr()
+    assert code == 0, printed.err
+    results = json.loads((out / "results.json").read_text())
+    assert results["schema_version"] == 2
+    assert results["cycles"]["covered_pixels"] > 1500, results["cycles"]
+    assert results["cycles"]["adaptive_pixel_size"] == cycles_reference.ADAPTIVE_PIXEL_SIZE
+    rows = {row["method_id"]: row for row in results["methods"]}
+    for row in rows.values():
+        c = row["vs_cycles"]
+        print(kind, row["label"], c)
+        assert set(c) >= {
+            "coverage_mismatch_pct",
+            "depth_p50_pct",
+            "depth_p95_pct",
+            "depth_p99_pct",
+            "normal_p95_deg",
+            "uv_p99_texels",
+        }
+        assert (out / row["files"]["cycles_error"]).is_file()
+    print(kind, "ground truth", results["ground_truth"]["vs_cycles"])
+    exact = rows["CELLS"]["vs_cycles"]
+    assert exact["coverage_mismatch_pct"] <= CYCLES_MAX_MISMATCH_PCT, exact
+    assert exact["depth_p99_pct"] <= CYCLES_MAX_DEPTH_P99_PCT, exact
+    assert rows["BUMP"]["vs_cycles"]["depth_p99_pct"] > 5 * CYCLES_MAX_DEPTH_P99_PCT, rows["BUMP"]
+    # The mesh diced for the view (half a pixel here, within the budget) is a truth the exact walk meets to the
+    # issue's 0.1 texel (measured 0.089 flat, 0.0046 curved); on the curved scene Blender's image test passes
+    # too (0.03% failing), on the flat bricks it fails at 2.3% (the walls' texel kinks: see the image test
+    # below, which passes against a quarter-texel mesh).
+    assert rows["CELLS"]["vs_ground_truth"]["uv_error_texels"]["p99"] <= 0.1, rows["CELLS"]["vs_ground_truth"]
+    assert not results["ground_truth"]["coarser_than_asked"]
+    if kind == "curved":
+        assert rows["CELLS"]["image_test"]["passed"] and not rows["BUMP"]["image_test"]["passed"]
+    html = (out / "report.html").read_text()
+    assert "vs Cycles" in html and "depth error against Cycles" in html
+
+
+def test_the_image_test_passes_an_exact_method_and_fails_a_wrong_one(addon, gpu_info, tmp_path, capsys):
+    """Blender's image test (0.016 per pixel, 1% of pixels) against the mesh shaded with the preview's own
+    model: the exact cell walk passes; bump mapping (no relief) and plain parallax (one fetch) fail.
+    The mesh is diced at a quarter texel so its own tessellation stays under the test's threshold."""
+    import json
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    image = demo_scenes.height_image("tiny", "bricks", 32)
+    obj = demo_scenes._grid_object("tiny_plane", 1, 1, (2.0, 2.0), (1.0, 1.0))
+    obj.data.materials.append(demo_scenes.displacement_material("tiny", image, 0.1))
+    scene.collection.objects.link(obj)
+    _add_camera(scene, (-3.0, 2.0), 55.0)
+    out = tmp_path / "report"
+    code = cli.main(
+        ["bake", "--out", str(out), "--methods", "CELLS", "PARALLAX", "BUMP", "--resolution", "128x96"]
+        + ["--no-cycles", "--repeats", "1", "--texels-per-segment", "0.25"]
+    )
+    assert code == 0, capsys.readouterr().err
+    rows = {
+        r["method_id"]: r["image_test"] for r in json.loads((out / "results.json").read_text())["methods"]
+    }
+    for method, test in rows.items():
+        print(method, test)
+    assert rows["CELLS"]["passed"], rows["CELLS"]
+    assert not rows["BUMP"]["passed"] and not rows["PARALLAX"]["passed"], rows

@@ -159,16 +159,19 @@ def _job(scene, out, **options) -> bake_job.BakeJob:
 def test_a_ground_truth_capped_below_the_map_is_stated_and_its_figures_marked(
     addon, gpu_info, tmp_path, capsys
 ):
-    """1024 texels on one quad need level 1449 (the diagonal); the cap is 512: the CLI and report say so."""
+    """1024 texels on one quad ask level 1449 (the diagonal), 4.2M triangles; within a budget of 100,000 the
+    mesh is diced coarser, and the CLI and report say by how much."""
     tiny_scene(1024)
-    assert cli.main(["bake", "--out", str(tmp_path), *FAST]) == 0
+    assert cli.main(["bake", "--out", str(tmp_path), *FAST, "--max-triangles", "100000"]) == 0
     err = capsys.readouterr().err
-    assert "capped at level 512 (the height map needs 1449)" in err
+    assert "coarser than asked: level" in err and "where 1449 would give" in err and "100,000" in err
     results = json.loads((tmp_path / "results.json").read_text())
     capped = results["ground_truth"]["coarser_than_asked"]
-    assert [c["level"] for c in capped.values()] == [512] and results["complete"] is True
+    (c,) = capped.values()
+    assert c["level"] < 1449 == c["needed_level"] and c["needed_triangles"] > 100_000
+    assert results["complete"] is True and results["ground_truth"]["triangles"] <= 100_000
     html = (tmp_path / "report.html").read_text()
-    assert "coarser than the height map" in html and f"{report.LIMITED_MARK}</td>" in html
+    assert "coarser than asked" in html and f"{report.LIMITED_MARK}</td>" in html
 
 
 def test_a_ground_truth_at_full_resolution_is_not_marked(addon, gpu_info, tmp_path):
@@ -428,6 +431,11 @@ def test_the_automatic_method_is_baked_with_what_it_picked_and_why(addon, gpu_in
         assert "because" not in row["chosen_by"] and ": " in row["chosen_by"]
         assert row["vs_reference"]["uv_error_texels"]["p99"] <= target
     html = (tmp_path / "report.html").read_text()
-    assert "The <b>Automatic</b> method" in html and rows[0]["chosen_by"].partition(": ")[0] in html
+    # "Which method to pick" per target: Automatic's pick, and the table's fastest fixed row meeting it (none
+    # here: the only rows are Automatic's).
+    assert "<b>Automatic</b> method (the panel's default) picked" in html
+    for row, target in zip(rows, ("0.5", "0.05")):
+        assert f"target {target} texel: <b>{row['chosen_by'].partition(': ')[0]}</b>" in html
+        assert f"No fixed row of the table meets {target} texel" in html
     with pytest.raises(ValueError, match="error target"):
         comparison.parse_methods(["AUTO:0"])
