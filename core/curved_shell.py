@@ -23,7 +23,10 @@ Affine faces have c = 0 and take one chord, which is exact there.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import hashlib
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +70,11 @@ SAMPLE_CHORDS = (
     (11, 13),
 )
 CHORD_SAMPLE_NEWTON = 5
+# Faces whose sample points are inverted together: 2048 faces x 32 points keep a Newton step's temporaries
+# (some 60 arrays of 0.5 MiB) in the last-level cache and the memory small on 100k-face meshes.
+CHORD_BLOCK_FACES = 2048
+# A Newton step in (s, t) below this is float64 round-off of parameters of order 1.
+SETTLED_STEP = 1e-14
 
 
 @dataclass(frozen=True)
@@ -95,41 +103,41 @@ class CurvedShell:
         }
 
 
-def _tex_point(mesh: PatchMesh, face, s, t, d, d_lo, d_hi, texels):
-    pt = patches.evaluate(mesh, face, s, t)
-    thickness = max(d_hi - d_lo, 1e-30)
-    return np.concatenate(
-        [pt.uv * texels / CHORD_TOLERANCE_TEXELS, ((d - d_lo) / thickness / CHORD_TOLERANCE_Z)[..., None]],
-        axis=-1,
-    )
-
-
 def chord_constants(
-    mesh: PatchMesh, planes: np.ndarray, d_lo: float, d_hi: float, texels: tuple[int, int], affine: np.ndarray
+    mesh: PatchMesh,
+    planes: np.ndarray,
+    d_lo: float,
+    d_hi: float,
+    texels: tuple[int, int],
+    affine: np.ndarray,
+    hull: np.ndarray | None = None,
 ) -> np.ndarray:
-    """sqrt of each face's largest chord-midpoint deviation per squared length (tolerance units)."""
+    """sqrt of each face's largest chord-midpoint deviation per squared length (tolerance units).
+
+    ``hull``: every face's patches.hull_vertices(planes, kind) when the caller has them."""
     F = mesh.face_count
     out = np.zeros(F)
     curved = np.nonzero(~affine)[0]
     if curved.size == 0:
         return out
-    hull = patches.hull_vertices(planes[curved], mesh.kind[curved])  # (C, 8, 3)
+    if hull is None:
+        hull = patches.hull_vertices(planes[curved], mesh.kind[curved])  # (C, 8, 3)
+    else:
+        hull = hull[curved]
     # Sample chords through the hull (corners 0-3 on the top, 4-7 below them): the verticals, the top's
     # and the bottom's diagonals, the space diagonals, and the space diagonals pulled halfway to the
     # centre (chords that stay inside the volume).  Grazing and steep rays both bend most along these.
-    centre = np.nanmean(hull, axis=1, keepdims=True)
+    centre = _nanmean_corners(hull)[:, None, :]
     points = np.concatenate([hull, 0.5 * (hull + centre)], axis=1)  # (C, 16, 3)
     i = np.array(SAMPLE_CHORDS)[:, 0]
     j = np.array(SAMPLE_CHORDS)[:, 1]
     a, b = points[:, i], points[:, j]  # (C, P, 3)
     C, P = a.shape[0], a.shape[1]
-    face = np.repeat(curved, P)
-    tex = []
-    for x in (a, 0.5 * (a + b), b):
-        s, t, d, ok = patches.invert(mesh, face, x.reshape(-1, 3), iterations=CHORD_SAMPLE_NEWTON)
-        tx = _tex_point(mesh, face, s, t, d, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
-        tex.append(np.where(ok[:, None], tx, np.nan))
-    deviation = np.linalg.norm(0.5 * (tex[0] + tex[2]) - tex[1], axis=-1)
+    # Each of the 16 points is inverted once (chords share their ends), then the chords' midpoints.
+    x = np.concatenate([points, 0.5 * (a + b)], axis=1)  # (C, 16 + P, 3)
+    tex = _texture_points(mesh, curved, x, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
+    tex_a, tex_mid, tex_b = tex[:, i], tex[:, points.shape[1] :], tex[:, j]
+    deviation = np.linalg.norm(0.5 * (tex_a + tex_b) - tex_mid, axis=-1).reshape(-1)
     length2 = np.sum((b - a) ** 2, axis=-1).reshape(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         per = np.where(length2 > 0, deviation / length2, 0.0).reshape(C, P)
@@ -138,6 +146,161 @@ def chord_constants(
         * np.nan_to_num(np.nanmax(np.where(np.isnan(per), -np.inf, per), axis=1), nan=0.0, neginf=0.0)
     )
     return out
+
+
+def _texture_points(
+    mesh: PatchMesh, faces: np.ndarray, x: np.ndarray, d_lo: float, d_hi: float, texels: np.ndarray
+) -> np.ndarray:
+    """(C, K, 3) points x (C, K, 3) of faces (C,) in texture space, in tolerance units: uv in
+    CHORD_TOLERANCE_TEXELS, height in CHORD_TOLERANCE_Z of the shell's thickness; NaN where the
+    inversion does not converge.  Faces go in blocks of one kind (triangle or quad)."""
+    thickness = max(d_hi - d_lo, 1e-30)
+    tex = np.empty(x.shape)  # every face is a triangle or a quad: every row is written
+    kinds = mesh.kind[faces]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for kind in (patches.TRIANGLE, QUAD):
+            rows_of_kind = np.nonzero(kinds == kind)[0]
+            for start in range(0, rows_of_kind.size, CHORD_BLOCK_FACES):
+                rows = rows_of_kind[start : start + CHORD_BLOCK_FACES]
+                f = faces[rows]
+                # Laid out (K, B): points down, faces across, so per-face values broadcast along rows.
+                corners = tuple(
+                    np.ascontiguousarray(a[f].transpose(1, 2, 0)) for a in (mesh.position, mesh.normal)
+                )
+                uv = np.ascontiguousarray(mesh.uv[f].transpose(1, 2, 0))
+                size = np.linalg.norm(mesh.position[f].max(axis=1) - mesh.position[f].min(axis=1), axis=-1)
+                points = np.ascontiguousarray(x[rows].transpose(2, 1, 0))  # (3, K, B)
+                u, v, d, ok = _invert_block(kind == QUAD, *corners, uv, size, points, CHORD_SAMPLE_NEWTON)
+                block = np.stack(
+                    [
+                        u * texels[0] / CHORD_TOLERANCE_TEXELS,
+                        v * texels[1] / CHORD_TOLERANCE_TEXELS,
+                        (d - d_lo) / thickness / CHORD_TOLERANCE_Z,
+                    ],
+                    axis=-1,
+                )
+                tex[rows] = np.where(ok[..., None], block, np.nan).transpose(1, 0, 2)
+    return tex
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _polynomial(corners: np.ndarray, quad: bool) -> tuple:
+    """A face's corner values (4, c, B) as a polynomial in (s, t), coefficients (c, B) each: a quad's
+    bilinear c0 + s c_s + t c_t + s t c_st (its corner weights expanded), a triangle's c0 + s c_s + t c_t."""
+    c0 = corners[0]
+    if not quad:
+        return c0, corners[1] - c0, corners[2] - c0, None
+    return c0, corners[1] - c0, corners[3] - c0, ((c0 - corners[1]) + corners[2]) - corners[3]
+
+
+def _value(coefficients: tuple, s: np.ndarray, t: np.ndarray) -> tuple:
+    c0, c_s, c_t, c_st = coefficients
+    if c_st is None:
+        return tuple(c0[i] + s * c_s[i] + t * c_t[i] for i in range(c0.shape[0]))
+    st = s * t
+    return tuple(c0[i] + s * c_s[i] + t * c_t[i] + st * c_st[i] for i in range(c0.shape[0]))
+
+
+def _derivatives(coefficients: tuple, s: np.ndarray, t: np.ndarray) -> tuple:
+    _, c_s, c_t, c_st = coefficients
+    if c_st is None:
+        return c_s, c_t
+    return tuple(c_s[i] + t * c_st[i] for i in range(3)), tuple(c_t[i] + s * c_st[i] for i in range(3))
+
+
+def _invert_block(
+    quad: bool,
+    position: np.ndarray,
+    normal: np.ndarray,
+    uv: np.ndarray,
+    size: np.ndarray,
+    x: np.ndarray,
+    iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, d, converged), each (K, B), of points x (3, K, B) in B faces of one kind (corners (4, c, B)):
+    patches.invert's Newton steps towards x = P(s, t) + n(s, t) d from its affine guess (the same
+    formulas), every operation one array operation over the block's points."""
+    P, N, UV = _polynomial(position, quad), _polynomial(normal, quad), _polynomial(uv, quad)
+    c0, e_s, e_t = P[0], P[1], P[2]
+    nmean = (((normal[0] + normal[1]) + normal[2]) + normal[3]) / 4.0
+    nlen = np.sqrt(_dot(nmean, nmean))
+    nbar = nmean / np.where(nlen > 0.0, nlen, 1.0)
+    # The affine guess (patches._affine_guess): x = origin + [e_s e_t nbar] (s, t, d), inverted once per
+    # face; a face whose corner-0 edges are degenerate uses its mean derivatives about its centre, and
+    # where those are too, the centre with the offset along the mean normal.
+    scale = np.sqrt(_dot(e_s, e_s)) * np.sqrt(_dot(e_t, e_t))
+    bad = ~(np.abs(_dot(e_s, _cross(e_t, nbar))) > 1e-12 * scale) | (scale == 0)
+    origin, st0, cols, bad2 = c0, 0.0, (e_s, e_t, nbar), None
+    if bad.any():
+        if quad:
+            centre = (((position[0] + position[1]) + position[2]) + position[3]) / 4.0
+            m_s = 0.5 * (((position[1] - position[0]) + position[2]) - position[3])
+            m_t = 0.5 * (((position[3] - position[0]) + position[2]) - position[1])
+        else:
+            centre = ((position[0] + position[1]) + position[2]) / 3.0
+            m_s, m_t = e_s, e_t
+        scale2 = np.sqrt(_dot(m_s, m_s)) * np.sqrt(_dot(m_t, m_t))
+        bad2 = bad & (~(np.abs(_dot(m_s, _cross(m_t, nbar))) > 1e-12 * scale2) | (scale2 == 0))
+        cols = (np.where(bad, m_s, e_s), np.where(bad, m_t, e_t), nbar)
+        origin = np.where(bad, centre, c0)
+        st0 = np.where(bad, 0.5 if quad else 1.0 / 3.0, 0.0)
+    a, b, c = cols
+    bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
+    det = _dot(a, bc)
+    inv = 1.0 / np.where(det != 0.0, det, 1.0)
+    rhs = tuple(x[i] - origin[i] for i in range(3))
+    s = st0 + _dot(tuple(v * inv for v in bc), rhs)
+    t = st0 + _dot(tuple(v * inv for v in ca), rhs)
+    d = _dot(tuple(v * inv for v in ab), rhs)
+    if bad2 is not None and bad2.any():
+        s, t, d = np.where(bad2, st0, s), np.where(bad2, st0, t), np.where(bad2, _dot(rhs, nbar), d)
+
+    def unit_normal(s, t):
+        n = _value(N, s, t)
+        length = np.sqrt(_dot(n, n))
+        length = np.where(length > 1e-300, length, 1e-300)
+        return tuple(c / length for c in n), length
+
+    for _ in range(iterations):
+        n, length = unit_normal(s, t)
+        p = _value(P, s, t)
+        p_s, p_t = _derivatives(P, s, t)
+        # d n / d s of the normalised normal: the tangential part of d N / d s over |N|.
+        n_s, n_t = (
+            tuple((dN[i] - n[i] * proj) / length for i in range(3))
+            for dN in _derivatives(N, s, t)
+            for proj in (_dot(n, dN),)
+        )
+        r = tuple(x[i] - (p[i] + n[i] * d) for i in range(3))
+        j_s = tuple(p_s[i] + n_s[i] * d for i in range(3))
+        j_t = tuple(p_t[i] + n_t[i] * d for i in range(3))
+        # Cramer's rule on [j_s j_t n] (ds, dt, dd) = r (patches._solve3).
+        tn = _cross(j_t, n)
+        det = _dot(j_s, tn)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        ds = _dot(r, tn) * inv
+        dt = _dot(j_s, _cross(r, n)) * inv
+        dd = _dot(j_s, _cross(j_t, r)) * inv
+        s, t, d = s + ds, t + dt, d + dd
+        # Quadratic convergence: once no step moves a point by more than round-off, later steps only
+        # stir round-off (NaN steps, from points with no hull corner, count as settled).
+        if not (np.abs(ds) > SETTLED_STEP).any() and not (np.abs(dt) > SETTLED_STEP).any():
+            if not (np.abs(dd) > SETTLED_STEP * size).any():
+                break
+    n, _ = unit_normal(s, t)
+    p = _value(P, s, t)
+    residual = tuple(x[i] - (p[i] + n[i] * d) for i in range(3))
+    converged = np.sqrt(_dot(residual, residual)) <= 1e-9 * np.maximum(size, 1e-30)
+    u, v = _value(UV, s, t)
+    return u, v, d, converged
 
 
 def open_edges(mesh: PatchMesh) -> np.ndarray:
@@ -174,71 +337,101 @@ def _edge_bits(mesh: PatchMesh, *, with_uv: bool) -> np.ndarray:
         steps += [1e-7, 1e-7]  # UVs agree to float32 round-off of a shared corner
     step = np.asarray(steps)
     rows = np.arange(F)
-    full_keys, half_keys, second_keys, owners, bits = [], [], [], [], []
+    # Every edge's ends and midpoint, quantised to the matching step, as one id per distinct point; an edge
+    # (or half edge) is then the unordered pair of its ends' ids.
+    ends_a, ends_b, owners, bits = [], [], [], []
     for k in range(4):
         valid = k < n
-        a = points[rows, k][valid]
-        b = points[rows, (k + 1) % n][valid]
-        full_keys.append(_edge_key(a, b, step))
-        half_keys.append(_edge_key(a, 0.5 * (a + b), step))
-        second_keys.append(_edge_key(0.5 * (a + b), b, step))
+        ends_a.append(points[rows, k][valid])
+        ends_b.append(points[rows, (k + 1) % n][valid])
         owners.append(rows[valid])
         bits.append(np.full(int(valid.sum()), 1 << k))
-    full, half, second = np.concatenate(full_keys), np.concatenate(half_keys), np.concatenate(second_keys)
+    a, b = np.concatenate(ends_a), np.concatenate(ends_b)
     owner, bit = np.concatenate(owners), np.concatenate(bits)
-    # Owners of every key: whole edges and both halves alike.
-    seen: dict[bytes, set] = {}
-    for keys in (full, half, second):
-        for key, who in zip(map(bytes, keys), owner.tolist()):
-            seen.setdefault(key, set()).add(who)
-    shared = np.array(
-        [
-            any(len(seen[k]) >= 2 for k in ks)
-            for ks in zip(map(bytes, full), map(bytes, half), map(bytes, second))
-        ],
-        dtype=bool,
-    )
+    E = a.shape[0]
+    quantised = np.rint(np.concatenate([a, b, 0.5 * (a + b)]) / step).astype(np.int64)
+    ids = _row_groups(quantised)
+    id_a, id_b, id_mid = ids[:E], ids[E : 2 * E], ids[2 * E :]
+    count = np.int64(ids.max() + 1)
+
+    def pair(p, q):
+        return np.minimum(p, q) * count + np.maximum(p, q)
+
+    # Shared: the whole edge's key or one of its halves' has two owners or more (a quad beside an n-gon's
+    # half edges).  Keys are grouped, then each key's distinct owners counted.
+    group = _value_groups(np.concatenate([pair(id_a, id_b), pair(id_a, id_mid), pair(id_mid, id_b)]))
+    keyed_owner = np.sort(group * np.int64(F) + np.tile(owner, 3))
+    distinct = np.ones(keyed_owner.shape[0], dtype=bool)
+    distinct[1:] = keyed_owner[1:] != keyed_owner[:-1]
+    owners_of_key = np.bincount(keyed_owner[distinct] // F, minlength=int(group.max()) + 1)
+    shared = (owners_of_key[group] >= 2).reshape(3, -1).any(axis=0)
     out = np.zeros(F, dtype=np.int64)
     np.bitwise_or.at(out, owner[shared], bit[shared])
     return out
 
 
-def _edge_key(a: np.ndarray, b: np.ndarray, step) -> np.ndarray:
-    qa, qb = np.rint(a / step).astype(np.int64), np.rint(b / step).astype(np.int64)
-    less = _lex_less(qa, qb)[:, None]
-    return np.concatenate([np.where(less, qa, qb), np.where(less, qb, qa)], axis=1)
+def _row_mix(rows: np.ndarray) -> np.ndarray:
+    """(N,) uint64: the columns of integer rows mixed (multiply and xor-shift per column)."""
+    with np.errstate(over="ignore"):
+        mix = np.zeros(rows.shape[0], dtype=np.uint64)
+        for c in range(rows.shape[1]):
+            mix = (mix ^ rows[:, c].astype(np.uint64)) * np.uint64(0x9E3779B97F4A7C15 + 2 * c)
+            mix ^= mix >> np.uint64(29)
+    return mix
 
 
-def _lex_less(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise lexicographic a < b of integer (N, C) arrays."""
-    less = np.zeros(a.shape[0], dtype=bool)
-    equal = np.ones(a.shape[0], dtype=bool)
-    for c in range(a.shape[1]):
-        less |= equal & (a[:, c] < b[:, c])
-        equal &= a[:, c] == b[:, c]
-    return less
+def _value_groups(values: np.ndarray) -> np.ndarray:
+    """(N,) ids 0.. of a 1-D array's distinct values, equal where the values are (np.unique's inverse, by
+    one sort: faster here than numpy's hashed unique)."""
+    order = np.argsort(values)
+    sorted_values = values[order]
+    new = np.ones(values.shape[0], dtype=bool)
+    new[1:] = sorted_values[1:] != sorted_values[:-1]
+    ids = np.empty(values.shape[0], dtype=np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return ids
 
 
-def _polytope_triangles(hull: np.ndarray, kind: np.ndarray) -> np.ndarray:
-    """(F, 12, 3) corner indices into each face's 8 hull vertices, two triangles per side."""
-    quad = np.array(
-        [
-            [0, 1, 2],
-            [0, 2, 3],
-            [4, 6, 5],
-            [4, 7, 6],
-            [0, 4, 5],
-            [0, 5, 1],
-            [1, 5, 6],
-            [1, 6, 2],
-            [2, 6, 7],
-            [2, 7, 3],
-            [3, 7, 4],
-            [3, 4, 0],
-        ]
-    )
-    # A triangle's corner 3 repeats corner 2: its quad side 2-3 and the second cap halves degenerate.
-    return np.broadcast_to(quad, (kind.shape[0], 12, 3))
+def _row_groups(rows: np.ndarray) -> np.ndarray:
+    """(N,) an id per row of the integer array ``rows`` (N, C), equal exactly where the rows are equal.
+
+    Sorted by a 64-bit mix of each row's columns (one sort instead of one per column); rows of equal mix
+    are then checked equal, and in the (astronomically rare) case two different rows share a mix, every
+    column is sorted instead."""
+    if rows.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    mix = _row_mix(rows)
+    order = np.argsort(mix)
+    sorted_rows, sorted_mix = rows[order], mix[order]
+    same_mix = sorted_mix[1:] == sorted_mix[:-1]
+    same_row = (sorted_rows[1:] == sorted_rows[:-1]).all(axis=1)
+    if not np.array_equal(same_mix, same_row):
+        order = np.lexsort(tuple(rows[:, c] for c in reversed(range(rows.shape[1]))))
+        sorted_rows = rows[order]
+        same_row = (sorted_rows[1:] == sorted_rows[:-1]).all(axis=1)
+    ids = np.empty(rows.shape[0], dtype=np.int64)
+    ids[order] = np.concatenate([[0], np.cumsum(~same_row)])
+    return ids
+
+
+# Each polytope's 12 triangles as corner indices into its 8 hull vertices, two per side.  A triangle's
+# corner 3 repeats corner 2: its quad side 2-3 and the second cap halves degenerate (and are dropped).
+_POLYTOPE_TRIANGLES = np.array(
+    [
+        [0, 1, 2],
+        [0, 2, 3],
+        [4, 6, 5],
+        [4, 7, 6],
+        [0, 4, 5],
+        [0, 5, 1],
+        [1, 5, 6],
+        [1, 6, 2],
+        [2, 6, 7],
+        [2, 7, 3],
+        [3, 7, 4],
+        [3, 4, 0],
+    ]
+)
 
 
 def face_tops(mesh: PatchMesh, field: HeightField) -> np.ndarray:
@@ -247,46 +440,56 @@ def face_tops(mesh: PatchMesh, field: HeightField) -> np.ndarray:
     bilinear filtering (core/pyramids.query_minmax)."""
     if mesh.face_count == 0:
         return np.zeros(0)
-    pyr = pyramids.build_minmax_pyramid(field)
+    pyr = _pyramid_of(field)
     uv_lo, uv_hi = mesh.uv.min(axis=1), mesh.uv.max(axis=1)
     _, hi = pyramids.query_minmax(pyr, uv_lo[:, 0], uv_lo[:, 1], uv_hi[:, 0], uv_hi[:, 1])
     return np.clip(np.asarray(hi, dtype=np.float64), 0.0, 1.0)
 
 
+_PYRAMIDS: collections.OrderedDict = collections.OrderedDict()  # id(field) -> (field, its pyramid)
+_PYRAMIDS_KEPT = 4  # the fields drawn lately (one per material, usually)
+_PYRAMIDS_LOCK = threading.Lock()
+
+
+def _pyramid_of(field: HeightField) -> pyramids.MinMaxPyramid:
+    """The field's min/max pyramid, built once per field object (its entry holds the field, so the id
+    stays its own): an incremental update or a second mesh on the same map does not build it again."""
+    with _PYRAMIDS_LOCK:
+        kept = _PYRAMIDS.get(id(field))
+        if kept is not None and kept[0] is field:
+            _PYRAMIDS.move_to_end(id(field))
+            return kept[1]
+    pyr = pyramids.build_minmax_pyramid(field)
+    with _PYRAMIDS_LOCK:
+        _PYRAMIDS[id(field)] = (field, pyr)
+        while len(_PYRAMIDS) > _PYRAMIDS_KEPT:
+            _PYRAMIDS.popitem(last=False)
+    return pyr
+
+
 def build_curved_shell(
-    mesh: PatchMesh, d_lo: float, d_hi: float, texels: tuple[int, int], field: HeightField | None = None
+    mesh: PatchMesh,
+    d_lo: float,
+    d_hi: float,
+    texels: tuple[int, int],
+    field: HeightField | None = None,
+    *,
+    affine: np.ndarray | None = None,
 ) -> CurvedShell:
     """The polytopes, their face data and chord constants of one mesh's faces.
 
     With ``field`` each face's polytope ends at the highest displacement its own uv footprint reaches
     (what RMIP and tessellation-free displacement do with rectangle bounds): rays enter it later and
     fewer fragments overlap.  Its floor stays at the shell's floor, so a ray under a neighbour's surface
-    still enters it through their shared edge (a UV seam's step)."""
+    still enters it through their shared edge (a UV seam's step).  ``affine``: patches.affine_faces(mesh)
+    when the caller has it."""
     F = mesh.face_count
-    if d_hi <= d_lo:
-        d_hi = d_lo + 1e-6 * max(1.0, float(np.abs(mesh.position).max()) if F else 1.0)
-    top = d_hi if field is None else (d_lo + (d_hi - d_lo) * face_tops(mesh, field))[:, None]
-    planes = patches.face_planes(mesh, d_lo, top)
-    affine = patches.affine_faces(mesh)
-    chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine)
-    hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
-
-    rows = max(-(-F // FACES_PER_ROW), 1)
-    if rows > MAX_FACE_ROWS:
-        raise ValueError(
-            f"{F:,} faces: the curved preview draws at most {MAX_FACE_ROWS * FACES_PER_ROW:,} faces "
-            "per object (decimate it, or split it into objects)"
-        )
+    d_lo, d_hi = _shell_range(mesh, d_lo, d_hi)
+    rows = _face_rows(F)
+    planes, affine, hull, chord = _face_parts(mesh, d_lo, d_hi, texels, field, affine)
     data = np.zeros((rows * FACES_PER_ROW, FACE_TEXELS, 4), dtype=np.float64)
-    data[:F, 0:4, :3] = mesh.position
-    data[:F, 0:4, 3] = mesh.uv[..., 0]
-    data[:F, 4:8, :3] = mesh.normal
-    data[:F, 4:8, 3] = mesh.uv[..., 1]
-    data[:F, 8, 0] = mesh.kind
-    data[:F, 8, 1] = chord
-    data[:F, 8, 2] = open_edges(mesh)
-    data[:F, 8, 3] = seam_edges(mesh)
-    data[:F, 9:15] = planes
+    _write_faces(data, slice(0, F), mesh, chord, planes)
+    _write_edge_bits(data, mesh)
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     position, face_id, bounds = _placed(hull, mesh.kind, mesh.to_world)
     return CurvedShell(
@@ -301,6 +504,134 @@ def build_curved_shell(
         bounds=bounds,
         hull=hull,
     )
+
+
+def _shell_range(mesh: PatchMesh, d_lo: float, d_hi: float) -> tuple[float, float]:
+    if d_hi <= d_lo:  # a flat field: a hair of thickness, relative to the mesh's size
+        d_hi = d_lo + 1e-6 * max(1.0, float(np.abs(mesh.position).max()) if mesh.face_count else 1.0)
+    return d_lo, d_hi
+
+
+def _face_rows(F: int) -> int:
+    rows = max(-(-F // FACES_PER_ROW), 1)
+    if rows > MAX_FACE_ROWS:
+        raise ValueError(
+            f"{F:,} faces: the curved preview draws at most {MAX_FACE_ROWS * FACES_PER_ROW:,} faces "
+            "per object (decimate it, or split it into objects)"
+        )
+    return rows
+
+
+def _face_parts(
+    mesh: PatchMesh,
+    d_lo: float,
+    d_hi: float,
+    texels: tuple[int, int],
+    field: HeightField | None,
+    affine: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(planes, affine, hull, chord constants) of every face of ``mesh``: each face's own, from its own
+    corners (so a subset of faces gets the same rows as the whole mesh)."""
+    top = d_hi if field is None else (d_lo + (d_hi - d_lo) * face_tops(mesh, field))[:, None]
+    planes = patches.face_planes(mesh, d_lo, top)
+    affine = patches.affine_faces(mesh) if affine is None else affine
+    hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
+    chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine, hull)
+    return planes, affine, hull, chord
+
+
+def _write_faces(data: np.ndarray, rows, mesh: PatchMesh, chord: np.ndarray, planes: np.ndarray) -> None:
+    """The per-face texels of ``mesh``'s faces into rows ``rows`` of data (faces, FACE_TEXELS, 4)."""
+    data[rows, 0:4, :3] = mesh.position
+    data[rows, 0:4, 3] = mesh.uv[..., 0]
+    data[rows, 4:8, :3] = mesh.normal
+    data[rows, 4:8, 3] = mesh.uv[..., 1]
+    data[rows, 8, 0] = mesh.kind
+    data[rows, 8, 1] = chord
+    data[rows, 9:15] = planes
+
+
+def _write_edge_bits(data: np.ndarray, mesh: PatchMesh) -> None:
+    F = mesh.face_count
+    by_position = _edge_bits(mesh, with_uv=False)
+    data[:F, 8, 2] = by_position ^ _all_edge_bits(mesh)  # open_edges
+    data[:F, 8, 3] = by_position & ~_edge_bits(mesh, with_uv=True)  # seam_edges
+
+
+def updated_curved_shell(
+    previous: CurvedShell,
+    mesh: PatchMesh,
+    d_lo: float,
+    d_hi: float,
+    texels: tuple[int, int],
+    field: HeightField | None = None,
+) -> CurvedShell | None:
+    """``previous`` brought up to ``mesh`` by rebuilding only the faces whose corners changed (a vertex
+    move, a shape key, a modifier that keeps the topology), or None where it cannot be: other faces,
+    another face order, another shell range.  ``previous`` must have been built with the same field,
+    texels and lock; every face's rows are then what a full build gives (its chord constant to float64
+    round-off: core/curved_shell's Newton blocks stop on the block's own steps), the edge bits, which
+    match edges across the whole mesh, are recomputed for all faces."""
+    old = previous.patches
+    F = mesh.face_count
+    if (
+        F != old.face_count
+        or not np.array_equal(mesh.kind, old.kind)
+        or not np.array_equal(mesh.source_face, old.source_face)
+        or _shell_range(mesh, d_lo, d_hi) != previous.d_range
+    ):
+        return None
+    d_lo, d_hi = previous.d_range
+    changed = np.nonzero(
+        (mesh.position != old.position).any(axis=(1, 2))
+        | (mesh.normal != old.normal).any(axis=(1, 2))
+        | (mesh.uv != old.uv).any(axis=(1, 2))
+    )[0]
+    M = mesh.to_world
+    same_matrix = np.array_equal(M, old.to_world)
+    if changed.size == 0 and same_matrix:
+        return dataclasses.replace(previous, patches=mesh)
+    sub = patches.subset(mesh, changed)
+    planes, affine_sub, hull_sub, chord_sub = _face_parts(sub, d_lo, d_hi, texels, field)
+    data = previous.face_data.reshape(-1, FACE_TEXELS, 4).astype(np.float64)
+    _write_faces(data, changed, sub, chord_sub, planes)
+    _write_edge_bits(data, mesh)
+    affine, chord, hull = previous.affine.copy(), previous.chord_constant.copy(), previous.hull.copy()
+    affine[changed], chord[changed], hull[changed] = affine_sub, chord_sub, hull_sub
+    position, face_id, bounds = (
+        _placed_again(previous, changed, hull, M) if same_matrix else _placed(hull, mesh.kind, M)
+    )
+    return dataclasses.replace(
+        previous,
+        patches=mesh,
+        face_data=data.reshape(previous.face_data.shape).astype(np.float32),
+        position=position,
+        face_id=face_id,
+        disp_from_world=np.linalg.inv(M),
+        affine=affine,
+        chord_constant=chord,
+        bounds=bounds,
+        hull=hull,
+    )
+
+
+def _placed_again(previous: CurvedShell, changed: np.ndarray, hull: np.ndarray, M: np.ndarray):
+    """_placed(hull, kind, M) from the previous placement under the same M where only ``changed`` faces
+    moved: their triangles are placed and written over theirs when each keeps as many (else all again)."""
+    kind = previous.patches.kind
+    F = kind.shape[0]
+    position_sub, face_id_sub, _ = _placed(hull[changed], kind[changed], M)
+    counts = np.bincount(previous.face_id.astype(np.int64), minlength=F)
+    counts_sub = np.bincount(face_id_sub.astype(np.int64), minlength=changed.size)
+    if not np.array_equal(counts[changed], counts_sub):
+        return _placed(hull, kind, M)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    # Each changed face's vertex slots, in order: its start plus 0 .. count - 1.
+    offsets = np.arange(counts_sub.sum()) - np.repeat(np.cumsum(counts_sub) - counts_sub, counts_sub)
+    slots = np.repeat(starts[changed], counts_sub) + offsets
+    position = previous.position.copy()
+    position[slots] = position_sub
+    return position, previous.face_id, _world_bounds(hull, M)
 
 
 def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
@@ -318,14 +649,21 @@ def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
     )
 
 
+def _nanmean_corners(hull: np.ndarray) -> np.ndarray:
+    """np.nanmean(hull, axis=1) (a corner is NaN where its planes do not meet), without its copies when
+    no corner is NaN: the same sum over 8 corners divided by 8."""
+    if np.isnan(hull).any():
+        return np.nanmean(hull, axis=1)
+    return hull.sum(axis=1) / hull.shape[1]
+
+
 def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
     """(triangle positions, face ids, world bounds) of the polytopes under M, wound outward."""
     F = hull.shape[0]
     hull_world = hull @ M[:3, :3].T + M[:3, 3]
-    tri_idx = _polytope_triangles(hull, kind)
-    tris = np.take_along_axis(hull_world[:, None, :, :], tri_idx[..., None], axis=2)  # (F, 12, 3, 3)
+    tris = hull_world[:, _POLYTOPE_TRIANGLES]  # (F, 12, 3, 3)
     # Wind every triangle counter-clockwise seen from outside its polytope (gl_FrontFacing).
-    centre = np.nanmean(hull_world, axis=1)[:, None, :] if F else np.zeros((0, 1, 3))
+    centre = _nanmean_corners(hull_world)[:, None, :] if F else np.zeros((0, 1, 3))
     normal = np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0])
     inward = np.sum(normal * (tris.mean(axis=2) - centre), axis=-1) < 0
     tris[inward] = tris[inward][:, [0, 2, 1]]
@@ -333,13 +671,16 @@ def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
     keep = (area > 0) & np.isfinite(tris).all(axis=(2, 3))
     position = tris[keep].reshape(-1, 3).astype(np.float32)
     face_id = np.repeat(np.broadcast_to(np.arange(F)[:, None], keep.shape)[keep], 3).astype(np.float32)
+    return position, face_id, _world_bounds(hull, M, hull_world)
+
+
+def _world_bounds(hull: np.ndarray, M: np.ndarray, hull_world: np.ndarray | None = None):
+    if hull_world is None:
+        hull_world = hull @ M[:3, :3].T + M[:3, 3]
     finite = hull_world[np.isfinite(hull_world).all(axis=-1)]
-    bounds = (
-        (tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
-        if finite.size
-        else ((0.0,) * 3, (0.0,) * 3)
-    )
-    return position, face_id, bounds
+    if not finite.size:
+        return ((0.0,) * 3, (0.0,) * 3)
+    return (tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
 
 
 def curved_shell_for(
@@ -363,10 +704,16 @@ def curved_shell_for(
     mesh_patches = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
     # Faces with no area or no UV area are not displaced, as on the flat shell (which counts them).
     mesh_patches = patches.subset(mesh_patches, patches.nondegenerate_faces(mesh_patches))
-    if model == "AUTO" and not needs_curved_model(mesh_patches):
+    affine = patches.affine_faces(mesh_patches)
+    if model == "AUTO" and (not mesh_patches.face_count or affine.all()):  # needs_curved_model
         return None
     return build_curved_shell(
-        mesh_patches, float(displacement_range[0]), float(displacement_range[1]), texels, field=field
+        mesh_patches,
+        float(displacement_range[0]),
+        float(displacement_range[1]),
+        texels,
+        field=field,
+        affine=affine,
     )
 
 
@@ -375,8 +722,173 @@ def needs_curved_model(mesh: PatchMesh) -> bool:
     return bool(mesh.face_count) and not bool(patches.affine_faces(mesh).all())
 
 
+# ---- One build per mesh: the shells shared by the objects using it ---------------------------------
+
+
+def mesh_key(mesh) -> str:
+    """A hash of a ``core.shell.MeshArrays``' content: equal meshes (linked duplicates, instances), equal key."""
+    h = hashlib.blake2b(digest_size=16)
+    for name in (
+        "positions",
+        "loop_vertex",
+        "loop_uv",
+        "loop_normal",
+        "tri_loops",
+        "face_loop_start",
+        "face_loop_total",
+        "vertex_normal",
+    ):
+        a = getattr(mesh, name)
+        h.update(name.encode())
+        if a is not None:
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
+
+
+@dataclass
+class _Built:
+    shell: CurvedShell | None  # None: the AUTO model needs no curved shell for this mesh
+    mesh: object  # the MeshArrays it was built from (held: its id keys the memo below)
+
+
+class CurvedShellCache:
+    """Curved shells by what they are built from, shared by every object that uses the same mesh.
+
+    Key: the mesh arrays' content (mesh_key), the height field (its key, or its content hashed), the
+    displacement range, the texel counts, the model and the lock; with the displacement locked to the
+    object's scale (object space) the shell does not depend on the object's matrix, and each object gets
+    the one build placed under its own (``moved``); in world space the matrix is part of the key.
+    ``previous``: the mesh this object's shell was last built from; when the new mesh has the same
+    faces, only those whose corners changed are rebuilt (updated_curved_shell).
+
+    Thread-safe (one lock around the table; builds run outside it, so two threads asking for the same
+    new key may both build, and the later one is kept)."""
+
+    def __init__(self, kept: int = 8) -> None:
+        self.kept = kept
+        self._table: collections.OrderedDict[tuple, _Built] = collections.OrderedDict()
+        self._mesh_keys: collections.OrderedDict[int, tuple[object, str]] = collections.OrderedDict()
+        self._lock = threading.Lock()
+        self.builds = 0  # full builds
+        self.updates = 0  # incremental updates (updated_curved_shell)
+        self.hits = 0  # shells handed out without building
+
+    def stats(self) -> dict:
+        return {"shells": len(self._table), "builds": self.builds, "updates": self.updates, "hits": self.hits}
+
+    def clear(self) -> None:
+        with self._lock:
+            self._table.clear()
+            self._mesh_keys.clear()
+
+    def key_of(self, mesh) -> str:
+        """mesh_key(mesh), hashed once per MeshArrays object."""
+        with self._lock:
+            known = self._mesh_keys.get(id(mesh))
+            if known is not None and known[0] is mesh:
+                return known[1]
+        key = mesh_key(mesh)
+        with self._lock:
+            self._mesh_keys[id(mesh)] = (mesh, key)
+            while len(self._mesh_keys) > 4 * self.kept:
+                self._mesh_keys.popitem(last=False)
+        return key
+
+    def shell_for(
+        self,
+        mesh,
+        matrix_world: np.ndarray,
+        displacement_range: tuple[float, float],
+        texels: tuple[int, int],
+        *,
+        field: HeightField | None = None,
+        field_key: str | None = None,
+        lock_to_object_scale: bool = True,
+        model: str = "AUTO",
+        previous=None,
+    ) -> CurvedShell | None:
+        """curved_shell_for(...) of ``mesh``, built once per key (see the class)."""
+        if model == "FACETED":
+            return None
+        M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
+        if field is not None and field_key is None:
+            field_key = hashlib.blake2b(
+                np.ascontiguousarray(field.normalized).tobytes(), digest_size=16
+            ).hexdigest()
+            field_key += f"{field.wrap}{field.normalized.shape}"
+        params = (
+            field_key,
+            tuple(map(float, displacement_range)),
+            tuple(texels),
+            bool(lock_to_object_scale),
+            model,
+            None if lock_to_object_scale else M.tobytes(),
+        )
+        key = (self.key_of(mesh), *params)
+        with self._lock:
+            built = self._table.get(key)
+            if built is not None:
+                self._table.move_to_end(key)
+                self.hits += 1
+        if built is not None:
+            shell = built.shell
+            if shell is not None and lock_to_object_scale and not np.array_equal(shell.patches.to_world, M):
+                shell = moved(shell, M)
+            return shell
+        shell = None
+        if previous is not None and previous is not mesh:
+            previous_key = (self.key_of(previous), *params)
+            with self._lock:
+                before = self._table.get(previous_key)
+            if before is not None and before.shell is not None:
+                shell = self._updated(
+                    before.shell, mesh, M, displacement_range, texels, field, lock_to_object_scale, model
+                )
+        if shell is None:
+            shell = curved_shell_for(
+                mesh,
+                M,
+                displacement_range,
+                texels,
+                field=field,
+                lock_to_object_scale=lock_to_object_scale,
+                model=model,
+            )
+            with self._lock:
+                self.builds += 1
+        elif shell is _NOT_CURVED:
+            shell = None
+        with self._lock:
+            self._table[key] = _Built(shell, mesh)
+            while len(self._table) > self.kept:
+                self._table.popitem(last=False)
+        return shell
+
+    def _updated(self, before, mesh, M, displacement_range, texels, field, lock, model):
+        """The incremental update, or None (then a full build): _NOT_CURVED where AUTO finds every face
+        affine now."""
+        pm = patches.patch_mesh(mesh, M, lock_to_object_scale=lock)
+        pm = patches.subset(pm, patches.nondegenerate_faces(pm))
+        shell = updated_curved_shell(
+            before, pm, float(displacement_range[0]), float(displacement_range[1]), texels, field
+        )
+        if shell is None:
+            return None
+        with self._lock:
+            self.updates += 1
+        if model == "AUTO" and shell.affine.all():
+            return _NOT_CURVED
+        return shell
+
+
+_NOT_CURVED = object()  # an update found the AUTO model needs no curved shell any more
+
+
 __all__ = [
     "CurvedShell",
+    "CurvedShellCache",
     "FACE_TEXELS",
     "FACES_PER_ROW",
     "MAX_CHORDS",
@@ -384,6 +896,8 @@ __all__ = [
     "build_curved_shell",
     "chord_constants",
     "curved_shell_for",
+    "mesh_key",
     "moved",
     "needs_curved_model",
+    "updated_curved_shell",
 ]
