@@ -649,6 +649,11 @@ def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
     )
 
 
+_WOUND_TRIANGLES = np.concatenate(
+    [_POLYTOPE_TRIANGLES, _POLYTOPE_TRIANGLES[:, [0, 2, 1]]]
+)  # as drawn, swapped
+
+
 def _nanmean_corners(hull: np.ndarray) -> np.ndarray:
     """np.nanmean(hull, axis=1) (a corner is NaN where its planes do not meet), without its copies when
     no corner is NaN: the same sum over 8 corners divided by 8."""
@@ -661,26 +666,43 @@ def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
     """(triangle positions, face ids, world bounds) of the polytopes under M, wound outward."""
     F = hull.shape[0]
     hull_world = hull @ M[:3, :3].T + M[:3, 3]
-    tris = hull_world[:, _POLYTOPE_TRIANGLES]  # (F, 12, 3, 3)
-    # Wind every triangle counter-clockwise seen from outside its polytope (gl_FrontFacing).
+    corner = _POLYTOPE_TRIANGLES
+    v0, v1, v2 = (hull_world[:, corner[:, k]] for k in range(3))  # (F, 12, 3) each
+    # Wind every triangle counter-clockwise seen from outside its polytope (gl_FrontFacing): a triangle
+    # whose normal points at its polytope's centre swaps its corners 1 and 2.
     centre = _nanmean_corners(hull_world)[:, None, :] if F else np.zeros((0, 1, 3))
-    normal = np.cross(tris[:, :, 1] - tris[:, :, 0], tris[:, :, 2] - tris[:, :, 0])
-    inward = np.sum(normal * (tris.mean(axis=2) - centre), axis=-1) < 0
-    tris[inward] = tris[inward][:, [0, 2, 1]]
-    area = np.linalg.norm(normal, axis=-1)
-    keep = (area > 0) & np.isfinite(tris).all(axis=(2, 3))
-    position = tris[keep].reshape(-1, 3).astype(np.float32)
-    face_id = np.repeat(np.broadcast_to(np.arange(F)[:, None], keep.shape)[keep], 3).astype(np.float32)
-    return position, face_id, _world_bounds(hull, M, hull_world)
+    normal = np.cross(v1 - v0, v2 - v0)
+    to_middle = (v0 + v1 + v2) / 3.0 - centre  # tris.mean(axis=2): the same sum, the same division
+    inward = (normal[..., 0] * to_middle[..., 0] + normal[..., 1] * to_middle[..., 1]) + normal[
+        ..., 2
+    ] * to_middle[..., 2] < 0
+    keep = np.linalg.norm(normal, axis=-1) > 0
+    finite_corner = np.isfinite(hull_world).all(axis=-1)  # (F, 8)
+    if not finite_corner.all():
+        keep &= finite_corner[:, corner].all(axis=-1)
+    faces, triangles = np.nonzero(keep)
+    # Each kept triangle's corners as flat indices into the (F * 8) hull corners, swapped where inward.
+    swapped = triangles + len(corner) * inward[faces, triangles]
+    flat = (faces * 8)[:, None] + _WOUND_TRIANGLES[swapped]
+    position = hull_world.reshape(-1, 3).astype(np.float32).take(flat.reshape(-1), axis=0)
+    face_id = np.repeat(faces, 3).astype(np.float32)
+    return position, face_id, _world_bounds(hull, M, hull_world, finite_corner)
 
 
-def _world_bounds(hull: np.ndarray, M: np.ndarray, hull_world: np.ndarray | None = None):
+def _world_bounds(
+    hull: np.ndarray, M: np.ndarray, hull_world: np.ndarray | None = None, finite: np.ndarray | None = None
+):
     if hull_world is None:
         hull_world = hull @ M[:3, :3].T + M[:3, 3]
-    finite = hull_world[np.isfinite(hull_world).all(axis=-1)]
-    if not finite.size:
+    if finite is None:
+        finite = np.isfinite(hull_world).all(axis=-1)
+    points = hull_world.reshape(-1, 3) if finite.all() else hull_world[finite]
+    if not points.size:
         return ((0.0,) * 3, (0.0,) * 3)
-    return (tuple(map(float, finite.min(axis=0))), tuple(map(float, finite.max(axis=0))))
+    return (
+        tuple(float(points[:, c].min()) for c in range(3)),
+        tuple(float(points[:, c].max()) for c in range(3)),
+    )
 
 
 def curved_shell_for(
