@@ -772,7 +772,6 @@ def mesh_key(mesh) -> str:
 @dataclass
 class _Built:
     shell: CurvedShell | None  # None: the AUTO model needs no curved shell for this mesh
-    mesh: object  # the MeshArrays it was built from (held: its id keys the memo below)
 
 
 class CurvedShellCache:
@@ -814,7 +813,7 @@ class CurvedShellCache:
         key = mesh_key(mesh)
         with self._lock:
             self._mesh_keys[id(mesh)] = (mesh, key)
-            while len(self._mesh_keys) > 4 * self.kept:
+            while len(self._mesh_keys) > self.kept:
                 self._mesh_keys.popitem(last=False)
         return key
 
@@ -832,8 +831,35 @@ class CurvedShellCache:
         previous=None,
     ) -> CurvedShell | None:
         """curved_shell_for(...) of ``mesh``, built once per key (see the class)."""
+        return self.keyed_shell_for(
+            mesh,
+            matrix_world,
+            displacement_range,
+            texels,
+            field=field,
+            field_key=field_key,
+            lock_to_object_scale=lock_to_object_scale,
+            model=model,
+            previous=previous,
+        )[0]
+
+    def keyed_shell_for(
+        self,
+        mesh,
+        matrix_world: np.ndarray,
+        displacement_range: tuple[float, float],
+        texels: tuple[int, int],
+        *,
+        field: HeightField | None = None,
+        field_key: str | None = None,
+        lock_to_object_scale: bool = True,
+        model: str = "AUTO",
+        previous=None,
+    ) -> tuple[CurvedShell | None, str]:
+        """(shell_for(...), a short key of everything that shell was made from, its matrix included):
+        what the GPU caches its arrays under, without hashing them."""
         if model == "FACETED":
-            return None
+            return None, ""
         M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
         if field is not None and field_key is None:
             field_key = hashlib.blake2b(
@@ -849,6 +875,7 @@ class CurvedShellCache:
             None if lock_to_object_scale else M.tobytes(),
         )
         key = (self.key_of(mesh), *params)
+        placed_key = hashlib.blake2b(repr((key, M.tobytes())).encode(), digest_size=12).hexdigest()
         with self._lock:
             built = self._table.get(key)
             if built is not None:
@@ -858,7 +885,7 @@ class CurvedShellCache:
             shell = built.shell
             if shell is not None and lock_to_object_scale and not np.array_equal(shell.patches.to_world, M):
                 shell = moved(shell, M)
-            return shell
+            return shell, placed_key
         shell = None
         if previous is not None and previous is not mesh:
             previous_key = (self.key_of(previous), *params)
@@ -868,6 +895,9 @@ class CurvedShellCache:
                 shell = self._updated(
                     before.shell, mesh, M, displacement_range, texels, field, lock_to_object_scale, model
                 )
+                if shell is not None:  # the mesh was edited: its old shell goes (the others follow the edit)
+                    with self._lock:
+                        self._table.pop(previous_key, None)
         if shell is None:
             shell = curved_shell_for(
                 mesh,
@@ -883,10 +913,10 @@ class CurvedShellCache:
         elif shell is _NOT_CURVED:
             shell = None
         with self._lock:
-            self._table[key] = _Built(shell, mesh)
+            self._table[key] = _Built(shell)
             while len(self._table) > self.kept:
                 self._table.popitem(last=False)
-        return shell
+        return shell, placed_key
 
     def _updated(self, before, mesh, M, displacement_range, texels, field, lock, model):
         """The incremental update, or None (then a full build): _NOT_CURVED where AUTO finds every face

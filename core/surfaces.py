@@ -41,6 +41,8 @@ def build_surface(
     albedo_key_: str | None = None,
     model: str = "AUTO",
     curved_from=None,
+    curved_cache: curved_shell.CurvedShellCache | None = None,
+    curved_previous: MeshArrays | None = None,
 ) -> tuple[Surface | None, list[Problem]]:
     """The Surface of ``mesh`` under ``matrix_world`` displaced by ``field`` ((h - midlevel) * scale).
 
@@ -48,7 +50,10 @@ def build_surface(
     core.curved_shell.curved_shell_for (AUTO: Blender's surface).  ``albedo_key_``
     spares hashing an albedo whose key the caller keeps (None: hashed here).
     ``curved_from``: the curved shell of the same mesh, field and lock under another matrix (a
-    move): its polytopes are placed again (curved_shell.moved), not rebuilt.
+    move): its polytopes are placed again (curved_shell.moved), not rebuilt.  ``curved_cache``: where the
+    curved shell comes from instead, built once per mesh content and shared by every surface on the same
+    mesh, field and settings (curved_shell.CurvedShellCache); ``curved_previous``, the mesh this surface was
+    last built from, lets it rebuild only the faces an edit changed.
     """
     matrix_world = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
     d_range = field.displacement_range(midlevel, scale)
@@ -58,7 +63,21 @@ def build_surface(
     problems = [dropped_triangles_problem(shell.dropped_triangles)] if shell.dropped_triangles else []
     if shell.triangle_count == 0:
         return None, [*problems, Problem("ERROR", NO_TRIANGLES)]
-    if curved_from is not None and lock_to_object_scale:
+    field_key = height_key(field)
+    curved_key_ = None
+    if curved_cache is not None:
+        curved, curved_key_ = curved_cache.keyed_shell_for(
+            mesh,
+            matrix_world,
+            d_range,
+            (field.width, field.height),
+            field=field,
+            field_key=field_key,
+            lock_to_object_scale=lock_to_object_scale,
+            model=model,
+            previous=curved_previous,
+        )
+    elif curved_from is not None and lock_to_object_scale:
         curved = curved_shell.moved(curved_from, matrix_world)
     else:
         curved = curved_shell_for(
@@ -76,12 +95,12 @@ def build_surface(
         field=field,
         base_z=field.z_of_displacement(0.0, midlevel, scale),
         shell_key=shell_key(shell),
-        height_key=height_key(field),
+        height_key=field_key,
         albedo=albedo,
         albedo_key=albedo_key(albedo) if albedo_key_ is None else albedo_key_,
         wrap_domain=shell.has_boundary,
         curved=curved,
-        curved_key=curved_key(curved) if curved is not None else "",
+        curved_key="" if curved is None else curved_key_ or curved_key(curved),
         mesh=mesh,
         matrix_world=matrix_world,
         displacement_range=d_range,

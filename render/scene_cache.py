@@ -29,12 +29,13 @@ import bpy
 import numpy as np
 
 from ..core import method_choice, records, step_policy
+from ..core.curved_shell import CurvedShellCache
 from ..core.heightfield import HeightField
 from ..core.log import ERROR, Entry, Log
 from ..core.records import MethodSettings, Surface
 from ..core.shell import MeshArrays
 from ..core.surfaces import build_surface
-from . import gpu_resources, scene_reading
+from . import scene_reading
 
 # Settings fields read per frame into the material signature.
 _SETTING_NAMES = (
@@ -120,10 +121,10 @@ class _Entry:
     albedo: np.ndarray | None = None
     albedo_key: str = ""
     corners: np.ndarray | None = None  # (8, 4) homogeneous world corners of the shell's bounding box
-    # The curved shell and what it was built from (mesh arrays, source signature, lock): a move only
-    # places its polytopes again (curved_shell.moved), as the flat shell rebuilds only its world arrays.
-    curved: object = None
-    curved_basis: tuple = ()
+    # The mesh arrays the surface was last built from: after an edit that keeps the faces, the curved shell
+    # rebuilds only the faces that changed (core/curved_shell.CurvedShellCache, which also shares one
+    # build between the objects on one mesh and only places it again on a move).
+    built_arrays: MeshArrays | None = None
     debug_view: str = "SHADED"
     chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn
     chosen_key: tuple = ()  # what it was picked for (settings, surface, view)
@@ -139,6 +140,8 @@ class _State:
         self.next_id = 0
         self.errors = Log()  # one entry per "object / material" (or "viewport", "legend"), printed once
         self.rebuilds = 0  # entries rebuilt (any part), for tests and the benchmark
+        # Curved shells by mesh content, field and settings, shared by the entries (linked duplicates).
+        self.curved_shells = CurvedShellCache()
 
 
 _state = _State()
@@ -172,7 +175,13 @@ def chosen_settings(obj_name: str, mat_name: str) -> MethodSettings | None:
 
 
 def stats() -> dict:
-    return {"entries": len(_state.entries), "rebuilds": _state.rebuilds, "errors": len(_state.errors)}
+    return {
+        "entries": len(_state.entries),
+        "rebuilds": _state.rebuilds,
+        "errors": len(_state.errors),
+        "curved_builds": _state.curved_shells.builds,
+        "curved_updates": _state.curved_shells.updates,
+    }
 
 
 def note_error(where: str, message: str) -> bool:
@@ -267,12 +276,9 @@ def _build_surface(entry: _Entry, settings_pg) -> Surface:
     # Allocate ids for every input triangle (an upper bound of those kept): one build, not two.
     offset = _allocate_ids(int(len(entry.arrays.tri_loops)))
     lock = src.object_space and settings_pg.lock_to_object_scale
-    # A move keeps the curved shell's face data: same arrays (held, compared by identity), source
-    # signature, lock and height; build_surface then only places its polytopes again.
-    basis = (entry.arrays, entry.signature, lock, gpu_resources.height_key(entry.height))
-    same = (
-        bool(entry.curved_basis) and entry.curved_basis[0] is basis[0] and entry.curved_basis[1:] == basis[1:]
-    )
+    # One curved build per mesh content (shared with every entry on the same mesh, map and settings); a
+    # move only places it again, an edit that keeps the faces rebuilds only those that changed.
+    _state.curved_shells.kept = max(16, 2 * len(_state.entries))
     surface, problems = build_surface(
         entry.where,
         entry.arrays,
@@ -284,10 +290,10 @@ def _build_surface(entry: _Entry, settings_pg) -> Surface:
         id_offset=offset,
         albedo=entry.albedo,
         albedo_key_=entry.albedo_key,
-        curved_from=entry.curved if same else None,
+        curved_cache=_state.curved_shells,
+        curved_previous=entry.built_arrays,
     )
-    entry.curved = surface.curved if surface is not None else None
-    entry.curved_basis = basis
+    entry.built_arrays = entry.arrays
     for problem in problems:
         if problem.severity == "ERROR":
             raise ValueError(problem.message)

@@ -311,15 +311,18 @@ def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(sce
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
     viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
-    before = next(e for e in scene_cache._state.entries.values() if e.curved is not None)
-    first = before.curved
+    first = next(
+        e.surface.curved for e in scene_cache._state.entries.values() if e.surface.curved is not None
+    )
     sphere.location.x += 0.3
     depsgraph = bpy.context.evaluated_depsgraph_get()
     depsgraph.update()
     target.free()
     target = offscreen_target()  # a cleared frame
     viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
-    after = next(e for e in scene_cache._state.entries.values() if e.curved is not None).curved
+    after = next(
+        e.surface.curved for e in scene_cache._state.entries.values() if e.surface.curved is not None
+    )
     assert after is not first and after.face_data is first.face_data  # placed again, not rebuilt
     assert after.bounds[0][0] == pytest.approx(first.bounds[0][0] + 0.3, abs=1e-6)
     read = scene_reading.read_surfaces(depsgraph)
@@ -328,4 +331,45 @@ def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(sce
         read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
     )
     assert np.mean((got[..., 3] > 0) != expected.mask) < 0.002
+    target.free()
+
+
+def test_linked_duplicates_share_one_curved_build_and_an_edit_rebuilds_only_its_faces(scene):
+    """Ten objects on one mesh build its curved shell once (each places it under its own matrix); moving
+    some of the mesh's vertices updates the faces around them (one incremental update, no new build), and
+    what is drawn is what a fresh build draws."""
+    sphere, mat = make_smooth_sphere()
+    for k in range(1, 10):
+        twin = sphere.copy()  # a linked duplicate: the same mesh datablock
+        twin.location = (0.25 * k, 0.0, -0.2 * k)
+        bpy.context.scene.collection.objects.link(twin)
+    view, depsgraph = view_for(make_camera())
+    depsgraph.update()
+    target = offscreen_target()
+    assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 10
+    entries = [e for e in scene_cache._state.entries.values() if e.surface is not None]
+    assert len(entries) == 10
+    assert scene_cache.stats()["curved_builds"] == 1
+    assert len({id(e.surface.curved.face_data) for e in entries}) == 1, "one face texture's data"
+    assert len({e.surface.curved_key for e in entries}) == 10, "each object's polytopes placed apart"
+    # An edit that keeps the topology: a few vertices pushed out.
+    for v in sphere.data.vertices[20:23]:
+        v.co = (v.co[0] * 1.1, v.co[1] * 1.1, v.co[2] * 1.1)
+    sphere.data.update()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph.update()
+    target.free()
+    target = offscreen_target()
+    viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
+    stats = scene_cache.stats()
+    assert (stats["curved_builds"], stats["curved_updates"]) == (1, 1)
+    got = read_color(target)
+    read = scene_reading.read_surfaces(depsgraph)  # built afresh, without the viewport's cache
+    expected = offscreen.render(
+        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
+    )
+    mask = got[..., 3] > 0
+    assert np.mean(mask != expected.mask) < 0.002
+    both = mask & expected.mask
+    assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
     target.free()
