@@ -328,17 +328,28 @@ def _edge_bits(mesh: PatchMesh, *, with_uv: bool) -> np.ndarray:
     F = mesh.face_count
     if F == 0:
         return np.zeros(0, dtype=np.int64)
+    a, b, mid, owner, bit = _edge_points(mesh, with_uv)
+    shared = _shared_edges(a, b, mid, owner)
+    out = np.zeros(F, dtype=np.int64)
+    np.bitwise_or.at(out, owner[shared], bit[shared])
+    return out
+
+
+def _edge_step(mesh: PatchMesh, with_uv: bool) -> np.ndarray:
+    """The quantisation step edges are matched at: 1e-9 of the mesh's size in position (and UVs to float32
+    round-off of a shared corner)."""
+    scale = max(float(np.abs(mesh.position).max()), 1e-30) if mesh.face_count else 1.0
+    return np.asarray([1e-9 * scale] * 3 + ([1e-7, 1e-7] if with_uv else []))
+
+
+def _edge_points(mesh: PatchMesh, with_uv: bool, step: np.ndarray | None = None):
+    """Every edge's ends and midpoint quantised to the matching step ((E, C) int rows each), with the
+    face owning it and its bit (edge k: corner k to k + 1), edges listed edge slot by edge slot."""
+    F = mesh.face_count
     n = np.where(mesh.kind == QUAD, 4, 3)
-    points = mesh.position
-    scale = max(float(np.abs(points).max()), 1e-30)
-    steps = [1e-9 * scale] * 3
-    if with_uv:
-        points = np.concatenate([points, mesh.uv], axis=-1)
-        steps += [1e-7, 1e-7]  # UVs agree to float32 round-off of a shared corner
-    step = np.asarray(steps)
+    points = mesh.position if not with_uv else np.concatenate([mesh.position, mesh.uv], axis=-1)
+    step = _edge_step(mesh, with_uv) if step is None else step
     rows = np.arange(F)
-    # Every edge's ends and midpoint, quantised to the matching step, as one id per distinct point; an edge
-    # (or half edge) is then the unordered pair of its ends' ids.
     ends_a, ends_b, owners, bits = [], [], [], []
     for k in range(4):
         valid = k < n
@@ -347,26 +358,75 @@ def _edge_bits(mesh: PatchMesh, *, with_uv: bool) -> np.ndarray:
         owners.append(rows[valid])
         bits.append(np.full(int(valid.sum()), 1 << k))
     a, b = np.concatenate(ends_a), np.concatenate(ends_b)
-    owner, bit = np.concatenate(owners), np.concatenate(bits)
+
+    def quantised(x):
+        return np.rint(x / step).astype(np.int64)
+
+    return quantised(a), quantised(b), quantised(0.5 * (a + b)), np.concatenate(owners), np.concatenate(bits)
+
+
+def _shared_edges(a: np.ndarray, b: np.ndarray, mid: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """(E,) whether each edge is shared: its whole key (the unordered pair of its quantised ends) or one
+    of its halves' (end and midpoint) has two owners or more among these edges (a quad beside an n-gon's
+    half edges)."""
     E = a.shape[0]
-    quantised = np.rint(np.concatenate([a, b, 0.5 * (a + b)]) / step).astype(np.int64)
-    ids = _row_groups(quantised)
+    if E == 0:
+        return np.zeros(0, dtype=bool)
+    ids = _row_groups(np.concatenate([a, b, mid]))  # one id per distinct point
     id_a, id_b, id_mid = ids[:E], ids[E : 2 * E], ids[2 * E :]
     count = np.int64(ids.max() + 1)
 
     def pair(p, q):
         return np.minimum(p, q) * count + np.maximum(p, q)
 
-    # Shared: the whole edge's key or one of its halves' has two owners or more (a quad beside an n-gon's
-    # half edges).  Keys are grouped, then each key's distinct owners counted.
+    # Keys grouped, then each key's distinct owners counted.
     group = _value_groups(np.concatenate([pair(id_a, id_b), pair(id_a, id_mid), pair(id_mid, id_b)]))
-    keyed_owner = np.sort(group * np.int64(F) + np.tile(owner, 3))
+    faces = np.int64(owner.max() + 1)
+    keyed_owner = np.sort(group * faces + np.tile(owner, 3))
     distinct = np.ones(keyed_owner.shape[0], dtype=bool)
     distinct[1:] = keyed_owner[1:] != keyed_owner[:-1]
-    owners_of_key = np.bincount(keyed_owner[distinct] // F, minlength=int(group.max()) + 1)
-    shared = (owners_of_key[group] >= 2).reshape(3, -1).any(axis=0)
-    out = np.zeros(F, dtype=np.int64)
-    np.bitwise_or.at(out, owner[shared], bit[shared])
+    owners_of_key = np.bincount(keyed_owner[distinct] // faces, minlength=int(group.max()) + 1)
+    return (owners_of_key[group] >= 2).reshape(3, -1).any(axis=0)
+
+
+def _key_mixes(a: np.ndarray, b: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """(3, E) uint64 mixes of each edge's whole key and its two halves' (order-free in the two ends): equal
+    keys, equal mixes."""
+    pa, pb, pm = _row_mix(a), _row_mix(b), _row_mix(mid)
+
+    def pair(p, q):
+        return _row_mix(np.stack([np.minimum(p, q), np.maximum(p, q)], axis=1).view(np.int64))
+
+    return np.stack([pair(pa, pb), pair(pa, pm), pair(pm, pb)])
+
+
+def _edge_bits_updated(
+    old: PatchMesh, mesh: PatchMesh, changed: np.ndarray, old_bits: np.ndarray, *, with_uv: bool
+) -> np.ndarray:
+    """_edge_bits(mesh) from the old mesh's bits where only the faces ``changed`` moved: a face's bits can
+    change only where one of its keys is a key a changed face had or has, so those faces' edges are
+    matched again against every edge sharing one of their keys (found by key mix, then matched exactly);
+    the rest keep theirs.  When the mesh's size (the matching step) changed, every edge is matched."""
+    step = _edge_step(mesh, with_uv)
+    if not np.array_equal(step, _edge_step(old, with_uv)):
+        return _edge_bits(mesh, with_uv=with_uv)
+    a, b, mid, owner, bit = _edge_points(mesh, with_uv, step)
+    mixes = _key_mixes(a, b, mid)  # (3, E)
+    before = _edge_points(patches.subset(old, changed), with_uv, step)
+    moved_keys = np.concatenate(
+        [mixes[:, np.isin(owner, changed)].reshape(-1), _key_mixes(*before[:3]).reshape(-1)]
+    )
+    touched = np.isin(mixes, moved_keys).any(axis=0)
+    affected = np.union1d(changed, owner[touched])
+    # Every edge with a key of an affected face's edge: all the owners those keys have.
+    affected_edges = np.isin(owner, affected)
+    relevant = np.isin(mixes, mixes[:, affected_edges].reshape(-1)).any(axis=0) | affected_edges
+    shared = np.zeros(owner.shape[0], dtype=bool)
+    shared[relevant] = _shared_edges(a[relevant], b[relevant], mid[relevant], owner[relevant])
+    out = old_bits.astype(np.int64).copy()
+    out[affected] = 0
+    hit = affected_edges & shared
+    np.bitwise_or.at(out, owner[hit], bit[hit])
     return out
 
 
@@ -595,7 +655,13 @@ def updated_curved_shell(
     planes, affine_sub, hull_sub, chord_sub = _face_parts(sub, d_lo, d_hi, texels, field)
     data = previous.face_data.reshape(-1, FACE_TEXELS, 4).astype(np.float64)
     _write_faces(data, changed, sub, chord_sub, planes)
-    _write_edge_bits(data, mesh)
+    # The edge bits, from the old ones (open = by position ^ all, seam = by position & ~by uv):
+    everything = _all_edge_bits(mesh)
+    old_open, old_seam = (data[:F, 8, c].astype(np.int64) for c in (2, 3))
+    by_position = _edge_bits_updated(old, mesh, changed, old_open ^ everything, with_uv=False)
+    by_uv = _edge_bits_updated(old, mesh, changed, (old_open ^ everything) & ~old_seam, with_uv=True)
+    data[:F, 8, 2] = by_position ^ everything
+    data[:F, 8, 3] = by_position & ~by_uv
     affine, chord, hull = previous.affine.copy(), previous.chord_constant.copy(), previous.hull.copy()
     affine[changed], chord[changed], hull[changed] = affine_sub, chord_sub, hull_sub
     position, face_id, bounds = (

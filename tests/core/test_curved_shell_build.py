@@ -380,3 +380,29 @@ def test_the_cache_updates_from_the_previous_mesh():
     # The other objects on the edited mesh then share the update.
     cache.shell_for(dataclasses.replace(edited), np.eye(4), d_range, texels, field=field)
     assert cache.builds == 1 and cache.hits == 1
+
+
+def test_an_update_opens_and_closes_edges_as_a_full_build_does():
+    """Faces with their own vertices (edges shared by position only): moving one face's corner opens its
+    edges there, moving it back closes them; the update's edge bits follow, as a full build's do."""
+    mesh = meshes.torus(12, 6)
+    split = dataclasses.replace(
+        mesh,
+        positions=mesh.positions[mesh.loop_vertex],
+        loop_vertex=np.arange(len(mesh.loop_vertex)),
+        vertex_normal=None,
+    )
+    texels = (64, 64)
+    before = curved_shell.build_curved_shell(_patches(split), D_LO, D_HI, texels)
+    positions = split.positions.copy()
+    positions[5] += 0.01  # one corner of one face
+    opened = dataclasses.replace(split, positions=positions)
+    for edited, start in ((opened, before), (split, None)):
+        pm = _patches(edited)
+        start = start or curved_shell.build_curved_shell(_patches(opened), D_LO, D_HI, texels)
+        update = curved_shell.updated_curved_shell(start, pm, D_LO, D_HI, texels)
+        full = curved_shell.build_curved_shell(pm, D_LO, D_HI, texels)
+        got = update.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:]
+        np.testing.assert_array_equal(got, full.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:])
+    opened_bits = curved_shell.open_edges(_patches(opened))
+    assert (opened_bits != 0).sum() == 3, "the moved corner's two edges and the neighbour's facing edge"
