@@ -400,6 +400,16 @@ def _key_mixes(a: np.ndarray, b: np.ndarray, mid: np.ndarray) -> np.ndarray:
     return np.stack([pair(pa, pb), pair(pa, pm), pair(pm, pb)])
 
 
+def _members(values: np.ndarray, of: np.ndarray) -> np.ndarray:
+    """np.isin(values, of) by a binary search in the sorted ``of`` (a few keys against the whole mesh's:
+    no sort of ``values``)."""
+    keys = np.unique(of)
+    if keys.size == 0:
+        return np.zeros(values.shape, dtype=bool)
+    at = np.minimum(np.searchsorted(keys, values), keys.size - 1)
+    return keys[at] == values
+
+
 def _edge_bits_updated(
     old: PatchMesh, mesh: PatchMesh, changed: np.ndarray, old_bits: np.ndarray, *, with_uv: bool
 ) -> np.ndarray:
@@ -414,13 +424,13 @@ def _edge_bits_updated(
     mixes = _key_mixes(a, b, mid)  # (3, E)
     before = _edge_points(patches.subset(old, changed), with_uv, step)
     moved_keys = np.concatenate(
-        [mixes[:, np.isin(owner, changed)].reshape(-1), _key_mixes(*before[:3]).reshape(-1)]
+        [mixes[:, _members(owner, changed)].reshape(-1), _key_mixes(*before[:3]).reshape(-1)]
     )
-    touched = np.isin(mixes, moved_keys).any(axis=0)
+    touched = _members(mixes, moved_keys).any(axis=0)
     affected = np.union1d(changed, owner[touched])
     # Every edge with a key of an affected face's edge: all the owners those keys have.
-    affected_edges = np.isin(owner, affected)
-    relevant = np.isin(mixes, mixes[:, affected_edges].reshape(-1)).any(axis=0) | affected_edges
+    affected_edges = _members(owner, affected)
+    relevant = _members(mixes, mixes[:, affected_edges].reshape(-1)).any(axis=0) | affected_edges
     shared = np.zeros(owner.shape[0], dtype=bool)
     shared[relevant] = _shared_edges(a[relevant], b[relevant], mid[relevant], owner[relevant])
     out = old_bits.astype(np.int64).copy()
