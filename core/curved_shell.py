@@ -70,11 +70,15 @@ SAMPLE_CHORDS = (
     (11, 13),
 )
 CHORD_SAMPLE_NEWTON = 5
-# Faces whose sample points are inverted together: 2048 faces x 32 points keep a Newton step's temporaries
-# (some 60 arrays of 0.5 MiB) in the last-level cache and the memory small on 100k-face meshes.
-CHORD_BLOCK_FACES = 2048
-# A Newton step in (s, t) below this is float64 round-off of parameters of order 1.
+# Faces whose sample points are inverted together: 512 faces x 32 points (128 KiB arrays) keep a Newton
+# step's temporaries near the core's cache; measured on 8k faces, CPU time 0.21 s against 0.23 s for
+# blocks of 2048 and 0.32 s for 8192 (and the memory stays small on 100k-face meshes).
+CHORD_BLOCK_FACES = 512
+# A Newton step in (s, t) (or in d, per face size) below this is float64 round-off of parameters of order 1.
 SETTLED_STEP = 1e-14
+# Newton converges quadratically once its steps fall below this: the next step is then predicted from the
+# last two (step^3 / previous^2) instead of taken to see it is round-off.
+QUADRATIC_STEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -268,6 +272,7 @@ def _invert_block(
         length = np.where(length > 1e-300, length, 1e-300)
         return tuple(c / length for c in n), length
 
+    previous_step = None
     for _ in range(iterations):
         n, length = unit_normal(s, t)
         p = _value(P, s, t)
@@ -290,11 +295,17 @@ def _invert_block(
         dt = _dot(j_s, _cross(r, n)) * inv
         dd = _dot(j_s, _cross(j_t, r)) * inv
         s, t, d = s + ds, t + dt, d + dd
-        # Quadratic convergence: once no step moves a point by more than round-off, later steps only
-        # stir round-off (NaN steps, from points with no hull corner, count as settled).
-        if not (np.abs(ds) > SETTLED_STEP).any() and not (np.abs(dt) > SETTLED_STEP).any():
-            if not (np.abs(dd) > SETTLED_STEP * size).any():
-                break
+        # Once no step moves a point by more than round-off, later steps only stir round-off; nor will the
+        # next step where the last two show quadratic convergence and predict it below round-off (NaN
+        # steps, from points with no hull corner, count as settled).
+        step = np.fmax(np.fmax(np.abs(ds), np.abs(dt)), np.abs(dd) / size)
+        settled = ~(step > SETTLED_STEP)
+        if previous_step is not None:
+            predicted = step * np.square(step / previous_step)
+            settled |= (step < QUADRATIC_STEP) & (step < previous_step) & ~(predicted > SETTLED_STEP)
+        if settled.all():
+            break
+        previous_step = step
     n, _ = unit_normal(s, t)
     p = _value(P, s, t)
     residual = tuple(x[i] - (p[i] + n[i] * d) for i in range(3))
@@ -659,8 +670,8 @@ def updated_curved_shell(
     )[0]
     M = mesh.to_world
     same_matrix = np.array_equal(M, old.to_world)
-    if changed.size == 0 and same_matrix:
-        return dataclasses.replace(previous, patches=mesh)
+    if changed.size == 0:  # nothing in displacement space changed: at most a move
+        return dataclasses.replace(previous, patches=mesh) if same_matrix else moved(previous, M)
     sub = patches.subset(mesh, changed)
     planes, affine_sub, hull_sub, chord_sub = _face_parts(sub, d_lo, d_hi, texels, field)
     data = previous.face_data.reshape(-1, FACE_TEXELS, 4).astype(np.float64)

@@ -406,3 +406,16 @@ def test_an_update_opens_and_closes_edges_as_a_full_build_does():
         np.testing.assert_array_equal(got, full.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:])
     opened_bits = curved_shell.open_edges(_patches(opened))
     assert (opened_bits != 0).sum() == 3, "the moved corner's two edges and the neighbour's facing edge"
+
+
+def test_an_update_with_no_changed_face_is_at_most_a_move():
+    pm = _patches(MESHES["torus"]())
+    before = curved_shell.build_curved_shell(pm, D_LO, D_HI, TEXELS)
+    same = curved_shell.updated_curved_shell(before, pm, D_LO, D_HI, TEXELS)
+    assert same.face_data is before.face_data and same.position is before.position
+    M = np.diag([2.0, 1.0, 1.0, 1.0]) @ MATRIX
+    placed = curved_shell.updated_curved_shell(
+        before, dataclasses.replace(pm, to_world=M), D_LO, D_HI, TEXELS
+    )
+    np.testing.assert_array_equal(placed.position, curved_shell.moved(before, M).position)
+    assert placed.face_data is before.face_data
