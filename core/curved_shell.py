@@ -128,38 +128,20 @@ def chord_constants(
         hull = patches.hull_vertices(planes[curved], mesh.kind[curved])  # (C, 8, 3)
     else:
         hull = hull[curved]
-    # Sample chords through the hull (corners 0-3 on the top, 4-7 below them): the verticals, the top's
-    # and the bottom's diagonals, the space diagonals, and the space diagonals pulled halfway to the
-    # centre (chords that stay inside the volume).  Grazing and steep rays both bend most along these.
-    centre = _nanmean_corners(hull)[:, None, :]
-    points = np.concatenate([hull, 0.5 * (hull + centre)], axis=1)  # (C, 16, 3)
-    i = np.array(SAMPLE_CHORDS)[:, 0]
-    j = np.array(SAMPLE_CHORDS)[:, 1]
-    a, b = points[:, i], points[:, j]  # (C, P, 3)
-    C, P = a.shape[0], a.shape[1]
-    # Each of the 16 points is inverted once (chords share their ends), then the chords' midpoints.
-    x = np.concatenate([points, 0.5 * (a + b)], axis=1)  # (C, 16 + P, 3)
-    tex = _texture_points(mesh, curved, x, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
-    tex_a, tex_mid, tex_b = tex[:, i], tex[:, points.shape[1] :], tex[:, j]
-    deviation = np.linalg.norm(0.5 * (tex_a + tex_b) - tex_mid, axis=-1).reshape(-1)
-    length2 = np.sum((b - a) ** 2, axis=-1).reshape(-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        per = np.where(length2 > 0, deviation / length2, 0.0).reshape(C, P)
-    out[curved] = np.sqrt(
-        CHORD_SAFETY
-        * np.nan_to_num(np.nanmax(np.where(np.isnan(per), -np.inf, per), axis=1), nan=0.0, neginf=0.0)
-    )
+    out[curved] = _worst_chords(mesh, curved, hull, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
     return out
 
 
-def _texture_points(
-    mesh: PatchMesh, faces: np.ndarray, x: np.ndarray, d_lo: float, d_hi: float, texels: np.ndarray
+def _worst_chords(
+    mesh: PatchMesh, faces: np.ndarray, hull: np.ndarray, d_lo: float, d_hi: float, texels: np.ndarray
 ) -> np.ndarray:
-    """(C, K, 3) points x (C, K, 3) of faces (C,) in texture space, in tolerance units: uv in
-    CHORD_TOLERANCE_TEXELS, height in CHORD_TOLERANCE_Z of the shell's thickness; NaN where the
-    inversion does not converge.  Faces go in blocks of one kind (triangle or quad)."""
+    """(C,) sqrt(CHORD_SAFETY x the largest midpoint deviation per squared length) over each face's sample
+    chords (faces (C,), their hull corners (C, 8, 3)), in blocks of one kind (triangle or quad) laid out
+    (K, B): sample points down, faces across, so per-face values broadcast along rows."""
     thickness = max(d_hi - d_lo, 1e-30)
-    tex = np.empty(x.shape)  # every face is a triangle or a quad: every row is written
+    i = np.array(SAMPLE_CHORDS)[:, 0]
+    j = np.array(SAMPLE_CHORDS)[:, 1]
+    out = np.zeros(faces.shape[0])
     kinds = mesh.kind[faces]
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for kind in (patches.TRIANGLE, QUAD):
@@ -167,24 +149,38 @@ def _texture_points(
             for start in range(0, rows_of_kind.size, CHORD_BLOCK_FACES):
                 rows = rows_of_kind[start : start + CHORD_BLOCK_FACES]
                 f = faces[rows]
-                # Laid out (K, B): points down, faces across, so per-face values broadcast along rows.
                 corners = tuple(
                     np.ascontiguousarray(a[f].transpose(1, 2, 0)) for a in (mesh.position, mesh.normal)
                 )
                 uv = np.ascontiguousarray(mesh.uv[f].transpose(1, 2, 0))
                 size = np.linalg.norm(mesh.position[f].max(axis=1) - mesh.position[f].min(axis=1), axis=-1)
-                points = np.ascontiguousarray(x[rows].transpose(2, 1, 0))  # (3, K, B)
-                u, v, d, ok = _invert_block(kind == QUAD, *corners, uv, size, points, CHORD_SAMPLE_NEWTON)
-                block = np.stack(
-                    [
-                        u * texels[0] / CHORD_TOLERANCE_TEXELS,
-                        v * texels[1] / CHORD_TOLERANCE_TEXELS,
-                        (d - d_lo) / thickness / CHORD_TOLERANCE_Z,
-                    ],
-                    axis=-1,
-                )
-                tex[rows] = np.where(ok[..., None], block, np.nan).transpose(1, 0, 2)
-    return tex
+                # Sample chords through the hull (corners 0-3 on the top, 4-7 below them): the verticals,
+                # the top's and the bottom's diagonals, the space diagonals, and the space diagonals pulled
+                # halfway to the centre (chords that stay inside the volume).  Grazing and steep rays both
+                # bend most along these.
+                h = hull[rows]
+                centre = _nanmean_corners(h).T[:, None, :]  # (3, 1, B)
+                h = np.ascontiguousarray(h.transpose(2, 1, 0))  # (3, 8, B)
+                points = np.concatenate([h, 0.5 * (h + centre)], axis=1)  # (3, 16, B)
+                a, b = points[:, i], points[:, j]
+                # Each of the 16 points is inverted once (chords share their ends), then the chords' midpoints.
+                x = np.concatenate([points, 0.5 * (a + b)], axis=1)  # (3, 16 + P, B)
+                u, v, d, ok = _invert_block(kind == QUAD, *corners, uv, size, x, CHORD_SAMPLE_NEWTON)
+                # In tolerance units: uv in CHORD_TOLERANCE_TEXELS, height in CHORD_TOLERANCE_Z of the
+                # shell's thickness; NaN where the inversion does not converge.
+                tex = [
+                    np.where(ok, u * texels[0] / CHORD_TOLERANCE_TEXELS, np.nan),
+                    np.where(ok, v * texels[1] / CHORD_TOLERANCE_TEXELS, np.nan),
+                    np.where(ok, (d - d_lo) / thickness / CHORD_TOLERANCE_Z, np.nan),
+                ]
+                off = [0.5 * (c[i] + c[j]) - c[16:] for c in tex]  # (P, B) each
+                deviation = np.sqrt((off[0] * off[0] + off[1] * off[1]) + off[2] * off[2])
+                chord = b - a
+                length2 = (chord[0] ** 2 + chord[1] ** 2) + chord[2] ** 2
+                per = np.where(length2 > 0, deviation / length2, 0.0)
+                worst = np.nanmax(np.where(np.isnan(per), -np.inf, per), axis=0)
+                out[rows] = np.sqrt(CHORD_SAFETY * np.nan_to_num(worst, nan=0.0, neginf=0.0))
+    return out
 
 
 def _dot(a, b):
