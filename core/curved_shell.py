@@ -376,10 +376,36 @@ def _shared_edges(a: np.ndarray, b: np.ndarray, mid: np.ndarray, owner: np.ndarr
     """(E,) whether each edge is shared: its whole key (the unordered pair of its quantised ends) or one
     of its halves' (end and midpoint) has two owners or more among these edges (a quad beside an n-gon's
     half edges)."""
-    E = a.shape[0]
-    if E == 0:
+    if a.shape[0] == 0:
         return np.zeros(0, dtype=bool)
-    ids = _row_groups(np.concatenate([a, b, mid]))  # one id per distinct point
+    return _shared_by_point_ids(_row_groups(np.concatenate([a, b, mid])), owner)
+
+
+def _edge_bits_both(mesh: PatchMesh) -> tuple[np.ndarray, np.ndarray]:
+    """(_edge_bits(mesh, with_uv=False), _edge_bits(mesh, with_uv=True)) from one grouping of the edges'
+    points: a point by position is a group of points by position and UV (the same quantised position
+    columns), so the position ids come from grouping the distinct position-and-UV points only."""
+    F = mesh.face_count
+    if F == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    a, b, mid, owner, bit = _edge_points(mesh, True)
+    points = np.concatenate([a, b, mid])
+    ids_uv = _row_groups(points)
+    one_of_each = np.empty(int(ids_uv.max()) + 1, dtype=np.int64)
+    one_of_each[ids_uv] = np.arange(ids_uv.shape[0])
+    ids_position = _row_groups(points[one_of_each, :3])[ids_uv]
+    out = []
+    for ids in (ids_position, ids_uv):
+        shared = _shared_by_point_ids(ids, owner)
+        bits = np.zeros(F, dtype=np.int64)
+        np.bitwise_or.at(bits, owner[shared], bit[shared])
+        out.append(bits)
+    return out[0], out[1]
+
+
+def _shared_by_point_ids(ids: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """_shared_edges from the ids of the edges' ends and midpoints (3E,: ends a, ends b, midpoints)."""
+    E = owner.shape[0]
     id_a, id_b, id_mid = ids[:E], ids[E : 2 * E], ids[2 * E :]
     count = np.int64(ids.max() + 1)
 
@@ -630,9 +656,9 @@ def _write_faces(data: np.ndarray, rows, mesh: PatchMesh, chord: np.ndarray, pla
 
 def _write_edge_bits(data: np.ndarray, mesh: PatchMesh) -> None:
     F = mesh.face_count
-    by_position = _edge_bits(mesh, with_uv=False)
+    by_position, by_uv = _edge_bits_both(mesh)
     data[:F, 8, 2] = by_position ^ _all_edge_bits(mesh)  # open_edges
-    data[:F, 8, 3] = by_position & ~_edge_bits(mesh, with_uv=True)  # seam_edges
+    data[:F, 8, 3] = by_position & ~by_uv  # seam_edges
 
 
 def updated_curved_shell(

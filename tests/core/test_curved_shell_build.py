@@ -419,3 +419,11 @@ def test_an_update_with_no_changed_face_is_at_most_a_move():
     )
     np.testing.assert_array_equal(placed.position, curved_shell.moved(before, M).position)
     assert placed.face_data is before.face_data
+
+
+@pytest.mark.parametrize("name", MESHES)
+def test_both_edge_bits_from_one_grouping_match_the_reference(name):
+    pm = _patches(MESHES[name]())
+    by_position, by_uv = curved_shell._edge_bits_both(pm)
+    np.testing.assert_array_equal(by_position, reference_edge_bits(pm, False))
+    np.testing.assert_array_equal(by_uv, reference_edge_bits(pm, True))
