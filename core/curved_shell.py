@@ -125,7 +125,7 @@ def chord_constants(
     if curved.size == 0:
         return out
     if hull is None:
-        hull = patches.hull_vertices(planes[curved], mesh.kind[curved])  # (C, 8, 3)
+        hull = hull_corners(planes[curved], mesh.kind[curved])  # (C, 8, 3)
     else:
         hull = hull[curved]
     out[curved] = _worst_chords(mesh, curved, hull, d_lo, d_hi, np.asarray(texels, dtype=np.float64))
@@ -625,6 +625,30 @@ def _face_rows(F: int) -> int:
     return rows
 
 
+def hull_corners(planes: np.ndarray, kind: np.ndarray) -> np.ndarray:
+    """patches.hull_vertices(planes, kind) by Cramer's rule on each corner's three planes, all faces at once
+    (the same corners to float64 round-off; NaN where the planes' determinant is at most 1e-12, as there)."""
+    F = planes.shape[0]
+    quad = kind == QUAD
+    n = np.where(quad, 4, 3)
+    rows = np.arange(F)
+    m, offset = planes[..., :3], planes[..., 3]
+    verts = np.empty((F, 8, 3))
+    for k in range(4):
+        sides = [2 + (k - 1) % n, 2 + k % n]  # the edge ending at corner k, the one starting there
+        (m2, o2), (m3, o3) = ((m[rows, side], offset[rows, side]) for side in sides)
+        m23 = np.cross(m2, m3)
+        for level in (0, 1):  # plane 0 is the top, plane 1 the bottom
+            m1, o1 = m[:, level], offset[:, level]
+            det = np.sum(m1 * m23, axis=-1)
+            ok = np.abs(det) > 1e-12
+            x = o1[:, None] * m23 + o2[:, None] * np.cross(m3, m1) + o3[:, None] * np.cross(m1, m2)
+            verts[:, k + 4 * level] = np.where(ok[:, None], x / np.where(ok, det, 1.0)[:, None], np.nan)
+    verts[~quad, 3] = verts[~quad, 2]  # triangles: corner 3 repeats corner 2
+    verts[~quad, 7] = verts[~quad, 6]
+    return verts
+
+
 def _face_parts(
     mesh: PatchMesh,
     d_lo: float,
@@ -638,7 +662,7 @@ def _face_parts(
     top = d_hi if field is None else (d_lo + (d_hi - d_lo) * face_tops(mesh, field))[:, None]
     planes = patches.face_planes(mesh, d_lo, top)
     affine = patches.affine_faces(mesh) if affine is None else affine
-    hull = patches.hull_vertices(planes, mesh.kind)  # displacement space
+    hull = hull_corners(planes, mesh.kind)  # displacement space
     chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine, hull)
     return planes, affine, hull, chord
 

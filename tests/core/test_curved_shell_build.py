@@ -8,8 +8,10 @@ bits matched through a Python dict.  The new build inverts the same points by th
 blocks laid out per axis, on the unnormalised normal (the same root) and stops a block once its steps
 are float64 round-off; its chord constants may therefore differ from the reference's in the last bits
 only: relative 1e-9 is allowed, a thousand times the largest difference seen (4e-12), and far below
-what can move ceil(L sqrt(c)), the chord count the shader derives from them.  Everything else the GPU
-reads (face texture, polytope triangles, face ids, bounds) is compared bit for bit.
+what can move ceil(L sqrt(c)), the chord count the shader derives from them.  The polytopes' corners come
+from Cramer's rule instead of a LAPACK solve per corner: the same points to float64 round-off (1e-14 is
+allowed), their float32 positions to one ulp.  The rest of the face texture (corners, normals, UVs, kind,
+edge bits, planes) and the face ids are compared bit for bit.
 """
 
 from __future__ import annotations
@@ -205,7 +207,7 @@ def test_row_groups_survive_a_mix_collision(monkeypatch):
 
 @pytest.mark.parametrize("name", ["sphere48x24", "cylinder_smooth", "very_bent", "triangulated_sphere"])
 @pytest.mark.parametrize("lock", [True, False])
-def test_what_the_gpu_reads_is_bit_identical(name, lock):
+def test_what_the_gpu_reads_matches_the_previous_build(name, lock):
     mesh = MESHES[name]()
     field = heightfield.from_raw(height_maps.make("rock_noise", 64))
     d_range = field.displacement_range(0.5, 0.1)
@@ -236,9 +238,14 @@ def test_what_the_gpu_reads_is_bit_identical(name, lock):
     )
     np.testing.assert_array_equal(face[:, 9:15], planes.astype(np.float32))
     np.testing.assert_array_equal(face[:, 0:4, :3], pm.position.astype(np.float32))
-    position, face_id = reference_placed(patches.hull_vertices(planes, pm.kind), pm.to_world)
-    np.testing.assert_array_equal(built.position, position)
+    # The polytopes' corners by Cramer's rule (curved_shell.hull_corners) rather than one LAPACK solve per
+    # corner: the same points to float64 round-off, so the drawn float32 positions agree to one ulp.
+    hull = patches.hull_vertices(planes, pm.kind)
+    np.testing.assert_allclose(curved_shell.hull_corners(planes, pm.kind), hull, rtol=0, atol=1e-14)
+    position, face_id = reference_placed(hull, pm.to_world)
     np.testing.assert_array_equal(built.face_id, face_id)
+    ulp = np.spacing(np.abs(position).max().astype(np.float32))
+    np.testing.assert_allclose(built.position, position, rtol=0, atol=ulp)
 
 
 # ---- The properties, directly ---------------------------------------------------------------------
