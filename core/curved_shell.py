@@ -725,8 +725,11 @@ def updated_curved_shell(
     # The edge bits, from the old ones (open = by position ^ all, seam = by position & ~by uv):
     everything = _all_edge_bits(mesh)
     old_open, old_seam = (data[:F, 8, c].astype(np.int64) for c in (2, 3))
-    by_position = _edge_bits_updated(old, mesh, changed, old_open ^ everything, with_uv=False)
-    by_uv = _edge_bits_updated(old, mesh, changed, (old_open ^ everything) & ~old_seam, with_uv=True)
+    if np.array_equal(_edge_step(mesh, True), _edge_step(old, True)):
+        by_position = _edge_bits_updated(old, mesh, changed, old_open ^ everything, with_uv=False)
+        by_uv = _edge_bits_updated(old, mesh, changed, (old_open ^ everything) & ~old_seam, with_uv=True)
+    else:  # the mesh grew or shrank: the matching step (1e-9 of its size) changed, so did every key
+        by_position, by_uv = _edge_bits_both(mesh)
     data[:F, 8, 2] = by_position ^ everything
     data[:F, 8, 3] = by_position & ~by_uv
     affine, chord, hull = previous.affine.copy(), previous.chord_constant.copy(), previous.hull.copy()

@@ -434,3 +434,19 @@ def test_both_edge_bits_from_one_grouping_match_the_reference(name):
     by_position, by_uv = curved_shell._edge_bits_both(pm)
     np.testing.assert_array_equal(by_position, reference_edge_bits(pm, False))
     np.testing.assert_array_equal(by_uv, reference_edge_bits(pm, True))
+
+
+def test_an_update_that_grows_the_mesh_matches_every_edge_again():
+    """The edges are matched at 1e-9 of the mesh's size: an edit that moves its farthest vertex changes
+    every key, and the update's edge bits are then a full build's."""
+    mesh = MESHES["lumpy_torus"]()
+    before = curved_shell.build_curved_shell(_patches(mesh), D_LO, D_HI, TEXELS)
+    positions = mesh.positions.copy()
+    far = np.argmax(np.abs(positions).max(axis=1))
+    positions[far] *= 1.05
+    pm = _patches(dataclasses.replace(mesh, positions=positions))
+    assert np.abs(pm.position).max() > np.abs(before.patches.position).max()
+    update = curved_shell.updated_curved_shell(before, pm, D_LO, D_HI, TEXELS)
+    full = curved_shell.build_curved_shell(pm, D_LO, D_HI, TEXELS)
+    got = update.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:]
+    np.testing.assert_array_equal(got, full.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:])
