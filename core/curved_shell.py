@@ -19,6 +19,11 @@ tolerances CHORD_TOLERANCE_Z (of the shell's thickness) and
 CHORD_TOLERANCE_TEXELS; a ray of length L then takes ceil(L sqrt(c)) chords,
 so every chord stays within tolerance where the measured constant holds.
 Affine faces have c = 0 and take one chord, which is exact there.
+
+The build is numpy over all faces at once (the chord constants' Newton inversions in blocks of faces, laid
+out per axis); CurvedShellCache builds a shell once per mesh content, height field and settings and
+hands it to every object using that mesh (each places its polytopes under its own matrix), and after an
+edit that keeps the faces rebuilds only those whose corners changed (updated_curved_shell).
 """
 
 from __future__ import annotations
