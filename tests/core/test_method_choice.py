@@ -30,12 +30,26 @@ def smooth_profile():
 
 def test_the_numpy_searches_converge_to_the_exact_hit(smooth_profile):
     """A dense linear stage (2 steps per texel) and 6 secant iterations leave float rounding only: the
-    twins bracket and refine the same function the reference solves (a wrong twin would not converge)."""
+    twins bracket and refine the same function the reference solves (a wrong twin would not converge).
+
+    A ray's error is inf where the reference misses it or the setting was not replayed, so no rung is
+    skipped for holding one: up to 64 texels of travel (128 steps, under the step cap) every rung is
+    replayed and its p99 taken with the infinities in it (more than 1% of rays missed reads as inf); the
+    rungs not replayed (every ray inf: some ray would take more steps than the cap) are the ladder's top
+    and cost more than every replayed rung, so the choice never takes one for cheap."""
     p = smooth_profile
     c = p.candidates.index(method_choice.Candidate("SECANT", 2.0, 6))
-    for k, travel in enumerate(p.travels):
-        if travel <= 64 and np.isfinite(p.errors[c, k]).all():
-            assert np.percentile(p.errors[c, k], 99) < 2e-3, travel
+    replayed = np.isfinite(p.errors[c]).any(axis=-1)
+    skipped = ~replayed
+    assert replayed[p.travels <= 64].all(), p.travels[~replayed]
+    first_skipped = int(np.argmax(skipped)) if skipped.any() else len(p.travels)
+    assert not replayed[first_skipped:].any(), "a rung past the cap was replayed"
+    if skipped.any():
+        assert p.samples[c, skipped].min() > p.samples[c, replayed].max(), p.samples[c]
+    dense = np.flatnonzero(p.travels <= 64)
+    assert dense.size > 0
+    for k in dense:
+        assert np.percentile(p.errors[c, k], 99) < 2e-3, p.travels[k]
 
 
 def test_errors_shrink_with_more_steps(smooth_profile):
