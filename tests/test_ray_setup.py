@@ -13,6 +13,7 @@ units from the world origin.
 
 from __future__ import annotations
 
+import allowances
 import numpy as np
 import pytest
 from pixel_displacement.core import camera, evaluate, method_choice
@@ -117,11 +118,7 @@ def test_exact_methods_are_strictly_accurate_along_float64_camera_rays(gpu_info,
     assert m["hole_rate"] <= STRICT_RATE, line
 
 
-# The benchmark's wrong-hit and hole allowances at the Automatic method's two targets (bench/analysis.py).
-AUTOMATIC_ALLOWANCE = {0.05: 1e-3, 0.5: 1e-2}
-
-
-@pytest.mark.parametrize("target", sorted(AUTOMATIC_ALLOWANCE))
+@pytest.mark.parametrize("target", [allowances.STRICT, allowances.LOOSE])
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_the_automatic_methods_pick_meets_its_target_along_float64_camera_rays(gpu_info, case, target):
     """The default (Automatic) at every clip range, its float32 set-up charged to it: what it picks for the
@@ -136,8 +133,9 @@ def test_the_automatic_methods_pick_meets_its_target_along_float64_camera_rays(g
     print(line)
     assert m["common_hits"] > 5000, line
     assert m["uv_error_texels"]["p99"] <= target, line
-    assert m["wrong_hit_rate"] <= AUTOMATIC_ALLOWANCE[target], line
-    assert m["hole_rate"] <= AUTOMATIC_ALLOWANCE[target], line
+    allowed = allowances.for_target(target)  # the benchmark's wrong-hit and hole allowances at the target
+    assert m["wrong_hit_rate"] <= allowed["wrong_hit_rate"], line
+    assert m["hole_rate"] <= allowed["hole_rate"], line
 
 
 def test_the_set_up_is_affine_in_the_pixel_and_on_the_camera_rays():
@@ -155,7 +153,10 @@ def test_the_set_up_is_affine_in_the_pixel_and_on_the_camera_rays():
 def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near, automatic):
     """The curved march (issue 12) forms its rays with camera_ray too: at the viewport's clip start and at
     1e-4 of the distance it stays within the bounds tests/test_curved_accuracy.py states at clip 0.05 (the
-    chords' 0.1-texel tolerance on the p99, 0.5% of pixels wrong or covered by one side only)."""
+    chords' 0.1-texel tolerance on the p99, 0.5% of pixels wrong or covered by one side only).  Automatic
+    asked for 0.05 texel is held to what it promises, not to the exact walks' tolerance: p99 <= 0.05 and
+    the benchmark's strict allowances for wrong hits and for pixels one side only (measured 0.019 texel,
+    no pixel one side only, none wrong, at both clip starts, where it picks the exact grid)."""
     from pixel_displacement.core import curved_reference, height_maps, heightfield, meshes, metrics
 
     field = heightfield.from_raw(height_maps.make("bricks", 128), "REPEAT", scale=0.1)
@@ -163,8 +164,10 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near, automati
     base = synthetic.orbit_view(30.0, width=160, height=90, distance=3.6)
     view = View(base.view_matrix, camera.perspective(45.0, 160 / 90, near, 1000.0), 160, 90)
     settings = MethodSettings()
-    if automatic:  # the default's pick at the strict target: held to the exact walks' bounds
-        settings = method_choice.automatic_settings([surface], view, {"error_target": 0.05})
+    bound = {"p99_texels": 0.1, "wrong_hit_rate": 0.005, "hole_rate": 0.005}  # the exact walks' tolerance
+    if automatic:  # the default's pick at the strict target: held to that target and its allowances
+        settings = method_choice.automatic_settings([surface], view, {"error_target": allowances.STRICT})
+        bound = allowances.for_target(allowances.STRICT)
     result = offscreen.render([surface], view, settings)
     ref = curved_reference.reference_view(
         curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
@@ -182,6 +185,6 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near, automati
     )
     print(line)
     assert both.sum() > 3000, line
-    assert one_side / max(int(ref.mask.sum()), 1) <= 0.005, line
-    assert np.quantile(err, 0.99) <= 0.1, line
-    assert np.mean(err > 1.0) <= 0.005, line
+    assert one_side / max(int(ref.mask.sum()), 1) <= bound["hole_rate"], line
+    assert np.quantile(err, 0.99) <= bound["p99_texels"], line
+    assert np.mean(err > 1.0) <= bound["wrong_hit_rate"], line
