@@ -8,8 +8,11 @@ orthographic and distant views, degenerate scales and images), at a strict and a
 the setting core/method_choice picks for that view is rendered and judged against the exact reference:
 
 * p99 uv error <= the target (the panel's promise: its Error Target is a p99, in texels);
-* wrong hits (> 1 texel off) and holes under the benchmark's allowance at that accuracy (0.1% strict,
-  1% loose), plus one pixel: a scene of a few thousand pixels cannot state a rate finer than that.
+* wrong hits (> 1 texel off), holes and extra pixels (hits the reference misses) under the benchmark's
+  allowance at that accuracy (bench/analysis.TARGETS through tests/allowances.py: 0.1% strict, 1% loose;
+  extras held to the holes' allowance), plus one pixel: a scene of a few thousand pixels cannot state a
+  rate finer than that.  A scene the reference sees nothing of must draw nothing (extras); one it sees
+  must be drawn (a pick that draws nothing has every reference hit a hole and fails).
 
 And the choice is not degenerate: at the loose target most views pick an approximate search, and where
 a fixed-step search fails (grazing, single-texel spikes) the strict target picks the exact grid.
@@ -17,6 +20,7 @@ a fixed-step search fails (grazing, single-texel spikes) the strict target picks
 
 from __future__ import annotations
 
+import allowances
 import hard_scenes
 import pytest
 from pixel_displacement.core import method_choice
@@ -27,8 +31,7 @@ pytestmark = (
     pytest.mark.compat
 )  # Blender 4.5 runs these too (make test: -m compat): Automatic is its default too
 
-STRICT, LOOSE = 0.05, 0.5
-WRONG_ALLOWANCE = {STRICT: 0.001, LOOSE: 0.01}
+STRICT, LOOSE = allowances.STRICT, allowances.LOOSE
 
 
 def _scenes():
@@ -47,14 +50,20 @@ def automatic_settings(surfaces, view, target, flip_u=False, flip_v=False) -> Me
     return method_choice.automatic_settings(surfaces, view, material)
 
 
+class _Picks(dict):
+    """(scene, target) -> (the pick, its metrics), rendered on first use (so -k renders only what it selects)."""
+
+    def __missing__(self, key):
+        name, target = key
+        surfaces, view, flip_u, flip_v = SCENES[name]
+        settings = automatic_settings(surfaces, view, target, flip_u, flip_v)
+        self[key] = (settings, accuracy.evaluate_view(surfaces, view, settings).metrics)
+        return self[key]
+
+
 @pytest.fixture(scope="module")
 def picks(gpu_info):
-    out = {}
-    for name, (surfaces, view, flip_u, flip_v) in SCENES.items():
-        for target in (STRICT, LOOSE):
-            settings = automatic_settings(surfaces, view, target, flip_u, flip_v)
-            out[(name, target)] = (settings, accuracy.evaluate_view(surfaces, view, settings).metrics)
-    return out
+    return _Picks()
 
 
 @pytest.mark.parametrize("target", [STRICT, LOOSE])
@@ -63,16 +72,19 @@ def test_the_pick_meets_the_target(picks, name, target):
     settings, m = picks[(name, target)]
     line = (
         f"{name} at {target}: {settings.label()} -- p99 {m['uv_error_texels']['p99']:.4f} "
-        f"wrong {m['wrong_hit_rate']:.4f} holes {m['hole_rate']:.4f} ({settings.chosen_by})"
+        f"wrong {m['wrong_hit_rate']:.4f} holes {m['hole_rate']:.4f} extra {m['extra']} "
+        f"of {m['reference_hits']} reference hits ({settings.chosen_by})"
     )
     print(line)
     assert settings.chosen_by, line
-    if m["common_hits"] == 0:
-        return  # a flat or empty scene: nothing to judge (the hard-scene suite covers what it draws)
-    one_pixel = 1.0 / m["common_hits"]
+    allowed = allowances.for_target(target)
+    # Rates over an empty population are 0 (core/evaluate.compare); the extras' is over max(hits, 1),
+    # so where the reference sees nothing one stray pixel is the most allowed.
+    one_common, one_reference = 1.0 / max(m["common_hits"], 1), 1.0 / max(m["reference_hits"], 1)
     assert m["uv_error_texels"]["p99"] <= target, line
-    assert m["wrong_hit_rate"] <= WRONG_ALLOWANCE[target] + one_pixel, line
-    assert m["hole_rate"] <= WRONG_ALLOWANCE[target] + 1.0 / max(m["reference_hits"], 1), line
+    assert m["wrong_hit_rate"] <= allowed["wrong_hit_rate"] + one_common, line
+    assert m["hole_rate"] <= allowed["hole_rate"] + one_reference, line
+    assert m["extra_rate"] <= allowed["extra_rate"] + one_reference, line
 
 
 def _approximate(settings) -> bool:

@@ -27,6 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import allowances
 import bpy
 import numpy as np
 import OpenImageIO as oiio
@@ -46,6 +47,11 @@ ADAPTIVE_PIXEL_SIZE = 0.5
 MAX_COVERAGE_MISMATCH = 0.005
 MAX_DEPTH_P95 = 0.002
 MAX_DEPTH_P99 = 0.01
+
+# The exact grid's uv against Cycles' dicing, held to the strict accuracy class (bench/analysis.TARGETS): the
+# exact surface may differ from what Cycles renders by no more than the Automatic method's tightest target
+# (measured <= 0.022 texel on these scenes; README "Against Cycles").  Stated once, independent of any pick.
+EXACT_UV_P99_VS_CYCLES = allowances.STRICT
 
 # The scenes the GPU preview is held to: the flat control today (the affine model is exact there); the lead
 # adds the curved scenes when the curved tracer lands.
@@ -361,25 +367,28 @@ def test_gpu_preview_agrees_with_cycles(built, name):
     assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
     assert fig["depth"]["p95"] <= MAX_DEPTH_P95, fig
     assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
+    assert fig["uv_texels"]["p99"] <= EXACT_UV_P99_VS_CYCLES, fig
 
 
-AUTOMATIC_TARGET = 0.05  # texels: the panel's default Error Target
+AUTOMATIC_TARGET = allowances.STRICT  # texels: the panel's default Error Target
 
 
 @pytest.mark.parametrize("name", CURVED_PREVIEW_SCENES)
 def test_the_automatic_pick_agrees_with_cycles(built, name):
     """The panel's default, Automatic, as it picks for the view at the default target, against Cycles.
 
-    Its promise is in uv: p99 within the target of the exact surface, so against Cycles within the target
-    plus what the exact grid itself differs from Cycles on that scene (Cycles' dicing).  Coverage and the
-    p99 depth are held to issue 12's targets.  Issue 12's p95 depth target (0.2% of the range) is not a
+    Its promise is in uv: p99 within the target of the exact surface.  Per pixel |pick - Cycles| <=
+    |pick - exact| + |exact - Cycles|, and the exact surface is held within EXACT_UV_P99_VS_CYCLES of
+    Cycles (test_gpu_preview_agrees_with_cycles), so the pick's p99 against Cycles is bounded by the target
+    plus that stated tolerance: the union of the two 1% tails bounds the p98 by the sum, and the p99 is held
+    to it too.  The bound is fixed, not the exact walk's own figure on the scene, so it fails when the pick
+    (the exact walk included) strays from Cycles.  Coverage and the p99 depth are held to issue 12's targets.  Issue 12's p95 depth target (0.2% of the range) is not a
     consequence of a texel target (a shell a few texels deep turns 0.05 texel of height into 1% of its
     range), so it is not asserted here: measured 0.06-0.24% (the README says where it is missed)."""
     sc = built(name)
     settings = method_choice.automatic_settings(sc.surfaces, sc.view, {"error_target": AUTOMATIC_TARGET})
     fig = sc.compare(offscreen.render(sc.surfaces, sc.view, settings))
-    exact = sc.compare(offscreen.render(sc.surfaces, sc.view, MethodSettings()))
     print(f"\n[{settings.label()} vs Cycles] {cycles_compare.format_row(name, fig)}")
     assert fig["coverage_mismatch"] <= MAX_COVERAGE_MISMATCH, fig
     assert fig["depth"]["p99"] <= MAX_DEPTH_P99, fig
-    assert fig["uv_texels"]["p99"] <= AUTOMATIC_TARGET + exact["uv_texels"]["p99"], (fig, exact)
+    assert fig["uv_texels"]["p99"] <= AUTOMATIC_TARGET + EXACT_UV_P99_VS_CYCLES, fig
