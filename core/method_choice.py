@@ -452,6 +452,67 @@ def _subdivide(corners: np.ndarray, levels: int) -> np.ndarray:
     return corners
 
 
+@dataclass(frozen=True)
+class TravelTerms:
+    """What view_travels needs of some pieces that no view changes: a view is then a few matrix products.
+
+    Laid out component-major, so each per-view product is one BLAS call and each column a contiguous
+    array (numpy's reductions over a short trailing axis cost more than the arithmetic).  P pieces:"""
+
+    linear: np.ndarray  # (3, P, 3) row i of each piece's world -> texture map (uv in texels), linear part
+    rc_top: np.ndarray  # (3, P) that linear part times the piece's top centre
+    rc_bottom: np.ndarray  # (3, P) ... times its bottom centre
+    middle: np.ndarray  # (4, 3, P) homogeneous corners of the piece halfway down the shell
+    texel_area: np.ndarray  # (P,) the middle's area in texels
+    scale: np.ndarray  # (P,) how many pieces each stands for (a dense mesh's triangles are sampled)
+
+    @property
+    def count(self) -> int:
+        return int(self.texel_area.size)
+
+
+def travel_terms(
+    tex_from_world: np.ndarray,
+    top: np.ndarray,
+    bottom: np.ndarray,
+    subdivisions: int = MAX_SUBDIVISIONS,
+    scale: float = 1.0,
+) -> TravelTerms:
+    """view_travels' view-independent half (its arguments as it takes them; ``scale``: pieces per piece)."""
+    pieces = 4**subdivisions
+    top, bottom = _subdivide(top, subdivisions), _subdivide(bottom, subdivisions)
+    rows = np.repeat(tex_from_world, pieces, axis=0)
+    linear = rows[:, :, :3]
+    middle = 0.5 * (top + bottom)
+    texel = np.einsum("tij,tcj->tci", rows[:, :2, :3], middle) + rows[:, None, :2, 3]
+    f1, f2 = texel[:, 1] - texel[:, 0], texel[:, 2] - texel[:, 0]
+    homogeneous = np.concatenate([middle, np.ones(middle.shape[:2] + (1,))], axis=2)
+    return TravelTerms(
+        linear=np.ascontiguousarray(linear.transpose(1, 0, 2)),
+        rc_top=np.ascontiguousarray(np.einsum("tij,tj->it", linear, top.mean(axis=1))),
+        rc_bottom=np.ascontiguousarray(np.einsum("tij,tj->it", linear, bottom.mean(axis=1))),
+        middle=np.ascontiguousarray(homogeneous.transpose(2, 1, 0)),
+        texel_area=0.5 * np.abs(f1[:, 0] * f2[:, 1] - f1[:, 1] * f2[:, 0]),
+        scale=np.full(top.shape[0], float(scale)),
+    )
+
+
+# The axis of TravelTerms' arrays that runs over pieces (join_terms concatenates along it).
+_PIECE_AXIS = {"linear": 1, "rc_top": 1, "rc_bottom": 1, "middle": 2, "texel_area": 0, "scale": 0}
+
+
+def join_terms(terms: list[TravelTerms]) -> TravelTerms:
+    """Several surfaces' pieces as one set: one view evaluation for all of them."""
+    if len(terms) == 1:
+        return terms[0]
+    return TravelTerms(
+        **{
+            name: np.concatenate([getattr(t, name) for t in terms], axis=axis)
+            for name, axis in _PIECE_AXIS.items()
+        }
+    )
+
+
 def view_travels(
     tex_from_world: np.ndarray,
     top: np.ndarray,
@@ -467,44 +528,47 @@ def view_travels(
     seen from below the shell), its travel the larger of the rays' to its top and to its bottom centre
     (an eye inside the shell looks down at the surface at a grazing angle).
     """
-    levels = subdivisions
-    pieces = 4**levels
-    top, bottom = _subdivide(top, levels), _subdivide(bottom, levels)
-    rows = np.repeat(tex_from_world, pieces, axis=0)
+    return terms_travels(travel_terms(tex_from_world, top, bottom, subdivisions), view)
+
+
+def terms_travels(terms: TravelTerms, view) -> tuple:
+    """view_travels from precomputed TravelTerms: the per-view half (weights times each piece's scale)."""
     view_proj = np.asarray(view.view_projection, dtype=np.float64)
     inv_view = np.linalg.inv(np.asarray(view.view_matrix, dtype=np.float64))
     orthographic = abs(view.projection[3, 3]) > 0.5
-    travels, seen = [], []
-    for corners in (top, bottom):
-        centre = corners.mean(axis=1)
-        direction = (
-            np.broadcast_to(-inv_view[:3, 2], centre.shape) if orthographic else centre - inv_view[:3, 3]
+    count = terms.count
+    linear = terms.linear.reshape(3 * count, 3)
+    if orthographic:  # every ray has the view's direction: rows times it, the same for top and bottom
+        d_top = d_bottom = (linear @ -inv_view[:3, 2]).reshape(3, count)
+    else:  # rows times (centre - eye): the centres' products are kept, the eye's is one product a view
+        eye = (linear @ inv_view[:3, 3]).reshape(3, count)
+        d_top, d_bottom = terms.rc_top - eye, terms.rc_bottom - eye
+    with np.errstate(divide="ignore", invalid="ignore"):
+        travel_top = np.where(d_top[2] < 0.0, np.hypot(d_top[0], d_top[1]) / np.abs(d_top[2]), 0.0)
+        travel_bottom = np.where(
+            d_bottom[2] < 0.0, np.hypot(d_bottom[0], d_bottom[1]) / np.abs(d_bottom[2]), 0.0
         )
-        d = np.einsum("tij,tj->ti", rows[:, :, :3], direction)
-        down = d[:, 2] < 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            travels.append(np.where(down, np.hypot(d[:, 0], d[:, 1]) / np.abs(d[:, 2]), 0.0))
-        seen.append(down)
-    travel = np.nan_to_num(np.maximum(*travels), nan=0.0, posinf=np.inf)
-    middle = 0.5 * (top + bottom)
-    homogeneous = np.concatenate([middle, np.ones(middle.shape[:2] + (1,))], axis=2) @ view_proj.T
-    w = homogeneous[..., 3]
-    ahead = (w > 0.0).all(axis=1)
-    ndc = homogeneous[..., :2] / np.where(w > 0.0, w, 1.0)[..., None]
-    px = ndc * (0.5 * np.array([view.width, view.height], dtype=np.float64))
-    e1, e2 = px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]
-    area = np.minimum(
-        0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), float(view.width * view.height)
+    travel = np.nan_to_num(np.maximum(travel_top, travel_bottom), nan=0.0, posinf=np.inf)
+    h = (view_proj @ terms.middle.reshape(4, 3 * count)).reshape(4, 3, count)  # clip space, per corner
+    w = h[3]
+    ahead = (w[0] > 0.0) & (w[1] > 0.0) & (w[2] > 0.0)
+    safe_w = np.where(w > 0.0, w, 1.0)
+    x, y = h[0] / safe_w, h[1] / safe_w  # NDC
+    on_screen = (
+        (np.minimum(np.minimum(x[0], x[1]), x[2]) <= 1.0)
+        & (np.maximum(np.maximum(x[0], x[1]), x[2]) >= -1.0)
+        & (np.minimum(np.minimum(y[0], y[1]), y[2]) <= 1.0)
+        & (np.maximum(np.maximum(y[0], y[1]), y[2]) >= -1.0)
     )
-    on_screen = (ndc.min(axis=1) <= 1.0).all(axis=1) & (ndc.max(axis=1) >= -1.0).all(axis=1)
-    weight = np.where(seen[1] & ahead & on_screen, area, 0.0)
+    half_w, half_h = 0.5 * view.width, 0.5 * view.height
+    e1x, e1y = (x[1] - x[0]) * half_w, (y[1] - y[0]) * half_h
+    e2x, e2y = (x[2] - x[0]) * half_w, (y[2] - y[0]) * half_h
+    area = np.minimum(0.5 * np.abs(e1x * e2y - e1y * e2x), float(view.width * view.height))
+    weight = np.where((d_bottom[2] < 0.0) & ahead & on_screen, area * terms.scale, 0.0)
     # Texels per pixel from the piece's texel-space and screen areas: a block's beam is that times its
     # side wide, which sets how tight pass 1's bound is (the profile's block levels).
-    texel = np.einsum("tij,tcj->tci", rows[:, :2, :3], middle) + rows[:, None, :2, 3]
-    f1, f2 = texel[:, 1] - texel[:, 0], texel[:, 2] - texel[:, 0]
-    texel_area = 0.5 * np.abs(f1[:, 0] * f2[:, 1] - f1[:, 1] * f2[:, 0])
     with np.errstate(divide="ignore", invalid="ignore"):
-        beam = BLOCK_SIDE * np.sqrt(texel_area / np.maximum(area, 1e-12))
+        beam = BLOCK_SIDE * np.sqrt(terms.texel_area / np.maximum(area, 1e-12))
         level = np.clip(np.ceil(np.log2(np.maximum(beam, 1.0))), BLOCK_LEVELS[0], BLOCK_LEVELS[-1])
     return travel, weight, np.nan_to_num(level, nan=BLOCK_LEVELS[-1]).astype(np.int64)
 
@@ -513,37 +577,49 @@ def _rungs(profile: MapProfile, travel: np.ndarray) -> tuple[np.ndarray, np.ndar
     """Each travel's rung below, its fraction of the way (in log2 travel) to the rung above, and whether
     it lies past the ladder (no rung speaks for it)."""
     rungs = np.log2(profile.travels)
-    position = np.clip(np.log2(np.maximum(travel, profile.travels[0])), rungs[0], rungs[-1])
+    log_travel = np.log2(np.maximum(travel, 1e-30))
+    position = np.clip(log_travel, rungs[0], rungs[-1])
     below = np.clip(np.searchsorted(rungs, position, side="right") - 1, 0, len(rungs) - 2)
     fraction = np.clip((position - rungs[below]) / (rungs[below + 1] - rungs[below]), 0.0, 1.0)
-    beyond = np.log2(np.maximum(travel, 1e-30)) > rungs[-1] + 0.5
+    beyond = log_travel > rungs[-1] + 0.5
     return below, fraction, beyond
 
 
-def _interpolate(table: np.ndarray, below: np.ndarray, fraction: np.ndarray) -> np.ndarray:
-    """(..., K) per rung -> (..., pixels) at each pixel's travel (linear in log2 travel)."""
-    return table[..., below] * (1.0 - fraction) + table[..., below + 1] * fraction
-
-
-def _weighted_percentile(values: np.ndarray, share: np.ndarray, q: float) -> float:
+def _weighted_percentiles(values: np.ndarray, share: np.ndarray, qs: tuple[float, ...]) -> list[float]:
+    """The values at cumulative shares ``qs`` (one sort for all of them)."""
     if values.size == 0:
-        return 0.0
+        return [0.0 for _ in qs]
     order = np.argsort(values)
     cumulative = np.cumsum(share[order])
-    return float(values[order][min(int(np.searchsorted(cumulative, q)), values.size - 1)])
+    at = np.minimum(np.searchsorted(cumulative, np.asarray(qs)), values.size - 1)
+    return [float(v) for v in values[order][at]]
+
+
+def _level_rung_weights(
+    profile: MapProfile, share: np.ndarray, block_level: np.ndarray, rungs: tuple
+) -> np.ndarray:
+    """(J, K) the pixels' shares summed per (block beam level, rung), split between the two rungs around
+    each pixel's travel: every per-pixel figure the choice needs is then a product with a small table."""
+    below, fraction, _ = rungs
+    k = len(profile.travels)
+    cells = profile.exact_samples.shape[0] * k
+    index = block_level * k + below
+    weights = np.bincount(index, share * (1.0 - fraction), minlength=cells)
+    weights += np.bincount(index + 1, share * fraction, minlength=cells)
+    return weights.reshape(-1, k)
 
 
 def exact_walk_samples(
-    profile: MapProfile, travel: np.ndarray, share: np.ndarray, block_level: np.ndarray
+    profile: MapProfile, travel: np.ndarray, share: np.ndarray, block_level: np.ndarray, weights=None
 ) -> tuple[float, float]:
     """The interval grid's and max-mip's samples summed over pixels weighted by ``share`` (Σ share = the
-    part's share of the view): the profile's replays, each pixel at its travel and block beam level."""
-    below, fraction, _ = _rungs(profile, travel)
-    rows = profile.exact_samples[block_level]  # (pixels, K): each pixel's own block beam level
-    pixels = np.arange(travel.size)
-    interval = rows[pixels, below] * (1.0 - fraction) + rows[pixels, below + 1] * fraction
-    maxmip = _interpolate(profile.maxmip_samples, below, fraction)
-    return float(np.sum(share * interval)), float(np.sum(share * maxmip))
+    part's share of the view): the profile's replays, each pixel at its travel and block beam level
+    (``weights``: _level_rung_weights of these pixels where the caller has them)."""
+    if weights is None:
+        weights = _level_rung_weights(profile, share, block_level, _rungs(profile, travel))
+    interval = float(np.sum(profile.exact_samples * weights))
+    maxmip = float(profile.maxmip_samples @ weights.sum(axis=0))
+    return interval, maxmip
 
 
 def choose(parts: list[tuple], target: float) -> Choice:
@@ -560,19 +636,17 @@ def choose(parts: list[tuple], target: float) -> Choice:
         return Choice(Candidate(EXACT), 0.0, 0.0, 0.0, 0.0, 0.0)
     travel = np.concatenate([part[1] for part in parts])
     share_all = np.concatenate([part[2] for part in parts]) / total
-    p50, p99 = _weighted_percentile(travel, share_all, 0.5), _weighted_percentile(travel, share_all, 0.99)
+    seen = share_all > 0.0  # pieces out of sight weigh nothing: the percentiles sort only the others
+    p50, p99 = _weighted_percentiles(travel[seen], share_all[seen], (0.5, 0.99))
     rung_weights = []  # per part: (K,) each rung's share of the pixels, split by the interpolation
     beyond_share = interval_samples = maxmip_samples = 0.0
     for profile, t, w, block_level in parts:
-        below, fraction, beyond = _rungs(profile, t)
+        rungs = _rungs(profile, t)
         share = w / total
-        k = len(profile.travels)
-        rung_weights.append(
-            np.bincount(below, share * (1.0 - fraction), minlength=k)
-            + np.bincount(below + 1, share * fraction, minlength=k)
-        )
-        beyond_share += float(share[beyond].sum())
-        interval, maxmip = exact_walk_samples(profile, t, share, block_level)
+        weights = _level_rung_weights(profile, share, block_level, rungs)
+        rung_weights.append(weights.sum(axis=0))
+        beyond_share += float(share[rungs[2]].sum())
+        interval, maxmip = exact_walk_samples(profile, t, share, block_level, weights)
         interval_samples += interval
         maxmip_samples += maxmip
 
@@ -626,14 +700,36 @@ def profile_for(surface: Surface) -> MapProfile:
     return profile
 
 
-def surface_travels(surface: Surface, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """view_travels for a core.records.Surface's base triangles (about MAX_VIEW_PIECES pieces of them)."""
+# The pieces' view-independent terms, per (shell, map size, piece budget), by content key: a view change
+# is then a few matrix products (terms_travels).  Read and written on the main thread only (the viewport's
+# pick, the bake); the profile worker never touches them.
+_TERMS: dict[tuple, TravelTerms] = {}
+_TERMS_KEPT = 256  # surfaces (a budget of MAX_VIEW_PIECES / n pieces each when n are judged together)
+_JOINED: dict[tuple, TravelTerms] = {}
+_JOINED_KEPT = 16  # sets of surfaces judged together
+
+
+def _keep(cache: dict, key, value, kept: int):
+    if len(cache) >= kept:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
+
+
+def surface_terms(surface: Surface, budget: int = MAX_VIEW_PIECES) -> TravelTerms:
+    """The TravelTerms of about ``budget`` pieces of a core.records.Surface's base triangles (kept): a light
+    mesh's triangles cut into up to 4**MAX_SUBDIVISIONS pieces, a dense one's sampled, every n-th, each
+    then standing for n."""
+    key = (surface.shell_key, surface.field.width, surface.field.height, budget)
+    terms = _TERMS.get(key)
+    if terms is not None:
+        return terms
     shell = surface.shell
     count = shell.triangle_count
     subdivisions = 0
-    while subdivisions < MAX_SUBDIVISIONS and count * 4 ** (subdivisions + 1) <= MAX_VIEW_PIECES:
+    while subdivisions < MAX_SUBDIVISIONS and count * 4 ** (subdivisions + 1) <= budget:
         subdivisions += 1
-    stride = max(1, math.ceil(count / MAX_VIEW_PIECES))
+    stride = max(1, math.ceil(count / budget))
     picked = np.arange(0, count, stride)
     # The shell's first 3 T vertices are its cap, one triangle per base triangle in order; one unit of
     # texture-space z below it (the map's z column) is the shell's bottom.
@@ -642,16 +738,44 @@ def surface_travels(surface: Surface, view: View) -> tuple[np.ndarray, np.ndarra
     rows = np.array(shell.tri_tex_from_world[picked], dtype=np.float64)
     rows[:, 0] *= surface.field.width  # uv -> texels
     rows[:, 1] *= surface.field.height
-    return view_travels(rows, top, bottom, view, subdivisions)
+    terms = travel_terms(rows, top, bottom, subdivisions, scale=count / picked.size)
+    return _keep(_TERMS, key, terms, _TERMS_KEPT)
+
+
+def surface_travels(surface: Surface, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """view_travels for a core.records.Surface's base triangles (about MAX_VIEW_PIECES pieces of them)."""
+    return terms_travels(surface_terms(surface), view)
+
+
+def surfaces_travels(surfaces: list[Surface], view: View, budget: int = MAX_VIEW_PIECES) -> tuple:
+    """view_travels of several surfaces at once, ``budget`` pieces over all of them (each its share, its
+    pieces weighted by how many they stand for): the pick for n objects costs about what one costs."""
+    each = max(1, budget // max(len(surfaces), 1))
+    parts = [surface_terms(surface, each) for surface in surfaces]
+    if len(parts) == 1:
+        return terms_travels(parts[0], view)
+    key = tuple((s.shell_key, s.field.width, s.field.height, each) for s in surfaces)
+    joined = _JOINED.get(key)
+    if joined is None:
+        joined = _keep(_JOINED, key, join_terms(parts), _JOINED_KEPT)
+    return terms_travels(joined, view)
 
 
 def choose_for_view(
     surfaces: list[Surface], view: View, target: float, profiles: list | None = None
 ) -> Choice:
     """One setting for these core.records.Surface records drawn together in ``view`` (``profiles``: their
-    map profiles, computed here when not given)."""
+    map profiles, computed here when not given).  Surfaces of one map are judged as one set of pieces
+    (MAX_VIEW_PIECES over all of them); the budgets hold over all their pixels together."""
     profiles = profiles or [profile_for(surface) for surface in surfaces]
-    parts = [(profile, *surface_travels(surface, view)) for profile, surface in zip(profiles, surfaces)]
+    by_map: dict[int, tuple[MapProfile, list[Surface]]] = {}
+    for profile, surface in zip(profiles, surfaces):
+        by_map.setdefault(id(profile), (profile, []))[1].append(surface)
+    budget = max(1, MAX_VIEW_PIECES // len(surfaces)) * len(surfaces)  # each surface the same share
+    parts = [
+        (profile, *surfaces_travels(members, view, budget * len(members) // len(surfaces)))
+        for profile, members in by_map.values()
+    ]
     return choose(parts, target)
 
 

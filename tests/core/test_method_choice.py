@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from pixel_displacement.core import camera, height_maps, heightfield, method_choice
+from pixel_displacement.core import camera, height_maps, heightfield, meshes, method_choice
 from pixel_displacement.core.records import View
 from pixel_displacement.core.shell import grid_mesh
 from pixel_displacement.core.surfaces import build_surface
@@ -102,3 +102,70 @@ def test_smooth_and_steep_takes_a_cheap_search_spikes_at_grazing_take_the_exact_
     spikes = method_choice.map_profile(_field("spikes"), rays=256)
     grazing = method_choice.choose([_uniform(spikes, 256.0)], 0.05)
     assert grazing.candidate.exact
+
+
+def _translated(surface_mesh, offset, field, model="FACETED"):
+    matrix = np.eye(4)
+    matrix[:3, 3] = offset
+    surface, problems = build_surface("s", surface_mesh, matrix, field, midlevel=0.5, scale=0.05, model=model)
+    assert surface is not None, problems
+    return surface
+
+
+def _perspective_view(eye, size=96):
+    return View(camera.look_at(eye, (0, 0, 0)), camera.perspective(50.0, 1.0, 0.1, 100.0), size, size)
+
+
+def test_a_view_change_reuses_the_pieces_terms_and_gives_view_travels_own_answer():
+    """surface_travels keeps each surface's view-independent terms; a new view is then a few products and
+    must equal view_travels computed from the triangles afresh (the same arithmetic, reordered)."""
+    field = heightfield.from_raw(height_maps.make("rock_noise", 64), scale=0.05)
+    surface = _translated(meshes.uv_sphere(12, 6, 0.8), (0.2, 0.0, 0.1), field)
+    shell = surface.shell
+    count = shell.triangle_count
+    top = np.asarray(shell.position[: 3 * count], dtype=np.float64).reshape(count, 3, 3)
+    bottom = top - np.asarray(shell.tri_world_from_tex[:, :, 2], dtype=np.float64)[:, None, :]
+    rows = np.array(shell.tri_tex_from_world, dtype=np.float64)
+    rows[:, 0] *= field.width
+    rows[:, 1] *= field.height
+    for azimuth in (0.0, 37.0, 145.0):
+        view = _perspective_view(camera.orbit_eye((0, 0, 0), 3.0, 25.0, azimuth))
+        got = method_choice.surface_travels(surface, view)
+        # The triangles' own centres and corners, outside the cache: the definition, unreordered.
+        sub = method_choice._subdivide
+        ref_top, ref_bottom = sub(top, 2), sub(bottom, 2)
+        ref_rows = np.repeat(rows, 16, axis=0)
+        eye = np.linalg.inv(view.view_matrix)[:3, 3]
+        d = [np.einsum("tij,tj->ti", ref_rows[:, :, :3], c.mean(axis=1) - eye) for c in (ref_top, ref_bottom)]
+        travel = np.maximum(
+            *[
+                np.where(
+                    x[:, 2] < 0, np.hypot(x[:, 0], x[:, 1]) / np.abs(np.where(x[:, 2] < 0, x[:, 2], 1)), 0
+                )
+                for x in d
+            ]
+        )
+        np.testing.assert_allclose(got[0], travel, rtol=1e-9, atol=1e-12)
+        assert (got[1] > 0).sum() > 0.3 * got[1].size  # about half the sphere faces the eye
+        assert not np.any((got[1] > 0) & (d[1][:, 2] >= 0))  # a piece seen from below the shell weighs 0
+
+
+def test_many_surfaces_are_judged_as_one_set_of_pieces_that_stands_for_all_of_them():
+    """Ten objects cost one object's pieces (MAX_VIEW_PIECES over all of them, each sampled piece weighted
+    by the triangles it stands for): their weights still add up to what each judged alone sees, and the
+    pick is the one made from every surface's full set of pieces."""
+    field = heightfield.from_raw(height_maps.make("smooth_noise", 64), scale=0.05)
+    sphere = meshes.uv_sphere(32, 16, 0.4)
+    surfaces = [_translated(sphere, (i % 4 - 1.5, i // 4 - 1.0, 0.0), field) for i in range(10)]
+    view = _perspective_view(camera.orbit_eye((0, 0, 0), 6.0, 55.0, -60.0), size=256)
+    travel, weight, level = method_choice.surfaces_travels(surfaces, view)
+    assert travel.size <= method_choice.MAX_VIEW_PIECES
+    alone = [method_choice.surface_travels(s, view) for s in surfaces]
+    full_weight = sum(a[1].sum() for a in alone)
+    assert abs(weight.sum() / full_weight - 1.0) < 0.05  # every 3rd triangle of 960, each standing for 3
+    profile = method_choice.map_profile(field, rays=256)
+    for target in (0.05, 0.5):
+        shared = method_choice.choose([(profile, travel, weight, level)], target)
+        separate = method_choice.choose([(profile, *a) for a in alone], target)
+        assert shared.candidate == separate.candidate, (target, shared.reason, separate.reason)
+        assert shared == method_choice.choose_for_view(surfaces, view, target, [profile] * len(surfaces))
