@@ -34,7 +34,27 @@ class _FrameUniforms:
     clip_planes: tuple = ()
 
 
+# The last view's frame uniforms: every group and pass of a frame (and a redraw of an unchanged view)
+# shares them; their ray set-up and inverses were most of a draw's fixed cost (bench/viewport_python_cost).
+_last_frame: list = [None, None]
+
+
 def frame_uniforms(view: View) -> _FrameUniforms:
+    key = (
+        view.view_matrix.tobytes(),
+        view.projection.tobytes(),
+        view.width,
+        view.height,
+        view.clip_planes,
+    )
+    if _last_frame[0] == key:
+        return _last_frame[1]
+    frame = _frame_uniforms(view)
+    _last_frame[:] = [key, frame]
+    return frame
+
+
+def _frame_uniforms(view: View) -> _FrameUniforms:
     vp = view.view_projection
     return _FrameUniforms(
         view_proj=vp,
@@ -96,6 +116,48 @@ def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict
     return {"flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap]}
 
 
+class _Blocks:
+    """The uniform blocks of the current view (frame_uniforms' object): the view-level words packed once
+    per settings, each surface's block once; a redraw of an unchanged view binds the same buffers."""
+
+    def __init__(self) -> None:
+        self.frame = None
+        self.common: dict = {}
+        self.ubos: dict = {}
+
+
+_blocks = _Blocks()
+
+
+def _common_words(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> np.ndarray:
+    """The block's view- and settings-level words (the per-surface ones zero), as int32."""
+    key = (settings, ndc_scale)
+    words = _blocks.common.get(key)
+    if words is None:
+        light = np.asarray(settings.light_dir, dtype=np.float64)
+        data = shaders.pack_params(
+            {
+                "view_proj": frame.view_proj,
+                "inv_view_proj": frame.inv_view_proj,
+                "view": frame.view,
+                "target": frame.target,
+                "light_dir": (*(light / np.linalg.norm(light)), 0.0),
+                "ndc_scale": ndc_scale,
+                "step_density": float(settings.step_density),
+                "steps": max(int(settings.steps), 1),
+                "refine": max(int(settings.refine), 0),
+                "shadow_steps": max(int(settings.shadow_steps), 1),
+                "block": max(int(settings.block), 1),
+                "max_slabs": max(int(settings.max_slabs), 1),
+                "clip_planes": frame.clip_planes or None,
+                "clip_count": len(frame.clip_planes),
+                "fade_distance": max(float(settings.fade_distance), 0.0),
+            }
+        )
+        words = _blocks.common[key] = np.frombuffer(data, dtype=np.int32)
+    return words
+
+
 def _bind_common(
     shader,
     frame: _FrameUniforms,
@@ -105,35 +167,49 @@ def _bind_common(
     albedo: bool,
     map_params=(0.0, 0.0, 0.0, 0.0),
 ):
-    light = np.asarray(settings.light_dir, dtype=np.float64)
-    data = shaders.pack_params(
-        {
-            "view_proj": frame.view_proj,
-            "inv_view_proj": frame.inv_view_proj,
-            "view": frame.view,
-            "target": frame.target,
-            "uv_domain": surface.shell.uv_domain,
-            "light_dir": (*(light / np.linalg.norm(light)), 0.0),
-            "ndc_scale": ndc_scale,
-            "step_density": float(settings.step_density),
-            "base_z": float(surface.base_z),
-            "map_params": map_params,
-            "flags": _flags(settings, surface, albedo),
-            "wrap": WRAP_CODES[surface.field.wrap],
-            "steps": max(int(settings.steps), 1),
-            "refine": max(int(settings.refine), 0),
-            "shadow_steps": max(int(settings.shadow_steps), 1),
-            "block": max(int(settings.block), 1),
-            "max_slabs": max(int(settings.max_slabs), 1),
-            "clip_planes": frame.clip_planes or None,
-            "clip_count": len(frame.clip_planes),
-            "fade_distance": max(float(settings.fade_distance), 0.0),
-            "ray": surface_ray_rows(frame, surface),
-        }
+    if _blocks.frame is not frame:
+        _blocks.__init__()
+        _blocks.frame = frame
+    ndc_scale, map_params = tuple(ndc_scale), tuple(map_params)
+    key = (
+        settings,
+        ndc_scale,
+        albedo,
+        map_params,
+        surface.shell_key,
+        surface.curved_key,
+        surface.height_key,
+        surface.base_z,
+        surface.wrap_domain,
     )
-    ubo = gpu.types.GPUUniformBuf(data)
+    ubo = _blocks.ubos.get(key)
+    if ubo is None:
+        own = shaders.pack_params(
+            {
+                "uv_domain": surface.shell.uv_domain,
+                "base_z": float(surface.base_z),
+                "map_params": map_params,
+                "flags": _flags(settings, surface, albedo),
+                "wrap": WRAP_CODES[surface.field.wrap],
+                "ray": surface_ray_rows(frame, surface),
+            }
+        )
+        # Each word is set in one of the two packings and zero in the other: OR joins them.
+        words = _common_words(frame, settings, ndc_scale) | np.frombuffer(own, dtype=np.int32)
+        ubo = _blocks.ubos[key] = gpu.types.GPUUniformBuf(words.tobytes())
     shader.uniform_block("pd", ubo)
     return ubo
+
+
+class _Binding:
+    """What a run of draws has bound: the shader and map samplers stay bound while the next surface draws
+    with the same permutation and height map (objects sharing a material), so only its uniform block is
+    set again.  One per pass call."""
+
+    def __init__(self) -> None:
+        self.key = None
+        self.shader = None
+        self.res = None
 
 
 def _bound_shader(
@@ -143,12 +219,20 @@ def _bound_shader(
     surface: Surface,
     ndc_scale=(1.0, 1.0),
     albedo: bool = False,
+    binding: _Binding | None = None,
 ):
     """The permutation ``spec`` compiled, bound, with the surface's maps and the uniform block set; returns
-    (shader, uniform buffer): the buffer must stay alive until the draw."""
-    shader = shaders.get(spec)
-    shader.bind()
-    res = _bind_maps(shader, spec, surface)
+    (shader, uniform buffer): the buffer must stay alive until the draw.  With ``binding``, a shader and
+    maps bound for the previous surface are kept when they are the same."""
+    key = (spec, surface.height_key)
+    if binding is not None and binding.key == key:
+        shader, res = binding.shader, binding.res
+    else:
+        shader = shaders.get(spec)
+        shader.bind()
+        res = _bind_maps(shader, spec, surface)
+        if binding is not None:
+            binding.key, binding.shader, binding.res = key, shader, res
     ubo = _bind_common(shader, frame, settings, surface, ndc_scale, albedo, map_params=res.map_params)
     return shader, ubo
 
@@ -207,6 +291,7 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
     # An exact inner walk stops at the first hit, so only z_near buys it anything.
     far_bound = not method_catalogue.method(settings.inner).exact
     frame = frame_uniforms(view)
+    binding = _Binding()
     for surface in surfaces:
         if surface.curved is not None:
             continue  # no block bounds on curved faces yet: pass 2 searches their whole polytope
@@ -217,7 +302,7 @@ def draw_interval_pass(surfaces: list[Surface], view: View, settings: MethodSett
             far_bound=far_bound,
             **_constants(settings, surface, albedo=False),
         )
-        shader, ubo = _bound_shader(spec, frame, settings, surface, ndc_scale)  # noqa: F841 (ubo: kept alive)
+        shader, ubo = _bound_shader(spec, frame, settings, surface, ndc_scale, binding=binding)  # noqa: F841 (ubo: kept alive)
         floor = _set_culling(surface, frame)
         gpu_resources.shell_batch(surface.shell, surface.shell_key, shader, "shell", floor).draw(shader)
 
@@ -240,10 +325,13 @@ def draw_march_pass(
     clip = len(frame.clip_planes)
     if clip:
         gpu.state.clip_distances_set(clip)
+    binding = _Binding()
     try:
         for surface in surfaces:
             if surface.curved is not None:
-                _draw_curved(surface, frame, settings, full_outputs=full_outputs, clip=bool(clip))
+                _draw_curved(
+                    surface, frame, settings, full_outputs=full_outputs, clip=bool(clip), binding=binding
+                )
                 continue
             albedo = surface.albedo is not None
             spec = ShaderSpec(
@@ -255,7 +343,7 @@ def draw_march_pass(
                 clip=bool(clip),
                 **_constants(settings, surface, albedo),
             )
-            shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo)  # noqa: F841 (ubo: kept alive)
+            shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo, binding=binding)  # noqa: F841 (ubo: kept alive)
             floor = _set_culling(surface, frame)
             if intervals is not None:
                 shader.uniform_sampler("u_intervals", intervals)
@@ -270,7 +358,13 @@ def draw_march_pass(
 
 
 def _draw_curved(
-    surface: Surface, frame: _FrameUniforms, settings: MethodSettings, *, full_outputs: bool, clip: bool
+    surface: Surface,
+    frame: _FrameUniforms,
+    settings: MethodSettings,
+    *,
+    full_outputs: bool,
+    clip: bool,
+    binding: _Binding | None = None,
 ) -> None:
     """One curved surface's face polytopes, each fragment tracing its face (gpu_shaders/curved_frag.glsl)."""
     curved = surface.curved
@@ -285,7 +379,7 @@ def _draw_curved(
         clip=clip,
         near_inside=near_inside,
     )
-    shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo)  # noqa: F841 (ubo: kept alive)
+    shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo, binding=binding)  # noqa: F841 (ubo: kept alive)
     shader.uniform_float(
         "u_disp_from_world", np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist()
     )

@@ -125,8 +125,7 @@ class _Entry:
     curved: object = None
     curved_basis: tuple = ()
     debug_view: str = "SHADED"
-    chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn
-    chosen_key: tuple = ()  # what it was picked for (settings, surface, view)
+    chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn (viewport.py)
     problems: list = field(default_factory=list)
     error: str = ""
 

@@ -19,6 +19,8 @@ targets, one buffer as colour at the hit's depth); their legend
 
 from __future__ import annotations
 
+import sys
+import time
 from dataclasses import dataclass
 
 import bpy
@@ -43,6 +45,9 @@ class _State:
         self.targets: dict[object, _RegionTarget] = {}
         self.frames = 0
         self.legends: dict[object, list[str]] = {}  # region key -> debug view legends of its last frame
+        self.picks: dict[tuple, _Pick] = {}  # (region key, pick group) -> the Automatic method's last pick
+        self.pick_seconds = 0.0  # spent in the Automatic method's pick (the benchmark reads it)
+        self.picks_made = 0  # picks computed (a redraw of an unchanged view computes none)
 
 
 _state = _State()
@@ -57,6 +62,8 @@ def stats() -> dict:
         "rebuilds": cache["rebuilds"],
         "frames": _state.frames,
         "errors": cache["errors"],
+        "pick_seconds": _state.pick_seconds,
+        "picks": _state.picks_made,
     }
 
 
@@ -146,75 +153,143 @@ def draw_view(
     space=None,
     region_key="offscreen",
     clip_planes=(),
+    pick_interval: float = 0.0,
 ) -> int:
     """Draw every visible enabled surface for one view; returns the number of surfaces drawn.
 
     ``target`` is a GPUOffScreen or GPUFrameBuffer to bind, or None for the
     framebuffer bound now (the viewport's, with its depth buffer, in POST_VIEW).
-    ``clip_planes`` as region_view takes them.
+    ``clip_planes`` as region_view takes them; ``pick_interval`` as draw_region_view's
+    (the draw callback's is NAVIGATION_PICK_INTERVAL).
     """
     view = region_view(region_size, view_matrix, projection_matrix, clip_planes)
     if view is None:
         return 0
-    return draw_region_view(view, depsgraph, target, space=space, region_key=region_key)
-
-
-def _automatic_pick(entry: scene_cache._Entry, view: View) -> MethodSettings:
-    """The Automatic method's setting for this entry and view: the cheapest predicted to meet its target.
-
-    A redraw of an unchanged view keeps its pick (about 10 ms each); until the height map's profile is
-    computed (a worker thread, seconds) the exact fallback is drawn and the panel says why."""
-    settings = entry.settings
-    key = (
-        settings,
-        entry.surface.shell_key,
-        entry.surface.height_key,
-        view.view_matrix.tobytes(),
-        view.projection.tobytes(),
-        view.width,
-        view.height,
+    return draw_region_view(
+        view, depsgraph, target, space=space, region_key=region_key, pick_interval=pick_interval
     )
-    if key == entry.chosen_key:
-        return entry.chosen
+
+
+# While the view moves, the Automatic method re-picks at most this often (seconds); a one-shot timer
+# redraws once the interval is over, so the view it stops at gets its own pick.  The draw callback uses
+# it; draw_view (the offscreen API, tests) picks for every view unless asked otherwise.
+NAVIGATION_PICK_INTERVAL = 0.1
+_PICKS_KEPT = 64  # (region, group) picks kept: a few 3D views times a few materials
+
+
+@dataclass
+class _Pick:
+    members: tuple  # the shells it was picked for, in order (a move, a new object or culling re-picks)
+    view: tuple  # the view it was picked for
+    settings: MethodSettings
+    at: float  # perf_counter when it was picked
+
+
+def _view_key(view: View) -> tuple:
+    return (view.view_matrix.tobytes(), view.projection.tobytes(), view.width, view.height)
+
+
+def _automatic_pick(
+    group: tuple, members: list[scene_cache._Entry], view: View, region_key, pick_interval: float
+) -> MethodSettings:
+    """The Automatic method's setting for these entries (one fallback setting, one map, one debug view)
+    in this view: the cheapest predicted to meet the target over all their pixels together, as
+    core/method_choice judges a scene's surfaces (one set of pieces for all of them, so ten objects cost
+    about what one does).
+
+    Kept per region and group: a redraw of an unchanged view keeps its pick; while the view moves the
+    pick is redone at most every ``pick_interval`` seconds (0: every view), and a timer redraws once it
+    is over, so the view the artist stops at always gets its own pick.  Until the height map's profile
+    is computed (a worker thread, seconds) the exact fallback is drawn and the panel says why."""
+    settings = members[0].settings
+    key = (region_key, group)
+    shells = tuple(e.surface.shell_key for e in members)
+    view_key = _view_key(view)
+    kept = _state.picks.get(key)
+    now = time.perf_counter()
+    if kept is not None and kept.members == shells:
+        if kept.view == view_key:
+            return kept.settings
+        if now - kept.at < pick_interval:
+            _repick_later(pick_interval - (now - kept.at))
+            return kept.settings
+    start = time.perf_counter()
     try:
-        profile = choice_profiles.ready(entry.surface)
-        if profile is None:
-            entry.chosen = settings.with_(chosen_by=f"{PROFILING}: {PROFILING_REASON}")
-            return entry.chosen  # no key kept: the next frame asks again
-        entry.chosen = method_choice.settings_for_view(settings, [entry.surface], view, [profile])
+        profile = choice_profiles.ready(members[0].surface)
+        if profile is None:  # no pick kept: the next frame asks again
+            return settings.with_(chosen_by=f"{PROFILING}: {PROFILING_REASON}")
+        surfaces = [e.surface for e in members]
+        picked = method_choice.settings_for_view(settings, surfaces, view, [profile] * len(surfaces))
     except Exception as error:  # keep the exact fallback, say why once
-        scene_cache.record_error(entry, f"automatic method: {type(error).__name__}: {error}")
-        entry.chosen = settings
-    entry.chosen_key = key
-    return entry.chosen
+        for entry in members:
+            scene_cache.record_error(entry, f"automatic method: {type(error).__name__}: {error}")
+        picked = settings
+    finally:
+        _state.pick_seconds += time.perf_counter() - start
+    _state.picks_made += 1
+    _state.picks.pop(key, None)
+    if len(_state.picks) >= _PICKS_KEPT:
+        _state.picks.pop(next(iter(_state.picks)))
+    _state.picks[key] = _Pick(shells, view_key, picked, now)
+    return picked
+
+
+def _repick_later(seconds: float) -> None:
+    """One redraw of the 3D views when a pick held back while the view moved may be redone."""
+    if not bpy.app.timers.is_registered(_redraw_views):
+        bpy.app.timers.register(_redraw_views, first_interval=max(seconds, 0.01))
+
+
+def _redraw_views():
+    try:
+        for window in bpy.context.window_manager.windows:
+            for area in window.screen.areas:
+                if area.type == "VIEW_3D":
+                    area.tag_redraw()
+    except Exception as error:  # a timer that raises is reported every time; never do that
+        print(f"Pixel Displacement: redraw for the Automatic method failed: {error}", file=sys.stderr)
+    return None
 
 
 PROFILING = "exact interval grid"
 PROFILING_REASON = "the height map is being profiled (a few seconds, once per map)"
 
 
-def draw_region_view(view: View, depsgraph, target=None, *, space=None, region_key="offscreen") -> int:
-    """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies)."""
+def draw_region_view(
+    view: View, depsgraph, target=None, *, space=None, region_key="offscreen", pick_interval: float = 0.0
+) -> int:
+    """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies;
+    ``pick_interval``: while the view moves, the Automatic method re-picks at most this often, seconds)."""
     _state.frames += 1
     planes = [np.asarray(p, dtype=np.float64) for p in view.clip_planes]
     entries = visible_entries(view, depsgraph, space=space, clip_planes=planes)
     _state.legends.pop(region_key, None)
     if not entries:
         return 0
-    # Surfaces with the same settings and debug view are drawn together; SHADED is the lean fast path.
-    groups: dict[tuple[MethodSettings, str], list[scene_cache._Entry]] = {}
+    # The Automatic method picks once per (fallback settings, map, debug view) for all its entries; then
+    # surfaces drawn with the same settings and debug view are drawn together (chosen_by, only the
+    # panel's, does not split them).  SHADED is the lean fast path.
+    to_pick: dict[tuple, list[scene_cache._Entry]] = {}
+    groups: dict[tuple[MethodSettings, str], tuple[MethodSettings, list[scene_cache._Entry]]] = {}
     for entry in entries:
         mode = entry.debug_view if entry.debug_view in debug_views.DEBUG_MODES else "SHADED"
-        settings = entry.settings
-        if settings.automatic:
-            settings = _automatic_pick(entry, view)
-        groups.setdefault((settings, mode), []).append(entry)
+        if entry.settings.automatic:
+            to_pick.setdefault((entry.settings, entry.surface.height_key, mode), []).append(entry)
+        else:
+            groups.setdefault((entry.settings.with_(chosen_by=""), mode), (entry.settings, []))[1].append(
+                entry
+            )
+    for group, members in to_pick.items():
+        settings = _automatic_pick(group, members, view, region_key, pick_interval)
+        for entry in members:
+            entry.chosen = settings
+        groups.setdefault((settings.with_(chosen_by=""), group[2]), (settings, []))[1].extend(members)
     drawn = 0
     legends: list[str] = []
 
     def run() -> int:
         count = 0
-        for (settings, mode), members in groups.items():
+        for (_, mode), (settings, members) in groups.items():
             try:
                 surfaces = [e.surface for e in members]
                 if mode == "SHADED":
@@ -284,6 +359,7 @@ def _draw_callback() -> None:
                 context.evaluated_depsgraph_get(),
                 space=context.space_data,
                 region_key=region.as_pointer(),
+                pick_interval=NAVIGATION_PICK_INTERVAL,
             )
     except Exception as error:  # the handler must never raise into Blender's draw loop
         scene_cache.note_error("viewport", f"{type(error).__name__}: {error}")
@@ -317,6 +393,8 @@ def unregister() -> None:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
     scene_cache.unregister()
     choice_profiles.shutdown()
+    if bpy.app.timers.is_registered(_redraw_views):
+        bpy.app.timers.unregister(_redraw_views)
     free_all()
     gpu_resources.free_all()
 
