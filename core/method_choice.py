@@ -702,16 +702,18 @@ def profile_for(surface: Surface) -> MapProfile:
 
 # The pieces' view-independent terms, per (shell, map size, piece budget), by content key: a view change
 # is then a few matrix products (terms_travels).  Read and written on the main thread only (the viewport's
-# pick, the bake); the profile worker never touches them.
+# pick, the bake); the profile worker never touches them.  Bounded by pieces held (about 230 bytes each):
+# 64 surfaces judged alone, or hundreds judged together (each then gets MAX_VIEW_PIECES / n pieces).
 _TERMS: dict[tuple, TravelTerms] = {}
-_TERMS_KEPT = 256  # surfaces (a budget of MAX_VIEW_PIECES / n pieces each when n are judged together)
-_JOINED: dict[tuple, TravelTerms] = {}
-_JOINED_KEPT = 16  # sets of surfaces judged together
+_JOINED: dict[tuple, TravelTerms] = {}  # sets of surfaces judged together, their terms joined
+_PIECES_KEPT = 64 * MAX_VIEW_PIECES  # per cache
 
 
-def _keep(cache: dict, key, value, kept: int):
-    if len(cache) >= kept:
-        cache.pop(next(iter(cache)))
+def _keep(cache: dict, key, value: TravelTerms) -> TravelTerms:
+    cache.pop(key, None)
+    held = sum(t.count for t in cache.values())
+    while cache and held + value.count > _PIECES_KEPT:
+        held -= cache.pop(next(iter(cache))).count
     cache[key] = value
     return value
 
@@ -739,7 +741,7 @@ def surface_terms(surface: Surface, budget: int = MAX_VIEW_PIECES) -> TravelTerm
     rows[:, 0] *= surface.field.width  # uv -> texels
     rows[:, 1] *= surface.field.height
     terms = travel_terms(rows, top, bottom, subdivisions, scale=count / picked.size)
-    return _keep(_TERMS, key, terms, _TERMS_KEPT)
+    return _keep(_TERMS, key, terms)
 
 
 def surface_travels(surface: Surface, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -751,13 +753,12 @@ def surfaces_travels(surfaces: list[Surface], view: View, budget: int = MAX_VIEW
     """view_travels of several surfaces at once, ``budget`` pieces over all of them (each its share, its
     pieces weighted by how many they stand for): the pick for n objects costs about what one costs."""
     each = max(1, budget // max(len(surfaces), 1))
-    parts = [surface_terms(surface, each) for surface in surfaces]
-    if len(parts) == 1:
-        return terms_travels(parts[0], view)
+    if len(surfaces) == 1:
+        return terms_travels(surface_terms(surfaces[0], each), view)
     key = tuple((s.shell_key, s.field.width, s.field.height, each) for s in surfaces)
     joined = _JOINED.get(key)
     if joined is None:
-        joined = _keep(_JOINED, key, join_terms(parts), _JOINED_KEPT)
+        joined = _keep(_JOINED, key, join_terms([surface_terms(s, each) for s in surfaces]))
     return terms_travels(joined, view)
 
 

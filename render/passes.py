@@ -32,6 +32,7 @@ class _FrameUniforms:
     near_box: tuple[np.ndarray, np.ndarray]  # see near_plane_box
     rays: camera.RaySetup  # the view's pixel rays from the near plane, in float64
     clip_planes: tuple = ()
+    ray_rows: np.ndarray | None = None  # rays.rows(), once per view (every surface's block starts from it)
 
 
 # The last view's frame uniforms: every group and pass of a frame (and a redraw of an unchanged view)
@@ -50,6 +51,7 @@ def frame_uniforms(view: View) -> _FrameUniforms:
     if _last_frame[0] == key:
         return _last_frame[1]
     frame = _frame_uniforms(view)
+    frame.ray_rows = frame.rays.rows()
     _last_frame[:] = [key, frame]
     return frame
 
@@ -87,7 +89,7 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
     nearest = -(axis @ centre + frame.view[2, 3]) - np.abs(axis) @ half
     start = float(nearest) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
     rows = np.zeros((6, 4))
-    rows[:, :3] = rays.rows()
+    rows[:, :3] = rays.rows() if frame.ray_rows is None else frame.ray_rows
     if start > rays.start_depth:
         rows[:3, :3] += (start - rays.start_depth) * rows[3:, :3]  # unit view depth: t is the depth travelled
         rows[0, 3] = start - rays.near_depth  # the shaders still start rays on the near plane (near_point)
