@@ -30,6 +30,7 @@ results file (``--readme-only`` does so without measuring).
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import statistics
 import sys
@@ -215,7 +216,9 @@ def measure(m, kind: str, count: int, shared: bool, repeats: int) -> dict:
     projection = camera.perspective(60, 1.0, 0.1, 1000.0)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     target = m["gpu"].types.GPUOffScreen(SIZE, SIZE)
-    navigation = viewport.NAVIGATION_PICK_INTERVAL
+    navigation = getattr(viewport, "NAVIGATION_PICK_INTERVAL", 0.0)
+    # The code before issue 20 (a baseline run from an older tree) took no pick_interval.
+    takes_interval = "pick_interval" in inspect.signature(viewport.draw_view).parameters
 
     def view_at(azimuth: float):
         return camera.look_at(camera.orbit_eye((0, 0, 0), distance, 55, azimuth), (0, 0, 0))
@@ -223,8 +226,9 @@ def measure(m, kind: str, count: int, shared: bool, repeats: int) -> dict:
     drawn = [0]
 
     def draw(view_matrix, interval: float) -> None:
+        extra = {"pick_interval": interval} if takes_interval else {}
         drawn[0] = viewport.draw_view(
-            view_matrix, projection, (SIZE, SIZE), depsgraph, target=target, pick_interval=interval
+            view_matrix, projection, (SIZE, SIZE), depsgraph, target=target, **extra
         )
 
     clock = _PickClock(viewport)
@@ -294,7 +298,11 @@ def measure_edit(m, faces: int, edits: int, timeout_s: float = 300.0) -> dict:
             (SIZE, SIZE),
             bpy.context.evaluated_depsgraph_get(),
             target=target,
-            pick_interval=viewport.NAVIGATION_PICK_INTERVAL,
+            **(
+                {"pick_interval": viewport.NAVIGATION_PICK_INTERVAL}
+                if hasattr(viewport, "NAVIGATION_PICK_INTERVAL")
+                else {}
+            ),
         )
 
     def pending() -> int:
@@ -386,12 +394,21 @@ def _target_line(doc: dict) -> list[str]:
     return lines
 
 
+def _before(doc: dict, r: dict) -> str:
+    """The same case in the baseline run (the code before issue 20), still and orbiting frames."""
+    for b in doc.get("before", {}).get("rows", []):
+        if (b["mesh"], b["objects"], b["shared_mesh"]) == (r["mesh"], r["objects"], r["shared_mesh"]):
+            return f" {b['still']['frame_ms_median']:.2f} / {b['orbit']['frame_ms_median']:.2f} ms |"
+    return " - |"
+
+
 def table(doc: dict) -> str:
+    before = "before" in doc
     lines = [
         "| mesh | objects | mesh data | first frame | still: frame / less draw calls | "
         "orbiting: frame / less draw calls | orbiting: pick per frame | pick per object, every view | "
-        "slowest frame |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+        "slowest frame |" + (" before: still / orbiting frame |" if before else ""),
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if before else ""),
     ]
     for r in doc["rows"]:
         slowest = max(r[v]["frame_ms_max"] for v in ("still", "orbit"))
@@ -401,6 +418,7 @@ def table(doc: dict) -> str:
             f"{r['still']['frame_ms_median']:.2f} / {r['still']['python_ms_median']:.2f} ms | "
             f"{r['orbit']['frame_ms_median']:.2f} / {r['orbit']['python_ms_median']:.2f} ms | "
             f"{r['orbit']['pick_ms_mean']:.3f} ms | {r['pick_us_per_object_per_view']:.0f} us | {slowest:.1f} ms |"
+            + (_before(doc, r) if before else "")
         )
     out = "\n".join(lines) + "\n"
     out += (
@@ -409,7 +427,13 @@ def table(doc: dict) -> str:
         "frame: the mean, amortised). Pick per object, every view: the same orbit with a pick for every "
         "view, divided by the objects. Less draw calls: the frame less the time inside GPUBatch.draw, which "
         "on llvmpipe runs the vertex stage and binning on the calling thread (a GPU driver queues the call). "
-        "Slowest frame: still and orbiting, after the first.\n"
+        "Slowest frame: still and orbiting, after the first."
+        + (
+            f" Before: the same benchmark run on {doc['before']['source']} (every view change re-picked every "
+            "object; still frames drew one group per object).\n"
+            if before
+            else "\n"
+        )
     )
     edit = doc.get("edit")
     if edit:
@@ -449,6 +473,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--edit-faces", type=int, default=32768, help="0: no edit case")
     parser.add_argument("--edits", type=int, default=3)
     parser.add_argument("--readme", action="store_true", help="rewrite README.md's table from --out")
+    parser.add_argument(
+        "--before", type=Path, help="a results file of this benchmark run on older code, kept as the baseline"
+    )
+    parser.add_argument("--before-label", default="the code before issue 20")
+    parser.add_argument(
+        "--join",
+        type=Path,
+        nargs="*",
+        help="with --readme-only: results files (one case each, e.g. run alternately with --before's code) "
+        "joined into --out, rows in order, the edit case from whichever has one; --before files likewise",
+    )
+    parser.add_argument("--join-before", type=Path, nargs="*", default=[])
     parser.add_argument("--readme-only", action="store_true", help="only rewrite the table, no measuring")
     args = parser.parse_args(argv)
     source = (
@@ -457,7 +493,20 @@ def main(argv: list[str] | None = None) -> int:
         else str(args.out)
     )
     if args.readme_only:
-        update_readme(ROOT / "README.md", json.loads(args.out.read_text()), source)
+        if args.join:
+            docs = [json.loads(p.read_text()) for p in args.join]
+            doc = {**docs[0], "rows": [r for d in docs for r in d["rows"]]}
+            doc["edit"] = next((d["edit"] for d in docs if d.get("edit")), None)
+            if args.join_before:
+                rows = [r for p in args.join_before for r in json.loads(p.read_text())["rows"]]
+                doc["before"] = {"source": args.before_label, "rows": rows}
+            args.out.write_text(json.dumps(doc, indent=2) + "\n")
+        doc = json.loads(args.out.read_text())
+        if args.before:
+            doc["before"] = {"source": args.before_label, "rows": json.loads(args.before.read_text())["rows"]}
+            args.out.write_text(json.dumps(doc, indent=2) + "\n")
+        update_readme(ROOT / "README.md", doc, source)
+        print(table(doc))
         return 0
     m = _setup()
     info = m["gpu_context"].ensure_gpu_context()
@@ -493,10 +542,12 @@ def main(argv: list[str] | None = None) -> int:
         "target": [SIZE, SIZE],
         "map_size": MAP_SIZE,
         "repeats": args.repeats,
-        "pick_interval_s": m["viewport"].NAVIGATION_PICK_INTERVAL,
+        "pick_interval_s": getattr(m["viewport"], "NAVIGATION_PICK_INTERVAL", 0.0),
         "rows": rows,
         "edit": edit,
     }
+    if args.before:
+        doc["before"] = {"source": args.before_label, "rows": json.loads(args.before.read_text())["rows"]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2) + "\n")
     print(table(doc))

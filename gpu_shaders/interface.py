@@ -200,6 +200,12 @@ def pack_params(values: Mapping[str, object]) -> bytes:
     return floats.tobytes()
 
 
+def param_offsets() -> dict[str, tuple[int, int, str]]:
+    """Each parameter's place in the block: (offset in words, words it fills, "float" or "int"), for a
+    caller that writes a few parameters into many copies of one packed block."""
+    return {s.param.name: (s.offset, s.components, s.kind) for s in _SLOTS}
+
+
 def glsl_defines() -> dict[str, str]:
     """The #defines of the flags, wrap codes, debug modes and sentinels."""
     out = {f"FLAG_{name}": str(FLAG[name]) for name, _meaning in FLAGS}
@@ -223,6 +229,7 @@ __all__ = [
     "WRAP_CODES",
     "glsl_defines",
     "pack_params",
+    "param_offsets",
     "params_defines",
     "params_typedef",
 ]

@@ -19,7 +19,7 @@ from ..core import camera
 from ..core import methods as method_catalogue
 from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
-from ..gpu_shaders.interface import FLAG, WRAP_CODES
+from ..gpu_shaders.interface import FLAG, WRAP_CODES, param_offsets
 from . import gpu_resources, shaders
 
 
@@ -58,12 +58,13 @@ def frame_uniforms(view: View) -> _FrameUniforms:
 
 def _frame_uniforms(view: View) -> _FrameUniforms:
     vp = view.view_projection
+    inv_vp = np.linalg.inv(vp)
     return _FrameUniforms(
         view_proj=vp,
-        inv_view_proj=np.linalg.inv(vp),
+        inv_view_proj=inv_vp,
         view=np.asarray(view.view_matrix, dtype=np.float64),
         target=(float(view.width), float(view.height), 1.0 / view.width, 1.0 / view.height),
-        near_box=near_plane_box(view),
+        near_box=near_plane_box(view, inv_vp),
         rays=camera.ray_setup(view.view_matrix, view.projection, view.width, view.height),
         clip_planes=tuple(tuple(float(c) for c in p) for p in view.clip_planes[: shaders.MAX_CLIP_PLANES]),
     )
@@ -160,6 +161,34 @@ def _common_words(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) ->
     return words
 
 
+# Where the per-surface parameters sit in the block: each surface's block is the view's words with these
+# written in (a few slice assignments, not a full pack_params per draw).
+_OFFSETS = param_offsets()
+
+
+def _put(words: np.ndarray, name: str, values) -> None:
+    offset, count, kind = _OFFSETS[name]
+    data = np.asarray(values, dtype=np.int32 if kind == "int" else np.float32).reshape(-1)
+    if data.size > count:
+        raise ValueError(f"u_{name}: {data.size} values, the block holds {count}")
+    target = words if kind == "int" else words.view(np.float32)
+    target[offset : offset + data.size] = data
+
+
+def block_words(
+    frame: _FrameUniforms, settings: MethodSettings, surface: Surface, ndc_scale, albedo: bool, map_params
+) -> np.ndarray:
+    """One draw's uniform block as int32 words: what shaders.pack_params makes of all its parameters."""
+    words = _common_words(frame, settings, tuple(ndc_scale)).copy()
+    _put(words, "uv_domain", surface.shell.uv_domain)
+    _put(words, "base_z", float(surface.base_z))
+    _put(words, "map_params", map_params)
+    _put(words, "flags", _flags(settings, surface, albedo))
+    _put(words, "wrap", WRAP_CODES[surface.field.wrap])
+    _put(words, "ray", surface_ray_rows(frame, surface))
+    return words
+
+
 def _bind_common(
     shader,
     frame: _FrameUniforms,
@@ -186,18 +215,7 @@ def _bind_common(
     )
     ubo = _blocks.ubos.get(key)
     if ubo is None:
-        own = shaders.pack_params(
-            {
-                "uv_domain": surface.shell.uv_domain,
-                "base_z": float(surface.base_z),
-                "map_params": map_params,
-                "flags": _flags(settings, surface, albedo),
-                "wrap": WRAP_CODES[surface.field.wrap],
-                "ray": surface_ray_rows(frame, surface),
-            }
-        )
-        # Each word is set in one of the two packings and zero in the other: OR joins them.
-        words = _common_words(frame, settings, ndc_scale) | np.frombuffer(own, dtype=np.int32)
+        words = block_words(frame, settings, surface, ndc_scale, albedo, map_params)
         ubo = _blocks.ubos[key] = gpu.types.GPUUniformBuf(words.tobytes())
     shader.uniform_block("pd", ubo)
     return ubo
@@ -249,13 +267,13 @@ def _bind_maps(shader, spec: ShaderSpec, surface: Surface):
     return res
 
 
-def near_plane_box(view: View) -> tuple[np.ndarray, np.ndarray]:
+def near_plane_box(view: View, inv_view_proj: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World-space bounding box of where the view's rays start: the near plane's corners (and, in
     perspective, the eye: rays from the eye's side of the near plane are not drawn, but the box
     stays conservative)."""
     vm = np.asarray(view.view_matrix, dtype=np.float64)
     proj = np.asarray(view.projection, dtype=np.float64)
-    inv = np.linalg.inv(proj @ vm)
+    inv = np.linalg.inv(proj @ vm) if inv_view_proj is None else inv_view_proj
     corners = np.array([[x, y, -1.0, 1.0] for x in (-1, 1) for y in (-1, 1)]) @ inv.T
     points = corners[:, :3] / corners[:, 3:]
     if proj[3, 3] == 0.0:

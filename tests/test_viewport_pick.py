@@ -11,12 +11,15 @@ import numpy as np
 import pytest
 from conftest import reset_factory_settings
 from pixel_displacement.core import camera
+from pixel_displacement.gpu_shaders.interface import WRAP_CODES
 from pixel_displacement.render import (
     choice_profiles,
     gpu_resources,
     offscreen,
+    passes,
     scene_cache,
     scene_reading,
+    shaders,
     viewport,
 )
 from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, view_for
@@ -103,3 +106,48 @@ def test_while_the_view_moves_the_pick_is_redone_at_most_every_interval(three_pl
     bpy.context.view_layer.update()
     _draw(view, depsgraph, interval=60.0, view_matrix=grazing)
     assert viewport.stats()["picks"] == picks + 2
+
+
+def test_each_draws_uniform_block_is_what_pack_params_makes_of_all_its_parameters(three_planes):
+    """The draws write their few own parameters into the view's packed words: the same bytes as packing
+    every parameter afresh (the block layout is gpu_shaders/interface.py's, declared once)."""
+    mat, view, depsgraph = three_planes
+    read = scene_reading.read_surfaces(depsgraph)
+    settings = scene_cache.settings_from_material(mat, read.surfaces[0]).with_(
+        fade_distance=3.0, step_density=0.5, silhouettes=True
+    )
+    framed = view.__class__(view.view_matrix, view.projection, W, H, clip_planes=((0.0, 0.0, 1.0, 0.5),))
+    frame = passes.frame_uniforms(framed)
+    for surface in read.surfaces:
+        for albedo, ndc_scale, map_params in (
+            (False, (1.0, 1.0), (0.0, 0.0, 0.0, 0.0)),
+            (True, (0.9, 0.8), (1, 2, 3, 4)),
+        ):
+            light = np.asarray(settings.light_dir, dtype=np.float64)
+            expected = shaders.pack_params(
+                {
+                    "view_proj": frame.view_proj,
+                    "inv_view_proj": frame.inv_view_proj,
+                    "view": frame.view,
+                    "target": frame.target,
+                    "uv_domain": surface.shell.uv_domain,
+                    "light_dir": (*(light / np.linalg.norm(light)), 0.0),
+                    "ndc_scale": ndc_scale,
+                    "step_density": float(settings.step_density),
+                    "base_z": float(surface.base_z),
+                    "map_params": map_params,
+                    "flags": passes._flags(settings, surface, albedo),
+                    "wrap": WRAP_CODES[surface.field.wrap],
+                    "steps": max(int(settings.steps), 1),
+                    "refine": max(int(settings.refine), 0),
+                    "shadow_steps": max(int(settings.shadow_steps), 1),
+                    "block": max(int(settings.block), 1),
+                    "max_slabs": max(int(settings.max_slabs), 1),
+                    "clip_planes": frame.clip_planes or None,
+                    "clip_count": len(frame.clip_planes),
+                    "fade_distance": max(float(settings.fade_distance), 0.0),
+                    "ray": passes.surface_ray_rows(frame, surface),
+                }
+            )
+            got = passes.block_words(frame, settings, surface, ndc_scale, albedo, map_params)
+            assert got.tobytes() == expected
