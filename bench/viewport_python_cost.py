@@ -24,7 +24,11 @@ issuing the passes.  Per case:
   cache says when no build is pending), whatever the curved shell builder does today.
 
 ``--readme`` rewrites README.md between <!-- viewport:begin --> and <!-- viewport:end --> from the
-results file (``--readme-only`` does so without measuring).
+results file (``--readme-only`` does so without measuring).  The README's table is joined from cases run
+one at a time, each just after the same case on the code before issue 20 (this file run in a copy of
+that tree), so both see the same load on the shared cores:
+
+    --readme-only --join after_*.json edit.json --join-before before_*.json --before-label "..."
 """
 
 from __future__ import annotations
@@ -365,9 +369,15 @@ def _target_line(doc: dict) -> list[str]:
             continue
         frame = max(r[view]["frame_ms_median"] for r in rows)
         python = max(r[view]["python_ms_median"] for r in rows)
+        was = [
+            b[view]["frame_ms_median"]
+            for b in doc.get("before", {}).get("rows", [])
+            if b["mesh"] == kind and b["objects"] == count
+        ]
         lines.append(
             f"- {view}, {count} {kind}s, <= {limit:g} ms: whole frame {_verdict(frame, limit)}; "
             f"less the draw calls {_verdict(python, limit)}"
+            + (f" (whole frame before: {max(was):.2f} ms, {max(was) / frame:.1f}x this)" if was else "")
         )
     slow = [
         (
