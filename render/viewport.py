@@ -329,6 +329,8 @@ def legend_lines(region_key="offscreen") -> list[str]:
 
 def free_all() -> None:
     """Drop every cached entry and target (unregister, file load); GPU caches are freed by gpu_resources."""
+    if bpy.app.timers.is_registered(_redraw_views):  # a redraw asked for picks now dropped
+        bpy.app.timers.unregister(_redraw_views)
     _state.__init__()
     scene_cache.free_all()
     debug_views.free_all()
@@ -393,8 +395,6 @@ def unregister() -> None:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
     scene_cache.unregister()
     choice_profiles.shutdown()
-    if bpy.app.timers.is_registered(_redraw_views):
-        bpy.app.timers.unregister(_redraw_views)
     free_all()
     gpu_resources.free_all()
 
