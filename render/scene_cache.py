@@ -126,8 +126,7 @@ class _Entry:
     # build between the objects on one mesh and only places it again on a move).
     built_arrays: MeshArrays | None = None
     debug_view: str = "SHADED"
-    chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn
-    chosen_key: tuple = ()  # what it was picked for (settings, surface, view)
+    chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn (viewport.py)
     problems: list = field(default_factory=list)
     error: str = ""
 
