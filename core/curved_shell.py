@@ -375,6 +375,34 @@ def needs_curved_model(mesh: PatchMesh) -> bool:
     return bool(mesh.face_count) and not bool(patches.affine_faces(mesh).all())
 
 
+def is_closed(shell: CurvedShell) -> bool:
+    """Whether every face edge has a neighbour (no open edge bits in the face data)."""
+    F = shell.face_count
+    return bool(F) and not shell.face_data.reshape(-1, FACE_TEXELS, 4)[:F, 8, 2].any()
+
+
+def floor_triangles(shell: CurvedShell) -> np.ndarray:
+    """(triangles,) bool: which of the drawn polytope triangles (``shell.position``) lie on their polytope's
+    floor (hull corners 4-7, not also its top corners 0-3 as on a polytope of no height).  Only a ray from
+    under every sheet enters a polytope there: on a closed mesh seen from outside its shell that ray has met
+    the surface already (render/passes.py leaves them out there).  Read from the drawn arrays, so it holds
+    for any builder that keeps their format."""
+    tri = shell.position.reshape(-1, 3, 3).astype(np.float64)
+    if tri.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    face = np.rint(shell.face_id.reshape(-1, 3)[:, 0]).astype(np.int64)
+    M = shell.patches.to_world
+    world = shell.hull @ M[:3, :3].T + M[:3, 3]  # (F, 8, 3)
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in shell.bounds)
+    tol = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)  # float32 positions: ~1e-7 of the extent
+
+    def on(corners: np.ndarray) -> np.ndarray:
+        dist = np.linalg.norm(tri[:, :, None, :] - corners[face][:, None, :, :], axis=-1)  # (T, 3, 4)
+        return (np.nan_to_num(dist, nan=np.inf).min(axis=2) <= tol).all(axis=1)
+
+    return on(world[:, 4:8]) & ~on(world[:, 0:4])
+
+
 __all__ = [
     "CurvedShell",
     "FACE_TEXELS",
@@ -384,6 +412,8 @@ __all__ = [
     "build_curved_shell",
     "chord_constants",
     "curved_shell_for",
+    "floor_triangles",
+    "is_closed",
     "moved",
     "needs_curved_model",
 ]

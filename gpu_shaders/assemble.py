@@ -41,6 +41,9 @@ class ShaderSpec:
     # Curved march where the near plane may be inside a face polytope: back faces start rays there, so the
     # hit can lie in front of the fragment and the conservative-depth promise (GREATER) does not hold.
     near_inside: bool = False
+    # Curved march, evaluation only: instead of shading, every fragment adds (1, traced, hit, chords) to the
+    # colour target (additive blending, no depth test): the fragments each pixel runs, counted by the shader.
+    count_fragments: bool = False
     # Compile-time u_flags and u_wrap (constant per draw: folding them drops the untaken branches, which a
     # SIMD software rasteriser otherwise runs for every pixel); -1 reads them from the uniform block.
     flags: int = -1
@@ -66,6 +69,8 @@ class ShaderSpec:
             parts.append("clip")
         if self.near_inside and self.pass_name == PASS_CURVED:
             parts.append("inside")
+        if self.count_fragments and self.pass_name == PASS_CURVED:
+            parts.append("count")
         if self.flags >= 0:
             parts.append(f"f{self.flags}")
         if self.wrap >= 0:
@@ -147,6 +152,8 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
         out["CURVED_MAX_CHORDS"] = str(curved_shell.MAX_CHORDS)
         if spec.method_id == "BUMP":
             out["PD_BUMP_ONLY"] = ""
+        if spec.count_fragments:
+            out["PD_COUNT_FRAGMENTS"] = ""
         if spec.clip:
             out["PD_CLIP"] = ""
     if spec.pass_name == PASS_INTERVAL:

@@ -12,6 +12,31 @@
  * length (the flat march's rule, make_tex_ray): below it the walk is exact. */
 #define DESCENT_SLOPE 1e-6
 
+/* PD_COUNT_FRAGMENTS (evaluation): a fragment that would be discarded or shaded adds
+ * (1, searched its face (not entered under its sheet), found a hit, chords walked) to the additively
+ * blended colour target instead. */
+#ifdef PD_COUNT_FRAGMENTS
+#  define END_FRAGMENT(traced, found, walked) \
+    { \
+      out_color = vec4(1.0, (traced) ? 1.0 : 0.0, (found) ? 1.0 : 0.0, float(walked)); \
+      return; \
+    }
+#else
+#  define END_FRAGMENT(traced, found, walked) discard
+#endif
+
+/* Whether the texture-space point p (a face's entry) lies under the face's sheet. */
+bool entered_under(vec3 p, inout SearchStats st)
+{
+  /* A repeating image is searched from the tile the point lies in. */
+  vec2 tile = u_wrap == WRAP_REPEAT ? floor(p.xy) : vec2(0.0);
+#ifdef PD_BUMP_ONLY
+  return p.z < u_base_z;
+#else
+  return above_surface(vec3(p.xy - tile, p.z), st) < 0.0;
+#endif
+}
+
 void main()
 {
   SearchStats st = SearchStats(0.0, 0.0);
@@ -23,28 +48,36 @@ void main()
   FacePatch f = load_face(face);
   float t_in, t_out;
   if (!face_interval(f, o, d, t_in, t_out) || t_out <= 0.0) {
-    discard;
+    END_FRAGMENT(false, false, 0);
   }
   /* The polytope's front side starts the ray; its back side only when the
    * ray starts inside it (camera or near plane in the shell). */
   if (!gl_FrontFacing && t_in > 0.0) {
-    discard;
+    END_FRAGMENT(false, false, 0);
   }
   t_in = max(t_in, 0.0);
+  /* The face's chord budget for a ray this long (its measured constant, core/curved_shell.py). */
   int chords = clamp(int(ceil(length(d) * (t_out - t_in) * f.chord_constant)), 1, CURVED_MAX_CHORDS);
-  float dt = (t_out - t_in) / float(chords);
 
   vec3 x_a = o + t_in * d;
   vec3 std_a = patch_affine_guess(f, x_a);
   patch_invert(f, x_a, std_a, NEWTON_STEPS_FIRST);
   vec3 tex_a = patch_tex(f, std_a);
+  /* A ray that starts in the face's volume under its sheet is a miss (see the entry rule below), decided
+   * here before any chord is inverted: the polytopes behind a nearer hit are mostly entered so. */
+  if (in_face_volume(f.kind, std_a.xy, tex_a.z) && entered_under(tex_a, st)) {
+    END_FRAGMENT(false, false, 0);
+  }
+  float dt = (t_out - t_in) / float(chords);
   /* Flip tangent / bitangent: the ray's motion across the surface mirrored
    * about the point where it enters the face's polytope (flip_direction). */
   vec3 flip_origin = tex_a;
   bool entered = false, hit = false;
+  int walked = 0;
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
   for (int k = 0; k < CURVED_MAX_CHORDS && k < chords && !hit; ++k) {
+    ++walked;
     float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
     vec3 std_b = std_a;
     patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
@@ -66,15 +99,10 @@ void main()
          * nearer face holds its hit, or it is under an open sheet, as on the flat
          * march).  Through a UV seam the two sheets can stand at different
          * heights; Cycles stitches the step, and the ray meets it at its entry. */
-#ifdef PD_BUMP_ONLY
-        bool under = o_s.z < u_base_z;
-#else
-        bool under = above_surface(o_s, st) < 0.0;
-#endif
-        if (under) {
+        if (entered_under(p0, st)) {
           bool seam = entry >= 0 && entry < 4 && (f.seam_edges & (1 << entry)) != 0;
           if (!seam) {
-            discard;
+            END_FRAGMENT(false, false, walked);
           }
           wall_hit = true;
         }
@@ -114,12 +142,15 @@ void main()
     tex_a = tex_b;
   }
   if (!hit) {
-    discard;
+    END_FRAGMENT(true, false, walked);
   }
   vec3 world = ow + t_hit * dw;
   if (clipped_by_view_planes(world)) {
-    discard;
+    END_FRAGMENT(true, false, walked);
   }
+#ifdef PD_COUNT_FRAGMENTS
+  END_FRAGMENT(true, true, walked);
+#endif
   vec4 clip = u_view_proj * vec4(world, 1.0);
   gl_FragDepth = clamp(clip.z / clip.w * 0.5 + 0.5, 0.0, 1.0);
 

@@ -203,6 +203,16 @@ vec2 chord_in_domain(int kind, vec2 sa, vec2 sb, float za, float zb, out int ent
   return vec2(lo, hi);
 }
 
+/* Whether a face point (s, t, z) lies in the face's volume: its domain (with the margin) and 0 <= z <= 1. */
+bool in_face_volume(int kind, vec2 st, float z)
+{
+  bool in_domain = kind == PATCH_QUAD ?
+                       all(greaterThanEqual(st, vec2(-DOMAIN_MARGIN))) &&
+                           all(lessThanEqual(st, vec2(1.0 + DOMAIN_MARGIN))) :
+                       min(st.x, st.y) >= -DOMAIN_MARGIN && st.x + st.y <= 1.0 + DOMAIN_MARGIN;
+  return in_domain && z >= 0.0 && z <= 1.0;
+}
+
 /* Normal of the displaced surface at a face point, displacement space: the
  * cross product of S's partial derivatives, the height's gradient included
  * (so smooth meshes shade smooth and the relief shades as it is). */

@@ -17,6 +17,7 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
+from ..core import curved_shell
 from ..core import methods as method_catalogue
 from ..core.heightfield import HeightField
 from ..core.records import curved_key, fingerprint, height_key, shell_key  # noqa: F401 (re-exported)
@@ -148,13 +149,17 @@ def shell_batch(
     return batch
 
 
-def curved_batch(curved, key_: str, shader: gpu.types.GPUShader, shader_key: str) -> gpu.types.GPUBatch:
-    """The face polytopes of a CurvedShell (core/curved_shell.py) for one shader."""
+def curved_batch(
+    curved, key_: str, shader: gpu.types.GPUShader, shader_key: str, floors: bool = True
+) -> gpu.types.GPUBatch:
+    """The face polytopes of a CurvedShell (core/curved_shell.py) for one shader; without ``floors``, the
+    polytopes' floor triangles left out (curved_shell.floor_triangles)."""
     active = frozenset(name for name, _type in shader.attrs_info_get())
-    key = (key_, shader_key, active)
+    key = (key_, shader_key, active, floors)
     batch = _batches.get(key)
     if batch is None:
-        attributes = {"pos": curved.position, "face_id": curved.face_id}
+        keep = np.repeat(~curved_shell.floor_triangles(curved), 3) if not floors else slice(None)
+        attributes = {"pos": curved.position[keep], "face_id": curved.face_id[keep]}
         batch = batch_for_shader(shader, "TRIS", {k: v for k, v in attributes.items() if k in active})
         _batches[key] = batch
     _used.add(("batch", key))

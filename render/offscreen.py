@@ -183,6 +183,17 @@ def _sync_read(tex: gpu.types.GPUTexture) -> None:
         fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")
 
 
+def curved_fragment_counts(surfaces: list[Surface], view: View, settings: MethodSettings) -> np.ndarray:
+    """(H, W, 4) per pixel, summed over the curved polytopes' fragments drawn there: fragments run,
+    fragments that traced their face, fragments with a hit, chords walked (passes.draw_curved_fragment_counts)."""
+    colors, _depth, fb = _targets((view.width, view.height), 1, OUTPUT_FORMAT)
+    with fb.bind():
+        fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+        with passes.GPUState():
+            passes.draw_curved_fragment_counts(surfaces, view, settings)
+    return _read(colors[0])
+
+
 def time_frames(
     surfaces: list[Surface], view: View, settings: MethodSettings, *, repeats: int = 5, warmup: int = 1
 ) -> list[float]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import gpu
 import numpy as np
 
-from ..core import camera
+from ..core import camera, curved_shell
 from ..core import methods as method_catalogue
 from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
@@ -270,9 +270,16 @@ def draw_march_pass(
 
 
 def _draw_curved(
-    surface: Surface, frame: _FrameUniforms, settings: MethodSettings, *, full_outputs: bool, clip: bool
+    surface: Surface,
+    frame: _FrameUniforms,
+    settings: MethodSettings,
+    *,
+    full_outputs: bool,
+    clip: bool,
+    count_fragments: bool = False,
 ) -> None:
-    """One curved surface's face polytopes, each fragment tracing its face (gpu_shaders/curved_frag.glsl)."""
+    """One curved surface's face polytopes, each fragment tracing its face (gpu_shaders/curved_frag.glsl).
+    ``count_fragments``: the counting permutation (ShaderSpec.count_fragments) into a lean target."""
     curved = surface.curved
     albedo = surface.albedo is not None
     lo, hi = curved.bounds
@@ -280,10 +287,12 @@ def _draw_curved(
     spec = ShaderSpec(
         PASS_CURVED,
         method_id=settings.search_method,
-        full_outputs=full_outputs,
+        full_outputs=full_outputs and not count_fragments,
         albedo=albedo,
         clip=clip,
         near_inside=near_inside,
+        count_fragments=count_fragments,
+        **_constants(settings, surface, albedo),
     )
     shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo)  # noqa: F841 (ubo: kept alive)
     shader.uniform_float(
@@ -296,7 +305,23 @@ def _draw_curved(
     if albedo:
         shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
     gpu.state.face_culling_set("NONE" if near_inside else "BACK")
-    gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key).draw(shader)
+    # Seen from outside its shell, a closed mesh's polytopes are entered through their floors only by rays
+    # that met its surface already (curved_shell.floor_triangles): about a quarter of the fragments.
+    floors = near_inside or not curved_shell.is_closed(curved)
+    gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key, floors=floors).draw(shader)
+
+
+def draw_curved_fragment_counts(surfaces: list[Surface], view: View, settings: MethodSettings) -> None:
+    """Evaluation: the curved surfaces' polytopes with the counting permutation, into the bound target (one
+    RGBA32F colour slot) with additive blending and no depth test: per pixel (fragments run, fragments that
+    traced their face, fragments with a hit, chords walked), summed over every fragment drawn there."""
+    frame = frame_uniforms(view)
+    gpu.state.depth_test_set("NONE")
+    gpu.state.depth_mask_set(False)
+    gpu.state.blend_set("ADDITIVE_PREMULT")
+    for surface in surfaces:
+        if surface.curved is not None:
+            _draw_curved(surface, frame, settings, full_outputs=False, clip=False, count_fragments=True)
 
 
 def draw_ids_pass(surfaces: list[Surface], view: View, settings: MethodSettings) -> None:

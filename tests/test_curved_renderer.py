@@ -203,3 +203,32 @@ def test_flips_mirror_the_rays_motion_on_the_curved_march():
     moved = np.abs(plain.uv[both] - flipped.uv[both]).max(axis=1) * field.width
     assert np.mean(moved > 0.5) > 0.05, "flipping should move hits on a grazing sphere"
     assert np.isfinite(flipped.uv[flipped.mask]).all()
+
+
+def test_the_curved_march_counts_its_fragments_and_a_closed_mesh_draws_no_floors(monkeypatch):
+    """The counting permutation (ShaderSpec.count_fragments) sees every fragment the march runs: each covered
+    pixel has at least one fragment with a hit, and hits only where the march draws.  On a closed sphere seen
+    from outside, leaving the polytopes' floors out (curved_shell.floor_triangles) draws the same image with
+    fewer fragments: a ray enters a floor only from under every sheet."""
+    from pixel_displacement.render import passes
+
+    field = _field("bricks")
+    surface = synthetic.surface(meshes.uv_sphere(16, 8), field, scale=SCALE, model="AUTO")
+    assert curved_shell.is_closed(surface.curved)
+    floors = curved_shell.floor_triangles(surface.curved)
+    assert surface.curved.face_count <= floors.sum() <= 2 * surface.curved.face_count  # 1 or 2 per polytope
+    view = synthetic.orbit_view(30.0, width=160, height=90, distance=3.6)
+    settings = MethodSettings(method_id="CELLS")
+    without = offscreen.render([surface], view, settings)
+    counts = offscreen.curved_fragment_counts([surface], view, settings)
+    ran, searched, hits, chords = (counts[..., i] for i in range(4))
+    assert (hits[without.mask] >= 1).all() and (hits[~without.mask] == 0).all()
+    assert (ran >= searched).all() and (searched >= hits).all() and (chords[hits > 0] >= 1).all()
+
+    monkeypatch.setattr(passes.curved_shell, "is_closed", lambda shell: False)
+    with_floors = offscreen.render([surface], view, settings)
+    counts_floors = offscreen.curved_fragment_counts([surface], view, settings)
+    assert (with_floors.mask == without.mask).all()
+    same = without.mask
+    assert np.abs(with_floors.view_depth[same] - without.view_depth[same]).max() <= 1e-6
+    assert counts_floors[..., 0].sum() > 1.2 * ran.sum()
