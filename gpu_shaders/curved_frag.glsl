@@ -25,16 +25,106 @@
 #  define END_FRAGMENT(traced, found, walked) discard
 #endif
 
-/* Whether the texture-space point p (a face's entry) lies under the face's sheet. */
-bool entered_under(vec3 p, inout SearchStats st)
+/* Whether the texture-space point p (a face's entry) lies under the face's sheet; `bump`: under the base
+ * sheet, the surface normal mapping draws. */
+bool entered_under(vec3 p, bool bump, inout SearchStats st)
 {
+  if (bump) {
+    return p.z < u_base_z;
+  }
   /* A repeating image is searched from the tile the point lies in. */
   vec2 tile = u_wrap == WRAP_REPEAT ? floor(p.xy) : vec2(0.0);
-#ifdef PD_BUMP_ONLY
-  return p.z < u_base_z;
-#else
   return above_surface(vec3(p.xy - tile, p.z), st) < 0.0;
-#endif
+}
+
+/* trace_face's answers. */
+#define FACE_MISS 0
+#define FACE_HIT 1
+#define FACE_UNDER 2 /* entered under its sheet, not through a UV seam: no hit in this face */
+
+/* The ray's first hit in the face's volume, from its entry (t_in; std_a, tex_a inverted there) to t_out in
+ * `chords` chords; `bump`: the base sheet (z = u_base_z) instead of the relief, as normal mapping meets it.
+ * `walked` counts the chords. */
+int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords, vec3 std_a, vec3 tex_a,
+               bool bump, inout SearchStats st, inout int walked, out float t_hit, out vec3 tex_hit,
+               out vec3 std_hit)
+{
+  float dt = (t_out - t_in) / float(chords);
+  /* Flip tangent / bitangent: the ray's motion across the surface mirrored
+   * about the point where it enters the face's polytope (flip_direction). */
+  vec3 flip_origin = tex_a;
+  bool entered = false, hit = false;
+  t_hit = 0.0;
+  tex_hit = vec3(0.0);
+  std_hit = vec3(0.0);
+  for (int k = 0; k < CURVED_MAX_CHORDS && k < chords && !hit; ++k) {
+    ++walked;
+    float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
+    vec3 std_b = std_a;
+    patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
+    vec3 tex_b = flip_origin + flip_direction(patch_tex(f, std_b) - flip_origin);
+    int entry;
+    vec2 part = chord_in_domain(f.kind, std_a.xy, std_b.xy, tex_a.z, tex_b.z, entry);
+    if (part.x <= part.y) {
+      vec3 p0 = mix(tex_a, tex_b, part.x);
+      vec3 e = mix(tex_a, tex_b, part.y) - p0;
+      /* A repeating image is searched from the tile the chord starts in. */
+      vec2 tile = u_wrap == WRAP_REPEAT ? floor(p0.xy) : vec2(0.0);
+      vec3 o_s = vec3(p0.xy - tile, p0.z);
+      bool wall_hit = false;
+      if (!entered) {
+        entered = true;
+        /* Entering this face under its surface: from the floor, past an open
+         * edge, or through an edge where the neighbour's sheet meets this one
+         * (same UVs) it is a miss: the ray was under the sheet already (a
+         * nearer face holds its hit, or it is under an open sheet, as on the flat
+         * march).  Through a UV seam the two sheets can stand at different
+         * heights; Cycles stitches the step, and the ray meets it at its entry. */
+        if (entered_under(p0, bump, st)) {
+          /* The base sheets meet without a step across a seam. */
+          bool seam = !bump && entry >= 0 && entry < 4 && (f.seam_edges & (1 << entry)) != 0;
+          if (!seam) {
+            return FACE_UNDER;
+          }
+          wall_hit = true;
+        }
+      }
+      bool h = false;
+      float frac = 0.0;
+      /* The chord ends on the shell floor when it was clipped there: under the surface. */
+      bool floor_end = part.y < 1.0 && abs(mix(tex_a.z, tex_b.z, part.y)) < 1e-6;
+      if (wall_hit) {
+        h = true;
+        frac = 0.0;
+      }
+      else if (e.z < -DESCENT_SLOPE * length(e.xy)) {
+        float drop = -e.z;
+        if (bump) {
+          h = p0.z >= u_base_z && p0.z - drop <= u_base_z;
+          frac = h ? (p0.z - u_base_z) / drop : 0.0;
+        }
+        else {
+          float th = PD_SEARCH(o_s, e / drop, 0.0, drop, floor_end, st, h);
+          frac = th / drop;
+        }
+      }
+      else if (!bump && length(e) > 0.0) {
+        float len = length(e);
+        float th = search_cells(o_s, e / len, 0.0, len, false, st, h);
+        frac = th / len;
+      }
+      if (h) {
+        hit = true;
+        float alpha = mix(part.x, part.y, clamp(frac, 0.0, 1.0));
+        t_hit = mix(t_a, t_b, alpha);
+        tex_hit = mix(tex_a, tex_b, alpha);
+        std_hit = mix(std_a, std_b, alpha);
+      }
+    }
+    std_a = std_b;
+    tex_a = tex_b;
+  }
+  return hit ? FACE_HIT : FACE_MISS;
 }
 
 void main()
@@ -63,83 +153,41 @@ void main()
   vec3 std_a = patch_affine_guess(f, x_a);
   patch_invert(f, x_a, std_a, NEWTON_STEPS_FIRST);
   vec3 tex_a = patch_tex(f, std_a);
-  /* A ray that starts in the face's volume under its sheet is a miss (see the entry rule below), decided
-   * here before any chord is inverted: the polytopes behind a nearer hit are mostly entered so. */
-  if (in_face_volume(f.kind, std_a.xy, tex_a.z) && entered_under(tex_a, st)) {
+  /* Fade to normal mapping with distance, as on the flat march (the last fifth of u_fade_distance blends
+   * the relief's hit into the base sheet's; past it only the base sheet is met). */
+  float fade = 0.0;
+  if (u_fade_distance > 0.0) {
+    float distance = -(u_view * vec4(ow + t_in * dw, 1.0)).z;
+    fade = clamp((distance - 0.8 * u_fade_distance) / (0.2 * u_fade_distance), 0.0, 1.0);
+  }
+#ifdef PD_BUMP_ONLY
+  fade = 1.0;
+#endif
+  /* A ray that starts in the face's volume under its sheet is a miss (see the entry rule in trace_face),
+   * decided here before any chord is inverted: the polytopes behind a nearer hit are mostly entered so. */
+  if (in_face_volume(f.kind, std_a.xy, tex_a.z) && entered_under(tex_a, fade >= 1.0, st)) {
     END_FRAGMENT(false, false, 0);
   }
-  float dt = (t_out - t_in) / float(chords);
-  /* Flip tangent / bitangent: the ray's motion across the surface mirrored
-   * about the point where it enters the face's polytope (flip_direction). */
-  vec3 flip_origin = tex_a;
-  bool entered = false, hit = false;
   int walked = 0;
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
-  for (int k = 0; k < CURVED_MAX_CHORDS && k < chords && !hit; ++k) {
-    ++walked;
-    float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
-    vec3 std_b = std_a;
-    patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
-    vec3 tex_b = flip_origin + flip_direction(patch_tex(f, std_b) - flip_origin);
-    int entry;
-    vec2 part = chord_in_domain(f.kind, std_a.xy, std_b.xy, tex_a.z, tex_b.z, entry);
-    if (part.x <= part.y) {
-      vec3 p0 = mix(tex_a, tex_b, part.x);
-      vec3 e = mix(tex_a, tex_b, part.y) - p0;
-      /* A repeating image is searched from the tile the chord starts in. */
-      vec2 tile = u_wrap == WRAP_REPEAT ? floor(p0.xy) : vec2(0.0);
-      vec3 o_s = vec3(p0.xy - tile, p0.z);
-      bool wall_hit = false;
-      if (!entered) {
-        entered = true;
-        /* Entering this face under its surface: from the floor, past an open
-         * edge, or through an edge where the neighbour's sheet meets this one
-         * (same UVs) it is a miss: the ray was under the sheet already (a
-         * nearer face holds its hit, or it is under an open sheet, as on the flat
-         * march).  Through a UV seam the two sheets can stand at different
-         * heights; Cycles stitches the step, and the ray meets it at its entry. */
-        if (entered_under(p0, st)) {
-          bool seam = entry >= 0 && entry < 4 && (f.seam_edges & (1 << entry)) != 0;
-          if (!seam) {
-            END_FRAGMENT(false, false, walked);
-          }
-          wall_hit = true;
-        }
-      }
-      bool h = false;
-      float frac = 0.0;
-      /* The chord ends on the shell floor when it was clipped there: under the surface. */
-      bool floor_end = part.y < 1.0 && abs(mix(tex_a.z, tex_b.z, part.y)) < 1e-6;
-      if (wall_hit) {
-        h = true;
-        frac = 0.0;
-      }
-      else if (e.z < -DESCENT_SLOPE * length(e.xy)) {
-        float drop = -e.z;
-#ifdef PD_BUMP_ONLY
-        h = p0.z >= u_base_z && p0.z - drop <= u_base_z;
-        frac = h ? (p0.z - u_base_z) / drop : 0.0;
-#else
-        float th = PD_SEARCH(o_s, e / drop, 0.0, drop, floor_end, st, h);
-        frac = th / drop;
-#endif
-      }
-      else if (length(e) > 0.0) {
-        float len = length(e);
-        float th = search_cells(o_s, e / len, 0.0, len, false, st, h);
-        frac = th / len;
-      }
-      if (h) {
-        hit = true;
-        float alpha = mix(part.x, part.y, clamp(frac, 0.0, 1.0));
-        t_hit = mix(t_a, t_b, alpha);
-        tex_hit = mix(tex_a, tex_b, alpha);
-        std_hit = mix(std_a, std_b, alpha);
-      }
+  int found = trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, fade >= 1.0, st, walked, t_hit, tex_hit,
+                         std_hit);
+  if (found == FACE_UNDER) {
+    END_FRAGMENT(false, false, walked);
+  }
+  bool hit = found == FACE_HIT;
+  if (hit && fade > 0.0 && fade < 1.0) {
+    float t_base;
+    vec3 tex_base, std_base;
+    int more = 0;
+    if (trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, true, st, more, t_base, tex_base, std_base) ==
+        FACE_HIT)
+    {
+      t_hit = mix(t_hit, t_base, fade);
+      tex_hit = mix(tex_hit, tex_base, fade);
+      std_hit = mix(std_hit, std_base, fade);
     }
-    std_a = std_b;
-    tex_a = tex_b;
   }
   if (!hit) {
     END_FRAGMENT(true, false, walked);

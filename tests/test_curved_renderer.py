@@ -232,3 +232,36 @@ def test_the_curved_march_counts_its_fragments_and_a_closed_mesh_draws_no_floors
     same = without.mask
     assert np.abs(with_floors.view_depth[same] - without.view_depth[same]).max() <= 1e-6
     assert counts_floors[..., 0].sum() > 1.2 * ran.sum()
+
+
+def test_the_curved_march_fades_to_normal_mapping_with_distance():
+    """Fade to normal mapping (MethodSettings.fade_distance) on the curved march, as on the flat one: past the
+    distance every hit lies on the base sheet (displacement 0 at midlevel 0.5), within 0.2% of the range (the
+    chords' tolerance); far beyond the object the image is the unfaded one; in the last fifth of the distance
+    the hit lies between the relief's and the base sheet's."""
+    field = _field("bricks")
+    surface = synthetic.surface(meshes.uv_sphere(16, 8), field, scale=SCALE, model="AUTO")
+    view = synthetic.orbit_view(30.0, width=160, height=90, distance=3.6)
+    plain = offscreen.render([surface], view, MethodSettings(method_id="CELLS"))
+    far = offscreen.render([surface], view, MethodSettings(method_id="CELLS", fade_distance=100.0))
+    assert (far.mask == plain.mask).all()
+    assert np.abs(far.view_depth[plain.mask] - plain.view_depth[plain.mask]).max() <= 1e-6
+
+    faded = offscreen.render([surface], view, MethodSettings(method_id="CELLS", fade_distance=1.0))
+    d_lo, d_hi = surface.curved.d_range
+    face, x = _hit_points(surface, faded)
+    _s, _t, d, ok = patches.invert(surface.curved.patches, face, x)
+    assert ok.mean() > 0.999 and faded.mask.mean() > 0.05
+    base = np.abs(d) / (d_hi - d_lo)
+    print(f"faded: base-sheet error p99.5 {np.quantile(base, 0.995):.2e}")
+    assert np.quantile(base, 0.995) <= 0.002
+
+    # The band: the nearest hits at 3.6 - 1 = 2.6, the fade's last fifth from 0.8 of its distance.
+    band = offscreen.render([surface], view, MethodSettings(method_id="CELLS", fade_distance=3.2))
+    both = band.mask & plain.mask & faded.mask
+    lo = np.minimum(plain.view_depth[both], faded.view_depth[both]) - 1e-4
+    hi = np.maximum(plain.view_depth[both], faded.view_depth[both]) + 1e-4
+    inside = (band.view_depth[both] >= lo) & (band.view_depth[both] <= hi)
+    assert inside.mean() > 0.99
+    moved = np.abs(band.view_depth[both] - plain.view_depth[both]) > 1e-4
+    assert moved.mean() > 0.1, "part of the sphere lies in the fade's band"
