@@ -17,9 +17,11 @@ Semantics (the GPU curved tracer follows the same rules):
 * the face's hit is the first ray point in its domain with z <= h(uv), unless the ray's first
   point in the domain is already under the surface, i.e. z < h(uv) and z < 1 - ``Z_TOP_EPS``
   (the ray came in through an interior wall below the surface, where a nearer face holds its
-  hit, or through the shell floor / an open boundary under the sheet): then the face gives no
-  hit, as the affine renderer does (``core/rays.reference_hits``); a ray entering through the
-  top (z = 1) is never "under", even where h = 1;
+  hit, or through the shell floor / an open boundary under the sheet): then the face gives no hit,
+  as the affine renderer does (``core/rays.reference_hits``); with ``back_sides`` (Cycles' rule: a
+  ray meets whichever side of a sheet it reaches; ``CurvedSurface`` takes it on open meshes, as the
+  GPU does) its hit is the first point where the ray rises through the sheet (z >= h(uv)).  A ray
+  entering through the top (z = 1) is never "under", even where h = 1;
 * seams (``stitch_seams``, on by default): where a UV seam gives two neighbouring faces different
   heights along their shared edge, Cycles stitches the sheets together; here the step is a wall.
   A face entered under its surface through one of its edges (not its floor or top) whose entry
@@ -55,13 +57,14 @@ Pure numpy; no bpy, no gpu.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 
 import numpy as np
 
-from . import camera, patches, pyramids, reference
+from . import camera, curved_shell, patches, pyramids, reference
 from .heightfield import HeightField, sample_bilinear
 from .patches import QUAD, PatchMesh
 
@@ -658,6 +661,7 @@ def first_hits(
     uv_tolerance: float = UV_TOLERANCE_TEXELS,
     z_tolerance: float = Z_TOLERANCE,
     stitch_seams: bool = True,
+    back_sides: bool = False,
 ) -> CurvedHits:
     """First hits of world rays with the mesh's displaced surface (semantics: the module docstring).
 
@@ -666,6 +670,9 @@ def first_hits(
     displacement space by the inverse of the affine ``mesh.to_world``, the same t there.
     ``t_min`` (default 0): no hit before it.  ``stitch_seams``: close the steps that UV seams leave
     between neighbouring faces' sheets with walls, as Cycles stitches its patches (module docstring).
+    ``back_sides`` (Cycles' rule, which the GPU's curved march follows on open meshes): a face entered
+    under its sheet is hit where the ray first rises through the sheet (its back side; the normal turned
+    to the ray), not missed.
     """
     o_w = np.atleast_2d(np.asarray(origin_world, dtype=np.float64)).reshape(-1, 3)
     d_w = np.atleast_2d(np.asarray(direction_world, dtype=np.float64)).reshape(-1, 3)
@@ -679,6 +686,10 @@ def first_hits(
     thickness = _thickness(mesh, d_lo, d_hi)
     planes = patches.face_planes(mesh, d_lo, d_lo + thickness)
     pyr = pyramids.build_minmax_pyramid(field)
+    # From under the sheet its first rise through it is the first hit of the mirrored ray (z -> 1 - z) with
+    # the mirrored field (h -> 1 - h): z >= h is z' <= h'.
+    mirrored = dataclasses.replace(field, normalized=(1.0 - np.asarray(field.normalized)).astype(np.float32))
+    best_back = np.zeros(N, dtype=bool)
 
     best_t = np.full(N, np.inf)
     best_face = np.full(N, -1, dtype=np.int64)
@@ -735,14 +746,22 @@ def first_hits(
                 # if a neighbour's sheet there is below the ray (resolved once all pairs are known).
                 seam = np.nonzero(starts_under & (entry >= 0) & (entry <= 3))[0]
                 stitch.append((r[pair[seam]], f[pair[seam]], ta[seam], sa[seam], entry[seam]))
-            # Pieces provably above the surface cannot hit: no need to walk them.
-            live = ~under_pair[pair] & ~above
-            pair, ta, tb, sa, sb = pair[live], ta[live], tb[live], sa[live], sb[live]
+            # Pieces provably above the surface cannot hit: no need to walk them (from below either: a
+            # rise through the sheet lies in the piece before one that is clear above it).
+            back = under_pair[pair] & ~above
+            live = (~under_pair[pair] & ~above) | (back if back_sides else False)
+            pair, ta, tb, sa, sb, back = pair[live], ta[live], tb[live], sa[live], sb[live], back[live]
             if pair.size == 0:
                 continue
             oc = sa[:, _U : _Z + 1]
             dc = sb[:, _U : _Z + 1] - oc
             hits = reference.first_hit(field, oc, dc, 1.0)
+            if back.any():
+                flip = np.array([1.0, 1.0, -1.0])
+                from_below = reference.first_hit(
+                    mirrored, oc[back] * flip + np.array([0.0, 0.0, 1.0]), dc[back] * flip, 1.0
+                )
+                hits = _with_back_hits(hits, back, from_below)
             hit = hits.hit
             frac = np.where(hit, hits.t, np.inf)
             tau = np.where(hit, ta + np.clip(frac, 0.0, 1.0) * (tb - ta), np.inf)
@@ -762,6 +781,7 @@ def first_hits(
             best_face[rays_hit] = f[pair[sel]]
             best_uvz[rays_hit, 0:2] = hits.uv[sel]
             best_uvz[rays_hit, 2] = hits.z[sel]
+            best_back[rays_hit] = back[sel]
             w = np.clip(frac[sel], 0.0, 1.0)[:, None]
             best_guess[rays_hit] = sa[sel] + w * (sb[sel] - sa[sel])
 
@@ -784,6 +804,7 @@ def first_hits(
             best_uvz[rays_hit] = st_state[sel][:, _U : _Z + 1]
             best_guess[rays_hit] = st_state[sel]
             wall_edge[rays_hit] = st_edge[sel]
+            best_back[rays_hit] = False
 
     hit = np.isfinite(best_t)
     idx = np.nonzero(hit)[0]
@@ -795,6 +816,7 @@ def first_hits(
         exact = _states(mesh, d_lo, thickness, best_face[idx], x, best_guess[idx])
         st[idx] = exact[:, _S : _T + 1]
         normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
+        normal[idx[best_back[idx]]] *= -1.0  # the back side, facing the ray
         wall = wall_edge[idx] >= 0
         if wall.any():
             normal[idx[wall]] = _wall_normal(
@@ -819,6 +841,16 @@ def first_hits(
     )
 
 
+def _with_back_hits(
+    front: reference.RayHits, back: np.ndarray, from_below: reference.RayHits
+) -> reference.RayHits:
+    """The pieces' hits, those of ``back`` pieces replaced by their mirrored walk's (z mirrored back)."""
+    hit, t, uv, z = (np.array(a, copy=True) for a in (front.hit, front.t, front.uv, front.z))
+    hit[back], t[back], uv[back] = from_below.hit, from_below.t, from_below.uv
+    z[back] = 1.0 - np.asarray(from_below.z)
+    return dataclasses.replace(front, hit=hit, t=t, uv=uv, z=z)
+
+
 # ---- Whole views --------------------------------------------------------
 
 
@@ -830,6 +862,14 @@ class CurvedSurface:
     field: HeightField
     d_lo: float
     d_hi: float
+    # Whether rays meet its sheets' back sides (first_hits): None, on open meshes (an edge no other face
+    # shares), as the GPU's curved march draws them; a closed mesh seen from outside is met from outside.
+    back_sides: bool | None = None
+
+    def shows_back_sides(self) -> bool:
+        if self.back_sides is not None:
+            return bool(self.back_sides)
+        return bool(self.mesh.face_count) and bool(curved_shell.open_edges(self.mesh).any())
 
 
 @dataclass(frozen=True)
@@ -870,7 +910,9 @@ def reference_view(
     position = np.full((n, 3), np.nan)
     normal = np.full((n, 3), np.nan)
     for index, surf in enumerate(surfaces):
-        h = first_hits(surf.mesh, surf.field, surf.d_lo, surf.d_hi, origin, direction)
+        h = first_hits(
+            surf.mesh, surf.field, surf.d_lo, surf.d_hi, origin, direction, back_sides=surf.shows_back_sides()
+        )
         better = h.hit & (h.t < t)
         t[better] = h.t[better]
         uv[better], z[better], face[better] = h.uv[better], h.z[better], h.face[better]

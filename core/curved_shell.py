@@ -33,7 +33,8 @@ from .heightfield import HeightField
 from .patches import QUAD, PatchMesh
 
 # Face texture layout: texels 0-3 corner position.xyz + uv.x, 4-7 corner normal.xyz + uv.y,
-# 8 (kind, chord constant sqrt(c), open-edge bits, seam-edge bits), 9-14 planes (m.xyz, offset), 15 unused.
+# 8 (kind, chord constant sqrt(c), open-edge bits, seam-edge bits), 9-14 planes (m.xyz, offset),
+# 15 the face across each edge (edge_neighbours, -1: none).
 # Bit k: edge k (corner k to k + 1) has no neighbouring face (open), or one whose UVs differ there (seam).
 FACE_TEXELS = 16
 FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
@@ -154,6 +155,32 @@ def seam_edges(mesh: PatchMesh) -> np.ndarray:
     by_position = _edge_bits(mesh, with_uv=False)
     by_uv = _edge_bits(mesh, with_uv=True)
     return by_position & ~by_uv
+
+
+def edge_neighbours(mesh: PatchMesh) -> np.ndarray:
+    """(F, 4) for each face edge k (corner k to k + 1) the face that shares the whole edge by position (to
+    1e-9 of the mesh size), -1 where none does or several do (and on a triangle's unused fourth edge).
+    The curved march reads it at UV seams to tell a seam's step from a ray under both sheets."""
+    F = mesh.face_count
+    out = np.full((F, 4), -1, dtype=np.int64)
+    if F == 0:
+        return out
+    n = np.where(mesh.kind == QUAD, 4, 3)
+    scale = max(float(np.abs(mesh.position).max()), 1e-30)
+    step = np.full(3, 1e-9 * scale)
+    rows = np.arange(F)
+    owners: dict[bytes, list[tuple[int, int]]] = {}
+    for k in range(4):
+        valid = k < n
+        a = mesh.position[rows, k][valid]
+        b = mesh.position[rows, (k + 1) % n][valid]
+        for key, face in zip(map(bytes, _edge_key(a, b, step)), rows[valid].tolist()):
+            owners.setdefault(key, []).append((face, k))
+    for pair in owners.values():
+        if len(pair) == 2:
+            (f0, k0), (f1, k1) = pair
+            out[f0, k0], out[f1, k1] = f1, f0
+    return out
 
 
 def _all_edge_bits(mesh: PatchMesh) -> np.ndarray:
@@ -287,6 +314,7 @@ def build_curved_shell(
     data[:F, 8, 2] = open_edges(mesh)
     data[:F, 8, 3] = seam_edges(mesh)
     data[:F, 9:15] = planes
+    data[:F, 15] = edge_neighbours(mesh)
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     position, face_id, bounds = _placed(hull, mesh.kind, mesh.to_world)
     return CurvedShell(
@@ -412,6 +440,7 @@ __all__ = [
     "build_curved_shell",
     "chord_constants",
     "curved_shell_for",
+    "edge_neighbours",
     "floor_triangles",
     "is_closed",
     "moved",

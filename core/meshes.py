@@ -154,6 +154,50 @@ def capped_cylinder(
     return _assemble(np.array(verts), faces, uvs, smooth)
 
 
+def open_tube(
+    segments: int = 16, rings: int = 4, radius: float = 0.6, length: float = 2.0, *, smooth: bool = True
+) -> MeshArrays:
+    """A tube along X open at both ends (no caps): quads, normals outward, one UV island (u around, v along)."""
+    verts = []
+    for r in range(rings + 1):
+        x = -0.5 * length + length * r / rings
+        for s in range(segments):
+            phi = 2 * np.pi * s / segments
+            verts.append((x, radius * np.cos(phi), radius * np.sin(phi)))
+    faces, uvs = [], []
+    for r in range(rings):
+        for s in range(segments):
+            a, b = r * segments + s, r * segments + (s + 1) % segments
+            faces.append([a, b, b + segments, a + segments])
+            u0, u1 = s / segments, (s + 1) / segments
+            v0, v1 = r / rings, (r + 1) / rings
+            uvs.append([(u0, v0), (u1, v0), (u1, v1), (u0, v1)])
+    return _assemble(np.array(verts), faces, uvs, smooth)
+
+
+def bent_sheet(
+    columns: int = 8, rows: int = 4, radius: float = 1.2, angle_deg: float = 100.0, width: float = 1.6
+) -> MeshArrays:
+    """A single smooth sheet: a strip of a cylinder around Y (arched over the origin, normals up and out),
+    open on every side, one UV island."""
+    angle = np.radians(angle_deg)
+    verts = []
+    for r in range(rows + 1):
+        y = -0.5 * width + width * r / rows
+        for c in range(columns + 1):
+            phi = -0.5 * angle + angle * c / columns
+            verts.append((radius * np.sin(phi), y, radius * np.cos(phi) - radius))
+    faces, uvs = [], []
+    for r in range(rows):
+        for c in range(columns):
+            a = r * (columns + 1) + c
+            faces.append([a, a + 1, a + columns + 2, a + columns + 1])
+            u0, u1 = c / columns, (c + 1) / columns
+            v0, v1 = r / rows, (r + 1) / rows
+            uvs.append([(u0, v0), (u1, v0), (u1, v1), (u0, v1)])
+    return _assemble(np.array(verts), faces, uvs, True)
+
+
 def to_pydata(mesh: MeshArrays) -> tuple[list, list, list]:
     """(vertices, faces, per-face corner UVs) for ``bpy.types.Mesh.from_pydata`` and a UV layer."""
     start, total = mesh.face_loop_start, mesh.face_loop_total

@@ -44,6 +44,9 @@ class ShaderSpec:
     # Curved march, evaluation only: instead of shading, every fragment adds (1, traced, hit, chords) to the
     # colour target (additive blending, no depth test): the fragments each pixel runs, counted by the shader.
     count_fragments: bool = False
+    # Curved march: a ray entering a face under its sheet meets the sheet's back side where it rises
+    # through it (as Cycles renders it), instead of missing (the rule for closed meshes seen from outside).
+    back_sides: bool = False
     # Compile-time u_flags and u_wrap (constant per draw: folding them drops the untaken branches, which a
     # SIMD software rasteriser otherwise runs for every pixel); -1 reads them from the uniform block.
     flags: int = -1
@@ -71,6 +74,8 @@ class ShaderSpec:
             parts.append("inside")
         if self.count_fragments and self.pass_name == PASS_CURVED:
             parts.append("count")
+        if self.back_sides and self.pass_name == PASS_CURVED:
+            parts.append("back")
         if self.flags >= 0:
             parts.append(f"f{self.flags}")
         if self.wrap >= 0:
@@ -154,6 +159,8 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
             out["PD_BUMP_ONLY"] = ""
         if spec.count_fragments:
             out["PD_COUNT_FRAGMENTS"] = ""
+        if spec.back_sides:
+            out["PD_BACK_SIDES"] = ""
         if spec.clip:
             out["PD_CLIP"] = ""
     if spec.pass_name == PASS_INTERVAL:

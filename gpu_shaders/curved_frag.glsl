@@ -37,6 +37,69 @@ bool entered_under(vec3 p, bool bump, inout SearchStats st)
   return above_surface(vec3(p.xy - tile, p.z), st) < 0.0;
 }
 
+/* The back side of the sheet (PD_BACK_SIDES): where a ray under the surface rises through it, f = h - z
+ * falls to 0.  The mirror of lib_patch.glsl's patch_hit on the cell with lower-left texel c, [ta, tb] in it. */
+bool patch_hit_from_below(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st, out float t_hit)
+{
+  st.fetches += 1.0;
+  ivec2 size = textureSize(u_height, 0);
+  vec4 h = height_cell(c, size);
+  vec2 a = d.xy * vec2(size);
+  vec2 f0 = fma(vec2(ta), a, o.xy * vec2(size) - (vec2(c) + 0.5));
+  float e = h.x - h.y - h.z + h.w;
+  vec2 f0_in = clamp(f0, 0.0, 1.0);
+  float h0 = mix(mix(h.x, h.y, f0_in.x), mix(h.z, h.w, f0_in.x), f0_in.y);
+  float h1 = (h.y - h.x) * a.x + (h.z - h.x) * a.y + e * (f0.x * a.y + f0.y * a.x);
+  /* f(s) = h(s) - z(s) = C + B s + A s^2 on s in [0, L]. */
+  float C = h0 - fma(ta, d.z, o.z);
+  float B = h1 - d.z;
+  float A = e * a.x * a.y;
+  float L = max(tb - ta, 0.0);
+  t_hit = ta;
+  if (C <= 0.0) {
+    return true;
+  }
+  float s = -1.0;
+  if (abs(A) * L <= 1e-7 * (abs(B) + abs(C) / max(L, PD_TINY))) {
+    s = B < 0.0 ? -C / B : -1.0;
+  }
+  else {
+    float disc = B * B - 4.0 * A * C;
+    if (disc >= 0.0) {
+      float q = -0.5 * (B + (B >= 0.0 ? 1.0 : -1.0) * sqrt(disc));
+      float r1 = q / A;
+      float r2 = (q != 0.0) ? C / q : -1.0;
+      s = min(r1, r2) >= 0.0 ? min(r1, r2) : max(r1, r2);
+    }
+  }
+  vec2 f_s = f0 + s * a;
+  if (s >= 0.0 && s <= L && all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0)))) {
+    t_hit = ta + s;
+    return true;
+  }
+  return false;
+}
+
+/* The exact cell walk (methods/cells.glsl) for a ray under the surface: its first rise through the sheet. */
+float search_cells_from_below(vec3 o, vec3 d, float t_lo, float t_hi, inout SearchStats st, out bool hit)
+{
+  float t = t_lo;
+  float offset = cell_offset_for_wrap();
+  int budget = int(min(cells_crossed(d, t_lo, t_hi) + 2.0, 65536.0));
+  hit = false;
+  for (int i = 0; i < budget && t < t_hi; ++i) {
+    st.iterations += 1.0;
+    float t_exit, th;
+    ivec2 cell = ray_cell(o, d, t, t_exit);
+    if (patch_hit_from_below(cell - ivec2(offset), o, d, t, min(t_exit, t_hi), st, th)) {
+      hit = true;
+      return th;
+    }
+    t = t_exit;
+  }
+  return t_hi;
+}
+
 /* trace_face's answers. */
 #define FACE_MISS 0
 #define FACE_HIT 1
@@ -44,11 +107,13 @@ bool entered_under(vec3 p, bool bump, inout SearchStats st)
 
 /* The ray's first hit in the face's volume, from its entry (t_in; std_a, tex_a inverted there) to t_out in
  * `chords` chords; `bump`: the base sheet (z = u_base_z) instead of the relief, as normal mapping meets it.
- * `walked` counts the chords. */
+ * `walked` counts the chords.  With PD_BACK_SIDES a ray that enters under the sheet meets it from below
+ * where it first rises through it (`back`), as Cycles renders a sheet's back side. */
 int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords, vec3 std_a, vec3 tex_a,
                bool bump, inout SearchStats st, inout int walked, out float t_hit, out vec3 tex_hit,
-               out vec3 std_hit)
+               out vec3 std_hit, out bool back)
 {
+  back = false;
   float dt = (t_out - t_in) / float(chords);
   /* Flip tangent / bitangent: the ray's motion across the surface mirrored
    * about the point where it enters the face's polytope (flip_direction). */
@@ -83,10 +148,28 @@ int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords,
         if (entered_under(p0, bump, st)) {
           /* The base sheets meet without a step across a seam. */
           bool seam = !bump && entry >= 0 && entry < 4 && (f.seam_edges & (1 << entry)) != 0;
-          if (!seam) {
-            return FACE_UNDER;
+#ifdef PD_BACK_SIDES
+          /* A seam's step only where the ray comes from above the neighbour's sheet; from under both
+           * (the sheets met from below) it rises through this one (as core/curved_reference.py). */
+          int across = seam ? int(f.neighbours[entry]) : -1;
+          if (across >= 0) {
+            FacePatch g = load_face(across);
+            vec3 x = o + mix(t_a, t_b, part.x) * d;
+            vec3 std_g = patch_affine_guess(g, x);
+            patch_invert(g, x, std_g, NEWTON_STEPS_FIRST);
+            seam = !entered_under(patch_tex(g, std_g), false, st);
           }
-          wall_hit = true;
+#endif
+          if (!seam) {
+#ifdef PD_BACK_SIDES
+            back = true;
+#else
+            return FACE_UNDER;
+#endif
+          }
+          else {
+            wall_hit = true;
+          }
         }
       }
       bool h = false;
@@ -96,6 +179,17 @@ int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords,
       if (wall_hit) {
         h = true;
         frac = 0.0;
+      }
+      else if (back) {
+        float len = length(e);
+        if (bump) {
+          h = e.z > 0.0 && p0.z <= u_base_z && p0.z + e.z >= u_base_z;
+          frac = h ? (u_base_z - p0.z) / e.z : 0.0;
+        }
+        else if (len > 0.0) {
+          float th = search_cells_from_below(o_s, e / len, 0.0, len, st, h);
+          frac = th / len;
+        }
       }
       else if (e.z < -DESCENT_SLOPE * length(e.xy)) {
         float drop = -e.z;
@@ -165,14 +259,17 @@ void main()
 #endif
   /* A ray that starts in the face's volume under its sheet is a miss (see the entry rule in trace_face),
    * decided here before any chord is inverted: the polytopes behind a nearer hit are mostly entered so. */
+#ifndef PD_BACK_SIDES
   if (in_face_volume(f.kind, std_a.xy, tex_a.z) && entered_under(tex_a, fade >= 1.0, st)) {
     END_FRAGMENT(false, false, 0);
   }
+#endif
   int walked = 0;
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
+  bool back;
   int found = trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, fade >= 1.0, st, walked, t_hit, tex_hit,
-                         std_hit);
+                         std_hit, back);
   if (found == FACE_UNDER) {
     END_FRAGMENT(false, false, walked);
   }
@@ -181,8 +278,9 @@ void main()
     float t_base;
     vec3 tex_base, std_base;
     int more = 0;
-    if (trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, true, st, more, t_base, tex_base, std_base) ==
-        FACE_HIT)
+    bool back_base;
+    if (trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, true, st, more, t_base, tex_base, std_base,
+                   back_base) == FACE_HIT)
     {
       t_hit = mix(t_hit, t_base, fade);
       tex_hit = mix(tex_hit, tex_base, fade);
@@ -207,7 +305,8 @@ void main()
   vec2 g = height_gradient(tex_hit.xy);
   vec3 n_disp = displaced_normal(f, std_hit.xy, tex_hit.z, g);
   /* Normals map with the inverse transpose of displacement -> world. */
-  vec3 n_world = normalize(transpose(mat3(u_disp_from_world)) * n_disp);
+  /* The back side shades with the normal turned to the viewer, as Cycles flips a back-facing hit's. */
+  vec3 n_world = normalize(transpose(mat3(u_disp_from_world)) * n_disp) * (back ? -1.0 : 1.0);
   vec3 light_disp = mat3(u_disp_from_world) * u_light_dir.xyz;
   vec3 light_tex = tex_direction(f, std_hit, light_disp);
   vec2 tile = u_wrap == WRAP_REPEAT ? floor(tex_hit.xy) : vec2(0.0);

@@ -26,6 +26,7 @@ struct FacePatch {
   int open_edges;       /* bit k: edge k has no neighbouring face */
   int seam_edges;       /* bit k: edge k's neighbour has other UVs there (a UV seam) */
   vec4 planes[6];       /* conservative bounding planes (m, offset): m . x <= offset inside */
+  vec4 neighbours;      /* the face across edge k (-1: none) */
 };
 
 FacePatch load_face(int face)
@@ -47,6 +48,7 @@ FacePatch load_face(int face)
   for (int j = 0; j < 6; ++j) {
     f.planes[j] = texelFetch(u_faces, base + ivec2(9 + j, 0), 0);
   }
+  f.neighbours = texelFetch(u_faces, base + ivec2(15, 0), 0);
   return f;
 }
 

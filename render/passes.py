@@ -284,6 +284,11 @@ def _draw_curved(
     albedo = surface.albedo is not None
     lo, hi = curved.bounds
     near_inside = bool(((frame.near_box[1] >= lo) & (frame.near_box[0] <= hi)).all())
+    # Seen from outside its shell, a closed mesh is met from outside first: its sheets' back sides and its
+    # polytopes' floors (entered only by rays under every sheet, curved_shell.floor_triangles: about a
+    # quarter of the fragments) can be left out.  Open meshes, and any mesh from inside its shell, show
+    # their back sides as Cycles does.
+    back_sides = near_inside or not curved_shell.is_closed(curved)
     spec = ShaderSpec(
         PASS_CURVED,
         method_id=settings.search_method,
@@ -292,6 +297,7 @@ def _draw_curved(
         clip=clip,
         near_inside=near_inside,
         count_fragments=count_fragments,
+        back_sides=back_sides,
         **_constants(settings, surface, albedo),
     )
     shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo)  # noqa: F841 (ubo: kept alive)
@@ -305,10 +311,7 @@ def _draw_curved(
     if albedo:
         shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
     gpu.state.face_culling_set("NONE" if near_inside else "BACK")
-    # Seen from outside its shell, a closed mesh's polytopes are entered through their floors only by rays
-    # that met its surface already (curved_shell.floor_triangles): about a quarter of the fragments.
-    floors = near_inside or not curved_shell.is_closed(curved)
-    gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key, floors=floors).draw(shader)
+    gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key, floors=back_sides).draw(shader)
 
 
 def draw_curved_fragment_counts(surfaces: list[Surface], view: View, settings: MethodSettings) -> None:
