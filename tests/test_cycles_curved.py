@@ -83,6 +83,8 @@ SCENES = {
     ),
     "sphere_nonuniform": (lambda: meshes.uv_sphere(32, 16), True, (1.5, 1.0, 0.7), 0.1, 25.0, 35.0),
     "sphere_negative": (lambda: meshes.uv_sphere(32, 16), True, (-1.0, 1.0, 1.0), 0.1, 25.0, 35.0),
+    # An open sheet seen from below: every pixel the back side of the displaced sheet (issue 19).
+    "sheet_from_below": (meshes.bent_sheet, True, (1.0, 1.0, 1.0), 0.1, -50.0, 30.0),
 }
 CURVED_PREVIEW_SCENES: list[str] = list(SCENES)
 
