@@ -425,8 +425,11 @@ def floor_triangles(shell: CurvedShell) -> np.ndarray:
     tol = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)  # float32 positions: ~1e-7 of the extent
 
     def on(corners: np.ndarray) -> np.ndarray:
-        dist = np.linalg.norm(tri[:, :, None, :] - corners[face][:, None, :, :], axis=-1)  # (T, 3, 4)
-        return (np.nan_to_num(dist, nan=np.inf).min(axis=2) <= tol).all(axis=1)
+        nearest = np.full(tri.shape[:2], np.inf)  # (T, 3): each vertex's distance to the nearest corner
+        for c in range(corners.shape[1]):
+            dist = np.linalg.norm(tri - corners[face, c][:, None, :], axis=-1)
+            nearest = np.minimum(nearest, np.nan_to_num(dist, nan=np.inf))
+        return (nearest <= tol).all(axis=1)
 
     return on(world[:, 4:8]) & ~on(world[:, 0:4])
 
