@@ -6,10 +6,10 @@ on open meshes as the GPU does).
 
 Scenes: an open tube seen from inside (every hit on a sheet's back side, across the tube's UV seam, where
 the march tells a seam's step from rays under both sheets by the face across the edge), a single bent
-sheet seen from below (all back) and from above (all front).  Bounds as tests/test_curved_accuracy.py
-states them for the front side (the same chords and walks, the from-below walk the mirror of the exact
-cell walk), and issue 19's for any mesh: pixels off by more than 10% of the range <= 0.05% of the covered
-ones (measured: 0 on all three)."""
+sheet seen from below (all back) and from above (all front), and a closed sphere seen from inside its
+solid.  Bounds as tests/test_curved_accuracy.py states them for the front side (the same chords and walks,
+the from-below walk the mirror of the exact cell walk), and issue 19's for any mesh: pixels off by more
+than 10% of the range <= 0.05% of the covered ones (measured: 0 on all four)."""
 
 from __future__ import annotations
 
@@ -52,6 +52,16 @@ def _scenes():
             meshes.bent_sheet(),
             synthetic.orbit_view(30.0, width=160, height=90, distance=3.6),
         ),
+        # A closed mesh from inside its solid: the camera in the shell's bounds draws back sides too.
+        "sphere_from_inside": (
+            meshes.uv_sphere(32, 16),
+            View(
+                camera.look_at((0.2, -0.1, 0.1), (1.0, 0.5, 0.3), up=(0, 0, 1)),
+                camera.perspective(70.0, 16 / 9, 0.05, 100.0),
+                160,
+                90,
+            ),
+        ),
     }
 
 
@@ -60,13 +70,17 @@ SCENES = _scenes()
 
 @pytest.mark.parametrize("name", list(SCENES))
 @pytest.mark.parametrize("method", ["CELLS", "MAXMIP"])
-def test_open_meshes_show_both_sides_of_their_sheets(name, method):
+def test_both_sides_of_the_sheets_where_rays_meet_them(name, method):
     mesh, view = SCENES[name]
     field = heightfield.from_raw(height_maps.make("smooth_noise", 128), "REPEAT", scale=SCALE)
     surface = synthetic.surface(mesh, field, scale=SCALE, model="AUTO")
-    assert surface.curved is not None and not curved_shell.is_closed(surface.curved)
+    closed = name == "sphere_from_inside"
+    assert surface.curved is not None and curved_shell.is_closed(surface.curved) == closed
     d_lo, d_hi = surface.curved.d_range
-    both_sides = curved_reference.CurvedSurface(surface.curved.patches, field, d_lo, d_hi)
+    # A closed mesh's reference takes back sides where asked (the GPU: with the camera in the shell's bounds).
+    both_sides = curved_reference.CurvedSurface(
+        surface.curved.patches, field, d_lo, d_hi, True if closed else None
+    )
     assert both_sides.shows_back_sides()
     ref = curved_reference.reference_view(
         both_sides, view.view_matrix, view.projection, view.width, view.height
