@@ -110,7 +110,7 @@ float search_cells_from_below(vec3 o, vec3 d, float t_lo, float t_hi, inout Sear
  * `walked` counts the chords.  With PD_BACK_SIDES a ray that enters under the sheet meets it from below
  * where it first rises through it (`back`), as Cycles renders a sheet's back side. */
 int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords, vec3 std_a, vec3 tex_a,
-               bool bump, inout SearchStats st, inout int walked, out float t_hit, out vec3 tex_hit,
+               bool located, bool bump, inout SearchStats st, inout int walked, out float t_hit, out vec3 tex_hit,
                out vec3 std_hit, out bool back)
 {
   back = false;
@@ -119,6 +119,7 @@ int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords,
    * about the point where it enters the face's polytope (flip_direction). */
   vec3 flip_origin = tex_a;
   bool entered = false, hit = false;
+  bool located_a = located;
   t_hit = 0.0;
   tex_hit = vec3(0.0);
   std_hit = vec3(0.0);
@@ -126,10 +127,15 @@ int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords,
     ++walked;
     float t_a = t_in + float(k) * dt, t_b = t_in + float(k + 1) * dt;
     vec3 std_b = std_a;
-    patch_invert(f, o + t_b * d, std_b, NEWTON_STEPS);
+    bool located_b = patch_locate(f, o + t_b * d, std_b, NEWTON_STEPS);
     vec3 tex_b = flip_origin + flip_direction(patch_tex(f, std_b) - flip_origin);
     int entry;
     vec2 part = chord_in_domain(f.kind, std_a.xy, std_b.xy, tex_a.z, tex_b.z, entry);
+    /* A chord with an end Newton could not place is not searched (nor the face entered there). */
+    if (!(located_a && located_b)) {
+      part = vec2(1.0, 0.0);
+    }
+    located_a = located_b;
     if (part.x <= part.y) {
       vec3 p0 = mix(tex_a, tex_b, part.x);
       vec3 e = mix(tex_a, tex_b, part.y) - p0;
@@ -245,7 +251,8 @@ void main()
 
   vec3 x_a = o + t_in * d;
   vec3 std_a = patch_affine_guess(f, x_a);
-  patch_invert(f, x_a, std_a, NEWTON_STEPS_FIRST);
+  bool located = patch_invert(f, x_a, std_a, NEWTON_STEPS_FIRST) <=
+                 NEWTON_RESIDUAL_MAX * (u_d_range.y - u_d_range.x);
   vec3 tex_a = patch_tex(f, std_a);
   /* Fade to normal mapping with distance, as on the flat march (the last fifth of u_fade_distance blends
    * the relief's hit into the base sheet's; past it only the base sheet is met). */
@@ -260,7 +267,7 @@ void main()
   /* A ray that starts in the face's volume under its sheet is a miss (see the entry rule in trace_face),
    * decided here before any chord is inverted: the polytopes behind a nearer hit are mostly entered so. */
 #ifndef PD_BACK_SIDES
-  if (in_face_volume(f.kind, std_a.xy, tex_a.z) && entered_under(tex_a, fade >= 1.0, st)) {
+  if (located && in_face_volume(f.kind, std_a.xy, tex_a.z) && entered_under(tex_a, fade >= 1.0, st)) {
     END_FRAGMENT(false, false, 0);
   }
 #endif
@@ -268,8 +275,8 @@ void main()
   float t_hit = 0.0;
   vec3 tex_hit = vec3(0.0), std_hit = vec3(0.0);
   bool back;
-  int found = trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, fade >= 1.0, st, walked, t_hit, tex_hit,
-                         std_hit, back);
+  int found = trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, located, fade >= 1.0, st, walked, t_hit,
+                         tex_hit, std_hit, back);
   if (found == FACE_UNDER) {
     END_FRAGMENT(false, false, walked);
   }
@@ -279,8 +286,8 @@ void main()
     vec3 tex_base, std_base;
     int more = 0;
     bool back_base;
-    if (trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, true, st, more, t_base, tex_base, std_base,
-                   back_base) == FACE_HIT)
+    if (trace_face(f, o, d, t_in, t_out, chords, std_a, tex_a, located, true, st, more, t_base, tex_base,
+                   std_base, back_base) == FACE_HIT)
     {
       t_hit = mix(t_hit, t_base, fade);
       tex_hit = mix(tex_hit, tex_base, fade);

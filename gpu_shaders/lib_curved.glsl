@@ -111,15 +111,37 @@ vec3 patch_affine_guess(FacePatch f, vec3 x)
   return inverse(mat3(f.p[1] - f.p[0], e_t, nbar)) * (x - f.p[0]);
 }
 
-/* Newton on S(s, t) + n(s, t) d = x, from and into `std`. */
-void patch_invert(FacePatch f, vec3 x, inout vec3 std, int steps)
+/* Newton on S(s, t) + n(s, t) d = x, from and into `std`; returns the residual |x - S| its last step
+ * started from (converging, the result is far closer still). */
+float patch_invert(FacePatch f, vec3 x, inout vec3 std, int steps)
 {
+  float residual = 0.0;
   for (int i = 0; i < steps; ++i) {
     PatchPoint q = patch_eval(f, std.xy);
     vec3 r = x - (q.p + q.n * std.z);
     mat3 J = mat3(q.dp_s + q.dn_s * std.z, q.dp_t + q.dn_t * std.z, q.n);
     std += inverse(J) * r;
+    residual = length(r);
   }
+  return residual;
+}
+
+/* A chord point whose Newton's last step started this far from x (in shell thicknesses) has not converged:
+ * far outside a strongly bent face (smooth normals across a crease) the map (s, t, d) -> S folds, and the
+ * iteration can stop on (s, t) inside the domain for a point that lies far outside the face.  Converging,
+ * the last step starts within ~1e-4 of a thickness; a fold leaves it at a sizeable fraction of the face. */
+#define NEWTON_RESIDUAL_MAX 0.01
+
+/* x's (s, t, d) in the face from the warm start `std`, or from the flat guess where that does not converge;
+ * false where neither converges (the point is then outside the face's volume). */
+bool patch_locate(FacePatch f, vec3 x, inout vec3 std, int steps)
+{
+  float tol = NEWTON_RESIDUAL_MAX * (u_d_range.y - u_d_range.x);
+  if (patch_invert(f, x, std, steps) <= tol) {
+    return true;
+  }
+  std = patch_affine_guess(f, x);
+  return patch_invert(f, x, std, NEWTON_STEPS_FIRST) <= tol;
 }
 
 /* Texture space (u, v, z) of a face point (s, t, d). */
