@@ -41,7 +41,8 @@ from .heightfield import HeightField
 from .patches import QUAD, PatchMesh
 
 # Face texture layout: texels 0-3 corner position.xyz + uv.x, 4-7 corner normal.xyz + uv.y,
-# 8 (kind, chord constant sqrt(c), open-edge bits, seam-edge bits), 9-14 planes (m.xyz, offset), 15 unused.
+# 8 (kind, chord constant sqrt(c), open-edge bits, seam-edge bits), 9-14 planes (m.xyz, offset),
+# 15 the face across each edge (edge_neighbours, -1: none).
 # Bit k: edge k (corner k to k + 1) has no neighbouring face (open), or one whose UVs differ there (seam).
 FACE_TEXELS = 16
 FACES_PER_ROW = 64  # the texture is FACE_TEXELS * FACES_PER_ROW wide, far below every GPU's size limit
@@ -331,6 +332,37 @@ def seam_edges(mesh: PatchMesh) -> np.ndarray:
     return by_position & ~by_uv
 
 
+def edge_neighbours(mesh: PatchMesh) -> np.ndarray:
+    """(F, 4) for each face edge k (corner k to k + 1) the face that shares the whole edge by position (to
+    1e-9 of the mesh size), -1 where none does or several do (and on a triangle's unused fourth edge).
+    The curved march reads it at UV seams to tell a seam's step from a ray under both sheets."""
+    F = mesh.face_count
+    out = np.full((F, 4), -1, dtype=np.int64)
+    if F == 0:
+        return out
+    n = np.where(mesh.kind == QUAD, 4, 3)
+    step = 1e-9 * max(float(np.abs(mesh.position).max()), 1e-30)
+    face, k = np.nonzero(np.arange(4)[None, :] < n[:, None])  # every real edge, face-major
+    qa = np.rint(mesh.position[face, k] / step).astype(np.int64)
+    qb = np.rint(mesh.position[face, (k + 1) % n[face]] / step).astype(np.int64)
+    less = np.zeros(face.size, dtype=bool)
+    equal = np.ones(face.size, dtype=bool)
+    for c in range(3):  # row-wise lexicographic qa < qb: each edge keyed the same from both sides
+        less |= equal & (qa[:, c] < qb[:, c])
+        equal &= qa[:, c] == qb[:, c]
+    key = np.concatenate([np.where(less[:, None], qa, qb), np.where(less[:, None], qb, qa)], axis=1)
+    order = np.lexsort(key.T[::-1])
+    key, face, k = key[order], face[order], k[order]
+    new_group = np.ones(face.size, dtype=bool)
+    new_group[1:] = (key[1:] != key[:-1]).any(axis=1)
+    start = np.flatnonzero(new_group)
+    size = np.diff(np.append(start, face.size))
+    pair = start[size == 2]  # edges exactly two faces share
+    out[face[pair], k[pair]] = face[pair + 1]
+    out[face[pair + 1], k[pair + 1]] = face[pair]
+    return out
+
+
 def _all_edge_bits(mesh: PatchMesh) -> np.ndarray:
     return np.where(mesh.kind == QUAD, 0b1111, 0b0111).astype(np.int64)
 
@@ -598,6 +630,7 @@ def build_curved_shell(
     data = np.zeros((rows * FACES_PER_ROW, FACE_TEXELS, 4), dtype=np.float64)
     _write_faces(data, slice(0, F), mesh, chord, planes)
     _write_edge_bits(data, mesh)
+    data[:F, 15] = edge_neighbours(mesh)
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     position, face_id, bounds = _placed(hull, mesh.kind, mesh.to_world)
     return CurvedShell(
@@ -737,6 +770,7 @@ def updated_curved_shell(
         by_position, by_uv = _edge_bits_both(mesh)
     data[:F, 8, 2] = by_position ^ everything
     data[:F, 8, 3] = by_position & ~by_uv
+    data[:F, 15] = edge_neighbours(mesh)  # matched by position, which moved
     affine, chord, hull = previous.affine.copy(), previous.chord_constant.copy(), previous.hull.copy()
     affine[changed], chord[changed], hull[changed] = affine_sub, chord_sub, hull_sub
     position, face_id, bounds = (
@@ -1079,6 +1113,37 @@ class CurvedShellCache:
 _NOT_CURVED = object()  # an update found the AUTO model needs no curved shell any more
 
 
+def is_closed(shell: CurvedShell) -> bool:
+    """Whether every face edge has a neighbour (no open edge bits in the face data)."""
+    F = shell.face_count
+    return bool(F) and not shell.face_data.reshape(-1, FACE_TEXELS, 4)[:F, 8, 2].any()
+
+
+def floor_triangles(shell: CurvedShell) -> np.ndarray:
+    """(triangles,) bool: which of the drawn polytope triangles (``shell.position``) lie on their polytope's
+    floor (hull corners 4-7, not also its top corners 0-3 as on a polytope of no height).  Only a ray from
+    under every sheet enters a polytope there: on a closed mesh seen from outside its shell that ray has met
+    the surface already (render/passes.py leaves them out there).  Read from the drawn arrays, so it holds
+    for any builder that keeps their format."""
+    tri = shell.position.reshape(-1, 3, 3).astype(np.float64)
+    if tri.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    face = np.rint(shell.face_id.reshape(-1, 3)[:, 0]).astype(np.int64)
+    M = shell.patches.to_world
+    world = shell.hull @ M[:3, :3].T + M[:3, 3]  # (F, 8, 3)
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in shell.bounds)
+    tol = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)  # float32 positions: ~1e-7 of the extent
+
+    def on(corners: np.ndarray) -> np.ndarray:
+        nearest = np.full(tri.shape[:2], np.inf)  # (T, 3): each vertex's distance to the nearest corner
+        for c in range(corners.shape[1]):
+            dist = np.linalg.norm(tri - corners[face, c][:, None, :], axis=-1)
+            nearest = np.minimum(nearest, np.nan_to_num(dist, nan=np.inf))
+        return (nearest <= tol).all(axis=1)
+
+    return on(world[:, 4:8]) & ~on(world[:, 0:4])
+
+
 __all__ = [
     "CurvedShell",
     "CurvedShellCache",
@@ -1089,6 +1154,9 @@ __all__ = [
     "build_curved_shell",
     "chord_constants",
     "curved_shell_for",
+    "edge_neighbours",
+    "floor_triangles",
+    "is_closed",
     "mesh_key",
     "moved",
     "needs_curved_model",
