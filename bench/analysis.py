@@ -14,6 +14,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from ..core import comparison
+
 SCHEMA = "pixel_displacement.bench/1"
 
 # The accuracy classes of the equal-error comparison (issue 4).  Holes are
@@ -111,18 +113,9 @@ def cheapest(records: Iterable[dict], target: str) -> dict | None:
 
 
 def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
-    """Indices of the points no other point beats on both axes (error, time; lower is better).
-
-    Sorted by time; a point is on the front when its error is below that of
-    every faster point (equal points: the first one).
-    """
-    order = sorted(range(len(points)), key=lambda i: (points[i][1], points[i][0], i))
-    front, best = [], math.inf
-    for i in order:
-        if points[i][0] < best:
-            front.append(i)
-            best = points[i][0]
-    return front
+    """Indices of the (error, time) points no other point beats on both axes, by time: the report's one
+    rule, core/comparison.pareto_front (equal points: the first one)."""
+    return comparison.pareto_front([{"time_ms": t, "error": e} for e, t in points])
 
 
 def equal_error_rows(records: list[dict]) -> list[dict]:
