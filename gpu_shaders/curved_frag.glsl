@@ -14,7 +14,7 @@
 
 void main()
 {
-  SearchStats st = SearchStats(0.0, 0.0);
+  SearchStats st = SearchStats(0.0, 0.0, 0.0);
   vec3 ow, dw;
   camera_ray(gl_FragCoord.xy, ow, dw);
   vec3 o = (u_disp_from_world * vec4(ow, 1.0)).xyz;

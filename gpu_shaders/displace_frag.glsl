@@ -6,7 +6,7 @@
 
 void main()
 {
-  SearchStats st = SearchStats(0.0, 0.0);
+  SearchStats st = SearchStats(0.0, 0.0, 0.0);
   vec3 ow, dw;
   camera_ray(gl_FragCoord.xy, ow, dw);
   vec3 o_tex = affine_point(v_tex0, v_tex1, v_tex2, ow);

@@ -62,7 +62,7 @@ bool beam_under(vec3 o[4], vec3 d[4], float z, vec2 eps, int nodes, inout Search
 
 void main()
 {
-  SearchStats st = SearchStats(0.0, 0.0);
+  SearchStats st = SearchStats(0.0, 0.0, 0.0);
   ivec2 b = ivec2(gl_FragCoord.xy);
   vec2 lo_px = vec2(b * u_block) + 0.5;
   vec2 hi_px = min(vec2((b + 1) * u_block), u_target.xy) - 0.5;

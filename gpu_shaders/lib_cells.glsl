@@ -45,6 +45,72 @@ bool ray_cell_hit(vec3 o, vec3 d, inout float t, float t_hi, inout SearchStats s
   return false;
 }
 
+/* The cell containing cell-space point `pc`, and where it lies on a boundary
+ * the cell a ray moving along `dir_sign` is entering (floor, or ceil - 1 on
+ * an axis it moves down). */
+ivec2 entered_cell(vec2 pc, vec2 dir_sign)
+{
+  return ivec2(mix(floor(pc), ceil(pc) - 1.0, lessThan(dir_sign, vec2(0.0))));
+}
+
+/* Parameter where the ray (cell space: co + t cd) crosses its cell's far side
+ * on one axis; PD_HUGE on an axis it does not move along. */
+float far_side_t(int cell, float dir_sign, float co, float cd)
+{
+  return abs(cd) > PD_TINY ? (float(cell) + max(dir_sign, 0.0) - co) / cd : PD_HUGE;
+}
+
+/* The exact cell walk over [t, t_hi], at most `max_cells` cells (Amanatides &
+ * Woo 1987).  The cell is an integer pair stepped to one neighbour per
+ * crossing, and each crossing's parameter is computed afresh from the ray's
+ * origin: nothing accumulates over thousands of cells, and rounding cannot
+ * keep the walk in a cell it has left.  (Locating the cell anew from a nudged
+ * point, as ray_cell does, stalls once the rounding of t times the travel, which
+ * grows with the cells crossed, exceeds the nudge: on 4096^2 maps at grazing
+ * angles it stalled until its budget ran out.)  Where rounding swaps two
+ * crossings at a corner the walk spends a rounding-length segment in the
+ * diagonal neighbour, whose patch meets the others at that corner.
+ * Returns true when the walk is over (a hit, or the range's end: `hit` as
+ * `bracketed`), false when `max_cells` ran out first, with `t` at the cell
+ * boundary where it stopped. */
+bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool bracketed, inout SearchStats st,
+                out bool hit)
+{
+  hit = false;
+  vec2 size = vec2(textureSize(u_height, 0));
+  float offset = cell_offset_for_wrap();
+  vec2 co = o.xy * size - 0.5 + offset;
+  vec2 cd = d.xy * size;
+  vec2 dir_sign = vec2(cd.x >= 0.0 ? 1.0 : -1.0, cd.y >= 0.0 ? 1.0 : -1.0);
+  ivec2 cell = entered_cell(fma(vec2(t), cd, co), dir_sign);
+  vec2 t_side = vec2(far_side_t(cell.x, dir_sign.x, co.x, cd.x), far_side_t(cell.y, dir_sign.y, co.y, cd.y));
+  for (int i = 0; i < max_cells; ++i) {
+    st.iterations += 1.0;
+    if (t >= t_hi) {
+      hit = bracketed;
+      t = t_hi;
+      return true;
+    }
+    float t_exit = max(min(t_side.x, t_side.y), t);
+    float th;
+    if (patch_hit(cell - ivec2(offset), o, d, t, min(t_exit, t_hi), st, th)) {
+      hit = true;
+      t = th;
+      return true;
+    }
+    t = t_exit;
+    if (t_side.x <= t_side.y) {
+      cell.x += int(dir_sign.x);
+      t_side.x = far_side_t(cell.x, dir_sign.x, co.x, cd.x);
+    }
+    else {
+      cell.y += int(dir_sign.y);
+      t_side.y = far_side_t(cell.y, dir_sign.y, co.y, cd.y);
+    }
+  }
+  return false;
+}
+
 /* Texel of a per-cell map (cone maps) for the cell the ray is in. */
 ivec2 map_cell(ivec2 cell, ivec2 map_size)
 {

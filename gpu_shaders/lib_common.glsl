@@ -14,10 +14,14 @@ bool flag_set(int bit)
 }
 
 /* Hardware-independent cost: one `fetch` is one bilinear height sample (or
- * one pyramid/cone/distance read), one `iteration` one trip round a loop. */
+ * one pyramid/cone/distance read), one `iteration` one trip round a loop.
+ * `budget_ends`: walks that ran out of iterations before their range ended;
+ * such a walk reports a miss, never a hit, and the pixel is marked
+ * (MARK_BUDGET_END, gpu_shaders/interface.PIXEL_MARKS). */
 struct SearchStats {
   float fetches;
   float iterations;
+  float budget_ends;
 };
 
 /* World-space ray through a full-resolution pixel position (pixel centres at

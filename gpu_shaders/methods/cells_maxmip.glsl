@@ -20,18 +20,9 @@ float search_cells_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed
 {
   vec2 travel = abs(d.xy) * vec2(textureSize(u_height, 0)) * max(t_hi - t_lo, 0.0);
   int level = clamp(int(ceil(log2(max(max(travel.x, travel.y), 1.0)))), 0, pyramid_top_level());
-  int cells = level + 2;
   float t = t_lo;
-  for (int i = 0; i < cells; ++i) {
-    st.iterations += 1.0;
-    if (t >= t_hi) {
-      hit = bracketed;
-      return t_hi;
-    }
-    if (ray_cell_hit(o, d, t, t_hi, st)) {
-      hit = true;
-      return t;
-    }
+  if (walk_cells(o, d, t, t_hi, level + 2, bracketed, st, hit)) {
+    return t;
   }
   return search_maxmip(o, d, t, t_hi, bracketed, st, hit);
 }

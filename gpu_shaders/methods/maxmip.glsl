@@ -3,9 +3,29 @@
  * descend the max pyramid where the ray can touch a node, skip the node where
  * it passes above, go back up after leaving a node; at a leaf cell the
  * bilinear patch is intersected exactly (lib_patch.glsl).  Exact by
- * construction: the only errors are float rounding.  The iteration budget
- * follows the range: each crossed cell costs at most a descent, a leaf test
- * and an ascent, plus the climbs between levels. */
+ * construction: the only errors are float rounding.
+ *
+ * The leaf cell the ray is in is kept as integers, as the cell walk keeps it:
+ * leaving a node steps it past the node's side on the axis the ray leaves by,
+ * and only the other axis is read from the ray's point, clamped into the node
+ * and never behind where the ray was.  So the traversal always moves on.
+ * (Locating the node afresh from a nudged point stalled on long rays: the
+ * rounding of t times thousands of cells of travel outgrew the nudge, the ray
+ * re-entered the node it had left until the budget ran out.)
+ *
+ * The budget follows the range: every node left moves the cell on by one at
+ * least, and every descent is paid for by a climb, so a range crossing N cells
+ * takes at most 2 N + the top level visits (3 N + 4 top + 16 allowed).  Should
+ * it run out (the cap, on a range longer than the shader accepts), the walk
+ * reports a miss and counts a budget end: never a hit. */
+#define MAXMIP_MAX_BUDGET 65536
+
+/* Per axis, whichever of two cells lies further along the ray's motion. */
+ivec2 further_cell(ivec2 a, ivec2 b, ivec2 step)
+{
+  return ivec2(step.x > 0 ? max(a.x, b.x) : min(a.x, b.x), step.y > 0 ? max(a.y, b.y) : min(a.y, b.y));
+}
+
 float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inout SearchStats st, out bool hit)
 {
   hit = false;
@@ -14,58 +34,67 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
   vec2 co = o.xy * size - 0.5 + offset; /* the ray in cell space */
   vec2 cd = d.xy * size;
   vec2 dir_sign = vec2(cd.x >= 0.0 ? 1.0 : -1.0, cd.y >= 0.0 ? 1.0 : -1.0);
-  /* 1 / cd with zero components sent far away: they never bound a node. */
-  vec2 inv = vec2(abs(cd.x) > PD_TINY ? 1.0 / cd.x : PD_HUGE, abs(cd.y) > PD_TINY ? 1.0 / cd.y : PD_HUGE);
+  ivec2 step = ivec2(dir_sign);
+  bvec2 still = lessThan(abs(cd), vec2(PD_TINY)); /* axes the ray does not move along: never bound a node */
+  vec2 inv = vec2(still.x ? PD_HUGE : 1.0 / cd.x, still.y ? PD_HUGE : 1.0 / cd.y);
   int top = pyramid_top_level();
   /* Start at the level whose nodes match the range's travel: the whole
    * pyramid for the full shell, a few cells inside an interval-grid block. */
   vec2 travel = abs(cd) * max(t_hi - t_lo, 0.0);
   int level = clamp(int(ceil(log2(max(max(travel.x, travel.y), 1.0)))), 0, top);
   float t = t_lo;
-  int budget = int(min(3.0 * cells_crossed(d, t_lo, t_hi) + 4.0 * float(top) + 16.0, 65536.0));
+  ivec2 cell = entered_cell(fma(vec2(t), cd, co), dir_sign);
+  int budget = int(min(3.0 * cells_crossed(d, t_lo, t_hi) + 4.0 * float(top) + 16.0, float(MAXMIP_MAX_BUDGET)));
   for (int it = 0; it < budget; ++it) {
     st.iterations += 1.0;
     if (t > t_hi) {
       hit = bracketed;
       return t_hi;
     }
-    /* The node the ray is entering: a nudge along the ray keeps a point on a
-     * node boundary from being assigned to the node behind it. */
-    vec2 pc = co + t * cd;
-    vec2 probe = pc + dir_sign * boundary_nudge(pc);
-    float scale = exp2(float(level));
-    vec2 node = floor(probe / scale);
-    vec2 mm = pyramid_node(level, ivec2(node), st);
-    vec2 far_side = (node + max(dir_sign, 0.0)) * scale;
+    ivec2 node = cell >> level;
+    vec2 mm = pyramid_node(level, node, st);
+    ivec2 first = node << level;         /* the node's first and last cells */
+    ivec2 last = first + ((1 << level) - 1);
+    vec2 far_side = vec2(step.x > 0 ? last.x + 1 : first.x, step.y > 0 ? last.y + 1 : first.y);
     vec2 t_side = (far_side - co) * inv;
-    t_side = mix(t_side, vec2(PD_HUGE), lessThan(abs(cd), vec2(PD_TINY)));
+    t_side = mix(t_side, vec2(PD_HUGE), still);
     float t_exit = min(min(t_side.x, t_side.y), t_hi);
     float t_top = o.z - mm.y; /* where the ray has dropped to the node's max */
-    if (t_top > t_exit) {
-      t = max(t_exit, t);
-      if (t_exit >= t_hi) {
-        hit = bracketed;
-        return t_hi;
+    if (t_top <= t_exit) {
+      /* The ray may touch the node: drop to its max, then descend, or test the leaf. */
+      if (t_top > t) {
+        t = t_top;
+        ivec2 here = clamp(entered_cell(fma(vec2(t), cd, co), dir_sign), first, last);
+        cell = further_cell(here, cell, step);
       }
-      level = min(level + 1, top);
-      continue;
+      if (level > 0) {
+        level -= 1;
+        continue;
+      }
+      float th;
+      if (leaf_hit(cell, offset, o, d, co, cd, dir_sign, t, t_exit, st, th)) {
+        hit = true;
+        return th;
+      }
     }
-    t = max(t, t_top);
-    if (level > 0) {
-      level -= 1;
-      continue;
-    }
-    float th;
-    if (leaf_hit(ivec2(node), offset, o, d, co, cd, dir_sign, t, t_exit, st, th)) {
-      hit = true;
-      return th;
-    }
+    /* Leave the node: past it on the axis the ray leaves by, in it on the other. */
     if (t_exit >= t_hi) {
       hit = bracketed;
       return t_hi;
     }
-    t = t_exit;
+    t = max(t, t_exit);
+    ivec2 here = clamp(entered_cell(fma(vec2(t), cd, co), dir_sign), first, last);
+    here = further_cell(here, cell, step);
+    if (t_side.x <= t_side.y) {
+      here.x = step.x > 0 ? last.x + 1 : first.x - 1;
+    }
+    else {
+      here.y = step.y > 0 ? last.y + 1 : first.y - 1;
+    }
+    cell = here;
     level = min(level + 1, top);
   }
-  return finish_linear(o, d, t, t_hi, bracketed, st, hit);
+  st.budget_ends += 1.0;
+  hit = false;
+  return t_hi;
 }
