@@ -299,6 +299,7 @@ def _metrics(ev: accuracy.Evaluation, settings: MethodSettings) -> dict:
         "hole_rate": float(m["hole_rate"]),
         "extra_rate": float(m["extra_rate"]),
         "wrong_hit_rate": float(m["wrong_hit_rate"]),
+        "budget_ends": int(m.get("budget_ends", 0)),  # pixels where a walk ran out of iterations (misses)
         "reference_hits": int(m["reference_hits"]),
         "finite": bool(m["finite"]),
         "interval_violation_rate": None,

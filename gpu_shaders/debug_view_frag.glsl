@@ -12,9 +12,12 @@
  *                    in FLAGGED;
  *   DEBUG_DEPTH:     view depth, u_depth_range.x .. y;
  *   DEBUG_ERROR:     uv error in texels against the exact hit, 0 .. u_scale; a
- *                    hit where the exact ray has none in FLAGGED. */
+ *                    hit where the exact ray has none in FLAGGED; a pixel
+ *                    where a walk ran out of iterations (a miss, marked
+ *                    MARK_BUDGET_END, drawn at the search's start) in GAVE_UP. */
 
 #define FLAGGED vec3(1.0, 0.0, 1.0) /* magenta: outside every ramp colour */
+#define GAVE_UP vec3(1.0, 1.0, 1.0) /* white: outside every ramp colour, and not FLAGGED */
 
 /* Piecewise linear through five stops (blue, cyan, green, yellow, red), the
  * same stops as debug_views.RAMP, so tests can compute the expected colour. */
@@ -31,7 +34,8 @@ void main()
 {
   ivec2 px = ivec2(gl_FragCoord.xy);
   vec4 color = texelFetch(u_color, px, 0);
-  if (color.a <= 0.0) {
+  bool gave_up = (int(texelFetch(u_stats, px, 0).z) & MARK_BUDGET_END) != 0;
+  if (color.a <= 0.0 && !(gave_up && u_mode == DEBUG_ERROR)) {
     discard; /* alpha is the view depth, > 0 on every hit */
   }
   vec4 clip = u_view_proj * vec4(texelFetch(u_position, px, 0).xyz, 1.0);
@@ -61,7 +65,7 @@ void main()
   }
   else { /* DEBUG_ERROR */
     float e = texelFetch(u_error, px, 0).x;
-    rgb = e < 0.0 ? FLAGGED : ramp(e / u_scale);
+    rgb = gave_up ? GAVE_UP : (e < 0.0 ? FLAGGED : ramp(e / u_scale));
   }
   out_color = vec4(rgb, 1.0);
 }

@@ -79,6 +79,21 @@ void main()
     t = search_cells(o_search, r.d, t_lo, t_hi, false, st, hit);
   }
   if (!hit) {
+#ifdef PD_FULL_OUTPUTS
+    if (st.budget_ends > 0.0) {
+      /* A walk gave up: a miss (alpha 0), written at the search's start so it is counted and shown. */
+      vec3 world_start = affine_point(v_world0, v_world1, v_world2, r.o + t_lo * r.d);
+      vec4 clip_start = u_view_proj * vec4(world_start, 1.0);
+      gl_FragDepth = clamp(clip_start.z / clip_start.w * 0.5 + 0.5, 0.0, 1.0);
+      out_color = vec4(0.0);
+      out_surface = vec4(0.0);
+      out_position = vec4(world_start, v_tri);
+      out_normal = vec4(0.0, 0.0, 0.0, r.o.x);
+      out_stats = vec4(st.fetches, st.iterations, float(MARK_FLAT_ORIGIN | MARK_BUDGET_END), r.o.y);
+      out_ray_dir = vec4(r.d, r.t_end);
+      return;
+    }
+#endif
     discard;
   }
   vec3 p = r.o + t * r.d;
@@ -108,10 +123,12 @@ void main()
   /* The ray origin itself (x in normal.w, y in stats.w), so the evaluation
    * traces exactly the ray searched: rebuilt as p - t d it would be off by
    * half an ulp of p, which on maps with unit steps between neighbouring
-   * texels moves a ridge's height by 1e-5 and flips hits.  stats.z >= 2 marks
-   * these pixels (the curved march writes 0 there and its own data in .w). */
+   * texels moves a ridge's height by 1e-5 and flips hits.  stats.z holds
+   * the pixel's MARK_* bits (gpu_shaders/interface.PIXEL_MARKS; the curved
+   * march writes 0 there and its own data in .w). */
   out_normal = vec4(n_world, r.o.x);
-  out_stats = vec4(st.fetches, st.iterations, used_interval + 2.0, r.o.y);
+  int marks = MARK_FLAT_ORIGIN | (used_interval > 0.5 ? MARK_USED_INTERVAL : 0);
+  out_stats = vec4(st.fetches, st.iterations, float(marks), r.o.y);
   out_ray_dir = vec4(r.d, r.t_end);
 #else
   out_color = vec4(rgb, 1.0);

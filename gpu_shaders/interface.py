@@ -5,6 +5,8 @@ generated from them (render/shaders.py adds them to every create-info), so the t
 * ``FLAGS``: the bits of ``u_flags`` (GLSL ``FLAG_<NAME>``);
 * ``WRAPS``: the codes of ``u_wrap`` (GLSL ``WRAP_<NAME>``) and ``WRAP_CODES`` per image extension;
 * ``DEBUG_MODES``: the codes of the debug view's ``u_mode`` (GLSL ``DEBUG_<NAME>``);
+* ``PIXEL_MARKS``: the bits the flat march writes per pixel in its stats buffer's z (GLSL ``MARK_<NAME>``),
+  read back by render/offscreen.py;
 * ``SENTINELS``: the numbers the GLSL uses as "zero" and "never" guards, each with its reason
   (as Filament's ``PREVENT_DIV0`` is);
 * ``PASS_PARAMS``: the uniform block every pass reads, one line per parameter.  The std140 struct
@@ -51,6 +53,18 @@ DEBUG_VIEWS = (
     ("ERROR", "uv error in texels against the exact hit"),
 )
 DEBUG_MODES = {name: code for code, (name, _meaning) in enumerate(DEBUG_VIEWS)}
+
+# Bits of the flat march's per-pixel marks (full outputs: stats.z, as a float), in bit order: (name, meaning).
+# The curved march writes 0 there (its own data in stats.w).
+PIXEL_MARKS = (
+    ("USED_INTERVAL", "pass 2 searched inside its block's interval"),
+    ("FLAT_ORIGIN", "the flat march: normal.w and stats.w hold the ray origin's x and y"),
+    # A walk that runs out of iterations before its range ends has not searched the whole ray: it reports a
+    # miss (never a hit), and the pixel is written with alpha 0 at the ray's entry so it can be counted and
+    # shown (the error debug view) instead of vanishing as an ordinary miss.
+    ("BUDGET_END", "a walk ran out of iterations before the end of its range: a miss, counted"),
+)
+MARK = {name: 1 << bit for bit, (name, _meaning) in enumerate(PIXEL_MARKS)}
 
 # Guards in the GLSL: (value, reason).
 SENTINELS = {
@@ -201,10 +215,11 @@ def pack_params(values: Mapping[str, object]) -> bytes:
 
 
 def glsl_defines() -> dict[str, str]:
-    """The #defines of the flags, wrap codes, debug modes and sentinels."""
+    """The #defines of the flags, wrap codes, debug modes, pixel marks and sentinels."""
     out = {f"FLAG_{name}": str(FLAG[name]) for name, _meaning in FLAGS}
     out.update({f"WRAP_{name}": str(code) for name, code, _meaning in WRAPS})
     out.update({f"DEBUG_{name}": str(code) for name, code in DEBUG_MODES.items()})
+    out.update({f"MARK_{name}": str(bit) for name, bit in MARK.items()})
     out.update({name: value for name, (value, _reason) in SENTINELS.items()})
     return out
 
@@ -214,8 +229,10 @@ __all__ = [
     "DEBUG_VIEWS",
     "FLAG",
     "FLAGS",
+    "MARK",
     "MAX_CLIP_PLANES",
     "PASS_PARAMS",
+    "PIXEL_MARKS",
     "Param",
     "SENTINELS",
     "WRAP",

@@ -141,4 +141,6 @@ def evaluate_view(
     metrics["iterations_per_pixel"] = (
         float(result.iterations[result.mask].mean()) if result.mask.any() else 0.0
     )
+    # Pixels where a walk ran out of iterations (counted as misses above; never a hit).
+    metrics["budget_ends"] = int(result.budget_end.sum()) if result.budget_end is not None else 0
     return Evaluation(result, ref, metrics)

@@ -38,6 +38,7 @@ ERROR_SCALE = 1.0  # uv error in texels
 # The ramp's stops, as in debug_view_frag.glsl.
 RAMP = np.array([(0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (0.0, 1.0, 0.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0)])
 FLAGGED = np.array((1.0, 0.0, 1.0))
+GAVE_UP = np.array((1.0, 1.0, 1.0))  # the error view's pixels where a walk ran out of iterations (a miss)
 
 
 def ramp(x: np.ndarray) -> np.ndarray:
@@ -155,9 +156,12 @@ def legend(
         return f"Depth: view distance blue {depth[0]:.3g} -> red {depth[1]:.3g}"
     uv = (metrics or {}).get("uv_error_texels", {})
     holes = (metrics or {}).get("holes", 0)
+    gave_up = (metrics or {}).get("budget_ends", 0)
     return (
         f"Error vs exact: uv error blue 0 -> red {ERROR_SCALE:g} texel; magenta: no exact hit; "
-        f"p99 {uv.get('p99', 0.0):.3f}, max {uv.get('max', 0.0):.3f} texels, {holes} holes"
+        f"white: search ran out of steps (a miss); "
+        f"p99 {uv.get('p99', 0.0):.3f}, max {uv.get('max', 0.0):.3f} texels, {holes} holes, "
+        f"{gave_up} out of steps"
     )
 
 

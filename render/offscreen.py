@@ -17,15 +17,20 @@ import gpu
 import numpy as np
 
 from ..core.records import MethodSettings, Surface, View
+from ..gpu_shaders import interface
 from . import gpu_resources, passes, shaders
 
 OUTPUT_FORMAT = "RGBA32F"
 # The lean passes draw colour only, as into the viewport's colour buffer (half float): a quarter of the
 # full outputs' bandwidth per pixel, and what the timings should pay.
 LEAN_FORMAT = "RGBA16F"
-# displace_frag.glsl writes used_interval + 2 in stats.z (the curved march writes 0): pixels at or above
-# this carry their ray origin's x, y in normal.w, stats.w.
-FLAT_ORIGIN_MARK = 2.0
+# displace_frag.glsl writes its pixel marks in stats.z (gpu_shaders/interface.PIXEL_MARKS; the curved march
+# writes 0): pixels marked FLAT_ORIGIN carry their ray origin's x, y in normal.w, stats.w.
+
+
+def pixel_marks(stats_z: np.ndarray, name: str) -> np.ndarray:
+    """Where the march's stats.z carries the mark ``name`` (interface.PIXEL_MARKS)."""
+    return (np.rint(np.maximum(stats_z, 0.0)).astype(np.int64) & interface.MARK[name]) != 0
 
 
 @dataclass
@@ -51,6 +56,8 @@ class RenderResult:
     ray_origin: np.ndarray  # (H, W, 3) texture-space ray origin at the shell entry
     ray_dir: np.ndarray  # (H, W, 3) texture-space ray direction (d.z = -1 when descending)
     ray_end: np.ndarray  # (H, W) end of the full search (shell floor or UV domain exit)
+    # (H, W) bool: a walk ran out of iterations there (a miss, never a hit: interface.PIXEL_MARKS)
+    budget_end: np.ndarray | None = None
     intervals: np.ndarray | None = None  # (h, w, 4) pass 1: z_near, z_far, map id, valid
     block_fetches: np.ndarray | None = None  # (h, w) pass 1 fetches per block
     settings: MethodSettings | None = None
@@ -127,7 +134,7 @@ def render(surfaces: list[Surface], view: View, settings: MethodSettings) -> Ren
     t = surface[..., 3]
     # The flat march stores its ray origin's x, y exactly (displace_frag.glsl: stats.z >= 2); the curved
     # march stores chords and the search's end there, and its origin is rebuilt from the hit.
-    flat = stats[..., 2] >= FLAT_ORIGIN_MARK - 0.5
+    flat = pixel_marks(stats[..., 2], "FLAT_ORIGIN")
     rebuilt = surface[..., :3].astype(np.float64) - t[..., None].astype(np.float64) * ray_d[..., :3]
     stored = np.stack([normal[..., 3], stats[..., 3], rebuilt[..., 2]], axis=-1)
     ray_origin = np.where(flat[..., None], stored, rebuilt)
@@ -143,12 +150,13 @@ def render(surfaces: list[Surface], view: View, settings: MethodSettings) -> Ren
         map_id=map_id,
         fetches=stats[..., 0],
         iterations=stats[..., 1],
-        used_interval=np.where(flat, stats[..., 2] - FLAT_ORIGIN_MARK, stats[..., 2]) > 0.5,
+        used_interval=flat & pixel_marks(stats[..., 2], "USED_INTERVAL"),
         t_lo=np.where(flat, 0.0, normal[..., 3]),
         t_hi=np.where(flat, 0.0, stats[..., 3]),
         ray_origin=ray_origin,
         ray_dir=ray_d[..., :3],
         ray_end=ray_d[..., 3],
+        budget_end=flat & pixel_marks(stats[..., 2], "BUDGET_END"),
         settings=settings,
     )
     if intervals is not None:
