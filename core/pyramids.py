@@ -86,19 +86,47 @@ def cell_corners(field: HeightField) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return (h[np.ix_(j0, i0)], h[np.ix_(j0, i1)], h[np.ix_(j1, i0)], h[np.ix_(j1, i1)])
 
 
+def _cell_ends(h: np.ndarray, axis: int, wrap: str) -> tuple[np.ndarray, np.ndarray]:
+    """The texels at the two ends of every cell along ``axis`` (as cell_corner_texels picks them), by
+    slicing: gathers along the fast axis of an 8192^2 map take seconds each."""
+    if wrap == "REPEAT":
+        return h, np.roll(h, -1, axis=axis)
+    first = np.take(h, [0], axis=axis)
+    last = np.take(h, [-1], axis=axis)
+    return np.concatenate([first, h], axis=axis), np.concatenate([h, last], axis=axis)
+
+
 def cell_minmax(field: HeightField) -> tuple[np.ndarray, np.ndarray]:
-    """Exact (min, max) of the bilinear patch of every cell, float64 (Nv, Nu)."""
-    c = np.stack(cell_corners(field))
-    return c.min(axis=0), c.max(axis=0)
+    """Exact (min, max) of the bilinear patch of every cell (Nv, Nu): of its corner texels, float32 as they
+    are.  Reduced along u, then along v, by slicing: no (4, Nv, Nu) stack of gathered float64 corners (3 GB
+    and half a minute for an 8192^2 map)."""
+    h = np.asarray(field.normalized, dtype=np.float32)
+    a, b = _cell_ends(h, 1, field.wrap)
+    row_min, row_max = np.minimum(a, b), np.maximum(a, b)
+    del a, b
+    a, b = _cell_ends(row_min, 0, field.wrap)
+    lo = np.minimum(a, b)
+    a, b = _cell_ends(row_max, 0, field.wrap)
+    return lo, np.maximum(a, b)
 
 
 def reduce_max(a: np.ndarray, fill: float = -np.inf) -> np.ndarray:
-    """One pyramid step of max: 2x2 blocks, odd sizes padded with ``fill``."""
+    """One pyramid step of max: 2x2 blocks, odd sizes padded with ``fill`` (strided slices: a reshaped
+    max over two axes is ten times slower)."""
     rows, cols = a.shape
     pr, pc = (-rows) % 2, (-cols) % 2
     if pr or pc:
         a = np.pad(a, ((0, pr), (0, pc)), constant_values=fill)
-    return a.reshape(a.shape[0] // 2, 2, a.shape[1] // 2, 2).max(axis=(1, 3))
+    return np.maximum(np.maximum(a[0::2, 0::2], a[1::2, 0::2]), np.maximum(a[0::2, 1::2], a[1::2, 1::2]))
+
+
+def reduce_min(a: np.ndarray) -> np.ndarray:
+    """One pyramid step of min (odd sizes padded with +inf)."""
+    rows, cols = a.shape
+    pr, pc = (-rows) % 2, (-cols) % 2
+    if pr or pc:
+        a = np.pad(a, ((0, pr), (0, pc)), constant_values=np.inf)
+    return np.minimum(np.minimum(a[0::2, 0::2], a[1::2, 0::2]), np.minimum(a[0::2, 1::2], a[1::2, 1::2]))
 
 
 def build_minmax_pyramid(field: HeightField) -> MinMaxPyramid:
@@ -107,7 +135,7 @@ def build_minmax_pyramid(field: HeightField) -> MinMaxPyramid:
     nv, nu = lo.shape
     mins, maxs = [lo], [hi]
     while mins[-1].shape != (1, 1):
-        mins.append(-reduce_max(-mins[-1]))
+        mins.append(reduce_min(mins[-1]))
         maxs.append(reduce_max(maxs[-1]))
 
     levels = [(0, 0, nu, nv)]
