@@ -9,6 +9,7 @@
  * |pc| when that is more (far from the origin, a fixed nudge would round to
  * nothing and a traversal would stall on the boundary). */
 #define LEAF_SLIVER_ULPS 4.0
+#define PATCH_END_ULPS 4.0
 
 vec2 boundary_nudge(vec2 pc)
 {
@@ -22,15 +23,20 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
   ivec2 size = textureSize(u_height, 0);
   vec4 h = height_cell(c, size);
   /* The ray's point at ta relative to the cell, without forming the absolute
-   * cell coordinate first: o.xy * size - (c + 0.5) is exact for power-of-two
-   * sizes (and cancels exactly for any size near the cell), and the fused
-   * product adds the travel with one rounding of a number in [0, 1].  The
-   * absolute coordinate (hundreds of cells) would carry ulps of 3e-5 to 1e-4
-   * cell, which, where neighbouring texels differ by the whole range, moves
-   * the height by as much and turns a ray grazing a ridge at a cell edge into
-   * a hit (or a hit into a miss). */
+   * cell coordinate: the origin in cells (exact for power-of-two sizes) is
+   * split into its whole part, whose distance to the cell is an exact
+   * integer, and its fraction; the fused product adds the travel to the
+   * first with one rounding of a number in [-1, 1], the fraction comes last.
+   * The absolute coordinate would carry ulps of 3e-5 to 1e-4 cell a few
+   * hundred cells out and 1e-3 cell ten thousand out (o.xy * size - (c + 0.5)
+   * does, formed before the travel is added), which, where neighbouring
+   * texels differ by a good part of the range, moves the height by as much
+   * and turns a ray grazing a ridge at a cell edge into a hit, or a ray
+   * touching one into a miss (issue 26: 8192^2 maps at 3 degrees). */
   vec2 a = d.xy * vec2(size);
-  vec2 f0 = fma(vec2(ta), a, o.xy * vec2(size) - (vec2(c) + 0.5));
+  vec2 o_cells = o.xy * vec2(size);
+  vec2 o_whole = floor(o_cells);
+  vec2 f0 = fma(vec2(ta), a, o_whole - (vec2(c) + 0.5)) + (o_cells - o_whole);
   float z_ta = fma(ta, d.z, o.z);
   float e = h.x - h.y - h.z + h.w;
   /* The segment's ends come from rounded exit times, so they can lie a rounding (1e-6 cell) outside
@@ -69,7 +75,12 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
     }
   }
   vec2 f_s = f0 + s * a;
-  if (s >= 0.0 && s <= L && all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0)))) {
+  /* A root inside the cell counts up to PATCH_END_ULPS of t past the segment's end: the end is a cell
+   * exit rounded to float32 t, which, where the ray crosses thousands of cells per unit of t, falls up
+   * to half an ulp of t (4e-4 cell on an 8192^2 map at 3 degrees) short of the edge, and a ray touching
+   * the surface in that last sliver would otherwise be lost to both cells (issue 26). */
+  float L_end = L + PATCH_END_ULPS * 1.2e-7 * abs(tb);
+  if (s >= 0.0 && s <= L_end && all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0)))) {
     t_hit = ta + s;
     return true;
   }

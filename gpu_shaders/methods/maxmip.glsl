@@ -19,6 +19,11 @@
  * it run out (the cap, on a range longer than the shader accepts), the walk
  * reports a miss and counts a budget end: never a hit. */
 #define MAXMIP_MAX_BUDGET 65536
+/* A node is skipped only where the ray passes above its max by more than rounding: t_top (rounded from
+ * o.z, which is up to 1) and t_exit (a few roundings of t) are each a few float32 ulps off, and a ray
+ * touching a peak texel at a node's corner has t_top within two ulps of t_exit (issue 26: 8192^2 maps at
+ * 3 degrees, a touch 2e-4 cell long skipped).  Descending instead is always safe: the leaf decides. */
+#define MAXMIP_SKIP_ULPS 8.0
 
 /* Per axis, whichever of two cells lies further along the ray's motion. */
 ivec2 further_cell(ivec2 a, ivec2 b, ivec2 step)
@@ -60,7 +65,7 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
     t_side = mix(t_side, vec2(PD_HUGE), still);
     float t_exit = min(min(t_side.x, t_side.y), t_hi);
     float t_top = o.z - mm.y; /* where the ray has dropped to the node's max */
-    if (t_top <= t_exit) {
+    if (t_top <= t_exit + MAXMIP_SKIP_ULPS * 1.2e-7 * max(abs(o.z), abs(t_exit))) {
       /* The ray may touch the node: drop to its max, then descend, or test the leaf. */
       if (t_top > t) {
         t = t_top;
