@@ -344,3 +344,141 @@ NAMES = tuple(BUILDERS)
 
 def build(name: str) -> HardScene:
     return BUILDERS[name]()
+
+
+# ---- Production sizes (issue 26): 4096^2 and 8192^2 maps, grazing and inside views ------------------------
+#
+# Maps the size scanning and texturing tools write, generated fast enough for CI (a few seconds at 8192^2:
+# detail octaves are value noise interpolated separably, two gathers per octave, float32), each tileable so
+# REPEAT has no seam of its own making.  Rays at 1-3 degrees over them cross thousands to tens of thousands
+# of cells, which is what broke the exact walks there (README, Accuracy).
+
+
+def _periodic_resample(lattice: np.ndarray, size: int, smooth: bool = True) -> np.ndarray:
+    """A (c, c) periodic lattice interpolated to (size, size), separably (rows, then columns)."""
+    c = lattice.shape[0]
+    x = np.arange(size, dtype=np.float64) * c / size
+    i0 = np.floor(x).astype(np.int64)
+    f = (x - i0).astype(np.float32)
+    if smooth:
+        f = f * f * (3.0 - 2.0 * f)
+    i1 = (i0 + 1) % c
+    i0 = i0 % c
+    lat = lattice.astype(np.float32)
+    cols = lat[:, i0] * (1.0 - f)[None, :] + lat[:, i1] * f[None, :]  # (c, size)
+    return cols[i0, :] * (1.0 - f)[:, None] + cols[i1, :] * f[:, None]
+
+
+def big_fbm(size: int, seed: int = 11) -> np.ndarray:
+    """fBm (value noise, gain 0.5) from 4 lattice cells down to 4 texels, plus texel-scale grain."""
+    rng = np.random.default_rng(seed)
+    # Octaves of at most size / 32 cells are smooth at size / 8: summed there, then upsampled once.
+    low_size = max(size // 8, 4)
+    low = np.zeros((low_size, low_size), dtype=np.float32)
+    cells, amp = 4, 1.0
+    while cells <= size // 32:
+        low += amp * _periodic_resample(rng.random((cells, cells)), low_size)
+        cells, amp = cells * 2, amp * 0.5
+    h = _periodic_resample(low, size, smooth=False)
+    while cells <= size // 4:
+        h += amp * _periodic_resample(rng.random((cells, cells)), size)
+        cells, amp = cells * 2, amp * 0.5
+    h += amp * rng.random((size, size), dtype=np.float32)
+    return height_maps._normalize(h)
+
+
+def big_bricks(size: int) -> np.ndarray:
+    """Running-bond bricks, 32 rows of 16: flat tops, bevels a few texels wide, cliffs into the mortar."""
+    return height_maps.bricks(size, rows=32, cols=16, mortar=0.08, bevel=0.05)
+
+
+def photo_like(size: int, seed: int = 12) -> np.ndarray:
+    """What a photographed surface scan looks like: broad shapes, terraces with sharp edges (stones,
+    cracks), fine grain down to single texels.  Above 4096^2 the shapes of a 4096^2 map are tiled (so an
+    8192^2 map costs a quarter to make) and the texel grain is drawn afresh over the whole map."""
+    rng = np.random.default_rng(seed)
+    if size > 4096:
+        reps = -(-size // 4096)
+        shapes = np.tile(photo_like(4096, seed), (reps, reps))[:size, :size]
+        return height_maps._normalize(shapes + 0.08 * rng.random((size, size), dtype=np.float32))
+    broad = _periodic_resample(rng.random((8, 8)), size)
+    stones = np.floor(_periodic_resample(rng.random((64, 64)), size) * 5.0) / 5.0
+    grain = _periodic_resample(rng.random((size // 4, size // 4)), size, smooth=False)
+    h = 0.45 * broad + 0.35 * stones + 0.12 * grain + 0.08 * rng.random((size, size), dtype=np.float32)
+    return height_maps._normalize(h)
+
+
+PRODUCTION_MAPS: dict[str, Callable[[int], np.ndarray]] = {
+    "fbm": big_fbm,
+    "bricks": big_bricks,
+    "photo": photo_like,
+}
+PRODUCTION_WIDTH, PRODUCTION_HEIGHT = 80, 48
+PRODUCTION_DEPTH = 0.1  # Scale 0.1 on a plane 2 units wide (the issue's settings)
+
+
+def production_plane(tiles: float) -> MeshArrays:
+    """The 2-unit plane with UVs spanning `tiles` tiles, centred on the origin of UV space's tile grid."""
+    m = shell_mod.grid_mesh(1, 1, uv_scale=(tiles, tiles))
+    return MeshArrays(m.positions, m.loop_vertex, m.loop_uv - (tiles - 1) / 2, m.loop_normal, m.tri_loops)
+
+
+def grazing_view(elevation: float, azimuth: float, *, fov: float = 14.0, distance: float = 2.2) -> View:
+    """An orbit camera at `elevation` degrees above the plane, aimed a little past its centre so the
+    frame is mostly surface up to the far edge and the horizon."""
+    eye = camera.orbit_eye((0.0, 0.0, 0.0), distance, elevation, azimuth)
+    target = -0.35 * np.asarray(eye) * np.array([1.0, 1.0, 0.0])
+    w, h = PRODUCTION_WIDTH, PRODUCTION_HEIGHT
+    return View(camera.look_at(eye, target), camera.perspective(fov, w / h, 0.05, 100.0), w, h)
+
+
+def inside_view(eye_xy, heading: float, *, z: float = 0.045, pitch: float = -0.03, fov: float = 40.0) -> View:
+    """An eye inside the shell (z between the floor -0.05 and the top 0.05), looking along `heading`
+    degrees, pitched down by `pitch` per unit of travel: the horizon crosses the frame."""
+    eye = np.array([eye_xy[0], eye_xy[1], z])
+    a = np.radians(heading)
+    target = eye + np.array([np.cos(a), np.sin(a), pitch])
+    w, h = PRODUCTION_WIDTH, PRODUCTION_HEIGHT
+    return View(camera.look_at(eye, target), camera.perspective(fov, w / h, 0.005, 100.0), w, h)
+
+
+@dataclass(frozen=True)
+class ProductionMap:
+    """A production-size map on the 2-unit plane, and the views it is judged from (the map, its pyramid
+    and its GPU textures are built once for all of them)."""
+
+    name: str
+    generator: str  # PRODUCTION_MAPS key
+    size: int
+    wrap: str
+    tiles: float  # UV tiles across the plane
+    views: dict[str, Callable[[], View]]
+
+
+PRODUCTION_SCENES = (
+    ProductionMap(
+        "fbm4096_repeat",
+        "fbm",
+        4096,
+        "REPEAT",
+        3.0,
+        {"2deg": lambda: grazing_view(2.0, -60.0)},
+    ),
+    ProductionMap(
+        "bricks4096_extend", "bricks", 4096, "EXTEND", 1.0, {"1deg": lambda: grazing_view(1.0, -120.0)}
+    ),
+    ProductionMap(
+        "photo8192_repeat",
+        "photo",
+        8192,
+        "REPEAT",
+        3.0,
+        {"inside": lambda: inside_view((0.9, 0.8), 215.0), "3deg": lambda: grazing_view(3.0, 150.0)},
+    ),
+)
+PRODUCTION = {s.name: s for s in PRODUCTION_SCENES}
+
+
+def production_surface(scene: ProductionMap) -> Surface:
+    raw = PRODUCTION_MAPS[scene.generator](scene.size)
+    return surface(scene.name, production_plane(scene.tiles), raw, wrap=scene.wrap, scale=PRODUCTION_DEPTH)

@@ -155,6 +155,8 @@ def check_method_on_scene(scene_name: str, variant: str, record=None) -> dict:
         bad = int((~np.isfinite(buf)).sum())
         assert bad == 0, f"{where}: {bad} NaN/Inf values in the {name} buffer"
     assert m["finite"], where
+    # No walk may run out of iterations on these scenes (a budget end is a counted miss, never a hit).
+    assert m["budget_ends"] == 0, f"{where}: {m['budget_ends']} pixels ran out of iterations"
     if variant in EXACT_VARIANTS:
         for key in ("hole_rate", "extra_rate", "wrong_hit_rate"):
             assert m[key] <= EXACT_BOUND[key], (
