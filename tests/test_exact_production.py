@@ -39,18 +39,19 @@ EXACT_WALKS = {
     "MAXMIP": MethodSettings(method_id="MAXMIP"),
     "INTERVAL+CELLS_MAXMIP": MethodSettings(method_id="INTERVAL", inner="CELLS_MAXMIP"),
 }
-# Along the rays searched: float32 rounding of the hit's t (a few 1e-4 texel per ulp at these travels)
-# and of the written uv (half an ulp of u in [1, 2) is 2.4e-4 texel of an 8192 map).  Measured p99
-# 6e-5 to 8.7e-4 texel.
+# Along the rays searched: float32 rounding of the hit's t (rays at 2 degrees over 3 tiles of 4096^2 travel
+# 17,600 texels per unit of t: one ulp of t near 0.5 is 1e-3 texel) and of the written uv (half an ulp of u in [1, 2): 2.4e-4 texel of a 4096^2 map,
+# 4.9e-4 of an 8192^2 one).  Measured p99 6e-5 to 9.8e-4 texel (the cell walk on fbm4096_repeat).
 SAME_RAY_P99_TEXELS = 1e-3
 # Along float64 camera rays: the float32 ray set-up moves a grazing ray by up to a few 1e-3 texel
-# (measured p99 3.4e-4 to 3e-3).
+# (measured p99 2.9e-4 to 4.4e-3).
 CAMERA_RAY_P99_TEXELS = 0.05
 MIN_REFERENCE_HITS = 600  # each view shows enough surface to judge
-# Holes allowed per view: one.  On photo8192_repeat seen from inside, max-mip (and the interval grid over
-# it) misses one ray of 3324 that touches a crest for 2.1e-9 of t, 1.4e-3 cell: one float32 ulp of t
-# there (rays cross 680,000 cells per unit of t), below what the walks' parameter can resolve (the cell
-# walk finds it).  A parameter local to each segment would resolve it; not built yet (README, Accuracy).
+# Holes allowed per view: one.  On photo8192_repeat seen from inside at 96x64 (none at 80x48), max-mip
+# (and the interval grid over it) missed one ray of 3324 that touches a crest for 2.1e-9 of t, 1.4e-3
+# cell: one float32 ulp of t there (rays cross 680,000 cells per unit of t), below what the walks'
+# parameter resolves (the cell walk found it).  A parameter local to each segment would resolve it; not
+# built yet (README, Accuracy).
 MAX_HOLES_AT_T_ULP = 1
 
 CASES = [
