@@ -229,7 +229,7 @@ int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords,
 
 void main()
 {
-  SearchStats st = SearchStats(0.0, 0.0);
+  SearchStats st = SearchStats(0.0, 0.0, 0.0);
   vec3 ow, dw;
   camera_ray(gl_FragCoord.xy, ow, dw);
   vec3 o = (u_disp_from_world * vec4(ow, 1.0)).xyz;
