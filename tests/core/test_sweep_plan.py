@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The sweep's pure half (core/sweep.py): task ids, the plan file, claims, and merging shards, on folders
-made by hand (the real bakes are tests/test_sweep.py)."""
+made by hand (the real bakes are tests/test_sweep.py; a basename of its own, as pytest needs)."""
 
 from __future__ import annotations
 
