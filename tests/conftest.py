@@ -87,3 +87,20 @@ def addon():
 def pytest_sessionfinish(session, exitstatus):
     if PURE_PYTHON and set(BLENDER_MODULES) & set(sys.modules):  # pragma: no cover - the finder forbids it
         session.exitstatus = 1
+    session.config._pd_exitstatus = int(session.exitstatus)  # what pytest_unconfigure exits with on 4.x
+
+
+# The bpy 4.5 module can hang for ever in a static destructor at process exit (its delayed-close thread's
+# condition variable destroyed while that thread waits on it: seen once in a pytest run that had loaded
+# .blend files, the main thread blocked in GlobalState::~GlobalState).  On 4.x the run therefore ends with
+# os._exit once pytest has reported, after the temporary user folder is removed; 5.x exits normally.
+_LEGACY_BPY_EXIT = not PURE_PYTHON and bpy.app.version < (5, 0, 0)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if _LEGACY_BPY_EXIT:
+        shutil.rmtree(_USER_RESOURCES, ignore_errors=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(int(getattr(config, "_pd_exitstatus", 3)))  # 3: no session result (internal error)

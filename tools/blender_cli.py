@@ -11,6 +11,7 @@ add-on is registered, ``cli.main`` runs, and its exit code is ours.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -32,4 +33,13 @@ def run(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run(sys.argv[1:]))
+    code = run(sys.argv[1:])
+    import bpy
+
+    if bpy.app.version < (5, 0, 0):
+        # bpy 4.5 can hang for ever in a static destructor at exit after reading a .blend (its
+        # delayed-close thread; see tests/conftest.py): the add-on is unregistered, so end here.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
