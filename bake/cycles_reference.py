@@ -241,7 +241,7 @@ def render(
                 raise CyclesUnavailable("Cycles wrote no image")
             channels = read_exr_channels(written[0])
         passes = centre_ray_passes(channels)
-        combined = _pass(channels, "Combined", "RGBA")
+        combined = exr_pass(channels, "Combined", "RGBA")
         # The beauty over the film's grey: the transparent film was set for coverage only.
         rgb = combined[..., :3] + (1.0 - combined[..., 3:4]) * BACKGROUND
         images.write_png(Path(path), rgb)
@@ -296,7 +296,7 @@ def read_exr_channels(path: Path) -> dict[str, np.ndarray]:
     return channels
 
 
-def _pass(channels: dict, layer: str, names: str) -> np.ndarray:
+def exr_pass(channels: dict, layer: str, names: str) -> np.ndarray:
     """Channels ``<layer>.<X>`` (any view-layer prefix) stacked, rows flipped to bottom-up (the GPU's order)."""
     out = []
     for ch in names:
@@ -309,15 +309,15 @@ def _pass(channels: dict, layer: str, names: str) -> np.ndarray:
 
 def centre_ray_passes(channels: dict) -> Buffers:
     """The judge's buffers from Cycles' passes: coverage from alpha, planar depth, world normal and UV."""
-    z = _pass(channels, "Depth", "Z")[..., 0].astype(np.float64)
-    alpha = _pass(channels, "Combined", "A")[..., 0]
+    z = exr_pass(channels, "Depth", "Z")[..., 0].astype(np.float64)
+    alpha = exr_pass(channels, "Combined", "A")[..., 0]
     mask = (alpha > 0.5) & (z < NO_HIT_DEPTH)
     return Buffers(
         mask=mask,
-        uv=_pass(channels, "UV", "UV").astype(np.float64),
+        uv=exr_pass(channels, "UV", "UV").astype(np.float64),
         height=None,
         view_depth=np.where(mask, z, 0.0),
-        normal=_pass(channels, "Normal", "XYZ").astype(np.float64),
+        normal=exr_pass(channels, "Normal", "XYZ").astype(np.float64),
         color=None,
         map_id=None,
     )

@@ -30,9 +30,9 @@ from pathlib import Path
 import allowances
 import bpy
 import numpy as np
-import OpenImageIO as oiio
 import pytest
 from mathutils import Vector
+from pixel_displacement.bake import cycles_reference
 from pixel_displacement.core import cycles_compare, height_maps, meshes, method_choice
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import MeshArrays
@@ -195,36 +195,6 @@ def _cycles_settings(scene: bpy.types.Scene) -> None:
     ims.exr_codec = "ZIP"
 
 
-def read_exr_passes(path: Path) -> dict[str, np.ndarray]:
-    """Every channel of every subimage (part) of a multi-layer EXR, by its full name, rows top-down."""
-    inp = oiio.ImageInput.open(str(path))
-    assert inp is not None, oiio.geterror()
-    channels: dict[str, np.ndarray] = {}
-    try:
-        sub = 0
-        while inp.seek_subimage(sub, 0):
-            spec = inp.spec()
-            pixels = inp.read_image(sub, 0, 0, spec.nchannels, oiio.FLOAT)
-            assert pixels is not None, inp.geterror()
-            pixels = np.asarray(pixels).reshape(spec.height, spec.width, spec.nchannels)
-            for k, name in enumerate(spec.channelnames):
-                channels[name] = pixels[..., k]
-            sub += 1
-    finally:
-        inp.close()
-    return channels
-
-
-def _pass(channels: dict, layer: str, names: str) -> np.ndarray:
-    """Channels ``<layer>.<X>`` (any view-layer prefix) stacked, rows flipped to bottom-up (the GPU's order)."""
-    out = []
-    for ch in names:
-        key = next((k for k in channels if k.endswith(f"{layer}.{ch}")), None)
-        assert key is not None, f"no {layer}.{ch} in {sorted(channels)}"
-        out.append(channels[key][::-1])
-    return np.stack(out, axis=-1)
-
-
 def cycles_buffers(scene: bpy.types.Scene) -> tuple[cycles_compare.PixelBuffers, dict, float]:
     with tempfile.TemporaryDirectory(prefix="pd_cycles_curved_") as tmp:
         scene.render.filepath = str(Path(tmp) / "frame")
@@ -233,14 +203,17 @@ def cycles_buffers(scene: bpy.types.Scene) -> tuple[cycles_compare.PixelBuffers,
         seconds = time.perf_counter() - start
         written = sorted(Path(tmp).glob("*.exr"))
         assert written, "Cycles wrote no EXR"
-        ch = read_exr_passes(written[0])
-    z = _pass(ch, "Depth", "Z")[..., 0]
-    alpha = _pass(ch, "Combined", "A")[..., 0]
+        ch = cycles_reference.read_exr_channels(written[0])
+    z = cycles_reference.exr_pass(ch, "Depth", "Z")[..., 0]
+    alpha = cycles_reference.exr_pass(ch, "Combined", "A")[..., 0]
     mask = (alpha > 0.5) & (z < 1e9)
     buffers = cycles_compare.PixelBuffers(
-        mask=mask, depth=z, normal=_pass(ch, "Normal", "XYZ"), uv=_pass(ch, "UV", "UV")
+        mask=mask,
+        depth=z,
+        normal=cycles_reference.exr_pass(ch, "Normal", "XYZ"),
+        uv=cycles_reference.exr_pass(ch, "UV", "UV"),
     )
-    return buffers, {"position": _pass(ch, "Position", "XYZ")}, seconds
+    return buffers, {"position": cycles_reference.exr_pass(ch, "Position", "XYZ")}, seconds
 
 
 def _ours(result: offscreen.RenderResult, eye: np.ndarray) -> cycles_compare.PixelBuffers:
