@@ -77,23 +77,51 @@ bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool b
                 out bool hit)
 {
   hit = false;
-  vec2 size = vec2(textureSize(u_height, 0));
+  ivec2 size = textureSize(u_height, 0);
   float offset = cell_offset_for_wrap();
-  vec2 co = o.xy * size - 0.5 + offset;
-  vec2 cd = d.xy * size;
+  vec2 co = o.xy * vec2(size) - 0.5 + offset;
+  vec2 cd = d.xy * vec2(size);
   vec2 dir_sign = vec2(cd.x >= 0.0 ? 1.0 : -1.0, cd.y >= 0.0 ? 1.0 : -1.0);
   ivec2 cell = entered_cell(fma(vec2(t), cd, co), dir_sign);
   vec2 t_side = vec2(far_side_t(cell.x, dir_sign.x, co.x, cd.x), far_side_t(cell.y, dir_sign.y, co.y, cd.y));
-  for (int i = 0; i < max_cells; ++i) {
-    st.iterations += 1.0;
-    if (t >= t_hi) {
-      hit = bracketed;
-      t = t_hi;
-      return true;
+  /* Two loops (Aila & Laine 2009's while-while): the inner one only reads each cell's corners and steps
+   * past cells the ray passes above, the outer one runs the exact test where it stopped.  Lanes of a
+   * SIMD group run a loop's whole body each iteration, so keeping the quadratic out of the stepping
+   * loop makes each step cost a fetch and a compare, not a patch solve. */
+  int i = 0;
+  while (i < max_cells) {
+    float t_exit;
+    vec4 h;
+    bool candidate = false;
+    for (; i < max_cells; ++i) {
+      st.iterations += 1.0;
+      if (t >= t_hi) {
+        hit = bracketed;
+        t = t_hi;
+        return true;
+      }
+      t_exit = max(min(t_side.x, t_side.y), t);
+      st.fetches += 1.0;
+      h = height_cell(cell - ivec2(offset), size);
+      if (patch_may_hit(h, o, d, t, min(t_exit, t_hi))) {
+        candidate = true;
+        break;
+      }
+      t = t_exit;
+      if (t_side.x <= t_side.y) {
+        cell.x += int(dir_sign.x);
+        t_side.x = far_side_t(cell.x, dir_sign.x, co.x, cd.x);
+      }
+      else {
+        cell.y += int(dir_sign.y);
+        t_side.y = far_side_t(cell.y, dir_sign.y, co.y, cd.y);
+      }
     }
-    float t_exit = max(min(t_side.x, t_side.y), t);
+    if (!candidate) {
+      break;
+    }
     float th;
-    if (patch_hit(cell - ivec2(offset), o, d, t, min(t_exit, t_hi), st, th)) {
+    if (patch_hit_heights(h, size, cell - ivec2(offset), o, d, t, min(t_exit, t_hi), th)) {
       hit = true;
       t = th;
       return true;
@@ -107,6 +135,7 @@ bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool b
       cell.y += int(dir_sign.y);
       t_side.y = far_side_t(cell.y, dir_sign.y, co.y, cd.y);
     }
+    ++i;
   }
   return false;
 }

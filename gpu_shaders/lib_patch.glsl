@@ -16,12 +16,24 @@ vec2 boundary_nudge(vec2 pc)
   return max(vec2(1e-4), abs(pc) * 5e-7);
 }
 
-/* `c`: lower-left texel of the cell; the segment [ta, tb] must lie in it. */
-bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st, out float t_hit)
+/* A bilinear patch lies within its corners' range; its evaluation (nested mixes of values in [0, 1])
+ * rounds past the corners' max by an ulp or two at most.  A segment above max + this cannot touch it. */
+#define PATCH_BOUND_MARGIN 1e-6
+
+/* Whether the segment [ta, tb] (with patch_hit's allowance past tb) may touch a patch whose corner
+ * heights are h: false only where the ray stays above all four corners, so patch_hit would find
+ * nothing there.  The cheap test the walks run per cell, before the exact one. */
+bool patch_may_hit(vec4 h, vec3 o, vec3 d, float ta, float tb)
 {
-  st.fetches += 1.0;
-  ivec2 size = textureSize(u_height, 0);
-  vec4 h = height_cell(c, size);
+  float z_ta = fma(ta, d.z, o.z);
+  float reach = max(tb - ta, 0.0) + PATCH_END_ULPS * 1.2e-7 * abs(tb);
+  return min(z_ta, fma(reach, d.z, z_ta)) <= max(max(h.x, h.y), max(h.z, h.w)) + PATCH_BOUND_MARGIN;
+}
+
+/* Exact first hit of the segment [ta, tb], which must lie in the cell whose lower-left texel is `c`,
+ * with the patch whose corner heights are h = height_cell(c, size). */
+bool patch_hit_heights(vec4 h, ivec2 size, ivec2 c, vec3 o, vec3 d, float ta, float tb, out float t_hit)
+{
   /* The ray's point at ta relative to the cell, without forming the absolute
    * cell coordinate: the origin in cells (exact for power-of-two sizes) is
    * split into its whole part, whose distance to the cell is an exact
@@ -92,6 +104,14 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
     return true;
   }
   return false;
+}
+
+/* `c`: lower-left texel of the cell; the segment [ta, tb] must lie in it. */
+bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st, out float t_hit)
+{
+  st.fetches += 1.0;
+  ivec2 size = textureSize(u_height, 0);
+  return patch_hit_heights(height_cell(c, size), size, c, o, d, ta, tb, t_hit);
 }
 
 /* Exact test of the leaf cell `cell` (cell space, as the walks index it) from

@@ -31,6 +31,21 @@ ivec2 further_cell(ivec2 a, ivec2 b, ivec2 step)
   return ivec2(step.x > 0 ? max(a.x, b.x) : min(a.x, b.x), step.y > 0 ? max(a.y, b.y) : min(a.y, b.y));
 }
 
+/* The cell a ray at cell-space point `pc` enters on leaving the node [first, last]: past the node on the
+ * axis it leaves by (the nearer far side, t_side), and on the other axis where the point lies, clamped
+ * into the node and never behind `cell`. */
+ivec2 cell_past_node(ivec2 cell, ivec2 first, ivec2 last, ivec2 step, vec2 t_side, vec2 pc, vec2 dir_sign)
+{
+  ivec2 here = further_cell(clamp(entered_cell(pc, dir_sign), first, last), cell, step);
+  if (t_side.x <= t_side.y) {
+    here.x = step.x > 0 ? last.x + 1 : first.x - 1;
+  }
+  else {
+    here.y = step.y > 0 ? last.y + 1 : first.y - 1;
+  }
+  return here;
+}
+
 float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inout SearchStats st, out bool hit)
 {
   hit = false;
@@ -50,54 +65,66 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
   float t = t_lo;
   ivec2 cell = entered_cell(fma(vec2(t), cd, co), dir_sign);
   int budget = int(min(3.0 * cells_crossed(d, t_lo, t_hi) + 4.0 * float(top) + 16.0, float(MAXMIP_MAX_BUDGET)));
-  for (int it = 0; it < budget; ++it) {
-    st.iterations += 1.0;
-    if (t > t_hi) {
-      hit = bracketed;
-      return t_hi;
+  /* Two loops, as the cell walk (walk_cells): the inner one traverses nodes until the ray may touch a
+   * leaf cell, the outer one runs the exact patch test there.  A SIMD group runs a loop's whole body
+   * each iteration, so the patch solve stays out of the traversal's steps. */
+  int it = 0;
+  while (it < budget) {
+    bool leaf = false;
+    ivec2 first, last;
+    vec2 t_side;
+    float t_exit;
+    for (; it < budget; ++it) {
+      st.iterations += 1.0;
+      if (t > t_hi) {
+        hit = bracketed;
+        return t_hi;
+      }
+      ivec2 node = cell >> level;
+      vec2 mm = pyramid_node(level, node, st);
+      first = node << level; /* the node's first and last cells */
+      last = first + ((1 << level) - 1);
+      vec2 far_side = vec2(step.x > 0 ? last.x + 1 : first.x, step.y > 0 ? last.y + 1 : first.y);
+      t_side = mix((far_side - co) * inv, vec2(PD_HUGE), still);
+      t_exit = min(min(t_side.x, t_side.y), t_hi);
+      float t_top = o.z - mm.y; /* where the ray has dropped to the node's max */
+      if (t_top <= t_exit + MAXMIP_SKIP_ULPS * 1.2e-7 * max(abs(o.z), abs(t_exit))) {
+        /* The ray may touch the node: drop to its max, then descend, or test the leaf. */
+        if (t_top > t) {
+          t = t_top;
+          cell = further_cell(clamp(entered_cell(fma(vec2(t), cd, co), dir_sign), first, last), cell, step);
+        }
+        if (level > 0) {
+          level -= 1;
+          continue;
+        }
+        leaf = true;
+        break;
+      }
+      if (t_exit >= t_hi) {
+        hit = bracketed;
+        return t_hi;
+      }
+      t = max(t, t_exit);
+      cell = cell_past_node(cell, first, last, step, t_side, fma(vec2(t), cd, co), dir_sign);
+      level = min(level + 1, top);
     }
-    ivec2 node = cell >> level;
-    vec2 mm = pyramid_node(level, node, st);
-    ivec2 first = node << level;         /* the node's first and last cells */
-    ivec2 last = first + ((1 << level) - 1);
-    vec2 far_side = vec2(step.x > 0 ? last.x + 1 : first.x, step.y > 0 ? last.y + 1 : first.y);
-    vec2 t_side = (far_side - co) * inv;
-    t_side = mix(t_side, vec2(PD_HUGE), still);
-    float t_exit = min(min(t_side.x, t_side.y), t_hi);
-    float t_top = o.z - mm.y; /* where the ray has dropped to the node's max */
-    if (t_top <= t_exit + MAXMIP_SKIP_ULPS * 1.2e-7 * max(abs(o.z), abs(t_exit))) {
-      /* The ray may touch the node: drop to its max, then descend, or test the leaf. */
-      if (t_top > t) {
-        t = t_top;
-        ivec2 here = clamp(entered_cell(fma(vec2(t), cd, co), dir_sign), first, last);
-        cell = further_cell(here, cell, step);
-      }
-      if (level > 0) {
-        level -= 1;
-        continue;
-      }
-      float th;
-      if (leaf_hit(cell, offset, o, d, co, cd, dir_sign, t, t_exit, st, th)) {
-        hit = true;
-        return th;
-      }
+    if (!leaf) {
+      break;
     }
-    /* Leave the node: past it on the axis the ray leaves by, in it on the other. */
+    float th;
+    if (patch_hit(cell - ivec2(offset), o, d, t, t_exit, st, th)) {
+      hit = true;
+      return th;
+    }
     if (t_exit >= t_hi) {
       hit = bracketed;
       return t_hi;
     }
     t = max(t, t_exit);
-    ivec2 here = clamp(entered_cell(fma(vec2(t), cd, co), dir_sign), first, last);
-    here = further_cell(here, cell, step);
-    if (t_side.x <= t_side.y) {
-      here.x = step.x > 0 ? last.x + 1 : first.x - 1;
-    }
-    else {
-      here.y = step.y > 0 ? last.y + 1 : first.y - 1;
-    }
-    cell = here;
+    cell = cell_past_node(cell, first, last, step, t_side, fma(vec2(t), cd, co), dir_sign);
     level = min(level + 1, top);
+    ++it;
   }
   st.budget_ends += 1.0;
   hit = false;
