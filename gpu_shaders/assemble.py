@@ -115,8 +115,6 @@ MAP_LIBRARIES = {
 
 # Methods whose search calls another method's: that file comes first.
 METHOD_DEPENDENCIES = {"CELLS_MAXMIP": ("MAXMIP",)}
-# Inner methods whose pixels outside their block's interval (a whole-shell search) take another search.
-INTERVAL_FALLBACK = {"CELLS_MAXMIP": "MAXMIP"}
 
 
 @lru_cache(maxsize=None)
@@ -144,8 +142,6 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
         out["PD_SEARCH"] = search_function(spec.method_id)
         if spec.interval:
             out["PD_INTERVAL"] = ""
-            if spec.method_id in INTERVAL_FALLBACK:
-                out["PD_INTERVAL_FALLBACK"] = search_function(INTERVAL_FALLBACK[spec.method_id])
         if spec.clip:
             out["PD_CLIP"] = ""
     if spec.pass_name == PASS_CURVED:

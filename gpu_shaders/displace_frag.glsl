@@ -61,14 +61,10 @@ void main()
     t = search_bump(o_search, r.d, 0.0, r.t_end, bracketed, st, hit);
   }
   else if (r.descending) {
-#ifdef PD_INTERVAL_FALLBACK
-    /* Outside its block's interval the search spans the whole shell: long, so the inner method's
-     * own choice for long ranges is taken at once. */
-    if (used_interval < 0.5) {
-      t = PD_INTERVAL_FALLBACK(o_search, r.d, t_lo, t_hi, bracketed, st, hit);
-    }
-    else
-#endif
+    /* One call for pixels inside and outside their block's interval: a SIMD group holding both would
+     * run two searches' loops (a whole-shell max-mip beside the interval's walk cost the interval grid
+     * ~20% of its frame on llvmpipe, bench/stages.py; the per-range inner choice already takes max-mip
+     * after a few cells on a long range). */
     t = PD_SEARCH(o_search, r.d, t_lo, t_hi, bracketed, st, hit);
     if (fade > 0.0) {
       bool base_hit;
