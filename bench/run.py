@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     import json
     from dataclasses import replace
 
-    from pixel_displacement.bench import analysis, plots, sweep, update_readme
+    from pixel_displacement.bench import analysis, plots, regressions, sweep, update_readme
 
     cfg = sweep.full_config() if args.full else sweep.quick_config()
     if args.scenes is not None:
@@ -51,12 +51,26 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or ROOT / "bench" / "results" / f"{cfg.mode}.json"
     doc = sweep.run(cfg, args.families)
     doc["source"] = os.path.relpath(out, ROOT)
+    doc["commit"] = regressions.current_commit()
+    # What moved against the committed results (read before this run's file replaces them).
+    committed, measured_at = regressions.committed_results(ROOT / "bench" / "results" / f"{cfg.mode}.json")
+    comparable = committed is not None and args.scenes is None and args.families is None
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
     svgs = plots.write_scene_plots(doc, out.parent / cfg.mode)
     print(f"wrote {out} and {len(svgs)} plots in {out.parent / cfg.mode} ({doc['seconds']:.0f} s)")
     for check in doc["targets"]:
         print(f"  {'met   ' if check['met'] else 'MISSED'} {check['name']}: {check['value']}")
+    print(
+        regressions.report(
+            f"{cfg.mode} sweep",
+            regressions.sweep_medians(committed) if comparable else {},
+            regressions.sweep_medians(doc),
+            measured_at,
+            doc["commit"],
+            unit="median frame time / PLAIN",
+        )
+    )
     if not args.no_readme:
         update_readme.update(ROOT / "README.md", doc)
         print("README.md benchmark table regenerated")

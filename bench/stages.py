@@ -380,8 +380,11 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+    from pixel_displacement.bench import regressions
+
     doc = {
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "commit": regressions.current_commit(),
         "resolution": list(res),
         "undo": args.undo,
         "repeats": args.repeats,
@@ -393,9 +396,22 @@ def main(argv: list[str] | None = None) -> int:
         "scenes": scenes,
         "seconds": time.perf_counter() - started,
     }
+    # What moved against the committed results (read before this run's file replaces them).
+    committed, measured_at = regressions.committed_results(ROOT / "bench" / "results" / "stages.json")
+    same_kind = committed is not None and committed.get("resolution") == doc["resolution"]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     print(table(doc))
+    print(
+        regressions.report(
+            "stages",
+            regressions.stage_medians(committed) if same_kind else {},
+            regressions.stage_medians(doc),
+            measured_at,
+            doc["commit"],
+            unit="median time / floor",
+        )
+    )
     if args.readme:
         update_readme(ROOT / "README.md", doc, os.path.relpath(args.out, ROOT))
     return 0
