@@ -88,6 +88,40 @@ def checker(size: int = 64, squares: int = 8) -> np.ndarray:
     return ((i[:, None] + i[None, :]) % 2).astype(np.float32)
 
 
+def periodic_resample(lattice: np.ndarray, size: int, smooth: bool = True) -> np.ndarray:
+    """A (c, c) periodic lattice interpolated to (size, size), separably (rows, then columns)."""
+    c = lattice.shape[0]
+    x = np.arange(size, dtype=np.float64) * c / size
+    i0 = np.floor(x).astype(np.int64)
+    f = (x - i0).astype(np.float32)
+    if smooth:
+        f = f * f * (3.0 - 2.0 * f)
+    i1 = (i0 + 1) % c
+    i0 = i0 % c
+    lat = lattice.astype(np.float32)
+    cols = lat[:, i0] * (1.0 - f)[None, :] + lat[:, i1] * f[None, :]  # (c, size)
+    return cols[i0, :] * (1.0 - f)[:, None] + cols[i1, :] * f[:, None]
+
+
+def fbm(size: int = 4096, seed: int = 11) -> np.ndarray:
+    """fBm (value noise, gain 0.5) from 4 lattice cells down to 4 texels, plus texel-scale grain: a
+    production-size map (4096^2-8192^2 in seconds; the exact-walk tests and bench/map_size_cost.py)."""
+    rng = np.random.default_rng(seed)
+    # Octaves of at most size / 32 cells are smooth at size / 8: summed there, then upsampled once.
+    low_size = max(size // 8, 4)
+    low = np.zeros((low_size, low_size), dtype=np.float32)
+    cells, amp = 4, 1.0
+    while cells <= size // 32:
+        low += amp * periodic_resample(rng.random((cells, cells)), low_size)
+        cells, amp = cells * 2, amp * 0.5
+    h = periodic_resample(low, size, smooth=False)
+    while cells <= size // 4:
+        h += amp * periodic_resample(rng.random((cells, cells)), size)
+        cells, amp = cells * 2, amp * 0.5
+    h += amp * rng.random((size, size), dtype=np.float32)
+    return _normalize(h)
+
+
 GENERATORS = {
     "smooth_noise": smooth_noise,
     "rock_noise": rock_noise,
@@ -95,6 +129,7 @@ GENERATORS = {
     "spikes": spikes,
     "steps": steps,
     "checker": checker,
+    "fbm": fbm,
 }
 
 

@@ -354,39 +354,6 @@ def build(name: str) -> HardScene:
 # of cells, which is what broke the exact walks there (README, Accuracy).
 
 
-def _periodic_resample(lattice: np.ndarray, size: int, smooth: bool = True) -> np.ndarray:
-    """A (c, c) periodic lattice interpolated to (size, size), separably (rows, then columns)."""
-    c = lattice.shape[0]
-    x = np.arange(size, dtype=np.float64) * c / size
-    i0 = np.floor(x).astype(np.int64)
-    f = (x - i0).astype(np.float32)
-    if smooth:
-        f = f * f * (3.0 - 2.0 * f)
-    i1 = (i0 + 1) % c
-    i0 = i0 % c
-    lat = lattice.astype(np.float32)
-    cols = lat[:, i0] * (1.0 - f)[None, :] + lat[:, i1] * f[None, :]  # (c, size)
-    return cols[i0, :] * (1.0 - f)[:, None] + cols[i1, :] * f[:, None]
-
-
-def big_fbm(size: int, seed: int = 11) -> np.ndarray:
-    """fBm (value noise, gain 0.5) from 4 lattice cells down to 4 texels, plus texel-scale grain."""
-    rng = np.random.default_rng(seed)
-    # Octaves of at most size / 32 cells are smooth at size / 8: summed there, then upsampled once.
-    low_size = max(size // 8, 4)
-    low = np.zeros((low_size, low_size), dtype=np.float32)
-    cells, amp = 4, 1.0
-    while cells <= size // 32:
-        low += amp * _periodic_resample(rng.random((cells, cells)), low_size)
-        cells, amp = cells * 2, amp * 0.5
-    h = _periodic_resample(low, size, smooth=False)
-    while cells <= size // 4:
-        h += amp * _periodic_resample(rng.random((cells, cells)), size)
-        cells, amp = cells * 2, amp * 0.5
-    h += amp * rng.random((size, size), dtype=np.float32)
-    return height_maps._normalize(h)
-
-
 def big_bricks(size: int) -> np.ndarray:
     """Running-bond bricks, 32 rows of 16: flat tops, bevels a few texels wide, cliffs into the mortar."""
     return height_maps.bricks(size, rows=32, cols=16, mortar=0.08, bevel=0.05)
@@ -401,15 +368,15 @@ def photo_like(size: int, seed: int = 12) -> np.ndarray:
         reps = -(-size // 4096)
         shapes = np.tile(photo_like(4096, seed), (reps, reps))[:size, :size]
         return height_maps._normalize(shapes + 0.08 * rng.random((size, size), dtype=np.float32))
-    broad = _periodic_resample(rng.random((8, 8)), size)
-    stones = np.floor(_periodic_resample(rng.random((64, 64)), size) * 5.0) / 5.0
-    grain = _periodic_resample(rng.random((size // 4, size // 4)), size, smooth=False)
+    broad = height_maps.periodic_resample(rng.random((8, 8)), size)
+    stones = np.floor(height_maps.periodic_resample(rng.random((64, 64)), size) * 5.0) / 5.0
+    grain = height_maps.periodic_resample(rng.random((size // 4, size // 4)), size, smooth=False)
     h = 0.45 * broad + 0.35 * stones + 0.12 * grain + 0.08 * rng.random((size, size), dtype=np.float32)
     return height_maps._normalize(h)
 
 
 PRODUCTION_MAPS: dict[str, Callable[[int], np.ndarray]] = {
-    "fbm": big_fbm,
+    "fbm": height_maps.fbm,
     "bricks": big_bricks,
     "photo": photo_like,
 }
