@@ -37,69 +37,6 @@ bool entered_under(vec3 p, bool bump, inout SearchStats st)
   return above_surface(vec3(p.xy - tile, p.z), st) < 0.0;
 }
 
-/* The back side of the sheet (PD_BACK_SIDES): where a ray under the surface rises through it, f = h - z
- * falls to 0.  The mirror of lib_patch.glsl's patch_hit on the cell with lower-left texel c, [ta, tb] in it. */
-bool patch_hit_from_below(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st, out float t_hit)
-{
-  st.fetches += 1.0;
-  ivec2 size = textureSize(u_height, 0);
-  vec4 h = height_cell(c, size);
-  vec2 a = d.xy * vec2(size);
-  vec2 f0 = fma(vec2(ta), a, o.xy * vec2(size) - (vec2(c) + 0.5));
-  float e = h.x - h.y - h.z + h.w;
-  vec2 f0_in = clamp(f0, 0.0, 1.0);
-  float h0 = mix(mix(h.x, h.y, f0_in.x), mix(h.z, h.w, f0_in.x), f0_in.y);
-  float h1 = (h.y - h.x) * a.x + (h.z - h.x) * a.y + e * (f0.x * a.y + f0.y * a.x);
-  /* f(s) = h(s) - z(s) = C + B s + A s^2 on s in [0, L]. */
-  float C = h0 - fma(ta, d.z, o.z);
-  float B = h1 - d.z;
-  float A = e * a.x * a.y;
-  float L = max(tb - ta, 0.0);
-  t_hit = ta;
-  if (C <= 0.0) {
-    return true;
-  }
-  float s = -1.0;
-  if (abs(A) * L <= 1e-7 * (abs(B) + abs(C) / max(L, PD_TINY))) {
-    s = B < 0.0 ? -C / B : -1.0;
-  }
-  else {
-    float disc = B * B - 4.0 * A * C;
-    if (disc >= 0.0) {
-      float q = -0.5 * (B + (B >= 0.0 ? 1.0 : -1.0) * sqrt(disc));
-      float r1 = q / A;
-      float r2 = (q != 0.0) ? C / q : -1.0;
-      s = min(r1, r2) >= 0.0 ? min(r1, r2) : max(r1, r2);
-    }
-  }
-  vec2 f_s = f0 + s * a;
-  if (s >= 0.0 && s <= L && all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0)))) {
-    t_hit = ta + s;
-    return true;
-  }
-  return false;
-}
-
-/* The exact cell walk (methods/cells.glsl) for a ray under the surface: its first rise through the sheet. */
-float search_cells_from_below(vec3 o, vec3 d, float t_lo, float t_hi, inout SearchStats st, out bool hit)
-{
-  float t = t_lo;
-  float offset = cell_offset_for_wrap();
-  int budget = int(min(cells_crossed(d, t_lo, t_hi) + 2.0, 65536.0));
-  hit = false;
-  for (int i = 0; i < budget && t < t_hi; ++i) {
-    st.iterations += 1.0;
-    float t_exit, th;
-    ivec2 cell = ray_cell(o, d, t, t_exit);
-    if (patch_hit_from_below(cell - ivec2(offset), o, d, t, min(t_exit, t_hi), st, th)) {
-      hit = true;
-      return th;
-    }
-    t = t_exit;
-  }
-  return t_hi;
-}
-
 /* trace_face's answers. */
 #define FACE_MISS 0
 #define FACE_HIT 1
@@ -182,35 +119,31 @@ int trace_face(FacePatch f, vec3 o, vec3 d, float t_in, float t_out, int chords,
       float frac = 0.0;
       /* The chord ends on the shell floor when it was clipped there: under the surface. */
       bool floor_end = part.y < 1.0 && abs(mix(tex_a.z, tex_b.z, part.y)) < 1e-6;
+      bool descends = !back && e.z < -DESCENT_SLOPE * length(e.xy);
       if (wall_hit) {
         h = true;
         frac = 0.0;
       }
-      else if (back) {
-        float len = length(e);
-        if (bump) {
+      else if (bump) {
+        if (back) {
           h = e.z > 0.0 && p0.z <= u_base_z && p0.z + e.z >= u_base_z;
           frac = h ? (u_base_z - p0.z) / e.z : 0.0;
         }
-        else if (len > 0.0) {
-          float th = search_cells_from_below(o_s, e / len, 0.0, len, st, h);
-          frac = th / len;
+        else if (descends) {
+          h = p0.z >= u_base_z && p0.z + e.z <= u_base_z;
+          frac = h ? (p0.z - u_base_z) / -e.z : 0.0;
         }
       }
-      else if (e.z < -DESCENT_SLOPE * length(e.xy)) {
+      else if (descends) {
         float drop = -e.z;
-        if (bump) {
-          h = p0.z >= u_base_z && p0.z - drop <= u_base_z;
-          frac = h ? (p0.z - u_base_z) / drop : 0.0;
-        }
-        else {
-          float th = PD_SEARCH(o_s, e / drop, 0.0, drop, floor_end, st, h);
-          frac = th / drop;
-        }
+        float th = PD_SEARCH(o_s, e / drop, 0.0, drop, floor_end, st, h);
+        frac = th / drop;
       }
-      else if (!bump && length(e) > 0.0) {
+      else if (length(e) > 0.0) {
+        /* A chord that does not descend, or one under the sheet (its back side, from below): the exact
+         * cell walk, one call for both (a SIMD group runs every search call site a chord may take). */
         float len = length(e);
-        float th = search_cells(o_s, e / len, 0.0, len, false, st, h);
+        float th = search_cells_side(o_s, e / len, 0.0, len, false, back, st, h);
         frac = th / len;
       }
       if (h) {

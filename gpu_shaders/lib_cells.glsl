@@ -72,11 +72,17 @@ float far_side_t(int cell, float dir_sign, float co, float cd)
  * diagonal neighbour, whose patch meets the others at that corner.
  * Returns true when the walk is over (a hit, or the range's end: `hit` as
  * `bracketed`), false when `max_cells` ran out first, with `t` at the cell
- * boundary where it stopped. */
-bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool bracketed, inout SearchStats st,
-                out bool hit)
+ * boundary where it stopped.  `from_below`: the first rise through the sheet
+ * of a ray that starts under it. */
+bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool bracketed, bool from_below,
+                inout SearchStats st, out bool hit)
 {
   hit = false;
+  /* From below (a ray under the sheet rising through its back side) the sheet is met as its mirror image
+   * from above: heights and z negated, so one walk serves both sides. */
+  float side = from_below ? -1.0 : 1.0;
+  o.z *= side;
+  d.z *= side;
   ivec2 size = textureSize(u_height, 0);
   float offset = cell_offset_for_wrap();
   vec2 co = o.xy * vec2(size) - 0.5 + offset;
@@ -102,7 +108,7 @@ bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool b
       }
       t_exit = max(min(t_side.x, t_side.y), t);
       st.fetches += 1.0;
-      h = height_cell(cell - ivec2(offset), size);
+      h = side * height_cell(cell - ivec2(offset), size);
       if (patch_may_hit(h, o, d, t, min(t_exit, t_hi))) {
         candidate = true;
         break;

@@ -10,14 +10,21 @@
  * counted, never a hit. */
 #define CELLS_MAX_BUDGET 65536
 
-float search_cells(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inout SearchStats st, out bool hit)
+/* The walk from above (the surface's front) or from below (its back side, `from_below`). */
+float search_cells_side(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, bool from_below, inout SearchStats st,
+                        out bool hit)
 {
   float t = t_lo;
   int budget = int(min(cells_crossed(d, t_lo, t_hi) + 2.0, float(CELLS_MAX_BUDGET)));
-  if (walk_cells(o, d, t, t_hi, budget, bracketed, st, hit)) {
+  if (walk_cells(o, d, t, t_hi, budget, bracketed, from_below, st, hit)) {
     return t;
   }
   st.budget_ends += 1.0;
   hit = false;
   return t_hi;
+}
+
+float search_cells(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inout SearchStats st, out bool hit)
+{
+  return search_cells_side(o, d, t_lo, t_hi, bracketed, false, st, hit);
 }
