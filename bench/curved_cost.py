@@ -69,7 +69,6 @@ SCENES = {  # name: (mesh, height map)
 }
 ELEVATIONS = (60.0, 20.0)
 METHODS = ("CELLS", "MAXMIP", "POM", "AUTO")  # AUTO: the Automatic method's pick for the curved surface
-BEGIN, END = "<!-- curved_cost:begin -->", "<!-- curved_cost:end -->"
 
 
 def _settings(method: str, curved_surface, view):
@@ -133,12 +132,9 @@ def readme_table(doc: dict) -> str:
 
 
 def update_readme(readme: Path, doc: dict) -> None:
-    text = readme.read_text()
-    if text.count(BEGIN) != 1 or text.count(END) != 1:
-        raise ValueError(f"expected one {BEGIN} ... {END} pair in {readme}")
-    head, rest = text.split(BEGIN)
-    _old, tail = rest.split(END)
-    readme.write_text(f"{head}{BEGIN}\n{readme_table(doc)}{END}{tail}")
+    from pixel_displacement.bench import readme_section
+
+    readme_section.write_section(readme, "curved_cost", readme_table(doc))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -63,7 +63,6 @@ def measure(settings_list=None, scenes=None) -> list[dict]:
 
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-BEGIN, END = "<!-- accuracy:begin -->", "<!-- accuracy:end -->"
 
 
 def readme_table(rows: list[dict], backend: str) -> str:
@@ -90,12 +89,9 @@ def readme_table(rows: list[dict], backend: str) -> str:
 
 
 def write_readme(table: str, readme: Path = README) -> None:
-    text = readme.read_text(encoding="utf-8")
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{readme} has no {BEGIN} ... {END} markers")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    readme.write_text(f"{head}{BEGIN}\n{table}\n{END}{tail}", encoding="utf-8")
+    from pixel_displacement.bench import readme_section
+
+    readme_section.write_section(readme, "accuracy", table)
 
 
 def main(argv=None) -> int:
