@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .heightfield import HeightField
+from .heightfield import HeightField, bilinear_texels
 from .pyramids import cell_corners, reduce_max
 
 RING_RADIUS = 3
@@ -275,20 +275,7 @@ def build_relaxed_cone_map(field: HeightField, window: int = 6, step_texels: flo
     cap = 4.0 * max(nu, nv)
 
     def height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        i0, j0 = np.floor(x), np.floor(y)
-        fx, fy = x - i0, y - j0
-        i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
-        if repeat:
-            i0, i1, j0, j1 = i0 % W, (i0 + 1) % W, j0 % H, (j0 + 1) % H
-        else:
-            i0, i1 = np.clip(i0, 0, W - 1), np.clip(i0 + 1, 0, W - 1)
-            j0, j1 = np.clip(j0, 0, H - 1), np.clip(j0 + 1, 0, H - 1)
-        return (
-            h[j0, i0] * (1 - fx) * (1 - fy)
-            + h[j0, i1] * fx * (1 - fy)
-            + h[j1, i0] * (1 - fx) * fy
-            + h[j1, i1] * fx * fy
-        )
+        return bilinear_texels(h, x, y, repeat)
 
     with np.errstate(divide="ignore"):
         best = np.where(apex < 1, window / (1 - apex), cap)

@@ -65,7 +65,7 @@ from dataclasses import field as dc_field
 import numpy as np
 
 from . import camera, curved_shell, patches, pyramids, reference
-from .heightfield import HeightField, sample_bilinear
+from .heightfield import HeightField, height_and_gradient, sample_bilinear
 from .patches import QUAD, PatchMesh
 
 UV_TOLERANCE_TEXELS = 1e-4  # largest chord midpoint deviation in uv, texels of the height image
@@ -598,27 +598,6 @@ def _wall_normal(
     return n * np.where(np.sum(n * direction_world, axis=1) > 0, -1.0, 1.0)[:, None]
 
 
-def _height_and_gradient(field: HeightField, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Bilinear h and (dh/du, dh/dv) at uv, with the field's wrap (one side at cell boundaries)."""
-    h = field.normalized.astype(np.float64)
-    rows, cols = h.shape
-    x, y = u * cols - 0.5, v * rows - 0.5
-    i0, j0 = np.floor(x), np.floor(y)
-    fx, fy = x - i0, y - j0
-    i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
-    i1, j1 = i0 + 1, j0 + 1
-    if field.wrap == "REPEAT":
-        i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
-    else:
-        i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
-        j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
-    h00, h10, h01, h11 = h[j0, i0], h[j0, i1], h[j1, i0], h[j1, i1]
-    value = h00 * (1 - fx) * (1 - fy) + h10 * fx * (1 - fy) + h01 * (1 - fx) * fy + h11 * fx * fy
-    dx = (h10 - h00) * (1 - fy) + (h11 - h01) * fy
-    dy = (h01 - h00) * (1 - fx) + (h11 - h10) * fx
-    return value, np.column_stack([dx * cols, dy * rows])
-
-
 def surface_normal(
     mesh: PatchMesh,
     field: HeightField,
@@ -633,7 +612,7 @@ def surface_normal(
     face = np.asarray(face, dtype=np.int64)
     thickness = _thickness(mesh, d_lo, d_hi)
     pt = patches.evaluate(mesh, face, s, t)
-    h, grad = _height_and_gradient(field, pt.uv[:, 0], pt.uv[:, 1])
+    h, grad = height_and_gradient(field, pt.uv[:, 0], pt.uv[:, 1])
     disp = d_lo + thickness * h
     tangents = []
     for k in range(2):

@@ -115,27 +115,45 @@ def from_raw(raw: np.ndarray, wrap: str = "REPEAT", scale: float = 1.0, invert: 
     )
 
 
+def texel_quad(h: np.ndarray, x: np.ndarray, y: np.ndarray, repeat: bool) -> tuple[np.ndarray, ...]:
+    """The four texels around texel-space points (x, y) = (u W - 0.5, v H - 0.5) and the points' fractions
+    between them: (h00, h10, h01, h11, fx, fy), wrapped (``repeat``) or clamped like the GPU's fetches."""
+    rows, cols = h.shape
+    i0, j0 = np.floor(x), np.floor(y)
+    fx, fy = x - i0, y - j0
+    i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
+    i1, j1 = i0 + 1, j0 + 1
+    if repeat:
+        i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
+    else:
+        i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
+        j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
+    return h[j0, i0], h[j0, i1], h[j1, i0], h[j1, i1], fx, fy
+
+
+def bilinear_texels(h: np.ndarray, x: np.ndarray, y: np.ndarray, repeat: bool) -> np.ndarray:
+    """The bilinear height at texel-space points, mixed as lib_height.glsl mixes it (along u, then v):
+    the one bilinear sampler of the CPU side (the reference, the curved reference, the Automatic's
+    replays)."""
+    h00, h10, h01, h11, fx, fy = texel_quad(h, x, y, repeat)
+    return (h00 * (1 - fx) + h10 * fx) * (1 - fy) + (h01 * (1 - fx) + h11 * fx) * fy
+
+
 def sample_bilinear(field_: HeightField, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear height at (u, v), float64, with the field's wrap mode."""
     h = field_.normalized.astype(np.float64)
     rows, cols = h.shape
     x = np.asarray(u, dtype=np.float64) * cols - 0.5
     y = np.asarray(v, dtype=np.float64) * rows - 0.5
-    i0 = np.floor(x)
-    j0 = np.floor(y)
-    fx = x - i0
-    fy = y - j0
-    i0 = i0.astype(np.int64)
-    j0 = j0.astype(np.int64)
-    i1, j1 = i0 + 1, j0 + 1
-    if field_.wrap == "REPEAT":
-        i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
-    else:
-        i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
-        j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
-    return (
-        h[j0, i0] * (1 - fx) * (1 - fy)
-        + h[j0, i1] * fx * (1 - fy)
-        + h[j1, i0] * (1 - fx) * fy
-        + h[j1, i1] * fx * fy
-    )
+    return bilinear_texels(h, x, y, field_.wrap == "REPEAT")
+
+
+def height_and_gradient(field_: HeightField, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear h and (dh/du, dh/dv) at uv, float64, with the field's wrap (one side at cell boundaries)."""
+    h = field_.normalized.astype(np.float64)
+    rows, cols = h.shape
+    h00, h10, h01, h11, fx, fy = texel_quad(h, u * cols - 0.5, v * rows - 0.5, field_.wrap == "REPEAT")
+    value = (h00 * (1 - fx) + h10 * fx) * (1 - fy) + (h01 * (1 - fx) + h11 * fx) * fy
+    dx = (h10 - h00) * (1 - fy) + (h11 - h01) * fy
+    dy = (h01 - h00) * (1 - fx) + (h11 - h10) * fx
+    return value, np.column_stack([dx * cols, dy * rows])

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import methods
-from .heightfield import HeightField
+from .heightfield import HeightField, bilinear_texels
 from .metrics import uv_error_texels
 from .pyramids import MinMaxPyramid, build_minmax_pyramid
 from .records import MethodSettings, Surface, View
@@ -168,20 +168,7 @@ class _Sampler:
 
     def __call__(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         rows, cols = self.h.shape
-        x, y = u * cols - 0.5, v * rows - 0.5
-        i0, j0 = np.floor(x), np.floor(y)
-        fx, fy = x - i0, y - j0
-        i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
-        i1, j1 = i0 + 1, j0 + 1
-        if self.repeat:
-            i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
-        else:
-            i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
-            j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
-        h = self.h
-        return (h[j0, i0] * (1 - fx) + h[j0, i1] * fx) * (1 - fy) + (
-            h[j1, i0] * (1 - fx) + h[j1, i1] * fx
-        ) * fy
+        return bilinear_texels(self.h, u * cols - 0.5, v * rows - 0.5, self.repeat)
 
 
 def _rays(field: HeightField, travel: float, count: int, rng: np.random.Generator):

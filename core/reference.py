@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .heightfield import HeightField, sample_bilinear
+from .heightfield import HeightField, bilinear_texels, sample_bilinear
 
 
 @dataclass(frozen=True)
@@ -95,27 +95,6 @@ def _first_nonneg(A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray) ->
     return best
 
 
-def _bilinear_texel(h: np.ndarray, x: np.ndarray, y: np.ndarray, repeat: bool) -> np.ndarray:
-    rows, cols = h.shape
-    i0 = np.floor(x)
-    j0 = np.floor(y)
-    fx, fy = x - i0, y - j0
-    i0 = i0.astype(np.int64)
-    j0 = j0.astype(np.int64)
-    i1, j1 = i0 + 1, j0 + 1
-    if repeat:
-        i0, i1, j0, j1 = i0 % cols, i1 % cols, j0 % rows, j1 % rows
-    else:
-        i0, i1 = np.clip(i0, 0, cols - 1), np.clip(i1, 0, cols - 1)
-        j0, j1 = np.clip(j0, 0, rows - 1), np.clip(j1, 0, rows - 1)
-    return (
-        h[j0, i0] * (1 - fx) * (1 - fy)
-        + h[j0, i1] * fx * (1 - fy)
-        + h[j1, i0] * (1 - fx) * fy
-        + h[j1, i1] * fx * fy
-    )
-
-
 def first_hit(
     field: HeightField,
     origin: np.ndarray,
@@ -178,7 +157,7 @@ def first_hit(
 
     out_t = np.full(n, np.nan)
     # Origin at or below the surface: t = 0.
-    h0 = _bilinear_texel(h, ox, oy, repeat)
+    h0 = bilinear_texels(h, ox, oy, repeat)
     under = (oz <= h0) & (t_hi >= 0)
     out_t[under] = 0.0
 
