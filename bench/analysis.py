@@ -15,6 +15,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from ..core import comparison
+from . import readme_section
 
 SCHEMA = "pixel_displacement.bench/1"
 
@@ -156,6 +157,36 @@ def equal_error_rows(records: list[dict]) -> list[dict]:
                     }
                 )
     return rows
+
+
+# The Automatic method's cost model (core/method_choice.SAMPLE_COST): the family whose time per fetch, over
+# POM's, gives each candidate's cost per height sample.
+SAMPLE_COST_FAMILIES = {
+    "POM": POM_FAMILY,
+    "SECANT": "SECANT",
+    "EXACT": EXACT_DEFAULT_FAMILY,
+    "MAXMIP": MAXMIP_FAMILY,
+}
+
+
+def sample_costs(doc: dict, target: str = "loose") -> dict[str, float]:
+    """Each cost-model key's time per fetch relative to POM's: per scene, the family's cheapest setting at
+    `target` (equal_error), ratio_to_pom / (its fetches / POM's); the median over the scenes.  What
+    core/method_choice.SAMPLE_COST states for the machine that ran the sweep."""
+    out: dict[str, float] = {}
+    for key, family in SAMPLE_COST_FAMILIES.items():
+        per_scene = [
+            r["ratio_to_pom"] / (r["fetches_per_pixel"] / r["pom_fetches_per_pixel"])
+            for r in doc.get("equal_error", [])
+            if r["family"] == family
+            and r["target"] == target
+            and r.get("ratio_to_pom")
+            and r.get("fetches_per_pixel")
+            and r.get("pom_fetches_per_pixel")
+        ]
+        if per_scene:
+            out[key] = statistics.median(per_scene)
+    return out
 
 
 def _median(values: list[float]) -> float | None:
@@ -372,16 +403,9 @@ def readme_table(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
-
-
 def replace_between_markers(text: str, body: str) -> str:
-    """`text` with the part between the bench markers replaced by `body`; the markers must be there once."""
-    if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
-        raise ValueError(f"expected one {BEGIN} ... {END} pair in the README")
-    head, rest = text.split(BEGIN)
-    _old, tail = rest.split(END)
-    return f"{head}{BEGIN}\n{body}{END}{tail}"
+    """`text` with the bench section replaced by `body`; the markers must be there once."""
+    return readme_section.replace_section(text, "bench", body)
 
 
 def add_pom_ratios(records: list[dict], rows: list[dict]) -> None:

@@ -64,11 +64,12 @@ WRONG_TEXELS = 1.0
 WRONG_BUDGET_STRICT = 0.0005
 WRONG_BUDGET_LOOSE = 0.005
 LOOSE_TARGET = 0.5
-# Cost per height sample relative to one POM layer, from the quick sweep on llvmpipe (README's
-# benchmark table, loose, medians: POM 7.0 fetches at 1.00x POM's time, secant 6.7 at 1.11x, the
-# interval grid with its exact inner search 9.4 at 3.08x, max-mip alone 12.1 at 3.23x): an exact walk's
-# sample carries its cell-edge and pyramid bookkeeping, the interval grid's also pass 1's.
-SAMPLE_COST = {"POM": 1.0, "SECANT": 1.15, "EXACT": 2.3, "MAXMIP": 1.85}  # keys: Candidate.method_id
+# Cost per height sample relative to one POM layer: each family's frame time per fetch over POM's, per
+# scene at loose accuracy, the median over the quick sweep's scenes (bench/analysis.sample_costs on
+# bench/results/quick.json, llvmpipe; tests/test_bench_tools.py holds these to the committed sweep).  An
+# exact walk's sample carries its cell-edge and pyramid bookkeeping, the interval grid's also pass 1's.
+# (Before issue 27's two-loop walks: 2.3 and 1.85 for the exact walks.)
+SAMPLE_COST = {"POM": 1.0, "SECANT": 0.9, "EXACT": 1.38, "MAXMIP": 1.09}  # keys: Candidate.method_id
 # Pass 1 bounds blocks of 4 x 4 pixels (the default block); a block's beam is 4 pixels' footprint wide,
 # 2**level cells: the profile keeps the exact default's cost for each of these levels.
 BLOCK_SIDE = 4
@@ -555,10 +556,25 @@ def view_travels(
     ``tex_from_world``: (T, 3, 4) rows of each triangle's world -> texture map with uv scaled to texels
     (u * W, v * H); ``top``, ``bottom``: (T, 3, 3) world corners of each triangle at the top and the
     bottom of the shell.  Each triangle is cut into 4**subdivisions pieces; a piece's weight is its projected area in pixels (0 behind the camera, off screen or
-    seen from below the shell), its travel the larger of the rays' to its top and to its bottom centre
-    (an eye inside the shell looks down at the surface at a grazing angle).
+    seen from below the shell), its travel the larger of the rays' to its top and to its bottom centre;
+    with the eye inside the shell every piece has infinite travel (past every rung: an exact walk).
     """
     return terms_travels(travel_terms(tex_from_world, top, bottom, subdivisions), view)
+
+
+# A piece holds the eye when the eye lies between its top and bottom and within this many times the
+# square root of its texel area of its centre (a generous radius: thin pieces near a UV sphere's poles).
+EYE_IN_PIECE_RADIUS = 3.0
+
+
+def eye_in_shell(terms: TravelTerms, d_top: np.ndarray, d_bottom: np.ndarray) -> bool:
+    """Whether the eye is inside the shell of any piece: between its top and bottom planes and over it.
+    ``d_top``, ``d_bottom``: (3, P) each piece's top and bottom centres minus the eye, in its texture frame
+    (texels, height).  A piece near a silhouette has the eye within its planes' heights but far off to the
+    side: not inside."""
+    between = (d_top[2] >= 0.0) & (d_bottom[2] < 0.0)
+    over = np.hypot(d_top[0], d_top[1]) <= EYE_IN_PIECE_RADIUS * np.sqrt(terms.texel_area)
+    return bool(np.any(between & over))
 
 
 def terms_travels(terms: TravelTerms, view) -> tuple:
@@ -579,6 +595,11 @@ def terms_travels(terms: TravelTerms, view) -> tuple:
             d_bottom[2] < 0.0, np.hypot(d_bottom[0], d_bottom[1]) / np.abs(d_bottom[2]), 0.0
         )
     travel = np.nan_to_num(np.maximum(travel_top, travel_bottom), nan=0.0, posinf=np.inf)
+    if not orthographic and eye_in_shell(terms, d_top, d_bottom):
+        # Rays that start inside the shell, which no rung of the profile replays (they enter at the top):
+        # linear searches were seen to miss by 5 texels where the model predicted the target met (the
+        # hard scene camera_inside_shell, secant at 0.5 steps per texel).  Past the ladder: exact.
+        travel = np.full_like(travel, np.inf)
     h = (view_proj @ terms.middle.reshape(4, 3 * count)).reshape(4, 3, count)  # clip space, per corner
     w = h[3]
     ahead = (w[0] > 0.0) & (w[1] > 0.0) & (w[2] > 0.0)

@@ -284,3 +284,42 @@ def test_the_automatic_methods_target_check_names_the_scenes_it_misses():
     assert not loose["met"] and loose["default_missing"] == ["b"] and loose["scenes"] == 2
     assert strict["met"] and strict["value"] == 2.0
     assert not analysis.automatic_target_checks([], "AUTO")[0]["met"]  # nothing asked: nothing shown
+
+
+def test_sample_costs_are_each_familys_time_per_fetch_over_poms():
+    def row(scene, family, ratio, fetches, target="loose"):
+        return {
+            "scene": scene,
+            "target": target,
+            "family": family,
+            "ratio_to_pom": ratio,
+            "fetches_per_pixel": fetches,
+            "pom_fetches_per_pixel": 10.0,
+        }
+
+    doc = {
+        "equal_error": [
+            row("a", "POM", 1.0, 10.0),
+            row("a", analysis.EXACT_DEFAULT_FAMILY, 3.0, 10.0),  # 3x the time for as many fetches
+            row("b", analysis.EXACT_DEFAULT_FAMILY, 2.0, 5.0),  # 2x the time for half the fetches: 4 per fetch
+            row("c", analysis.EXACT_DEFAULT_FAMILY, 9.0, 1.0, target="strict"),  # another target
+            row("a", analysis.MAXMIP_FAMILY, None, 5.0),  # POM did not reach it: no ratio
+        ]
+    }
+    costs = analysis.sample_costs(doc)
+    assert costs == {"POM": 1.0, "EXACT": 3.5}
+
+
+def test_the_automatic_methods_sample_costs_are_the_committed_sweeps():
+    """core/method_choice.SAMPLE_COST states what the committed quick sweep measured (llvmpipe): regenerate
+    the sweep and these follow, or this fails.  25%: a sweep's medians move by 10-15% between runs."""
+    import json
+    from pathlib import Path
+
+    from pixel_displacement.core import method_choice
+
+    doc = json.loads((Path(__file__).resolve().parents[1] / "bench" / "results" / "quick.json").read_text())
+    measured = analysis.sample_costs(doc)
+    assert set(measured) == set(method_choice.SAMPLE_COST)
+    for key, cost in method_choice.SAMPLE_COST.items():
+        assert abs(cost / measured[key] - 1.0) <= 0.25, (key, cost, measured[key])

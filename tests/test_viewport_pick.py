@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 import pytest
 from conftest import reset_factory_settings
-from pixel_displacement.core import camera
+from pixel_displacement.core import camera, method_choice
 from pixel_displacement.gpu_shaders.interface import WRAP_CODES
 from pixel_displacement.render import (
     choice_profiles,
@@ -33,6 +33,9 @@ def three_planes(addon, gpu_info):
     reset_factory_settings()
     viewport.free_all()
     gpu_resources.free_all()
+    # The pick counted below must be the one made once the map's profile is ready: a profile left by an
+    # earlier test (the same generated map) would make the first draw pick already.
+    method_choice.forget_profiles()
     first, mat, _ = make_scene(location=(-1.1, 0.0, 0.0))
     for i, x in enumerate((0.0, 1.1)):
         obj = first.copy()
