@@ -44,7 +44,7 @@ bench-full: env
 
 # Where the time goes against a true floor (one hardware-filtered fetch per pixel); README's stage table.
 bench-stages: env
-	$(PY52) bench/stages.py --readme
+	$(PY52) bench/stages.py --readme --against committed
 
 # Every method's error and fetch count on the canonical scenes; regenerates the README's accuracy table.
 accuracy: env

@@ -13,8 +13,11 @@ Pure: json and git only, so tests/core checks it without Blender.
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import subprocess
+import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,6 +70,28 @@ def committed_results(path: Path, root: Path = ROOT) -> tuple[dict | None, str |
     return doc, measured_at
 
 
+def results_at(commit: str, script: str, args: list[str], root: Path = ROOT) -> dict:
+    """Run `script` (a path in the repository) as it was at `commit`, in a scratch worktree with this
+    interpreter, and return the results it writes (its ``--out``).  A committed file's numbers come from
+    another day, and on a shared machine a day moves ratios by 20-40% (the textbook POM loop, which no
+    commit touched, read 2.4x the floor in one committed table and 3.3x today): a baseline measured in
+    the same hour, on the same machine, is the one to compare with."""
+    with tempfile.TemporaryDirectory(prefix="pd_baseline_") as tmp:
+        tree = Path(tmp) / "tree"
+        if git("worktree", "add", "--detach", os.fspath(tree), commit, root=root) is None:
+            raise RuntimeError(f"cannot check out {commit} in a worktree")
+        try:
+            out = Path(tmp) / "results.json"
+            subprocess.run(
+                [sys.executable, os.fspath(tree / script), *args, "--out", os.fspath(out)],
+                cwd=tree,
+                check=True,
+            )
+            return json.loads(out.read_text())
+        finally:
+            git("worktree", "remove", "--force", os.fspath(tree), root=root)
+
+
 def stage_medians(doc: dict) -> dict[str, float]:
     """bench/stages.py: each stage's median over the scenes of time / floor."""
     keys = list(doc["scenes"][0]["per_floor"]) if doc.get("scenes") else []
@@ -113,12 +138,15 @@ def report(
     unit: str,
     threshold: float = THRESHOLD,
     root: Path = ROOT,
+    rerun: bool = False,
 ) -> str:
-    """Plain text: what moved by more than `threshold` since the committed run, and the commits between."""
+    """Plain text: what moved by more than `threshold` since the baseline run (the committed one, or one
+    made now at that commit: `rerun`), and the commits between."""
     if not before:
         return f"{title}: no committed results to compare with."
     found = moves(before, after, threshold)
-    head = f"{title}: against the committed run ({(measured_at or 'unknown commit')[:12]}), now {now[:12]}"
+    where = "a run now of" if rerun else "the committed run of"
+    head = f"{title}: against {where} {(measured_at or 'an unknown commit')[:12]}, this run at {now[:12]}"
     if not found:
         return f"{head}: nothing moved by more than {threshold:.0%} ({unit})."
     lines = [f"{head}: {len(found)} moved by more than {threshold:.0%} ({unit}):"]
@@ -129,7 +157,9 @@ def report(
         lines.append(f"commits between ({len(between)}; bisect with bench/stages.py at each):")
         lines += [f"  {c}" for c in between[:MAX_COMMITS_LISTED]]
         if len(between) > MAX_COMMITS_LISTED:
-            lines.append(f"  ... and {len(between) - MAX_COMMITS_LISTED} more (git log --oneline {measured_at[:12]}..)")
+            lines.append(
+                f"  ... and {len(between) - MAX_COMMITS_LISTED} more (git log --oneline {measured_at[:12]}..)"
+            )
     elif measured_at and measured_at.removesuffix("-dirty") == now.removesuffix("-dirty"):
         lines.append("no commits between: the change is in the working tree (or the machine's load).")
     return "\n".join(lines)
