@@ -301,7 +301,9 @@ def test_sample_costs_are_each_familys_time_per_fetch_over_poms():
         "equal_error": [
             row("a", "POM", 1.0, 10.0),
             row("a", analysis.EXACT_DEFAULT_FAMILY, 3.0, 10.0),  # 3x the time for as many fetches
-            row("b", analysis.EXACT_DEFAULT_FAMILY, 2.0, 5.0),  # 2x the time for half the fetches: 4 per fetch
+            row(
+                "b", analysis.EXACT_DEFAULT_FAMILY, 2.0, 5.0
+            ),  # 2x the time for half the fetches: 4 per fetch
             row("c", analysis.EXACT_DEFAULT_FAMILY, 9.0, 1.0, target="strict"),  # another target
             row("a", analysis.MAXMIP_FAMILY, None, 5.0),  # POM did not reach it: no ratio
         ]

@@ -10,7 +10,10 @@ from pixel_displacement.bench import readme_section
 def test_a_section_is_replaced_alone_and_idempotently():
     text = "intro\n<!-- a:begin -->\nold\n<!-- a:end -->\nmiddle\n<!-- b:begin -->\nkeep\n<!-- b:end -->\n"
     new = readme_section.replace_section(text, "a", "| new |\n\n")
-    assert new == "intro\n<!-- a:begin -->\n| new |\n<!-- a:end -->\nmiddle\n<!-- b:begin -->\nkeep\n<!-- b:end -->\n"
+    assert (
+        new
+        == "intro\n<!-- a:begin -->\n| new |\n<!-- a:end -->\nmiddle\n<!-- b:begin -->\nkeep\n<!-- b:end -->\n"
+    )
     assert readme_section.replace_section(new, "a", "| new |") == new
 
 
