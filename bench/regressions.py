@@ -76,6 +76,7 @@ def results_at(commit: str, script: str, args: list[str], root: Path = ROOT) -> 
     another day, and on a shared machine a day moves ratios by 20-40% (the textbook POM loop, which no
     commit touched, read 2.4x the floor in one committed table and 3.3x today): a baseline measured in
     the same hour, on the same machine, is the one to compare with."""
+    commit = commit.removesuffix("-dirty")  # a run of a dirty tree is rerun at its commit
     with tempfile.TemporaryDirectory(prefix="pd_baseline_") as tmp:
         tree = Path(tmp) / "tree"
         if git("worktree", "add", "--detach", os.fspath(tree), commit, root=root) is None:

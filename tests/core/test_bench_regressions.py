@@ -84,3 +84,22 @@ def test_nothing_moved_and_nothing_committed(tmp_path):
         None,
     )
     assert "no committed results" in regressions.report("quick sweep", {}, same, None, now, unit="x")
+
+
+def test_a_baseline_is_rerun_at_its_commit_in_a_scratch_worktree(tmp_path):
+    results = _repo(tmp_path)
+    script = tmp_path / "bench" / "measure.py"
+    script.write_text(
+        "import json, pathlib, sys\n"
+        "out = pathlib.Path(sys.argv[sys.argv.index('--out') + 1])\n"
+        "here = pathlib.Path(__file__).resolve().parents[1]\n"
+        "out.write_text(json.dumps({'tree': (here / 'walks.glsl').read_text(), 'args': sys.argv[1:-2]}))\n"
+    )
+    subprocess.run(["git", "add", "-A"], cwd=tmp_path, check=True)
+    subprocess.run(["git", "commit", "-q", "-m", "a measuring script"], cwd=tmp_path, check=True)
+    (tmp_path / "walks.glsl").write_text("faster\n")  # uncommitted: the rerun must not see it
+    commit = regressions.git("rev-parse", "HEAD", root=tmp_path)
+    doc = regressions.results_at(commit + "-dirty", "bench/measure.py", ["--small"], root=tmp_path)
+    assert doc == {"tree": "slower\n", "args": ["--small"]}
+    assert regressions.git("worktree", "list", root=tmp_path).count("\n") == 0  # the scratch tree is gone
+    assert results.exists()
