@@ -69,7 +69,13 @@ LOOSE_TARGET = 0.5
 # bench/results/quick.json, llvmpipe; tests/test_bench_tools.py holds these to the committed sweep).  An
 # exact walk's sample carries its cell-edge and pyramid bookkeeping, the interval grid's also pass 1's.
 # (Before issue 27's two-loop walks: 2.3 and 1.85 for the exact walks.)
-SAMPLE_COST = {"POM": 1.0, "SECANT": 0.9, "EXACT": 1.38, "MAXMIP": 1.09}  # keys: Candidate.method_id
+SAMPLE_COST = {
+    "POM": 1.0,
+    "SECANT": 0.9,
+    "EXACT": 1.38,
+    "EXACT_CELLS": 1.03,
+    "MAXMIP": 1.09,
+}  # keys: Candidate.method_id
 # Pass 1 bounds blocks of 4 x 4 pixels (the default block); a block's beam is 4 pixels' footprint wide,
 # 2**level cells: the profile keeps the exact default's cost for each of these levels.
 BLOCK_SIDE = 4
@@ -84,23 +90,27 @@ MAX_VIEW_PIECES = 4096
 MAX_SUBDIVISIONS = 2
 
 EXACT = "EXACT"  # the interval grid with its default exact inner search
+EXACT_CELLS = "EXACT_CELLS"  # the interval grid with the cell walk alone inside each interval
 EXACT_MAXMIP = "MAXMIP"  # max-mip alone
+EXACT_WALKS = (EXACT, EXACT_CELLS, EXACT_MAXMIP)
 
 
 @dataclass(frozen=True)
 class Candidate:
-    method_id: str  # "POM", "SECANT", EXACT or EXACT_MAXMIP
+    method_id: str  # "POM", "SECANT", or one of EXACT_WALKS
     density: float = 0.0  # linear steps per texel of travel (0: `steps` over the whole height instead)
     refine: int = 0
     steps: int = 0  # fixed linear steps over the shell's height (a flat floor or a smooth map needs few)
 
     @property
     def exact(self) -> bool:
-        return self.method_id in (EXACT, EXACT_MAXMIP)
+        return self.method_id in EXACT_WALKS
 
     def label(self) -> str:
         if self.method_id == EXACT:
             return "exact interval grid"
+        if self.method_id == EXACT_CELLS:
+            return "exact interval grid over the cell walk"
         if self.method_id == EXACT_MAXMIP:
             return "exact max-mip traversal"
         name = methods.method(self.method_id).label
@@ -127,6 +137,7 @@ class MapProfile:
     samples: np.ndarray  # (C, K) mean height samples per ray (not replayed: the steps it would take)
     exact_samples: np.ndarray  # (J, K) the exact default's samples per ray, per block beam level
     maxmip_samples: np.ndarray  # (K,) max-mip alone: node visits and leaf tests, replayed per ray
+    cells_samples: np.ndarray  # (J, K) the interval grid over the cell walk alone: pass 1, cells to the hit
 
     def exceed(self, threshold: float) -> np.ndarray:
         """(C, K) share of rays whose error is over ``threshold`` (kept per threshold: asked every frame)."""
@@ -147,10 +158,13 @@ class Choice:
     travel_p50: float
     travel_p99: float
     exact_candidate: Candidate = Candidate(EXACT)  # the cheaper exact walk, the one it is weighed against
+    rival: Candidate | None = None  # an exact pick's cheapest approximate search predicted to meet the target
 
     @property
     def reason(self) -> str:
         view = f"travel {self.travel_p50:.3g}-{self.travel_p99:.3g} texels per height (median-p99)"
+        if self.candidate.exact and self.rival is not None:
+            return f"costs less than {self.rival.label()}, the cheapest search predicted to meet the target ({view})"
         if self.candidate.exact:
             return f"no approximate search meets the target at this view ({view})"
         return (
@@ -376,11 +390,12 @@ def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: in
 
 def _interval_samples(
     pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, block_level: int, check=None
-) -> np.ndarray:
-    """Per ray, the exact default's cost for a block beam ``2**block_level`` cells wide: pass 1's share
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per ray, the interval grid's cost for a block beam ``2**block_level`` cells wide: pass 1's share
     (reading the block's interval, and 2 x 2 pyramid nodes per step of its beam shared by the block's
-    pixels), then the cell walk from the block's bound for l + 2 cells, then max-mip from level l
-    (``methods/cells_maxmip.glsl``)."""
+    pixels), then, for the exact default, the cell walk from the block's bound for l + 2 cells and
+    max-mip from level l (``methods/cells_maxmip.glsl``); and with the cell walk alone inside, every
+    cell from the bound to the hit.  (default, cell walk alone)."""
     width, height = pyramid.texels
     t0, pass1_steps = _first_touch(pyramid, o, d, block_level, check)
     pass1 = 1.0 + 4.0 * pass1_steps / BLOCK_PIXELS
@@ -397,7 +412,7 @@ def _interval_samples(
         t_walked = t0[far] + walk[far] / np.maximum(per_t[far], 1e-30)
         sub = type(ref)(ref.hit[far], ref.t[far], ref.uv[far], ref.z[far])
         cost[far] += _maxmip_samples(pyramid, o[far], d[far], sub, t_walked, level[far], check)
-    return pass1 + cost
+    return pass1 + cost, pass1 + to_hit
 
 
 class ProfileCancelled(Exception):
@@ -443,6 +458,7 @@ def map_profile(
     errors = np.full((len(CANDIDATES), len(TRAVELS), rays), np.inf, dtype=np.float32)  # 2 MB at the defaults
     samples = np.full((len(CANDIDATES), len(TRAVELS)), np.inf)
     exact = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
+    cells = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
     maxmip = np.zeros(len(TRAVELS))
     check()
     pyramid = build_minmax_pyramid(field)
@@ -451,7 +467,8 @@ def map_profile(
         o, d = _rays(field, travel, rays, rng)
         ref = first_hit(field, o, d, 1.0, check=check)
         for j in BLOCK_LEVELS:
-            exact[j, k] = float(_interval_samples(pyramid, o, d, ref, j, check).mean())
+            default, cells_only = _interval_samples(pyramid, o, d, ref, j, check)
+            exact[j, k], cells[j, k] = float(default.mean()), float(cells_only.mean())
         maxmip[k] = float(_maxmip_samples(pyramid, o, d, ref, check=check).mean())
         stages = [(density, 0, _linear_steps(field, d, density)) for density in DENSITIES]
         stages += [(0.0, n, np.full(rays, n, dtype=np.int64)) for n in FIXED_STEPS]
@@ -468,7 +485,7 @@ def map_profile(
                 errors[c, k] = np.sort(_uv_error(field, o, d, t, ref))
                 samples[c, k] = float(used.mean())
     return MapProfile(
-        (field.width, field.height), np.array(TRAVELS), CANDIDATES, errors, samples, exact, maxmip
+        (field.width, field.height), np.array(TRAVELS), CANDIDATES, errors, samples, exact, maxmip, cells
     )
 
 
@@ -662,15 +679,17 @@ def _level_rung_weights(
 
 def exact_walk_samples(
     profile: MapProfile, travel: np.ndarray, share: np.ndarray, block_level: np.ndarray, weights=None
-) -> tuple[float, float]:
-    """The interval grid's and max-mip's samples summed over pixels weighted by ``share`` (Σ share = the
-    part's share of the view): the profile's replays, each pixel at its travel and block beam level
-    (``weights``: _level_rung_weights of these pixels where the caller has them)."""
+) -> tuple[float, float, float]:
+    """The exact walks' samples summed over pixels weighted by ``share`` (Σ share = the part's share of
+    the view): the interval grid (its default inner walk), max-mip alone and the interval grid over the
+    cell walk alone; the profile's replays, each pixel at its travel and block beam level (``weights``:
+    _level_rung_weights of these pixels where the caller has them)."""
     if weights is None:
         weights = _level_rung_weights(profile, share, block_level, _rungs(profile, travel))
     interval = float(np.sum(profile.exact_samples * weights))
     maxmip = float(profile.maxmip_samples @ weights.sum(axis=0))
-    return interval, maxmip
+    cells = float(np.sum(profile.cells_samples * weights))
+    return interval, maxmip, cells
 
 
 def choose(parts: list[tuple], target: float) -> Choice:
@@ -690,27 +709,32 @@ def choose(parts: list[tuple], target: float) -> Choice:
     seen = share_all > 0.0  # pieces out of sight weigh nothing: the percentiles sort only the others
     p50, p99 = _weighted_percentiles(travel[seen], share_all[seen], (0.5, 0.99))
     rung_weights = []  # per part: (K,) each rung's share of the pixels, split by the interpolation
-    beyond_share = interval_samples = maxmip_samples = 0.0
+    beyond_share = interval_samples = maxmip_samples = cells_samples = 0.0
     for profile, t, w, block_level in parts:
         rungs = _rungs(profile, t)
         share = w / total
         weights = _level_rung_weights(profile, share, block_level, rungs)
         rung_weights.append(weights.sum(axis=0))
         beyond_share += float(share[rungs[2]].sum())
-        interval, maxmip = exact_walk_samples(profile, t, share, block_level, weights)
+        interval, maxmip, cells = exact_walk_samples(profile, t, share, block_level, weights)
         interval_samples += interval
         maxmip_samples += maxmip
+        cells_samples += cells
 
     def mean_over_pixels(table_of) -> np.ndarray:
         """Σ over parts of rung weights · table: tables (C, K) -> (C,)."""
         return sum(table_of(part[0]) @ weights for part, weights in zip(parts, rung_weights))
 
-    # The exact walks: the interval grid, or max-mip alone where it costs less (grazing views and
-    # minified maps, where pass 1's beams are loose).
-    exact_candidate, exact_samples = Candidate(EXACT), interval_samples
-    if maxmip_samples * SAMPLE_COST[EXACT_MAXMIP] < interval_samples * SAMPLE_COST[EXACT]:
-        exact_candidate, exact_samples = Candidate(EXACT_MAXMIP), maxmip_samples
-    exact_cost = exact_samples * SAMPLE_COST[exact_candidate.method_id]
+    # The exact walks, the cheapest by the replays: the interval grid; max-mip alone (grazing views and
+    # minified maps, where pass 1's beams are loose); the interval grid over the cell walk alone (short
+    # intervals: no max-mip set-up; only where every pixel's travel is on the ladder, since past its top
+    # the cell walk's cost grows with the travel and the top rung's figures would understate it).
+    walks = [(EXACT, interval_samples), (EXACT_MAXMIP, maxmip_samples)]
+    if beyond_share == 0.0:
+        walks.append((EXACT_CELLS, cells_samples))
+    method_id, exact_samples = min(walks, key=lambda walk: walk[1] * SAMPLE_COST[walk[0]])
+    exact_candidate = Candidate(method_id)
+    exact_cost = exact_samples * SAMPLE_COST[method_id]
     best = Choice(exact_candidate, 0.0, exact_samples, exact_samples, p50, p99)
     if beyond_share > EXCEED_BUDGET:
         return best
@@ -725,6 +749,8 @@ def choose(parts: list[tuple], target: float) -> Choice:
         best = Choice(
             CANDIDATES[c], float(over[c]), float(samples[c]), exact_samples, p50, p99, exact_candidate
         )
+    elif np.isfinite(cost[c]):
+        best = Choice(exact_candidate, 0.0, exact_samples, exact_samples, p50, p99, rival=CANDIDATES[c])
     return best
 
 
@@ -909,6 +935,8 @@ def settings_for_view(
         return settings.with_(chosen_by=chosen_by)
     if candidate.method_id == EXACT_MAXMIP:
         return settings.with_(method_id="MAXMIP", chosen_by=chosen_by)
+    if candidate.method_id == EXACT_CELLS:
+        return settings.with_(method_id="INTERVAL", inner="CELLS", chosen_by=chosen_by)
     size, travel_uv = map_extent(surfaces)
     if candidate.steps:  # fixed steps over the height, as the panel's Fixed Steps quality draws them
         fields = {

@@ -98,7 +98,9 @@ def test_the_choice_is_not_degenerate(picks):
     for name in ("hard:grazing_1deg", "hard:grazing_3deg", "hard:single_texel_spikes", "plane_rock_10deg"):
         assert not _approximate(picks[(name, STRICT)][0]), name
     for name in ("plane_rock_60deg", "curved_smooth_noise"):  # smooth enough, steep enough
-        assert _approximate(picks[(name, STRICT)][0]), name
+        # an approximate search meets strict there: drawn, or priced above an exact walk that costs less
+        settings = picks[(name, STRICT)][0]
+        assert _approximate(settings) or "the cheapest search predicted to meet" in settings.chosen_by, name
 
 
 COST_SCENES = (
@@ -118,10 +120,10 @@ COST_SCENES = (
 
 def _predicted(surface, view) -> dict[str, float]:
     travel, weight, level = method_choice.surface_travels(surface, view)
-    interval, maxmip = method_choice.exact_walk_samples(
+    interval, maxmip, cells = method_choice.exact_walk_samples(
         method_choice.profile_for(surface), travel, weight / weight.sum(), level
     )
-    return {"interval": interval, "maxmip": maxmip}
+    return {"interval": interval, "maxmip": maxmip, "interval_cells": cells}
 
 
 @pytest.fixture(scope="module")
@@ -134,6 +136,7 @@ def costs(gpu_info):
             for key, settings in (
                 ("interval", MethodSettings()),
                 ("maxmip", MethodSettings(method_id="MAXMIP")),
+                ("interval_cells", MethodSettings(inner="CELLS")),
             )
         }
         out[name] = (_predicted(surfaces[0], view), measured)
@@ -146,11 +149,12 @@ def test_the_exact_walks_cost_model_tracks_the_shaders_counters(costs):
     read more or fewer texels), and where the two walks differ by more than a quarter it ranks them as
     the shader's counters do, so the exact fallback it picks is the cheaper one."""
     for name, (predicted, measured) in costs.items():
-        for key in ("interval", "maxmip"):
+        for key in ("interval", "maxmip", "interval_cells"):
             ratio = predicted[key] / measured[key]
             assert 0.8 <= ratio <= 1.6, (
                 f"{name} {key}: predicted {predicted[key]:.1f}, measured {measured[key]:.1f}"
             )
-        gap = measured["interval"] / measured["maxmip"]
-        if gap > 1.25 or gap < 0.8:
-            assert (predicted["interval"] < predicted["maxmip"]) == (gap < 1.0), (name, predicted, measured)
+        for a, b in (("interval", "maxmip"), ("interval_cells", "interval"), ("interval_cells", "maxmip")):
+            gap = measured[a] / measured[b]
+            if gap > 1.25 or gap < 0.8:
+                assert (predicted[a] < predicted[b]) == (gap < 1.0), (name, a, b, predicted, measured)
