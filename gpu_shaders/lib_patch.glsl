@@ -115,7 +115,10 @@ bool patch_hit(ivec2 c, vec3 o, vec3 d, float ta, float tb, inout SearchStats st
 }
 
 /* Exact test of the leaf cell `cell` (cell space, as the walks index it) from
- * t to t_end, with shared cell edges tested on both sides.  The walks pick a
+ * t to t_end, with shared cell edges tested on both sides, for the tracers
+ * that locate a cell from a point after a jump (cone and sphere tracing,
+ * ray_cell in lib_cells.glsl; the cell walk and max-mip step their cell as
+ * integers and need none of this).  They pick a
  * cell by nudging the point at t across the boundaries it is near
  * (boundary_nudge), which is what keeps them moving; but a point the nudge
  * carried across an axis the ray has not crossed yet (it left its last cell
