@@ -83,10 +83,12 @@ def results_at(commit: str, script: str, args: list[str], root: Path = ROOT) -> 
             raise RuntimeError(f"cannot check out {commit} in a worktree")
         try:
             out = Path(tmp) / "results.json"
+            # Its tables and its own comparison are not this run's: only its results file is read.
             subprocess.run(
                 [sys.executable, os.fspath(tree / script), *args, "--out", os.fspath(out)],
                 cwd=tree,
                 check=True,
+                stdout=subprocess.DEVNULL,
             )
             return json.loads(out.read_text())
         finally:
