@@ -60,6 +60,19 @@ float far_side_t(int cell, float dir_sign, float co, float cd)
   return abs(cd) > PD_TINY ? (float(cell) + max(dir_sign, 0.0) - co) / cd : PD_HUGE;
 }
 
+/* Step to the neighbour across the nearer far side, and that side's new crossing. */
+void step_cell(inout ivec2 cell, inout vec2 t_side, vec2 dir_sign, vec2 co, vec2 cd)
+{
+  if (t_side.x <= t_side.y) {
+    cell.x += int(dir_sign.x);
+    t_side.x = far_side_t(cell.x, dir_sign.x, co.x, cd.x);
+  }
+  else {
+    cell.y += int(dir_sign.y);
+    t_side.y = far_side_t(cell.y, dir_sign.y, co.y, cd.y);
+  }
+}
+
 /* The exact cell walk over [t, t_hi], at most `max_cells` cells (Amanatides &
  * Woo 1987).  The cell is an integer pair stepped to one neighbour per
  * crossing, and each crossing's parameter is computed afresh from the ray's
@@ -114,14 +127,7 @@ bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool b
         break;
       }
       t = t_exit;
-      if (t_side.x <= t_side.y) {
-        cell.x += int(dir_sign.x);
-        t_side.x = far_side_t(cell.x, dir_sign.x, co.x, cd.x);
-      }
-      else {
-        cell.y += int(dir_sign.y);
-        t_side.y = far_side_t(cell.y, dir_sign.y, co.y, cd.y);
-      }
+      step_cell(cell, t_side, dir_sign, co, cd);
     }
     if (!candidate) {
       break;
@@ -133,14 +139,7 @@ bool walk_cells(vec3 o, vec3 d, inout float t, float t_hi, int max_cells, bool b
       return true;
     }
     t = t_exit;
-    if (t_side.x <= t_side.y) {
-      cell.x += int(dir_sign.x);
-      t_side.x = far_side_t(cell.x, dir_sign.x, co.x, cd.x);
-    }
-    else {
-      cell.y += int(dir_sign.y);
-      t_side.y = far_side_t(cell.y, dir_sign.y, co.y, cd.y);
-    }
+    step_cell(cell, t_side, dir_sign, co, cd);
     ++i;
   }
   return false;
