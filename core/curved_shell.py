@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import patches, pyramids
+from . import grouping, patches, pyramids
 from .heightfield import HeightField
 from .patches import QUAD, PatchMesh
 
@@ -415,7 +415,7 @@ def _shared_edges(a: np.ndarray, b: np.ndarray, mid: np.ndarray, owner: np.ndarr
     half edges)."""
     if a.shape[0] == 0:
         return np.zeros(0, dtype=bool)
-    return _shared_by_point_ids(_row_groups(np.concatenate([a, b, mid])), owner)
+    return _shared_by_point_ids(grouping.row_groups(np.concatenate([a, b, mid])), owner)
 
 
 def _edge_bits_both(mesh: PatchMesh) -> tuple[np.ndarray, np.ndarray]:
@@ -427,10 +427,10 @@ def _edge_bits_both(mesh: PatchMesh) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     a, b, mid, owner, bit = _edge_points(mesh, True)
     points = np.concatenate([a, b, mid])
-    ids_uv = _row_groups(points)
+    ids_uv = grouping.row_groups(points)
     one_of_each = np.empty(int(ids_uv.max()) + 1, dtype=np.int64)
     one_of_each[ids_uv] = np.arange(ids_uv.shape[0])
-    ids_position = _row_groups(points[one_of_each, :3])[ids_uv]
+    ids_position = grouping.row_groups(points[one_of_each, :3])[ids_uv]
     out = []
     for ids in (ids_position, ids_uv):
         shared = _shared_by_point_ids(ids, owner)
@@ -450,7 +450,7 @@ def _shared_by_point_ids(ids: np.ndarray, owner: np.ndarray) -> np.ndarray:
         return np.minimum(p, q) * count + np.maximum(p, q)
 
     # Keys grouped, then each key's distinct owners counted.
-    group = _value_groups(np.concatenate([pair(id_a, id_b), pair(id_a, id_mid), pair(id_mid, id_b)]))
+    group = grouping.value_groups(np.concatenate([pair(id_a, id_b), pair(id_a, id_mid), pair(id_mid, id_b)]))
     faces = np.int64(owner.max() + 1)
     keyed_owner = np.sort(group * faces + np.tile(owner, 3))
     distinct = np.ones(keyed_owner.shape[0], dtype=bool)
@@ -462,10 +462,10 @@ def _shared_by_point_ids(ids: np.ndarray, owner: np.ndarray) -> np.ndarray:
 def _key_mixes(a: np.ndarray, b: np.ndarray, mid: np.ndarray) -> np.ndarray:
     """(3, E) uint64 mixes of each edge's whole key and its two halves' (order-free in the two ends): equal
     keys, equal mixes."""
-    pa, pb, pm = _row_mix(a), _row_mix(b), _row_mix(mid)
+    pa, pb, pm = grouping.row_mix(a), grouping.row_mix(b), grouping.row_mix(mid)
 
     def pair(p, q):
-        return _row_mix(np.stack([np.minimum(p, q), np.maximum(p, q)], axis=1).view(np.int64))
+        return grouping.row_mix(np.stack([np.minimum(p, q), np.maximum(p, q)], axis=1).view(np.int64))
 
     return np.stack([pair(pa, pb), pair(pa, pm), pair(pm, pb)])
 
@@ -508,50 +508,6 @@ def _edge_bits_updated(
     hit = affected_edges & shared
     np.bitwise_or.at(out, owner[hit], bit[hit])
     return out
-
-
-def _row_mix(rows: np.ndarray) -> np.ndarray:
-    """(N,) uint64: the columns of integer rows mixed (multiply and xor-shift per column)."""
-    with np.errstate(over="ignore"):
-        mix = np.zeros(rows.shape[0], dtype=np.uint64)
-        for c in range(rows.shape[1]):
-            mix = (mix ^ rows[:, c].astype(np.uint64)) * np.uint64(0x9E3779B97F4A7C15 + 2 * c)
-            mix ^= mix >> np.uint64(29)
-    return mix
-
-
-def _value_groups(values: np.ndarray) -> np.ndarray:
-    """(N,) ids 0.. of a 1-D array's distinct values, equal where the values are (np.unique's inverse, by
-    one sort: faster here than numpy's hashed unique)."""
-    order = np.argsort(values)
-    sorted_values = values[order]
-    new = np.ones(values.shape[0], dtype=bool)
-    new[1:] = sorted_values[1:] != sorted_values[:-1]
-    ids = np.empty(values.shape[0], dtype=np.int64)
-    ids[order] = np.cumsum(new) - 1
-    return ids
-
-
-def _row_groups(rows: np.ndarray) -> np.ndarray:
-    """(N,) an id per row of the integer array ``rows`` (N, C), equal exactly where the rows are equal.
-
-    Sorted by a 64-bit mix of each row's columns (one sort instead of one per column); rows of equal mix
-    are then checked equal, and in the (astronomically rare) case two different rows share a mix, every
-    column is sorted instead."""
-    if rows.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
-    mix = _row_mix(rows)
-    order = np.argsort(mix)
-    sorted_rows, sorted_mix = rows[order], mix[order]
-    same_mix = sorted_mix[1:] == sorted_mix[:-1]
-    same_row = (sorted_rows[1:] == sorted_rows[:-1]).all(axis=1)
-    if not np.array_equal(same_mix, same_row):
-        order = np.lexsort(tuple(rows[:, c] for c in reversed(range(rows.shape[1]))))
-        sorted_rows = rows[order]
-        same_row = (sorted_rows[1:] == sorted_rows[:-1]).all(axis=1)
-    ids = np.empty(rows.shape[0], dtype=np.int64)
-    ids[order] = np.concatenate([[0], np.cumsum(~same_row)])
-    return ids
 
 
 # Each polytope's 12 triangles as corner indices into its 8 hull vertices, two per side.  A triangle's

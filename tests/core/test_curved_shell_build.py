@@ -194,17 +194,6 @@ def test_edge_bits_see_an_ngons_half_edges_and_open_rims():
     assert (reference_edge_bits(pm, False) ^ curved_shell._all_edge_bits(pm) == bits).all()
 
 
-def test_row_groups_survive_a_mix_collision(monkeypatch):
-    rows = np.array([[1, 2], [3, 4], [1, 2], [5, 6], [3, 4]], dtype=np.int64)
-    expected = [0, 1, 0, 2, 1]
-    ids = curved_shell._row_groups(rows)
-    np.testing.assert_array_equal(ids[:, None] == ids, np.equal.outer(expected, expected))
-    # Every row mixed to one value: the fallback sorts by every column and finds the same groups.
-    monkeypatch.setattr(curved_shell, "_row_mix", lambda r: np.zeros(r.shape[0], dtype=np.uint64))
-    ids = curved_shell._row_groups(rows)
-    np.testing.assert_array_equal(ids[:, None] == ids, np.equal.outer(expected, expected))
-
-
 @pytest.mark.parametrize("name", ["sphere48x24", "cylinder_smooth", "very_bent", "triangulated_sphere"])
 @pytest.mark.parametrize("lock", [True, False])
 def test_what_the_gpu_reads_matches_the_previous_build(name, lock):
