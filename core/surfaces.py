@@ -12,6 +12,8 @@ which the ground truth dices (render/ground_truth.py).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from . import curved_shell
@@ -43,6 +45,7 @@ def build_surface(
     curved_from=None,
     curved_cache: curved_shell.CurvedShellCache | None = None,
     curved_previous: MeshArrays | None = None,
+    on_faceted=None,
 ) -> tuple[Surface | None, list[Problem]]:
     """The Surface of ``mesh`` under ``matrix_world`` displaced by ``field`` ((h - midlevel) * scale).
 
@@ -53,7 +56,9 @@ def build_surface(
     move): its polytopes are placed again (curved_shell.moved), not rebuilt.  ``curved_cache``: where the
     curved shell comes from instead, built once per mesh content and shared by every surface on the same
     mesh, field and settings (curved_shell.CurvedShellCache); ``curved_previous``, the mesh this surface was
-    last built from, lets it rebuild only the faces an edit changed.
+    last built from, lets it rebuild only the faces an edit changed.  ``on_faceted``: called with
+    (Surface, problems) of the faceted model once its shell is built, before the curved shell (the
+    viewport draws it while a big mesh's curved shell is still being built on the worker thread).
     """
     matrix_world = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
     d_range = field.displacement_range(midlevel, scale)
@@ -64,6 +69,23 @@ def build_surface(
     if shell.triangle_count == 0:
         return None, [*problems, Problem("ERROR", NO_TRIANGLES)]
     field_key = height_key(field)
+    faceted = Surface(
+        name=name,
+        shell=shell,
+        field=field,
+        base_z=field.z_of_displacement(0.0, midlevel, scale),
+        shell_key=shell_key(shell),
+        height_key=field_key,
+        albedo=albedo,
+        albedo_key=albedo_key(albedo) if albedo_key_ is None else albedo_key_,
+        wrap_domain=shell.has_boundary,
+        mesh=mesh,
+        matrix_world=matrix_world,
+        displacement_range=d_range,
+        lock_to_object_scale=lock_to_object_scale,
+    )
+    if on_faceted is not None:
+        on_faceted((faceted, problems))
     curved_key_ = None
     if curved_cache is not None:
         curved, curved_key_ = curved_cache.keyed_shell_for(
@@ -89,23 +111,9 @@ def build_surface(
             lock_to_object_scale=lock_to_object_scale,
             model=model,
         )
-    surface = Surface(
-        name=name,
-        shell=shell,
-        field=field,
-        base_z=field.z_of_displacement(0.0, midlevel, scale),
-        shell_key=shell_key(shell),
-        height_key=field_key,
-        albedo=albedo,
-        albedo_key=albedo_key(albedo) if albedo_key_ is None else albedo_key_,
-        wrap_domain=shell.has_boundary,
-        curved=curved,
-        curved_key="" if curved is None else curved_key_ or curved_key(curved),
-        mesh=mesh,
-        matrix_world=matrix_world,
-        displacement_range=d_range,
-        lock_to_object_scale=lock_to_object_scale,
-    )
+    if curved is None:
+        return faceted, problems
+    surface = dataclasses.replace(faceted, curved=curved, curved_key=curved_key_ or curved_key(curved))
     return surface, problems
 
 

@@ -153,6 +153,9 @@ def panel_state(material: bpy.types.Material | None, obj: bpy.types.Object | Non
             where = f"{obj.name} / {material.name}"
             for error in scene_cache.errors().at(where):  # the panel names the place: "Viewport: ..."
                 state.log.add(error.severity, error.message, "Viewport")
+            building = scene_cache.entry_building(obj.name, material.name)
+            if building:
+                state.log.add("INFO", building, "Viewport")
             known = {m.text for m in state.messages}
             for p in scene_cache.entry_problems(obj.name, material.name):
                 if p.message not in known:

@@ -21,6 +21,7 @@ still draw.  This module draws nothing: render/viewport.py does.
 
 from __future__ import annotations
 
+import atexit
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,7 +36,7 @@ from ..core.log import ERROR, Entry, Log
 from ..core.records import MethodSettings, Surface
 from ..core.shell import MeshArrays
 from ..core.surfaces import build_surface
-from . import scene_reading
+from . import background, scene_reading
 
 # Settings fields read per frame into the material signature.
 _SETTING_NAMES = (
@@ -64,6 +65,11 @@ _SETTING_NAMES = (
 )
 # Triangle ids are float in the shader: exact below 2**24.  Past this the ids are reallocated.
 _ID_LIMIT = 1 << 23
+# In the 3D view, meshes of more triangles than this have their shells built on the worker thread (the
+# faceted and curved shells take about 25 us of CPU per triangle: ~25 ms here, ~1.5 s at 65k); the
+# surface built last is drawn meanwhile (the faceted model the first time, once its shell is ready).
+# Offscreen draws (bakes, tests, benchmarks) build in place and draw the surface they were asked for.
+INLINE_BUILD_TRIANGLES = 1024
 
 
 def material_settings(mat: bpy.types.Material) -> dict:
@@ -127,8 +133,19 @@ class _Entry:
     built_arrays: MeshArrays | None = None
     debug_view: str = "SHADED"
     chosen: MethodSettings | None = None  # the Automatic method's pick at the last frame drawn (viewport.py)
+    building: _Build | None = None  # a surface being built on the worker thread (big meshes)
     problems: list = field(default_factory=list)
     error: str = ""
+
+
+@dataclass(eq=False)
+class _Build:
+    """A surface built on the worker: the job, the mesh it builds, and the faceted surface once ready."""
+
+    job: background.Job
+    arrays: MeshArrays
+    triangles: int
+    faceted: tuple | None = None  # (Surface, problems) before the curved shell (set by the worker)
 
 
 class _State:
@@ -141,9 +158,11 @@ class _State:
         self.rebuilds = 0  # entries rebuilt (any part), for tests and the benchmark
         # Curved shells by mesh content, field and settings, shared by the entries (linked duplicates).
         self.curved_shells = CurvedShellCache()
+        self.background_builds = 0  # surfaces handed to the worker (tests, the benchmark)
 
 
 _state = _State()
+_builds = background.Worker("pixel_displacement_shell")
 
 # Called with each new error of a surface (its where: "object / material"): the status bar's report
 # (ui/viewport_feedback.py) listens here, since render/ never imports ui/.
@@ -173,10 +192,30 @@ def chosen_settings(obj_name: str, mat_name: str) -> MethodSettings | None:
     return None
 
 
+def entry_building(obj_name: str, mat_name: str) -> str:
+    """What the panel says while an object's material has its shell built in the background ("": none)."""
+    for e in _state.entries.values():
+        if e.obj_name == obj_name and e.mat_name == mat_name and e.building is not None:
+            shown = "the last one built is drawn" if e.surface is not None else "drawn when ready"
+            return f"Building the displacement shell of {e.building.triangles:,} triangles; {shown}."
+    return ""
+
+
+def pending_builds() -> int:
+    """Surfaces being built on the worker thread."""
+    return _builds.pending()
+
+
+def wait_for_builds(timeout: float | None = None) -> None:
+    """Block until every background build is done (the next draw installs them)."""
+    _builds.wait(timeout)
+
+
 def stats() -> dict:
     return {
         "entries": len(_state.entries),
         "rebuilds": _state.rebuilds,
+        "background_builds": _state.background_builds,
         "errors": len(_state.errors),
         "curved_builds": _state.curved_shells.builds,
         "curved_updates": _state.curved_shells.updates,
@@ -270,7 +309,9 @@ def _allocate_ids(count: int) -> int:
     return offset
 
 
-def _build_surface(entry: _Entry, settings_pg) -> Surface:
+def _surface_builder(entry: _Entry, settings_pg, on_faceted=None):
+    """The build of ``entry``'s surface from what it holds now, as a function of nothing: pure numpy on
+    arrays nothing changes, so it may run on the worker thread.  Returns (Surface | None, problems)."""
     src = entry.src
     # Allocate ids for every input triangle (an upper bound of those kept): one build, not two.
     offset = _allocate_ids(int(len(entry.arrays.tri_loops)))
@@ -278,11 +319,11 @@ def _build_surface(entry: _Entry, settings_pg) -> Surface:
     # One curved build per mesh content (shared with every entry on the same mesh, map and settings); a
     # move only places it again, an edit that keeps the faces rebuilds only those that changed.
     _state.curved_shells.kept = max(16, 2 * len(_state.entries))
-    surface, problems = build_surface(
-        entry.where,
-        entry.arrays,
-        entry.matrix,
-        entry.height,
+    arguments = dict(
+        name=entry.where,
+        mesh=entry.arrays,
+        matrix_world=entry.matrix,
+        field=entry.height,
         midlevel=src.midlevel,
         scale=src.scale,
         lock_to_object_scale=lock,
@@ -291,20 +332,85 @@ def _build_surface(entry: _Entry, settings_pg) -> Surface:
         albedo_key_=entry.albedo_key,
         curved_cache=_state.curved_shells,
         curved_previous=entry.built_arrays,
+        on_faceted=on_faceted,
     )
-    entry.built_arrays = entry.arrays
+    return lambda: build_surface(**arguments)
+
+
+def _install(entry: _Entry, mat: bpy.types.Material, built: tuple, arrays: MeshArrays | None) -> None:
+    """Make a built (surface, problems) the one drawn; ``arrays``: the mesh it was built from (None for the
+    faceted stand-in, whose curved shell was not built)."""
+    surface, problems = built
     for problem in problems:
         if problem.severity == "ERROR":
-            raise ValueError(problem.message)
+            entry.surface = entry.corners = None
+            record_error(entry, problem.message)
+            return
         if problem not in entry.problems:  # once, not once per transform rebuild
             entry.problems.append(problem)
-    return surface
+    if arrays is not None:
+        entry.built_arrays = arrays
+    entry.surface = surface
+    shell, curved = surface.shell, surface.curved
+    entry.settings = settings_from_material(mat, surface)
+    entry.debug_view = mat.pixel_displacement.debug_view
+    lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
+    if curved is not None:  # face polytopes reach a little past the shell's cap
+        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
+    entry.corners = np.array(
+        [[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+
+
+def _start_build(entry: _Entry, settings_pg) -> None:
+    """Build ``entry``'s surface on the worker; a build of it still running is stopped (the latest wins)."""
+    _cancel_build(entry)
+    pending = _Build(None, entry.arrays, int(len(entry.arrays.tri_loops)))
+
+    def on_faceted(built) -> None:  # the worker, before the curved shell: drawn if nothing else is
+        pending.faceted = built
+
+    build = _surface_builder(entry, settings_pg, on_faceted)
+    pending.job = background.Job(entry.where, _builds.generation, lambda _should_stop: build())
+    entry.building = pending
+    _state.background_builds += 1
+    _builds.submit(pending.job)
+
+
+def _cancel_build(entry: _Entry) -> None:
+    if entry.building is not None:
+        entry.building.job.stop.set()
+        entry.building = None
+
+
+def _collect_build(entry: _Entry, mat: bpy.types.Material) -> None:
+    """Install what the worker finished for ``entry`` (or its faceted stand-in, when nothing is drawn)."""
+    pending = entry.building
+    if pending is None:
+        return
+    job = pending.job
+    if job.done.is_set():
+        entry.building = None
+        if job.outcome == "stored":
+            _install(entry, mat, job.result, pending.arrays)
+        elif job.outcome == "failed":
+            entry.surface = entry.corners = None
+            record_error(entry, job.failure)
+    elif entry.surface is None and pending.faceted is not None:
+        _install(entry, mat, pending.faceted, None)
 
 
 def _update_entry(
-    entry: _Entry, obj: bpy.types.Object, mat: bpy.types.Material, depsgraph, signature: tuple
+    entry: _Entry,
+    obj: bpy.types.Object,
+    mat: bpy.types.Material,
+    depsgraph,
+    signature: tuple,
+    in_background: bool = False,
 ) -> None:
-    """Rebuild what is dirty; ``signature`` is (settings, image signature) of the material this frame."""
+    """Rebuild what is dirty; ``signature`` is (settings, image signature) of the material this frame;
+    ``in_background``: big meshes are built on the worker (see INLINE_BUILD_TRIANGLES)."""
+    _collect_build(entry, mat)
     if signature != entry.signature:
         entry.source_dirty = True
     if not (entry.source_dirty or entry.geometry_dirty or entry.transform_dirty):
@@ -345,23 +451,18 @@ def _update_entry(
     if not rebuild_shell:
         return
     entry.matrix = np.array(obj_eval.matrix_world)
-    entry.surface = None
-    entry.corners = None
     entry.error = ""
     _state.errors.drop(entry.where)
     if entry.height is None or entry.arrays is None:
+        _cancel_build(entry)
+        entry.surface = entry.corners = None
         return
-    entry.surface = _build_surface(entry, pg)
-    shell, curved = entry.surface.shell, entry.surface.curved
-    entry.settings = settings_from_material(mat, entry.surface)
-    entry.debug_view = pg.debug_view
-    lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
-    if curved is not None:  # face polytopes reach a little past the shell's cap
-        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
-    corners = np.array(
-        [[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    )
-    entry.corners = corners
+    if in_background and len(entry.arrays.tri_loops) > INLINE_BUILD_TRIANGLES:
+        _start_build(entry, pg)  # the surface drawn until it lands: the one built last
+        return
+    _cancel_build(entry)
+    entry.surface = entry.corners = None
+    _install(entry, mat, _surface_builder(entry, pg)(), entry.arrays)
 
 
 def _sync(depsgraph) -> None:
@@ -381,8 +482,11 @@ def _visible(obj, depsgraph, space) -> bool:
     return True
 
 
-def current_entries(depsgraph, *, space=None) -> list[_Entry]:
-    """Sync the cache with the scene; the visible entries with a surface to draw (not culled yet)."""
+def current_entries(depsgraph, *, space=None, build_in_background: bool = False) -> list[_Entry]:
+    """Sync the cache with the scene; the visible entries with a surface to draw (not culled yet).
+
+    ``build_in_background`` (the 3D view's draw callback): shells of big meshes are built on the worker
+    thread and the surface built last is drawn meanwhile; otherwise every surface is built here."""
     _sync(depsgraph)
     kept: list[_Entry] = []
     objects = depsgraph.view_layer.objects
@@ -405,7 +509,7 @@ def current_entries(depsgraph, *, space=None) -> list[_Entry]:
                 image = entry.src.image if entry.src is not None else None
                 signature = (tuple(material_settings(mat).values()), _image_signature(image))
                 signatures[mat.name] = signature
-            _update_entry(entry, obj, mat, depsgraph, signature)
+            _update_entry(entry, obj, mat, depsgraph, signature, build_in_background)
         except Exception as error:  # never raise per frame: skip this object, say why once
             entry.surface = None
             record_error(entry, f"{type(error).__name__}: {error}")
@@ -416,7 +520,8 @@ def current_entries(depsgraph, *, space=None) -> list[_Entry]:
 
 
 def free_all() -> None:
-    """Drop every cached entry and error (unregister, file load)."""
+    """Drop every cached entry and error (unregister, file load); builds running are stopped and dropped."""
+    _builds.cancel_all()
     _state.__init__()
 
 
@@ -435,12 +540,25 @@ def _depsgraph_handler(scene, depsgraph) -> None:
         print(f"Pixel Displacement: depsgraph update: {error}", file=sys.stderr)
 
 
+def _at_exit() -> None:
+    """Interpreter exit without unregister: the worker leaves before Python finalizes (a build has no
+    steps to stop at: at most EXIT_WAIT_SECONDS)."""
+    _builds.stop(EXIT_WAIT_SECONDS)
+
+
+EXIT_WAIT_SECONDS = 2.0
+
+
 def register() -> None:
     if _depsgraph_handler not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(_depsgraph_handler)
+    atexit.unregister(_at_exit)
+    atexit.register(_at_exit)
 
 
 def unregister() -> None:
     while _depsgraph_handler in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.remove(_depsgraph_handler)
+    atexit.unregister(_at_exit)
+    _builds.stop(exit_wait_seconds=EXIT_WAIT_SECONDS)
     free_all()

@@ -109,9 +109,12 @@ def _draw_group(surfaces: list[Surface], view: View, settings: MethodSettings, r
         passes.draw_march_pass(surfaces, view, settings, full_outputs=False, intervals=intervals)
 
 
-def visible_entries(view: View, depsgraph, *, space=None, clip_planes=()) -> list[scene_cache._Entry]:
-    """Sync the scene cache and return the entries to draw for this view (frustum-culled)."""
-    kept = scene_cache.current_entries(depsgraph, space=space)
+def visible_entries(
+    view: View, depsgraph, *, space=None, clip_planes=(), build_in_background: bool = False
+) -> list[scene_cache._Entry]:
+    """Sync the scene cache and return the entries to draw for this view (frustum-culled);
+    ``build_in_background`` as scene_cache.current_entries takes it."""
+    kept = scene_cache.current_entries(depsgraph, space=space, build_in_background=build_in_background)
     if not kept:
         return []
     # One batched frustum test: (N, 8, 4) corners against the view-projection and the clipping planes.
@@ -154,19 +157,26 @@ def draw_view(
     region_key="offscreen",
     clip_planes=(),
     pick_interval: float = 0.0,
+    build_in_background: bool = False,
 ) -> int:
     """Draw every visible enabled surface for one view; returns the number of surfaces drawn.
 
     ``target`` is a GPUOffScreen or GPUFrameBuffer to bind, or None for the
     framebuffer bound now (the viewport's, with its depth buffer, in POST_VIEW).
-    ``clip_planes`` as region_view takes them; ``pick_interval`` as draw_region_view's
-    (the draw callback's is NAVIGATION_PICK_INTERVAL).
+    ``clip_planes`` as region_view takes them; ``pick_interval`` and ``build_in_background`` as
+    draw_region_view's (the draw callback's: NAVIGATION_PICK_INTERVAL, True).
     """
     view = region_view(region_size, view_matrix, projection_matrix, clip_planes)
     if view is None:
         return 0
     return draw_region_view(
-        view, depsgraph, target, space=space, region_key=region_key, pick_interval=pick_interval
+        view,
+        depsgraph,
+        target,
+        space=space,
+        region_key=region_key,
+        pick_interval=pick_interval,
+        build_in_background=build_in_background,
     )
 
 
@@ -256,13 +266,24 @@ PROFILING_REASON = "the height map is being profiled (a few seconds, once per ma
 
 
 def draw_region_view(
-    view: View, depsgraph, target=None, *, space=None, region_key="offscreen", pick_interval: float = 0.0
+    view: View,
+    depsgraph,
+    target=None,
+    *,
+    space=None,
+    region_key="offscreen",
+    pick_interval: float = 0.0,
+    build_in_background: bool = False,
 ) -> int:
     """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies;
-    ``pick_interval``: while the view moves, the Automatic method re-picks at most this often, seconds)."""
+    ``pick_interval``: while the view moves, the Automatic method re-picks at most this often, seconds;
+    ``build_in_background``: big meshes' shells are built on a worker thread while the surface built last
+    is drawn, scene_cache.INLINE_BUILD_TRIANGLES; otherwise, as offscreen draws want, built here)."""
     _state.frames += 1
     planes = [np.asarray(p, dtype=np.float64) for p in view.clip_planes]
-    entries = visible_entries(view, depsgraph, space=space, clip_planes=planes)
+    entries = visible_entries(
+        view, depsgraph, space=space, clip_planes=planes, build_in_background=build_in_background
+    )
     _state.legends.pop(region_key, None)
     if not entries:
         return 0
@@ -362,6 +383,7 @@ def _draw_callback() -> None:
                 space=context.space_data,
                 region_key=region.as_pointer(),
                 pick_interval=NAVIGATION_PICK_INTERVAL,
+                build_in_background=True,
             )
     except Exception as error:  # the handler must never raise into Blender's draw loop
         scene_cache.note_error("viewport", f"{type(error).__name__}: {error}")
