@@ -99,6 +99,8 @@ class CurvedShell:
     chord_constant: np.ndarray  # (F,) sqrt(c) per unit length of displacement space
     bounds: tuple[tuple[float, float, float], tuple[float, float, float]]  # world AABB
     hull: np.ndarray  # (F, 8, 3) the polytopes' corners in displacement space (moved() places them)
+    # floor_triangles' answer, kept once asked (a replace() of the shell starts without it).
+    _floors: np.ndarray | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     @property
     def face_count(self) -> int:
@@ -1080,22 +1082,29 @@ def floor_triangles(shell: CurvedShell) -> np.ndarray:
     floor (hull corners 4-7, not also its top corners 0-3 as on a polytope of no height).  Only a ray from
     under every sheet enters a polytope there: on a closed mesh seen from outside its shell that ray has met
     the surface already (render/passes.py leaves them out there).  Read from the drawn arrays, so it holds
-    for any builder that keeps their format."""
-    tri = shell.position.reshape(-1, 3, 3).astype(np.float64)
+    for any builder that keeps their format.  Computed once per shell (a worker thread can ask first)."""
+    if shell._floors is None:
+        object.__setattr__(shell, "_floors", _floor_triangles(shell))
+    return shell._floors
+
+
+def _floor_triangles(shell: CurvedShell) -> np.ndarray:
+    tri = shell.position.reshape(-1, 3, 3)  # float32, exact copies of the placed hull corners
     if tri.shape[0] == 0:
         return np.zeros(0, dtype=bool)
     face = np.rint(shell.face_id.reshape(-1, 3)[:, 0]).astype(np.int64)
     M = shell.patches.to_world
-    world = shell.hull @ M[:3, :3].T + M[:3, 3]  # (F, 8, 3)
+    world = (shell.hull @ M[:3, :3].T + M[:3, 3]).astype(np.float32)  # (F, 8, 3)
     lo, hi = (np.asarray(b, dtype=np.float64) for b in shell.bounds)
     tol = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)  # float32 positions: ~1e-7 of the extent
+    tol2 = np.float32(tol * tol)
 
     def on(corners: np.ndarray) -> np.ndarray:
-        nearest = np.full(tri.shape[:2], np.inf)  # (T, 3): each vertex's distance to the nearest corner
+        near = np.zeros(tri.shape[:2], dtype=bool)  # (T, 3): each vertex within tol of some corner
         for c in range(corners.shape[1]):
-            dist = np.linalg.norm(tri - corners[face, c][:, None, :], axis=-1)
-            nearest = np.minimum(nearest, np.nan_to_num(dist, nan=np.inf))
-        return (nearest <= tol).all(axis=1)
+            d = tri - corners[face, c][:, None, :]
+            near |= np.einsum("tvk,tvk->tv", d, d) <= tol2  # NaN corners compare False
+        return near.all(axis=1)
 
     return on(world[:, 4:8]) & ~on(world[:, 0:4])
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..core import method_choice, records, step_policy
+from ..core import curved_shell, method_choice, records, step_policy
 from ..core.curved_shell import CurvedShellCache
 from ..core.heightfield import HeightField
 from ..core.log import ERROR, Entry, Log
@@ -371,7 +371,14 @@ def _start_build(entry: _Entry, settings_pg) -> None:
         pending.faceted = built
 
     build = _surface_builder(entry, settings_pg, on_faceted)
-    pending.job = background.Job(entry.where, _builds.generation, lambda _should_stop: build())
+
+    def work(_should_stop):
+        surface, problems = build()
+        if surface is not None and surface.curved is not None:
+            curved_shell.floor_triangles(surface.curved)  # kept with the shell: the draw would pay it
+        return surface, problems
+
+    pending.job = background.Job(entry.where, _builds.generation, work)
     entry.building = pending
     _state.background_builds += 1
     _builds.submit(pending.job)

@@ -276,37 +276,34 @@ def mesh_arrays(
         return None, f"Mesh '{mesh.name}' has no {wanted}; per-pixel displacement needs UVs."
     mesh.calc_loop_triangles()
     n_v, n_l, n_t = len(mesh.vertices), len(mesh.loops), len(mesh.loop_triangles)
-    positions = np.empty(n_v * 3, dtype=np.float64)
-    mesh.vertices.foreach_get("co", positions)
-    loop_vertex = np.empty(n_l, dtype=np.int64)
-    mesh.loops.foreach_get("vertex_index", loop_vertex)
-    uv = np.empty(n_l * 2, dtype=np.float64)
-    layer.data.foreach_get("uv", uv)
-    normals = np.empty(n_l * 3, dtype=np.float64)
+
+    def read(collection, name: str, count: int, dtype=np.float32) -> np.ndarray:
+        # In Blender's own types (float32, int32) foreach_get copies the buffer at once; any other type is
+        # converted item by item (~10x slower on a 32k-face mesh).  Widened after: the same values.
+        out = np.empty(count, dtype=dtype)
+        collection.foreach_get(name, out)
+        return out.astype(np.float64 if dtype == np.float32 else np.int64)
+
+    positions = read(mesh.vertices, "co", n_v * 3)
+    loop_vertex = read(mesh.loops, "vertex_index", n_l, np.int32)
+    uv = read(layer.data, "uv", n_l * 2)
     if hasattr(mesh, "corner_normals"):
-        mesh.corner_normals.foreach_get("vector", normals)
+        normals = read(mesh.corner_normals, "vector", n_l * 3)
     else:  # pragma: no cover - Blender < 4.1
         mesh.calc_normals_split()
-        mesh.loops.foreach_get("normal", normals)
-    vertex_normals = np.empty(n_v * 3, dtype=np.float64)
+        normals = read(mesh.loops, "normal", n_l * 3)
     if hasattr(mesh, "vertex_normals"):
-        mesh.vertex_normals.foreach_get("vector", vertex_normals)
+        vertex_normals = read(mesh.vertex_normals, "vector", n_v * 3)
     else:  # pragma: no cover - Blender < 3.5
-        mesh.vertices.foreach_get("normal", vertex_normals)
-    tri_loops = np.empty(n_t * 3, dtype=np.int64)
-    mesh.loop_triangles.foreach_get("loops", tri_loops)
-    tri_loops = tri_loops.reshape(-1, 3)
+        vertex_normals = read(mesh.vertices, "normal", n_v * 3)
+    tri_loops = read(mesh.loop_triangles, "loops", n_t * 3, np.int32).reshape(-1, 3)
     n_f = len(mesh.polygons)
-    face_start = np.empty(n_f, dtype=np.int64)
-    face_total = np.empty(n_f, dtype=np.int64)
-    mesh.polygons.foreach_get("loop_start", face_start)
-    mesh.polygons.foreach_get("loop_total", face_total)
+    face_start = read(mesh.polygons, "loop_start", n_f, np.int32)
+    face_total = read(mesh.polygons, "loop_total", n_f, np.int32)
     if material_index is not None and len(mesh.materials) > 1:
-        mat_idx = np.empty(n_t, dtype=np.int64)
-        mesh.loop_triangles.foreach_get("material_index", mat_idx)
+        mat_idx = read(mesh.loop_triangles, "material_index", n_t, np.int32)
         tri_loops = tri_loops[mat_idx == material_index]
-        face_mat = np.empty(n_f, dtype=np.int64)
-        mesh.polygons.foreach_get("material_index", face_mat)
+        face_mat = read(mesh.polygons, "material_index", n_f, np.int32)
         face_start, face_total = (
             face_start[face_mat == material_index],
             face_total[face_mat == material_index],
