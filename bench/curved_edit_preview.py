@@ -15,7 +15,18 @@ target so that GPU time is negligible: what is timed is the Python side of the f
   evaluated mesh), ``faceted_shell`` (core/shell.build_shell, rebuilt on every geometry change) and
   ``curved_update`` (the curved shell's incremental update, core/curved_shell.CurvedShellCache).
 
-Medians of ``--repeats`` (each repeat a fresh scene), wall-clock and CPU seconds of this process.
+As the 3D view's draw callback draws (``build_in_background``: the shells of big meshes built on the worker
+thread, render/scene_cache.py), redrawing every 1/60 s as a viewport that is being worked in would:
+
+* ``first_drawn_background`` / ``first_curved_background``: from the first draw until the faceted stand-in,
+  then the curved surface, is drawn; ``edit_to_updated_background``: from the draw after a second edit until
+  the updated surface is drawn;
+* ``first_call_background`` / ``edit_call_background``: the draw call that hands the build over, and
+  ``longest_call_background``: the longest draw call while any of these builds ran (what the artist feels:
+  the draw never waits for a build, but shares the interpreter with it).
+
+Medians of ``--repeats`` (each repeat a fresh scene), wall-clock and CPU seconds of this process (CPU
+includes the worker's; the draw calls' CPU is not told apart).
 """
 
 from __future__ import annotations
@@ -81,16 +92,42 @@ def _timed(work):
     return result, time.perf_counter() - start, time.process_time() - start_cpu
 
 
-def _frame(target, view_matrix, projection):
+def _frame(target, view_matrix, projection, *, in_background: bool = False):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     depsgraph.update()
 
     def draw():
-        drawn = viewport.draw_view(view_matrix, projection, (SIZE, SIZE), depsgraph, target=target)
+        drawn = viewport.draw_view(
+            view_matrix,
+            projection,
+            (SIZE, SIZE),
+            depsgraph,
+            target=target,
+            build_in_background=in_background,
+        )
         target.texture_color.read()
         return drawn
 
     return _timed(draw)
+
+
+REDRAW_SECONDS = 1.0 / 60.0  # how often the views redraw while the artist works
+
+
+def _redraw_until(target, view_matrix, projection, done) -> tuple[list[float], list[float]]:
+    """Draw as the draw callback does every REDRAW_SECONDS until ``done(entry)``: (each call's wall
+    seconds, the time from the first call's start at which each call ended)."""
+    calls, ends = [], []
+    start = time.perf_counter()
+    while True:
+        _, wall, _ = _frame(target, view_matrix, projection, in_background=True)
+        calls.append(wall)
+        ends.append(time.perf_counter() - start)
+        if done(next(iter(scene_cache._state.entries.values()))):
+            return calls, ends
+        if ends[-1] > 600:
+            raise RuntimeError("the background build never landed")
+        time.sleep(REDRAW_SECONDS)
 
 
 def measure(segments: int) -> dict:
@@ -146,6 +183,29 @@ def measure(segments: int) -> dict:
     )
     assert cache.updates == 1, cache.stats()
     row["curved_update"] = (wall, cpu)
+
+    # The draw callback's way: builds on the worker, the views redrawn while they run.
+    co[near] *= 1.02
+    mesh.vertices.foreach_set("co", co.reshape(-1))
+    mesh.update()
+    calls, ends = _redraw_until(target, view_matrix, projection, lambda e: e.building is None)
+    assert scene_cache.stats()["curved_updates"] == 2, scene_cache.stats()
+    row["edit_call_background"] = (calls[0], calls[0])
+    row["edit_to_updated_background"] = (ends[-1], ends[-1])
+    longest = max(calls)
+    sphere = build_scene(segments, 1)
+    viewport.free_all()
+    gpu_resources.trim()
+    gpu_resources.trim()
+    calls, ends = _redraw_until(target, view_matrix, projection, lambda e: e.surface is not None)
+    row["first_call_background"] = (calls[0], calls[0])
+    row["first_drawn_background"] = (ends[-1], ends[-1])
+    more, more_ends = _redraw_until(
+        target, view_matrix, projection, lambda e: e.surface.curved is not None and e.building is None
+    )
+    row["first_curved_background"] = (ends[-1] + more_ends[-1], ends[-1] + more_ends[-1])
+    longest = max(longest, *calls, *more)
+    row["longest_call_background"] = (longest, longest)
     target.free()
     return row
 
