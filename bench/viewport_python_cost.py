@@ -294,6 +294,15 @@ def measure_edit(m, faces: int, edits: int, timeout_s: float = 300.0) -> dict:
     projection = camera.perspective(60, 1.0, 0.1, 1000.0)
     target = m["gpu"].types.GPUOffScreen(SIZE, SIZE)
 
+    # As the draw callback draws: re-picks at most every NAVIGATION_PICK_INTERVAL, big meshes built on the
+    # worker (each where this tree has it).
+    parameters = inspect.signature(viewport.draw_view).parameters
+    extra = {}
+    if "pick_interval" in parameters:
+        extra["pick_interval"] = viewport.NAVIGATION_PICK_INTERVAL
+    if "build_in_background" in parameters:
+        extra["build_in_background"] = True
+
     def draw() -> None:
         viewport.draw_view(
             view_matrix,
@@ -301,11 +310,7 @@ def measure_edit(m, faces: int, edits: int, timeout_s: float = 300.0) -> dict:
             (SIZE, SIZE),
             bpy.context.evaluated_depsgraph_get(),
             target=target,
-            **(
-                {"pick_interval": viewport.NAVIGATION_PICK_INTERVAL}
-                if hasattr(viewport, "NAVIGATION_PICK_INTERVAL")
-                else {}
-            ),
+            **extra,
         )
 
     def pending() -> int:
@@ -314,9 +319,12 @@ def measure_edit(m, faces: int, edits: int, timeout_s: float = 300.0) -> dict:
     start = time.perf_counter()
     draw()
     first = (time.perf_counter() - start) * 1e3
+    first_calls = []
     while pending():
         time.sleep(0.01)
+        t = time.perf_counter()
         draw()
+        first_calls.append((time.perf_counter() - t) * 1e3)
     first_ready = (time.perf_counter() - start) * 1e3
     m["choice_profiles"].wait()
     draw()
@@ -324,31 +332,41 @@ def measure_edit(m, faces: int, edits: int, timeout_s: float = 300.0) -> dict:
     mesh.vertices.foreach_get("co", co)
     co = co.reshape(-1, 3)
     row = np.flatnonzero(np.abs(co[:, 2] - np.median(np.unique(np.round(co[:, 2], 6)))) < 1e-4)
-    after, ready, calls = [], [], []
+    after, after_python, ready, calls, calls_python, depsgraph_ms = [], [], [], [], [], []
     for i in range(edits):
         co[row] *= 1.01 if i % 2 == 0 else 1 / 1.01
         mesh.vertices.foreach_set("co", co.reshape(-1))
         mesh.update()
         rebuilds = viewport.stats()["rebuilds"]
         start = time.perf_counter()
-        bpy.context.view_layer.update()
+        bpy.context.evaluated_depsgraph_get()  # Blender's own evaluation of the edited mesh, timed apart
+        drawn_at = time.perf_counter()
+        depsgraph_ms.append((drawn_at - start) * 1e3)
+        in_draw_calls = _TimedBatch.seconds
         draw()
-        after.append((time.perf_counter() - start) * 1e3)
+        after.append((time.perf_counter() - drawn_at) * 1e3)
+        after_python.append(after[-1] - (_TimedBatch.seconds - in_draw_calls) * 1e3)
         assert viewport.stats()["rebuilds"] > rebuilds, "the edit was not seen"
         while pending() and time.perf_counter() - start < timeout_s:
             time.sleep(0.01)
-            t = time.perf_counter()
+            t, in_draw_calls = time.perf_counter(), _TimedBatch.seconds
             draw()
             calls.append((time.perf_counter() - t) * 1e3)
+            calls_python.append(calls[-1] - (_TimedBatch.seconds - in_draw_calls) * 1e3)
         ready.append((time.perf_counter() - start) * 1e3)
     target.free()
     return {
         "faces": len(mesh.polygons),
         "first_frame_ms": first,
         "first_ready_ms": first_ready,
-        "edit_frame_ms_median": statistics.median(after),
+        "edit_frame_ms_median": statistics.median(after),  # the draw call after the edit
+        "edit_depsgraph_ms_median": statistics.median(depsgraph_ms),
+        "edit_frame_python_ms_median": statistics.median(after_python),  # less the draw calls
         "edit_ready_ms_median": statistics.median(ready),
-        "slowest_pending_call_ms": max(calls, default=0.0),
+        "slowest_pending_call_ms": max(calls, default=0.0),  # after an edit, until its preview landed
+        "slowest_pending_call_python_ms": max(calls_python, default=0.0),  # less its draw calls
+        "slowest_first_pending_call_ms": max(first_calls, default=0.0),
+        "inline_build_triangles": getattr(scene_cache, "INLINE_BUILD_TRIANGLES", 0) if extra else 0,
         "edits": edits,
     }
 
@@ -388,6 +406,8 @@ def _target_line(doc: dict) -> list[str]:
     ]
     if doc.get("edit"):
         slow.append((doc["edit"]["edit_frame_ms_median"], "the frame after an edit"))
+        if "slowest_pending_call_ms" in doc["edit"]:
+            slow.append((doc["edit"]["slowest_pending_call_ms"], "a frame while an edit's shell was built"))
     worst, where = max(slow)
     verdict = "met" if worst <= SLOW_CALL_MS else "missed"
     lines.append(
@@ -448,9 +468,27 @@ def table(doc: dict) -> str:
     if edit:
         out += (
             f"\nEdit: a smooth sphere of {edit['faces']} faces, one row of vertices moved between frames "
-            f"({edit['edits']} edits, medians): the frame after the edit {edit['edit_frame_ms_median']:.0f} ms, "
+            f"({edit['edits']} edits, medians): the frame after the edit {edit['edit_frame_ms_median']:.0f} ms"
+            + (
+                f" ({edit['edit_frame_python_ms_median']:.0f} ms less its draw calls; after Blender's own "
+                f"update of the edited mesh, {edit['edit_depsgraph_ms_median']:.0f} ms)"
+                if "edit_depsgraph_ms_median" in edit
+                else ""
+            )
+            + ", "
             f"the edited preview after {edit['edit_ready_ms_median']:.0f} ms (first frame "
-            f"{edit['first_frame_ms']:.0f} ms, its preview after {edit['first_ready_ms']:.0f} ms).\n"
+            f"{edit['first_frame_ms']:.0f} ms, its preview after {edit['first_ready_ms']:.0f} ms)"
+            + (
+                f"; drawn as the draw callback draws (the shells of meshes over "
+                f"{edit['inline_build_triangles']} triangles built on a worker thread, the surface built last "
+                f"drawn meanwhile), the slowest frame while an edit's shell was built took "
+                f"{edit['slowest_pending_call_ms']:.0f} ms (the one that installs it, uploading its batches; "
+                f"{edit['slowest_pending_call_python_ms']:.0f} ms less its draw calls), "
+                f"{edit['slowest_first_pending_call_ms']:.0f} ms while the first was"
+                if edit.get("inline_build_triangles")
+                else ""
+            )
+            + ".\n"
         )
     return out + "\nTargets (the issue's, medians):\n\n" + "\n".join(_target_line(doc)) + "\n"
 

@@ -216,6 +216,7 @@ def stats() -> dict:
         "entries": len(_state.entries),
         "rebuilds": _state.rebuilds,
         "background_builds": _state.background_builds,
+        "pending_builds": sum(e.building is not None for e in _state.entries.values()),
         "errors": len(_state.errors),
         "curved_builds": _state.curved_shells.builds,
         "curved_updates": _state.curved_shells.updates,
@@ -354,7 +355,7 @@ def _install(entry: _Entry, mat: bpy.types.Material, built: tuple, arrays: MeshA
     shell, curved = surface.shell, surface.curved
     entry.settings = settings_from_material(mat, surface)
     entry.debug_view = mat.pixel_displacement.debug_view
-    lo, hi = shell.position.min(axis=0), shell.position.max(axis=0)
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in shell.bounds)  # the positions' AABB, from the build
     if curved is not None:  # face polytopes reach a little past the shell's cap
         lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
     entry.corners = np.array(
