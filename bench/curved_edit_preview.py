@@ -18,12 +18,14 @@ target so that GPU time is negligible: what is timed is the Python side of the f
 As the 3D view's draw callback draws (``build_in_background``: the shells of big meshes built on the worker
 thread, render/scene_cache.py), redrawing every 1/60 s as a viewport that is being worked in would:
 
+* ``move_frame``: the frame after the object is moved (its shells are moved, not built);
 * ``first_drawn_background`` / ``first_curved_background``: from the first draw until the faceted stand-in,
   then the curved surface, is drawn; ``edit_to_updated_background``: from the draw after a second edit until
   the updated surface is drawn;
 * ``first_call_background`` / ``edit_call_background``: the draw call that hands the build over, and
-  ``longest_call_background``: the longest draw call while any of these builds ran (what the artist feels:
-  the draw never waits for a build, but shares the interpreter with it).
+  ``first_longest_call_background`` / ``edit_longest_call_background``: the longest draw call until the
+  build landed, the landing included (what the artist feels: the draw never waits for a build, but shares
+  the interpreter with it, and with the Automatic method's first profile of the map).
 
 Medians of ``--repeats`` (each repeat a fresh scene), wall-clock and CPU seconds of this process (CPU
 includes the worker's; the draw calls' CPU is not told apart).
@@ -184,6 +186,11 @@ def measure(segments: int) -> dict:
     assert cache.updates == 1, cache.stats()
     row["curved_update"] = (wall, cpu)
 
+    # A move of the edited object: its shells moved, not built (in place, also in the draw callback's way).
+    sphere.location.x += 0.05
+    _, wall, cpu = _frame(target, view_matrix, projection, in_background=True)
+    row["move_frame"] = (wall, cpu)
+
     # The draw callback's way: builds on the worker, the views redrawn while they run.
     co[near] *= 1.02
     mesh.vertices.foreach_set("co", co.reshape(-1))
@@ -192,7 +199,7 @@ def measure(segments: int) -> dict:
     assert scene_cache.stats()["curved_updates"] == 2, scene_cache.stats()
     row["edit_call_background"] = (calls[0], calls[0])
     row["edit_to_updated_background"] = (ends[-1], ends[-1])
-    longest = max(calls)
+    row["edit_longest_call_background"] = (max(calls), max(calls))
     sphere = build_scene(segments, 1)
     viewport.free_all()
     gpu_resources.trim()
@@ -204,8 +211,8 @@ def measure(segments: int) -> dict:
         target, view_matrix, projection, lambda e: e.surface.curved is not None and e.building is None
     )
     row["first_curved_background"] = (ends[-1] + more_ends[-1], ends[-1] + more_ends[-1])
-    longest = max(longest, *calls, *more)
-    row["longest_call_background"] = (longest, longest)
+    longest = max(*calls, *more)
+    row["first_longest_call_background"] = (longest, longest)
     target.free()
     return row
 

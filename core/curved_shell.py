@@ -99,6 +99,7 @@ class CurvedShell:
     chord_constant: np.ndarray  # (F,) sqrt(c) per unit length of displacement space
     bounds: tuple[tuple[float, float, float], tuple[float, float, float]]  # world AABB
     hull: np.ndarray  # (F, 8, 3) the polytopes' corners in displacement space (moved() places them)
+    corners: np.ndarray | None = None  # (n,) int32: the hull corner (face * 8 + corner) each vertex is
     # floor_triangles' answer, kept once asked (a replace() of the shell starts without it).
     _floors: np.ndarray | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
@@ -590,7 +591,7 @@ def build_curved_shell(
     _write_edge_bits(data, mesh)
     data[:F, 15] = edge_neighbours(mesh)
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
-    position, face_id, bounds = _placed(hull, mesh.kind, mesh.to_world)
+    position, face_id, bounds, corners = _placed(hull, mesh.kind, mesh.to_world)
     return CurvedShell(
         patches=mesh,
         face_data=face_data,
@@ -602,6 +603,7 @@ def build_curved_shell(
         chord_constant=chord,
         bounds=bounds,
         hull=hull,
+        corners=corners,
     )
 
 
@@ -731,7 +733,7 @@ def updated_curved_shell(
     data[:F, 15] = edge_neighbours(mesh)  # matched by position, which moved
     affine, chord, hull = previous.affine.copy(), previous.chord_constant.copy(), previous.hull.copy()
     affine[changed], chord[changed], hull[changed] = affine_sub, chord_sub, hull_sub
-    position, face_id, bounds = (
+    position, face_id, bounds, corners = (
         _placed_again(previous, changed, hull, M) if same_matrix else _placed(hull, mesh.kind, M)
     )
     return dataclasses.replace(
@@ -740,6 +742,7 @@ def updated_curved_shell(
         face_data=data.reshape(previous.face_data.shape).astype(np.float32),
         position=position,
         face_id=face_id,
+        corners=corners,
         disp_from_world=np.linalg.inv(M),
         affine=affine,
         chord_constant=chord,
@@ -753,10 +756,10 @@ def _placed_again(previous: CurvedShell, changed: np.ndarray, hull: np.ndarray, 
     moved: their triangles are placed and written over theirs when each keeps as many (else all again)."""
     kind = previous.patches.kind
     F = kind.shape[0]
-    position_sub, face_id_sub, _ = _placed(hull[changed], kind[changed], M)
+    position_sub, face_id_sub, _, corners_sub = _placed(hull[changed], kind[changed], M)
     counts = np.bincount(previous.face_id.astype(np.int64), minlength=F)
     counts_sub = np.bincount(face_id_sub.astype(np.int64), minlength=changed.size)
-    if not np.array_equal(counts[changed], counts_sub):
+    if previous.corners is None or not np.array_equal(counts[changed], counts_sub):
         return _placed(hull, kind, M)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     # Each changed face's vertex slots, in order: its start plus 0 .. count - 1.
@@ -764,22 +767,39 @@ def _placed_again(previous: CurvedShell, changed: np.ndarray, hull: np.ndarray, 
     slots = np.repeat(starts[changed], counts_sub) + offsets
     position = previous.position.copy()
     position[slots] = position_sub
-    return position, previous.face_id, _world_bounds(hull, M)
+    corners = previous.corners.copy()  # the subset's corners are numbered among its own faces
+    corners[slots] = changed[corners_sub // 8] * 8 + corners_sub % 8
+    return position, previous.face_id, _world_bounds(hull, M), corners
 
 
 def moved(shell: CurvedShell, matrix_world: np.ndarray) -> CurvedShell:
     """The same shell under another object matrix (displacement in object space: everything in
     displacement space stays, only the drawn polytopes and the world -> displacement map change)."""
     M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
-    position, face_id, bounds = _placed(shell.hull, shell.patches.kind, M)
-    return dataclasses.replace(
+    M0 = shell.patches.to_world
+    floors, corners = None, shell.corners
+    if corners is not None and np.linalg.det(M0[:3, :3]) * np.linalg.det(M[:3, :3]) > 0:
+        # Same handedness: every triangle keeps its winding and its place in the arrays, so only the hull's
+        # corners are placed again and each vertex reads its own (the positions _placed gives, bit for bit,
+        # at an eighth of its cost: no winding, no culling of empty triangles again).
+        hull_world = shell.hull @ M[:3, :3].T + M[:3, 3]
+        position = hull_world.reshape(-1, 3).astype(np.float32).take(corners, axis=0)
+        face_id, floors = shell.face_id, shell._floors
+        bounds = _world_bounds(shell.hull, M, hull_world)
+    else:
+        position, face_id, bounds, corners = _placed(shell.hull, shell.patches.kind, M)
+    out = dataclasses.replace(
         shell,
         patches=dataclasses.replace(shell.patches, to_world=M),
         position=position,
         face_id=face_id,
         bounds=bounds,
         disp_from_world=np.linalg.inv(M),
+        corners=corners,
     )
+    if floors is not None:  # the same triangles: the same floors
+        object.__setattr__(out, "_floors", floors)
+    return out
 
 
 _WOUND_TRIANGLES = np.concatenate(
@@ -796,7 +816,8 @@ def _nanmean_corners(hull: np.ndarray) -> np.ndarray:
 
 
 def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
-    """(triangle positions, face ids, world bounds) of the polytopes under M, wound outward."""
+    """(triangle positions, face ids, world bounds, hull corner of each vertex) of the polytopes under M,
+    wound outward."""
     F = hull.shape[0]
     hull_world = hull @ M[:3, :3].T + M[:3, 3]
     corner = _POLYTOPE_TRIANGLES
@@ -817,9 +838,10 @@ def _placed(hull: np.ndarray, kind: np.ndarray, M: np.ndarray):
     # Each kept triangle's corners as flat indices into the (F * 8) hull corners, swapped where inward.
     swapped = triangles + len(corner) * inward[faces, triangles]
     flat = (faces * 8)[:, None] + _WOUND_TRIANGLES[swapped]
-    position = hull_world.reshape(-1, 3).astype(np.float32).take(flat.reshape(-1), axis=0)
+    corners = flat.reshape(-1).astype(np.int32)
+    position = hull_world.reshape(-1, 3).astype(np.float32).take(corners, axis=0)
     face_id = np.repeat(faces, 3).astype(np.float32)
-    return position, face_id, _world_bounds(hull, M, hull_world, finite_corner)
+    return position, face_id, _world_bounds(hull, M, hull_world, finite_corner), corners
 
 
 def _world_bounds(

@@ -25,6 +25,10 @@ lost.  Triangles with no area or no UV area are dropped and counted.
 
 from __future__ import annotations
 
+import collections
+import dataclasses
+import hashlib
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +76,9 @@ class Shell:
     has_boundary: bool
     dropped_triangles: int
     id_offset: int
+    vertex_owner: (
+        np.ndarray
+    )  # (n,) int32: the kept triangle (index into tri_*) each emitted vertex belongs to
 
     @property
     def triangle_count(self) -> int:
@@ -223,13 +230,152 @@ def build_shell(
         map_tex_from_world=tex_from_world[map_rows],
         map_world_from_tex=world_from_tex[map_rows],
         uv_domain=domain,
-        bounds=(tuple(map(float, position.min(axis=0))), tuple(map(float, position.max(axis=0))))
-        if position.size
-        else ((0.0,) * 3, (0.0,) * 3),
+        bounds=_bounds(position) if position.size else ((0.0,) * 3, (0.0,) * 3),
         has_boundary=bool(boundary.any()),
         dropped_triangles=dropped,
         id_offset=id_offset,
+        vertex_owner=per_vertex_owner.astype(np.int32),
     )
+
+
+def moved(
+    shell: Shell,
+    matrix_from: np.ndarray,
+    matrix_to: np.ndarray,
+    *,
+    lock_to_object_scale: bool,
+    id_offset: int,
+) -> Shell | None:
+    """``shell`` (built under ``matrix_from``) under ``matrix_to`` and another id range, without rebuilding:
+    with the displacement locked to the object's scale every part of the build is affine in the object
+    matrix (positions, the maps' columns, the walls), so the shell moves with ``matrix_to @ matrix_from^-1``.
+    None where only a build gives it: world-space displacement (unit world normals), or a matrix that
+    mirrors where the other did not (the winding flips).  Always move from a shell that was built, not
+    from a moved one: float32 positions would drift move after move."""
+    M0 = np.asarray(matrix_from, dtype=np.float64).reshape(4, 4)
+    M1 = np.asarray(matrix_to, dtype=np.float64).reshape(4, 4)
+    same_place = np.array_equal(M0, M1)
+    if not lock_to_object_scale and not same_place:
+        return None
+    if np.linalg.det(M0[:3, :3]) * np.linalg.det(M1[:3, :3]) <= 0:
+        return None
+    if same_place and id_offset == shell.id_offset:
+        return shell
+    owner = shell.vertex_owner
+    if same_place:
+        world_from_tex, tex_from_world = shell.tri_world_from_tex, shell.tri_tex_from_world
+        map_world, map_tex, position = shell.map_world_from_tex, shell.map_tex_from_world, shell.position
+        bounds = shell.bounds
+    else:
+        delta = M1 @ np.linalg.inv(M0)
+        inverse = np.linalg.inv(delta)
+
+        # One matrix product each over every triangle's rows (a stacked (3, 3) @ (T, 3, 4) is a loop).
+        def world_side(rows: np.ndarray) -> np.ndarray:  # delta o (world <- tex)
+            count = rows.shape[0]
+            out = (delta[:3, :3] @ rows.transpose(1, 0, 2).reshape(3, -1)).reshape(3, count, 4)
+            out = np.ascontiguousarray(out.transpose(1, 0, 2))
+            out[:, :, 3] += delta[:3, 3]
+            return out
+
+        def tex_side(rows: np.ndarray) -> np.ndarray:  # (tex <- world) o delta^-1
+            out = (rows[:, :, :3].reshape(-1, 3) @ inverse[:3, :]).reshape(rows.shape)
+            out[:, :, 3] += rows[:, :, 3]
+            return out
+
+        world_from_tex, tex_from_world = (
+            world_side(shell.tri_world_from_tex),
+            tex_side(shell.tri_tex_from_world),
+        )
+        map_world, map_tex = world_side(shell.map_world_from_tex), tex_side(shell.map_tex_from_world)
+        position = (shell.position @ delta[:3, :3].T + delta[:3, 3]).astype(np.float32)
+        bounds = _bounds(position) if position.size else shell.bounds
+    return dataclasses.replace(
+        shell,
+        position=position,
+        tex_from_world=tex_from_world.astype(np.float32)[owner],
+        world_from_tex=world_from_tex.astype(np.float32)[owner],
+        tri_id=(shell.tri_map + id_offset).astype(np.float32)[owner],
+        tri_tex_from_world=tex_from_world,
+        tri_world_from_tex=world_from_tex,
+        map_tex_from_world=map_tex,
+        map_world_from_tex=map_world,
+        bounds=bounds,
+        id_offset=id_offset,
+    )
+
+
+class ShellCache:
+    """Faceted shells by what they are built from, each built once and moved (``moved``) for every object
+    on the same mesh content (linked duplicates) and every move of one: the key is the mesh content's hash
+    (the caller's, core/curved_shell.mesh_key), the displacement range and the lock; in world space (no
+    lock) the matrix is part of it.  ``shell_for`` answers (shell, key of its content): a moved shell's key
+    is the build's content hash with the placement, not a hash of its arrays.  Thread-safe: builds run
+    outside the lock (two threads building one key both build; the later is kept)."""
+
+    def __init__(self, kept: int = 16) -> None:
+        self.kept = kept
+        self._table: collections.OrderedDict[tuple, tuple[Shell, np.ndarray, str]] = collections.OrderedDict()
+        self._lock = threading.Lock()
+        self.builds = 0
+        self.moves = 0
+
+    def shell_for(
+        self,
+        mesh: MeshArrays,
+        mesh_key: str,
+        matrix_world: np.ndarray,
+        displacement_range: tuple[float, float],
+        *,
+        lock_to_object_scale: bool,
+        id_offset: int,
+        content_key,
+    ) -> tuple[Shell, str]:
+        """(the shell, its content key); ``content_key(shell)`` hashes a new build (records.shell_key)."""
+        M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
+        key = (
+            mesh_key,
+            tuple(map(float, displacement_range)),
+            bool(lock_to_object_scale),
+            None if lock_to_object_scale else M.tobytes(),
+        )
+        with self._lock:
+            known = self._table.get(key)
+            if known is not None:
+                self._table.move_to_end(key)
+        if known is not None:
+            built, built_matrix, built_key = known
+            shell = moved(
+                built, built_matrix, M, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset
+            )
+            if shell is not None:
+                self.moves += shell is not built
+                if shell is built:
+                    return shell, built_key
+                placement = hashlib.blake2b(M.tobytes() + str(id_offset).encode(), digest_size=8).hexdigest()
+                return shell, f"{built_key}@{placement}"
+        shell = build_shell(
+            mesh, M, displacement_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset
+        )
+        shell_key = content_key(shell)
+        with self._lock:
+            self.builds += 1
+            self._table[key] = (shell, M, shell_key)
+            self._table.move_to_end(key)
+            while len(self._table) > self.kept:
+                self._table.popitem(last=False)
+        return shell, shell_key
+
+    def clear(self) -> None:
+        with self._lock:
+            self._table.clear()
+
+
+def _bounds(position: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The AABB of (n, 3) points, a column at a time (a reduction over axis 0 of a 3-wide array runs
+    twenty times slower)."""
+    columns = [position[:, c] for c in range(3)]
+    return tuple(float(c.min()) for c in columns), tuple(float(c.max()) for c in columns)
 
 
 def _inverse3(a: np.ndarray) -> np.ndarray:

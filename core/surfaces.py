@@ -20,7 +20,7 @@ from . import curved_shell
 from .curved_shell import curved_shell_for
 from .heightfield import HeightField
 from .records import Problem, Surface, albedo_key, curved_key, height_key, shell_key
-from .shell import MeshArrays, build_shell
+from .shell import MeshArrays, ShellCache, build_shell
 
 NO_TRIANGLES = "No triangle has both area and UV area."
 
@@ -46,6 +46,7 @@ def build_surface(
     curved_cache: curved_shell.CurvedShellCache | None = None,
     curved_previous: MeshArrays | None = None,
     on_faceted=None,
+    shell_cache: ShellCache | None = None,
 ) -> tuple[Surface | None, list[Problem]]:
     """The Surface of ``mesh`` under ``matrix_world`` displaced by ``field`` ((h - midlevel) * scale).
 
@@ -59,12 +60,27 @@ def build_surface(
     last built from, lets it rebuild only the faces an edit changed.  ``on_faceted``: called with
     (Surface, problems) of the faceted model once its shell is built, before the curved shell (the
     viewport draws it while a big mesh's curved shell is still being built on the worker thread).
+    ``shell_cache``: where the faceted shell comes from, built once per mesh content and moved for every
+    other object and matrix (core/shell.ShellCache).
     """
     matrix_world = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
     d_range = field.displacement_range(midlevel, scale)
-    shell = build_shell(
-        mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset
-    )
+    if shell_cache is not None:
+        mesh_key = curved_cache.key_of(mesh) if curved_cache is not None else curved_shell.mesh_key(mesh)
+        shell, shell_key_ = shell_cache.shell_for(
+            mesh,
+            mesh_key,
+            matrix_world,
+            d_range,
+            lock_to_object_scale=lock_to_object_scale,
+            id_offset=id_offset,
+            content_key=shell_key,
+        )
+    else:
+        shell = build_shell(
+            mesh, matrix_world, d_range, lock_to_object_scale=lock_to_object_scale, id_offset=id_offset
+        )
+        shell_key_ = None
     problems = [dropped_triangles_problem(shell.dropped_triangles)] if shell.dropped_triangles else []
     if shell.triangle_count == 0:
         return None, [*problems, Problem("ERROR", NO_TRIANGLES)]
@@ -74,7 +90,7 @@ def build_surface(
         shell=shell,
         field=field,
         base_z=field.z_of_displacement(0.0, midlevel, scale),
-        shell_key=shell_key(shell),
+        shell_key=shell_key_ or shell_key(shell),
         height_key=field_key,
         albedo=albedo,
         albedo_key=albedo_key(albedo) if albedo_key_ is None else albedo_key_,

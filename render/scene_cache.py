@@ -34,7 +34,7 @@ from ..core.curved_shell import CurvedShellCache
 from ..core.heightfield import HeightField
 from ..core.log import ERROR, Entry, Log
 from ..core.records import MethodSettings, Surface
-from ..core.shell import MeshArrays
+from ..core.shell import MeshArrays, ShellCache
 from ..core.surfaces import build_surface
 from . import background, scene_reading
 
@@ -68,7 +68,8 @@ _ID_LIMIT = 1 << 23
 # In the 3D view, meshes of more triangles than this have their shells built on the worker thread (the
 # faceted and curved shells take about 25 us of CPU per triangle: ~25 ms here, ~1.5 s at 65k); the
 # surface built last is drawn meanwhile (the faceted model the first time, once its shell is ready).
-# Offscreen draws (bakes, tests, benchmarks) build in place and draw the surface they were asked for.
+# A move is done in place (the shells are moved, not built).  Offscreen draws (bakes, tests, benchmarks)
+# build in place and draw the surface they were asked for.
 INLINE_BUILD_TRIANGLES = 1024
 
 
@@ -158,6 +159,7 @@ class _State:
         self.rebuilds = 0  # entries rebuilt (any part), for tests and the benchmark
         # Curved shells by mesh content, field and settings, shared by the entries (linked duplicates).
         self.curved_shells = CurvedShellCache()
+        self.shells = ShellCache()  # the faceted shells likewise: built once per mesh, moved per object
         self.background_builds = 0  # surfaces handed to the worker (tests, the benchmark)
 
 
@@ -220,6 +222,8 @@ def stats() -> dict:
         "errors": len(_state.errors),
         "curved_builds": _state.curved_shells.builds,
         "curved_updates": _state.curved_shells.updates,
+        "faceted_builds": _state.shells.builds,
+        "faceted_moves": _state.shells.moves,
     }
 
 
@@ -319,7 +323,7 @@ def _surface_builder(entry: _Entry, settings_pg, on_faceted=None):
     lock = src.object_space and settings_pg.lock_to_object_scale
     # One curved build per mesh content (shared with every entry on the same mesh, map and settings); a
     # move only places it again, an edit that keeps the faces rebuilds only those that changed.
-    _state.curved_shells.kept = max(16, 2 * len(_state.entries))
+    _state.curved_shells.kept = _state.shells.kept = max(16, 2 * len(_state.entries))
     arguments = dict(
         name=entry.where,
         mesh=entry.arrays,
@@ -333,6 +337,7 @@ def _surface_builder(entry: _Entry, settings_pg, on_faceted=None):
         albedo_key_=entry.albedo_key,
         curved_cache=_state.curved_shells,
         curved_previous=entry.built_arrays,
+        shell_cache=_state.shells,
         on_faceted=on_faceted,
     )
     return lambda: build_surface(**arguments)
@@ -427,6 +432,17 @@ def _update_entry(
     obj_eval = obj.evaluated_get(depsgraph)
     pg = mat.pixel_displacement
     rebuild_shell = entry.transform_dirty
+    # A move of a surface built in full: its shells come from the caches, moved (core/shell.moved,
+    # curved_shell.moved: tens of ms at 32k faces), so it is done here even for big meshes, without lag.
+    moved_only = (
+        entry.transform_dirty
+        and not (entry.geometry_dirty or entry.source_dirty)
+        and entry.surface is not None
+        and entry.building is None
+        and entry.src is not None
+        and entry.src.object_space
+        and pg.lock_to_object_scale
+    )
     if entry.source_dirty:
         entry.problems = []
         src = scene_reading.read_height_source(mat)
@@ -465,7 +481,7 @@ def _update_entry(
         _cancel_build(entry)
         entry.surface = entry.corners = None
         return
-    if in_background and len(entry.arrays.tri_loops) > INLINE_BUILD_TRIANGLES:
+    if in_background and not moved_only and len(entry.arrays.tri_loops) > INLINE_BUILD_TRIANGLES:
         _start_build(entry, pg)  # the surface drawn until it lands: the one built last
         return
     _cancel_build(entry)

@@ -246,3 +246,30 @@ def test_a_file_load_and_unregister_drop_a_running_build(scene, addon, monkeypat
     assert job.done.wait(300) and job.outcome == "dropped"
     assert isinstance(job, background.Job)
     target.free()
+
+
+def test_a_move_is_drawn_at_once_from_the_moved_shells(scene):
+    sphere, mat = big_sphere()
+    view, depsgraph = view_for(make_camera())
+    target = offscreen_target()
+    _draw(view, depsgraph, target)
+    scene_cache.wait_for_builds(300)
+    _draw(view, depsgraph, target)
+    before = scene_cache.stats()
+    sphere.location.x += 0.2
+    sphere.rotation_euler.z += 0.3
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    depsgraph.update()
+    target.free()
+    target = offscreen_target()
+    assert _draw(view, depsgraph, target) == 1
+    entry = _entry()
+    assert entry.building is None, "a move is not handed to the worker"
+    after = scene_cache.stats()
+    assert after["faceted_moves"] == before["faceted_moves"] + 1
+    assert (after["faceted_builds"], after["curved_builds"]) == (
+        before["faceted_builds"],
+        before["curved_builds"],
+    )
+    _assert_drawn_as_built_in_place(target, view, depsgraph, mat)
+    target.free()

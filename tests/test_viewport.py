@@ -350,6 +350,7 @@ def test_linked_duplicates_share_one_curved_build_and_an_edit_rebuilds_only_its_
     entries = [e for e in scene_cache._state.entries.values() if e.surface is not None]
     assert len(entries) == 10
     assert scene_cache.stats()["curved_builds"] == 1
+    assert scene_cache.stats()["faceted_builds"] == 1, "one faceted shell, moved for the others"
     assert len({id(e.surface.curved.face_data) for e in entries}) == 1, "one face texture's data"
     assert len({e.surface.curved_key for e in entries}) == 10, "each object's polytopes placed apart"
     # An edit that keeps the topology: a few vertices pushed out.
