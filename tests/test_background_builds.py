@@ -14,17 +14,14 @@ import threading
 import time
 
 import bpy
-import numpy as np
 import pytest
 from pixel_displacement.render import (
     background,
-    offscreen,
     panel_messages,
     scene_cache,
-    scene_reading,
     viewport,
 )
-from test_viewport import H, W, make_camera, make_scene, offscreen_target, read_color, view_for
+from test_viewport import H, W, assert_drawn_as_rendered, make_camera, make_scene, offscreen_target, view_for
 
 # The draw that hands a build to the worker does the mesh read and the hand-over only: under this share of
 # the build's own duration (the build it no longer waits for is all of it).
@@ -70,16 +67,14 @@ def _panel_says_building(obj, mat) -> bool:
 
 
 def _assert_drawn_as_built_in_place(target, view, depsgraph, mat) -> None:
-    got = read_color(target)
-    read = scene_reading.read_surfaces(depsgraph)  # built afresh, without the viewport's cache
-    expected = offscreen.render(
-        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
-    )
-    mask = got[..., 3] > 0
-    assert mask.sum() > 0.05 * W * H
-    assert np.mean(mask != expected.mask) < 0.002
-    both = mask & expected.mask
-    assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
+    assert_drawn_as_rendered(target, view, depsgraph, mat, min_cover=0.05)
+
+
+def _built(view, depsgraph, target) -> None:
+    """Draw until the surface is built and drawn (the first draw hands it to the worker)."""
+    _draw(view, depsgraph, target)
+    scene_cache.wait_for_builds(300)
+    assert _draw(view, depsgraph, target) == 1
 
 
 class _Gate:
@@ -146,9 +141,7 @@ def test_an_edit_draws_the_last_surface_until_its_update_lands(scene):
     sphere, mat = big_sphere()
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
-    _draw(view, depsgraph, target)
-    scene_cache.wait_for_builds(300)
-    assert _draw(view, depsgraph, target) == 1
+    _built(view, depsgraph, target)
     entry = _entry()
     before = entry.surface
     for v in sphere.data.vertices[40:44]:
@@ -174,9 +167,7 @@ def test_the_latest_edit_wins(scene, monkeypatch):
     sphere, mat = big_sphere()
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
-    _draw(view, depsgraph, target)
-    scene_cache.wait_for_builds(300)
-    _draw(view, depsgraph, target)
+    _built(view, depsgraph, target)
     jobs = []
     with _Gate(monkeypatch) as gate:
         for scale in (1.05, 1.1):
@@ -252,9 +243,7 @@ def test_a_move_is_drawn_at_once_from_the_moved_shells(scene):
     sphere, mat = big_sphere()
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
-    _draw(view, depsgraph, target)
-    scene_cache.wait_for_builds(300)
-    _draw(view, depsgraph, target)
+    _built(view, depsgraph, target)
     before = scene_cache.stats()
     sphere.location.x += 0.2
     sphere.rotation_euler.z += 0.3

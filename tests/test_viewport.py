@@ -61,6 +61,24 @@ def make_scene(name: str = "Plane", *, image_size: int = 64, location=(0.0, 0.0,
     return obj, mat, image
 
 
+def assert_drawn_as_rendered(target, view, depsgraph, mat, *, min_cover: float = 0.0, colours: bool = True):
+    """What the viewport drew into ``target`` is what offscreen.render draws from the scene's surfaces read
+    afresh, without the viewport's caches: the same coverage (0.2% of the pixels may differ: edge pixels)
+    and, with ``colours``, the same colours where both cover (1e-4: one code path)."""
+    got = read_color(target)
+    read = scene_reading.read_surfaces(depsgraph)
+    expected = offscreen.render(
+        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
+    )
+    mask = got[..., 3] > 0
+    assert mask.sum() > min_cover * W * H
+    assert np.mean(mask != expected.mask) < 0.002
+    if colours:
+        both = mask & expected.mask
+        assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
+    return read
+
+
 def make_camera(ortho: bool = False):
     cam_data = bpy.data.cameras.new("Cam")
     if ortho:
@@ -290,17 +308,8 @@ def test_a_smooth_sphere_draws_with_the_curved_march(scene):
     view, depsgraph = view_for(make_camera())
     target = offscreen_target()
     assert viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target) == 1
-    got = read_color(target)
-    read = scene_reading.read_surfaces(depsgraph)
+    read = assert_drawn_as_rendered(target, view, depsgraph, mat, min_cover=0.1)
     assert read.surfaces[0].curved is not None, "a smooth sphere needs Blender's curved surface"
-    expected = offscreen.render(
-        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
-    )
-    mask = got[..., 3] > 0
-    assert mask.sum() > 0.1 * W * H
-    assert np.mean(mask != expected.mask) < 0.002
-    both = mask & expected.mask
-    assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
     target.free()
 
 
@@ -325,12 +334,7 @@ def test_moving_a_curved_object_places_its_polytopes_without_rebuilding_them(sce
     )
     assert after is not first and after.face_data is first.face_data  # placed again, not rebuilt
     assert after.bounds[0][0] == pytest.approx(first.bounds[0][0] + 0.3, abs=1e-6)
-    read = scene_reading.read_surfaces(depsgraph)
-    got = read_color(target)
-    expected = offscreen.render(
-        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
-    )
-    assert np.mean((got[..., 3] > 0) != expected.mask) < 0.002
+    assert_drawn_as_rendered(target, view, depsgraph, mat, colours=False)
     target.free()
 
 
@@ -364,13 +368,5 @@ def test_linked_duplicates_share_one_curved_build_and_an_edit_rebuilds_only_its_
     viewport.draw_view(view.view_matrix, view.projection, (W, H), depsgraph, target=target)
     stats = scene_cache.stats()
     assert (stats["curved_builds"], stats["curved_updates"]) == (1, 1)
-    got = read_color(target)
-    read = scene_reading.read_surfaces(depsgraph)  # built afresh, without the viewport's cache
-    expected = offscreen.render(
-        read.surfaces, view, scene_cache.settings_from_material(mat, read.surfaces[0])
-    )
-    mask = got[..., 3] > 0
-    assert np.mean(mask != expected.mask) < 0.002
-    both = mask & expected.mask
-    assert np.max(np.abs(got[both, :3] - expected.color[both])) < 1e-4
+    assert_drawn_as_rendered(target, view, depsgraph, mat)
     target.free()
