@@ -470,8 +470,9 @@ def table(doc: dict) -> str:
             f"\nEdit: a smooth sphere of {edit['faces']} faces, one row of vertices moved between frames "
             f"({edit['edits']} edits, medians): the frame after the edit {edit['edit_frame_ms_median']:.0f} ms"
             + (
-                f" ({edit['edit_frame_python_ms_median']:.0f} ms less its draw calls; after Blender's own "
-                f"update of the edited mesh, {edit['edit_depsgraph_ms_median']:.0f} ms)"
+                f" ({edit['edit_frame_python_ms_median']:.0f} ms less its draw calls; Blender's own evaluation "
+                f"of the edited mesh included: it runs when the draw reads the mesh, "
+                f"{edit['edit_depsgraph_ms_median']:.1f} ms were spent in evaluated_depsgraph_get before it)"
                 if "edit_depsgraph_ms_median" in edit
                 else ""
             )
@@ -494,6 +495,7 @@ def table(doc: dict) -> str:
 
 
 def update_readme(path: Path, doc: dict, source: str) -> None:
+    pkgroot.ensure()  # --readme-only measures nothing and has not set the package up
     from pixel_displacement.bench import readme_section
 
     body = (
