@@ -17,7 +17,7 @@ glTF-Blender-IO keeps its data classes in ``io/com/``:
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -96,6 +96,20 @@ class MethodSettings:
     automatic: bool = False
     error_target: float = 0.05  # texels (p99)
     chosen_by: str = ""
+
+    def __hash__(self) -> int:
+        # Settings key every per-draw cache (several lookups per object per frame): the dataclass's hash
+        # of its 22 fields each time was a tenth of a frame's Python on ten objects.  Kept once computed.
+        known = self.__dict__.get("_hash")
+        if known is None:
+            known = hash(tuple(getattr(self, f.name) for f in fields(self)))
+            object.__setattr__(self, "_hash", known)
+        return known
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_hash", None)  # string hashes differ between processes: a copy computes its own
+        return state
 
     @property
     def uses_interval(self) -> bool:

@@ -118,6 +118,19 @@ def height_resources(field_: HeightField, key: str, maps: tuple[str, ...] = ()) 
     return res
 
 
+# id(shader) -> (the shader, the vertex inputs its compiled program reads): kept with the shader itself, so
+# the id cannot be reused while the entry stands (callers pass one shader_key for many permutations).
+_attributes: dict[int, tuple[gpu.types.GPUShader, frozenset]] = {}
+
+
+def _active_attributes(shader: gpu.types.GPUShader) -> frozenset:
+    """The inputs the compiled shader kept (asked once per shader, not once per draw)."""
+    known = _attributes.get(id(shader))
+    if known is None or known[0] is not shader:
+        known = _attributes[id(shader)] = (shader, frozenset(name for name, _type in shader.attrs_info_get()))
+    return known[1]
+
+
 def shell_batch(
     shell: Shell, key_: str, shader: gpu.types.GPUShader, shader_key: str, floor: bool = True
 ) -> gpu.types.GPUBatch:
@@ -126,7 +139,7 @@ def shell_batch(
     # The GLSL compiler drops inputs a permutation never reads (the lean march
     # pass without intervals never reads tri_id), and batch_for_shader rejects
     # attributes the shader lacks: fill only the active ones, keyed by that set.
-    active = frozenset(name for name, _type in shader.attrs_info_get())
+    active = _active_attributes(shader)
     key = (key_, shader_key, active, floor)
     batch = _batches.get(key)
     if batch is None:
@@ -154,7 +167,7 @@ def curved_batch(
 ) -> gpu.types.GPUBatch:
     """The face polytopes of a CurvedShell (core/curved_shell.py) for one shader; without ``floors``, the
     polytopes' floor triangles left out (curved_shell.floor_triangles)."""
-    active = frozenset(name for name, _type in shader.attrs_info_get())
+    active = _active_attributes(shader)
     key = (key_, shader_key, active, floors)
     batch = _batches.get(key)
     if batch is None:
@@ -201,4 +214,5 @@ def free_all() -> None:
     _batches.clear()
     _textures.clear()
     _used.clear()
+    _attributes.clear()
     shaders.free_all()

@@ -10,6 +10,7 @@ the viewport and the benchmark all draw through ``draw_interval_pass`` and
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass, field
 
 import gpu
@@ -80,21 +81,51 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
     surface's shell box, in float64.  Nothing the draw shows lies before that depth, and an origin near the
     surface keeps its float32 texture-space coordinates small, whatever the clip range or camera distance."""
     rays = frame.rays
-    lo, hi = (np.asarray(b, dtype=np.float64) for b in surface.shell.bounds)
-    curved = getattr(surface, "curved", None)  # a curved surface's face polytopes (issue 12) count too
-    if curved is not None:
-        lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
-    # The box's nearest view depth: its centre's depth less the half extents along the view axis.
-    axis = frame.view[2, :3]  # view depth is -(axis . x + view[2, 3])
-    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
-    nearest = -(axis @ centre + frame.view[2, 3]) - np.abs(axis) @ half
-    start = float(nearest) - RAY_START_MARGIN * float(np.linalg.norm(hi - lo))
+    (cx, cy, cz), (hx, hy, hz), diagonal = _box(surface)
+    # The box's nearest view depth: its centre's depth less the half extents along the view axis (view
+    # depth is -(axis . x + view[2, 3])); in Python floats: a handful of numpy calls cost more per object.
+    ax, ay, az, aw = frame.view[2].tolist()
+    nearest = -(ax * cx + ay * cy + az * cz + aw) - (abs(ax) * hx + abs(ay) * hy + abs(az) * hz)
+    start = nearest - RAY_START_MARGIN * diagonal
     rows = np.zeros((6, 4))
     rows[:, :3] = rays.rows() if frame.ray_rows is None else frame.ray_rows
     if start > rays.start_depth:
         rows[:3, :3] += (start - rays.start_depth) * rows[3:, :3]  # unit view depth: t is the depth travelled
         rows[0, 3] = start - rays.near_depth  # the shaders still start rays on the near plane (near_point)
     return rows
+
+
+# What a surface's draws need that no view changes, kept by the surface's keys (views come and go, the
+# surfaces stay): its box's centre, half extents and diagonal, and its words of the uniform block.
+_STATIC_KEPT = 4096
+_boxes: collections.OrderedDict = collections.OrderedDict()
+_static_words: collections.OrderedDict = collections.OrderedDict()
+
+
+def _kept(table: collections.OrderedDict, key, make):
+    value = table.get(key)
+    if value is None:
+        value = table[key] = make()
+        if len(table) > _STATIC_KEPT:
+            table.popitem(last=False)
+    return value
+
+
+def _box(surface: Surface) -> tuple[tuple, tuple, float]:
+    """(centre, half extents, diagonal) of the surface's shell box, its curved polytopes included."""
+
+    def make():
+        lo, hi = (np.asarray(b, dtype=np.float64) for b in surface.shell.bounds)
+        curved = getattr(surface, "curved", None)  # a curved surface's face polytopes (issue 12) count too
+        if curved is not None:
+            lo, hi = np.minimum(lo, curved.bounds[0]), np.maximum(hi, curved.bounds[1])
+        return (
+            tuple(((lo + hi) / 2.0).tolist()),
+            tuple(((hi - lo) / 2.0).tolist()),
+            float(np.linalg.norm(hi - lo)),
+        )
+
+    return _kept(_boxes, (surface.shell_key, surface.curved_key), make)
 
 
 def _flags(settings: MethodSettings, surface: Surface, albedo: bool) -> int:
@@ -180,13 +211,40 @@ def block_words(
 ) -> np.ndarray:
     """One draw's uniform block as int32 words: what shaders.pack_params makes of all its parameters."""
     words = _common_words(frame, settings, tuple(ndc_scale)).copy()
-    _put(words, "uv_domain", surface.shell.uv_domain)
-    _put(words, "base_z", float(surface.base_z))
-    _put(words, "map_params", map_params)
-    _put(words, "flags", _flags(settings, surface, albedo))
-    _put(words, "wrap", WRAP_CODES[surface.field.wrap])
+    where, values = _surface_words(settings, surface, albedo, tuple(map_params), words.size)
+    words[where] = values
     _put(words, "ray", surface_ray_rows(frame, surface))
     return words
+
+
+def _surface_words(settings: MethodSettings, surface: Surface, albedo: bool, map_params, size: int):
+    """(word indices, int32 words) of a surface's parameters no view changes, written once per surface."""
+
+    def make():
+        scratch = np.zeros(size, dtype=np.int32)
+        _put(scratch, "uv_domain", surface.shell.uv_domain)
+        _put(scratch, "base_z", float(surface.base_z))
+        _put(scratch, "map_params", map_params)
+        _put(scratch, "flags", _flags(settings, surface, albedo))
+        _put(scratch, "wrap", WRAP_CODES[surface.field.wrap])
+        where = np.concatenate(
+            [
+                np.arange(_OFFSETS[name][0], _OFFSETS[name][0] + _OFFSETS[name][1])
+                for name in ("uv_domain", "base_z", "map_params", "flags", "wrap")
+            ]
+        )
+        return where, scratch[where]
+
+    key = (
+        settings,
+        albedo,
+        map_params,
+        surface.shell_key,
+        surface.height_key,
+        surface.base_z,
+        surface.wrap_domain,
+    )
+    return _kept(_static_words, key, make)
 
 
 def _bind_common(
