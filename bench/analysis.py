@@ -171,20 +171,27 @@ SAMPLE_COST_FAMILIES = {
 
 
 def sample_costs(doc: dict, target: str = "loose") -> dict[str, float]:
-    """Each cost-model key's time per fetch relative to POM's: per scene, the family's cheapest setting at
-    `target` (equal_error), ratio_to_pom / (its fetches / POM's); the median over the scenes.  What
+    """Each cost-model key's time per fetch beyond the plain draw, relative to POM's: per scene, the family's
+    cheapest setting at `target` (equal_error), ((its time - plain) / its fetches) / ((POM's time - plain) /
+    POM's fetches), from ratio_to_plain and ratio_to_pom; the median over the scenes.  The plain draw (the
+    mesh shaded with no search) is what every search pays alike, so the weight is what one more sample
+    costs (render/cost_calibration.py measures the same on the user's GPU).  What
     core/method_choice.SAMPLE_COST states for the machine that ran the sweep."""
     out: dict[str, float] = {}
     for key, family in SAMPLE_COST_FAMILIES.items():
-        per_scene = [
-            r["ratio_to_pom"] / (r["fetches_per_pixel"] / r["pom_fetches_per_pixel"])
-            for r in doc.get("equal_error", [])
-            if r["family"] == family
-            and r["target"] == target
-            and r.get("ratio_to_pom")
-            and r.get("fetches_per_pixel")
-            and r.get("pom_fetches_per_pixel")
-        ]
+        per_scene = []
+        for r in doc.get("equal_error", []):
+            if r["family"] != family or r["target"] != target:
+                continue
+            if not (r.get("ratio_to_pom") and r.get("ratio_to_plain") and r.get("fetches_per_pixel")):
+                continue
+            if not r.get("pom_fetches_per_pixel"):
+                continue
+            pom_over_plain = r["ratio_to_plain"] / r["ratio_to_pom"]
+            if r["ratio_to_plain"] <= 1.0 or pom_over_plain <= 1.0:
+                continue  # no time beyond the plain draw to share out (noise)
+            mine = (r["ratio_to_plain"] - 1.0) / r["fetches_per_pixel"]
+            per_scene.append(mine / ((pom_over_plain - 1.0) / r["pom_fetches_per_pixel"]))
         if per_scene:
             out[key] = statistics.median(per_scene)
     return out

@@ -64,18 +64,54 @@ WRONG_TEXELS = 1.0
 WRONG_BUDGET_STRICT = 0.0005
 WRONG_BUDGET_LOOSE = 0.005
 LOOSE_TARGET = 0.5
-# Cost per height sample relative to one POM layer: each family's frame time per fetch over POM's, per
-# scene at loose accuracy, the median over the quick sweep's scenes (bench/analysis.sample_costs on
+# Cost per height sample relative to one POM layer: each family's frame time beyond the plain draw (the
+# mesh shaded with no search, which every candidate pays alike) per fetch, over POM's, per scene at loose
+# accuracy, the median over the quick sweep's scenes (bench/analysis.sample_costs on
 # bench/results/quick.json, llvmpipe; tests/test_bench_tools.py holds these to the committed sweep).  An
 # exact walk's sample carries its cell-edge and pyramid bookkeeping, the interval grid's also pass 1's.
-# (Before issue 27's two-loop walks: 2.3 and 1.85 for the exact walks.)
+# Whole frames per fetch (the plain draw left in) gave 0.9, 1.38, 1.03 and 1.09: the share every
+# candidate pays, counted in both sides of each ratio, pulled them all towards 1 and understated what an
+# exact walk's sample costs; with the plain draw taken off (1.1, 2.46, 1.62, 1.86 from the sweep of then)
+# the quick sweep drew 5% (loose) and 6.5% (strict) faster, every target still met (same hour, llvmpipe).
+# Taken off, the medians move more between sweeps (the cell walk's by 40% from that sweep to this one).
+# render/cost_calibration.py measures the same on the user's GPU.
 SAMPLE_COST = {
     "POM": 1.0,
-    "SECANT": 0.9,
-    "EXACT": 1.38,
-    "EXACT_CELLS": 1.03,
-    "MAXMIP": 1.09,
+    "SECANT": 1.14,
+    "EXACT": 2.96,
+    "EXACT_CELLS": 2.26,
+    "MAXMIP": 2.05,
 }  # keys: Candidate.method_id
+BUILT_IN_COSTS = "built in (llvmpipe, bench/results/quick.json)"
+# The weights choose() uses: SAMPLE_COST, or what render/cost_calibration.py measured on this GPU and
+# driver: (costs, where they come from), replaced whole, so a reader on another thread never sees half
+# of a change.
+_sample_costs: tuple[dict[str, float], str] = (dict(SAMPLE_COST), BUILT_IN_COSTS)
+
+
+def sample_costs() -> dict[str, float]:
+    """The per-sample weights in use (a copy), keyed like SAMPLE_COST."""
+    return dict(_sample_costs[0])
+
+
+def sample_costs_source() -> str:
+    """Where the weights in use come from: BUILT_IN_COSTS or the calibration's description."""
+    return _sample_costs[1]
+
+
+def use_sample_costs(costs: Mapping[str, float] | None, source: str = "") -> None:
+    """Weigh candidates with ``costs`` (every SAMPLE_COST key, positive and finite) from now on; None: the
+    built-in SAMPLE_COST again.  Raises ValueError for weights that cannot be used."""
+    global _sample_costs
+    if costs is None:
+        _sample_costs = (dict(SAMPLE_COST), BUILT_IN_COSTS)
+        return
+    checked = {key: float(costs[key]) for key in SAMPLE_COST if key in costs}
+    if set(checked) != set(SAMPLE_COST) or not all(np.isfinite(v) and v > 0.0 for v in checked.values()):
+        raise ValueError(f"sample costs need every one of {sorted(SAMPLE_COST)}, positive: {dict(costs)}")
+    _sample_costs = (checked, source or "calibrated")
+
+
 # Pass 1 bounds blocks of 4 x 4 pixels (the default block); a block's beam is 4 pixels' footprint wide,
 # 2**level cells: the profile keeps the exact default's cost for each of these levels.
 BLOCK_SIDE = 4
@@ -699,7 +735,7 @@ def choose(parts: list[tuple], target: float) -> Choice:
     profile and view_travels' output); the budgets hold over all their pixels together.  Each pixel's
     figures are the profile's, interpolated in log2 travel between the rungs around it; the pixels are
     first summed into per-rung weights, so a frame costs a few small array operations per candidate.
-    Costs are weighed in POM layers (SAMPLE_COST).
+    Costs are weighed in POM layers (sample_costs(): SAMPLE_COST, or a calibration measured on this GPU).
     """
     total = float(sum(part[2].sum() for part in parts))
     if total <= 0.0:  # the view shows none of it (or the model cannot tell what): nothing to save on
@@ -732,9 +768,10 @@ def choose(parts: list[tuple], target: float) -> Choice:
     walks = [(EXACT, interval_samples), (EXACT_MAXMIP, maxmip_samples)]
     if beyond_share == 0.0:
         walks.append((EXACT_CELLS, cells_samples))
-    method_id, exact_samples = min(walks, key=lambda walk: walk[1] * SAMPLE_COST[walk[0]])
+    costs = _sample_costs[0]  # one read: a calibration applied meanwhile changes the next choice
+    method_id, exact_samples = min(walks, key=lambda walk: walk[1] * costs[walk[0]])
     exact_candidate = Candidate(method_id)
-    exact_cost = exact_samples * SAMPLE_COST[method_id]
+    exact_cost = exact_samples * costs[method_id]
     best = Choice(exact_candidate, 0.0, exact_samples, exact_samples, p50, p99)
     if beyond_share > EXCEED_BUDGET:
         return best
@@ -742,7 +779,7 @@ def choose(parts: list[tuple], target: float) -> Choice:
     samples = mean_over_pixels(lambda p: p.samples)
     over = mean_over_pixels(lambda p: p.exceed(target))
     wrong = mean_over_pixels(lambda p: p.exceed(max(WRONG_TEXELS, target)))
-    unit = np.array([SAMPLE_COST[c.method_id] for c in CANDIDATES])
+    unit = np.array([costs[c.method_id] for c in CANDIDATES])
     cost = np.where((over <= EXCEED_BUDGET) & (wrong <= wrong_budget), samples * unit, np.inf)
     c = int(np.argmin(cost))
     if cost[c] < exact_cost:

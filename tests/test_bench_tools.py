@@ -286,13 +286,15 @@ def test_the_automatic_methods_target_check_names_the_scenes_it_misses():
     assert not analysis.automatic_target_checks([], "AUTO")[0]["met"]  # nothing asked: nothing shown
 
 
-def test_sample_costs_are_each_familys_time_per_fetch_over_poms():
-    def row(scene, family, ratio, fetches, target="loose"):
+def test_sample_costs_are_each_familys_time_per_fetch_beyond_the_plain_draw_over_poms():
+    # POM takes 2x the plain draw for 10 fetches: 0.1 plain-draws per fetch beyond it.
+    def row(scene, family, ratio_to_pom, fetches, target="loose"):
         return {
             "scene": scene,
             "target": target,
             "family": family,
-            "ratio_to_pom": ratio,
+            "ratio_to_pom": ratio_to_pom,
+            "ratio_to_plain": None if ratio_to_pom is None else 2.0 * ratio_to_pom,
             "fetches_per_pixel": fetches,
             "pom_fetches_per_pixel": 10.0,
         }
@@ -300,21 +302,22 @@ def test_sample_costs_are_each_familys_time_per_fetch_over_poms():
     doc = {
         "equal_error": [
             row("a", "POM", 1.0, 10.0),
-            row("a", analysis.EXACT_DEFAULT_FAMILY, 3.0, 10.0),  # 3x the time for as many fetches
-            row(
-                "b", analysis.EXACT_DEFAULT_FAMILY, 2.0, 5.0
-            ),  # 2x the time for half the fetches: 4 per fetch
+            row("a", analysis.EXACT_DEFAULT_FAMILY, 2.0, 10.0),  # 3 plain-draws beyond it for 10 fetches: 3x
+            row("b", analysis.EXACT_DEFAULT_FAMILY, 1.5, 5.0),  # 2 beyond for 5 fetches: 4x
             row("c", analysis.EXACT_DEFAULT_FAMILY, 9.0, 1.0, target="strict"),  # another target
             row("a", analysis.MAXMIP_FAMILY, None, 5.0),  # POM did not reach it: no ratio
+            row("d", "SECANT", 0.4, 5.0),  # faster than the plain draw (0.8x): noise, left out
         ]
     }
     costs = analysis.sample_costs(doc)
-    assert costs == {"POM": 1.0, "EXACT": 3.5}
+    assert costs == pytest.approx({"POM": 1.0, "EXACT": 3.5})
 
 
 def test_the_automatic_methods_sample_costs_are_the_committed_sweeps():
     """core/method_choice.SAMPLE_COST states what the committed quick sweep measured (llvmpipe): regenerate
-    the sweep and these follow, or this fails.  25%: a sweep's medians move by 10-15% between runs."""
+    the sweep and these follow, or this fails.  35%: a sweep's frame-time medians move by 10-15% between
+    runs, and the weights are the time beyond the plain draw, a difference of two such medians, which
+    moves about twice as much (the cell walk's: 1.62, 2.26 and 1.77 in three sweeps within a day)."""
     import json
     from pathlib import Path
 
@@ -324,4 +327,4 @@ def test_the_automatic_methods_sample_costs_are_the_committed_sweeps():
     measured = analysis.sample_costs(doc)
     assert set(measured) == set(method_choice.SAMPLE_COST)
     for key, cost in method_choice.SAMPLE_COST.items():
-        assert abs(cost / measured[key] - 1.0) <= 0.25, (key, cost, measured[key])
+        assert abs(cost / measured[key] - 1.0) <= 0.35, (key, cost, measured[key])

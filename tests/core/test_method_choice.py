@@ -183,3 +183,16 @@ def test_many_surfaces_are_judged_as_one_set_of_pieces_that_stands_for_all_of_th
         separate = method_choice.choose([(profile, *a) for a in alone], target)
         assert shared.candidate == separate.candidate, (target, shared.reason, separate.reason)
         assert shared == method_choice.choose_for_view(surfaces, view, target, [profile] * len(surfaces))
+
+
+def test_the_choice_follows_the_weights_in_use(smooth_profile):
+    """A calibration that finds the approximate searches dear (or the exact walks cheap) moves the pick."""
+    view = [_uniform(smooth_profile, 2.0)]
+    assert method_choice.choose(view, 0.05).candidate.method_id in {"POM", "SECANT"}
+    try:
+        dear = {**method_choice.SAMPLE_COST, "POM": 1000.0, "SECANT": 1000.0}
+        method_choice.use_sample_costs(dear, "calibrated: approximate searches dear")
+        assert method_choice.choose(view, 0.05).candidate.exact
+    finally:
+        method_choice.use_sample_costs(None)
+    assert method_choice.choose(view, 0.05).candidate.method_id in {"POM", "SECANT"}
