@@ -41,7 +41,7 @@ from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
 from ..core.log import WARNING, Entry, Log
 from ..core.records import MethodSettings, View
 from ..core.results import JSON_NAME, GroundTruthResult, MethodResult, Results
-from ..render import accuracy, gpu_context, ground_truth, offscreen, scene_reading
+from ..render import accuracy, cost_calibration, gpu_context, ground_truth, offscreen, scene_reading
 
 STEP_HEATMAP_UNIT = "fetches"
 IMAGE_TEST_SHADING = (
@@ -412,6 +412,7 @@ class BakeJob:
             blender=bpy.app.version_string,
             fail_threshold=comparison.FAIL_THRESHOLD,
             fail_percent=comparison.FAIL_PERCENT,
+            automatic_costs={"source": cost_calibration.apply_saved(), "costs": method_choice.sample_costs()},
             surfaces=[s.name for s in self.surfaces],
             # How each surface is drawn: the flat march (every face affine) or Blender's curved surface
             # face by face, with how many of its faces are curved (core/curved_shell.py).

@@ -286,6 +286,11 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         f"({e(str(results.renderer or ''))}) · Blender {e(str(results.blender or ''))}</p>",
         "<h2>Which method to pick</h2>",
     ]
+    if results.automatic_costs:
+        parts.append(
+            f"<p class='note'>The Automatic method weighed its candidates' height samples with costs "
+            f"{e(str(results.automatic_costs.get('source', '')))}.</p>"
+        )
     automatic = [r for r in rows if r.chosen_by]
     if automatic:
         parts.append(

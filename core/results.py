@@ -120,6 +120,8 @@ class Results:
     surfaces: list[str] | None = None
     # Per surface: {"model": "curved", **CurvedShell.stats()} or {"model": "flat", "faces": n}.
     surface_models: dict | None = None
+    # The Automatic method's per-sample weights: {"source": built in or calibrated on ..., "costs": {...}}.
+    automatic_costs: dict | None = None
     ground_truth: GroundTruthResult | None = None
     methods: list[MethodResult] | None = None
     cycles: dict | None = None

@@ -7,6 +7,7 @@ import bpy
 
 from .bake_comparison import PIXELDISP_OT_bake_comparison
 from .bake_height import PIXELDISP_OT_bake_height
+from .calibrate_costs import PIXELDISP_OT_calibrate_costs
 from .open_report import PIXELDISP_OT_open_report
 from .report_errors import PIXELDISP_OT_report_viewport_errors
 
@@ -15,6 +16,7 @@ classes = (
     PIXELDISP_OT_bake_comparison,
     PIXELDISP_OT_open_report,
     PIXELDISP_OT_report_viewport_errors,
+    PIXELDISP_OT_calibrate_costs,
 )
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
@@ -23,15 +25,17 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 def register() -> None:
     _register_classes()
     from .. import cli
-    from . import bake_cli, sweep_cli
+    from . import bake_cli, calibrate_costs, sweep_cli
 
     cli.SUBCOMMANDS["bake"] = (bake_cli.add_arguments, bake_cli.run)
     cli.SUBCOMMANDS["bake-merge"] = (sweep_cli.add_merge_arguments, sweep_cli.run_merge)
+    cli.SUBCOMMANDS["calibrate"] = (calibrate_costs.add_arguments, calibrate_costs.run)
 
 
 def unregister() -> None:
     from .. import cli
 
+    cli.SUBCOMMANDS.pop("calibrate", None)
     cli.SUBCOMMANDS.pop("bake-merge", None)
     cli.SUBCOMMANDS.pop("bake", None)
     _unregister_classes()

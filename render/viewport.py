@@ -29,7 +29,7 @@ import numpy as np
 
 from ..core import method_choice
 from ..core.records import MethodSettings, Surface, View
-from . import choice_profiles, debug_views, gpu_resources, passes, scene_cache, shaders
+from . import choice_profiles, cost_calibration, debug_views, gpu_resources, passes, scene_cache, shaders
 
 
 @dataclass
@@ -225,6 +225,7 @@ def _automatic_pick(
             return kept.settings
     start = time.perf_counter()
     try:
+        cost_calibration.apply_saved()  # this GPU's calibrated weights, read once per session
         profile = choice_profiles.ready(members[0].surface)
         if profile is None:  # no pick kept: the next frame asks again
             return settings.with_(chosen_by=f"{PROFILING}: {PROFILING_REASON}")
@@ -418,6 +419,7 @@ def unregister() -> None:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
     scene_cache.unregister()
     choice_profiles.unregister()
+    cost_calibration.forget()
     free_all()
     gpu_resources.free_all()
 

@@ -34,6 +34,9 @@ pkgroot.ensure()
 _USER_RESOURCES = tempfile.mkdtemp(prefix="pixel_displacement_user_")
 atexit.register(shutil.rmtree, _USER_RESOURCES, ignore_errors=True)
 os.environ["BLENDER_USER_RESOURCES"] = _USER_RESOURCES
+# The Automatic method weighs with its built-in costs whatever this machine calibrated (render/
+# cost_calibration.py): picks stay those the tests are stated on.  tests/test_cost_calibration.py unsets it.
+os.environ["PIXEL_DISPLACEMENT_COSTS"] = "built-in"
 
 BLENDER_MODULES = ("bpy", "gpu", "gpu_extras", "mathutils", "bmesh", "blf", "bpy_extras")
 

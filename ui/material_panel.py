@@ -12,7 +12,7 @@ import textwrap
 
 import bpy
 
-from ..core import methods
+from ..core import method_choice, methods
 from ..render import panel_messages, scene_cache
 
 # Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
@@ -147,6 +147,9 @@ class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
         col, s = self._body(context)
         if s.method == methods.AUTOMATIC:  # the choice is made for the target
             col.prop(s, "error_target")
+            costs = col.column(align=True)
+            costs.label(text=f"Costs: {method_choice.sample_costs_source()}", icon="TIME")
+            costs.operator("pixel_displacement.calibrate_costs", icon="PREFERENCES")
             return
         col.prop(s, "quality_mode")
         if s.quality_mode == "AUTO":
