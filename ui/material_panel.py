@@ -12,8 +12,8 @@ import textwrap
 
 import bpy
 
-from ..core import method_choice, methods
-from ..render import panel_messages, scene_cache
+from ..core import methods
+from ..render import cost_calibration, panel_messages, scene_cache
 
 # Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
 _COMPARISON = "PIXEL_DISPLACEMENT_OT_bake_comparison"
@@ -148,7 +148,8 @@ class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
         if s.method == methods.AUTOMATIC:  # the choice is made for the target
             col.prop(s, "error_target")
             costs = col.column(align=True)
-            costs.label(text=f"Costs: {method_choice.sample_costs_source()}", icon="TIME")
+            # apply_saved: this GPU's kept calibration, read once per session (here before any pick, too).
+            costs.label(text=f"Costs: {cost_calibration.apply_saved()}", icon="TIME")
             costs.operator("pixel_displacement.calibrate_costs", icon="PREFERENCES")
             return
         col.prop(s, "quality_mode")
