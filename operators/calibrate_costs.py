@@ -9,7 +9,7 @@ import sys
 
 import bpy
 
-from ..render import cost_calibration
+from ..render import background, cost_calibration
 
 
 def _summary(entry: dict) -> str:
@@ -35,9 +35,7 @@ class PIXELDISP_OT_calibrate_costs(bpy.types.Operator):
             return {"CANCELLED"}
         finally:
             wm.progress_end()
-        for window in wm.windows:
-            for area in window.screen.areas:
-                area.tag_redraw()
+        background.redraw_views()  # the panel's Costs line and the views' picks
         self.report({"INFO"}, f"{_summary(entry)} (kept in {cost_calibration.config_file()})")
         return {"FINISHED"}
 

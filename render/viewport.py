@@ -19,7 +19,6 @@ targets, one buffer as colour at the hit's depth); their legend
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 
@@ -29,7 +28,16 @@ import numpy as np
 
 from ..core import method_choice
 from ..core.records import MethodSettings, Surface, View
-from . import choice_profiles, cost_calibration, debug_views, gpu_resources, passes, scene_cache, shaders
+from . import (
+    background,
+    choice_profiles,
+    cost_calibration,
+    debug_views,
+    gpu_resources,
+    passes,
+    scene_cache,
+    shaders,
+)
 
 
 @dataclass
@@ -252,13 +260,8 @@ def _repick_later(seconds: float) -> None:
 
 
 def _redraw_views():
-    try:
-        for window in bpy.context.window_manager.windows:
-            for area in window.screen.areas:
-                if area.type == "VIEW_3D":
-                    area.tag_redraw()
-    except Exception as error:  # a timer that raises is reported every time; never do that
-        print(f"Pixel Displacement: redraw for the Automatic method failed: {error}", file=sys.stderr)
+    """One-shot timer: the 3D views redrawn, so the pick held back while the view moved is redone."""
+    background.redraw_views(("VIEW_3D",))
     return None
 
 
