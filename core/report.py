@@ -271,10 +271,23 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
     results = as_results(results)
     rows = results.rows
     gt = results.ground_truth or GroundTruthResult()
-    cycles = results.cycles or {}
-    pick = recommend(rows)
+    capped = gt.coarser_than_asked or {}
+    parts = _head_html(results)
+    parts += _pick_html(results, plot_file)
+    parts += _ground_truth_html(gt, capped)
+    parts += _cycles_html(results.cycles or {}, gt)
+    parts += _results_table_html(results, capped)
+    parts += _sheets_html(rows)
+    for w in results.warnings:
+        parts.append(f"<p class='note'>Warning: {html.escape(w)}</p>")
+    parts.append(_files_html(results, plot_file))
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def _head_html(results: Results) -> list[str]:
     e = html.escape
-    parts = [
+    return [
         "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Pixel Displacement: bake comparison</title>",
         "<style>body{font-family:sans-serif;max-width:1300px;margin:2em auto;padding:0 1em;color:#222}"
         "table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}"
@@ -284,8 +297,16 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         f"<p class='note'>{e(results.scene or '')} · {results.width}×{results.height} pixels · "
         f"camera {e(str(results.camera or ''))} · GPU backend {e(str(results.backend or ''))} "
         f"({e(str(results.renderer or ''))}) · Blender {e(str(results.blender or ''))}</p>",
-        "<h2>Which method to pick</h2>",
     ]
+
+
+def _pick_html(results: Results, plot_file: str) -> list[str]:
+    """ "Which method to pick": the Automatic method's picks per target, the fastest row under half a texel,
+    how to read the plot, and the plot."""
+    e = html.escape
+    rows = results.rows
+    pick = recommend(rows)
+    parts = ["<h2>Which method to pick</h2>"]
     if results.automatic_costs:
         parts.append(
             f"<p class='note'>The Automatic method weighed its candidates' height samples with costs "
@@ -322,7 +343,14 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         "(thin features and silhouettes).</p>"
     )
     parts.append(f"<p><img src='{e(plot_file)}' alt='speed versus error plot'></p>")
-    parts.append("<h2>Ground truth</h2>")
+    return parts
+
+
+def _ground_truth_html(gt: GroundTruthResult, capped: dict) -> list[str]:
+    """Truth A, the subdivided mesh: how it was diced, its own distance from the exact reference, and where
+    the triangle budget diced it coarser than asked."""
+    e = html.escape
+    parts = ["<h2>Ground truth</h2>"]
     parts.append(
         f"<p>A: the surfaces subdivided and displaced as Cycles' Subdivision (Simple) and true displacement do, "
         "every face the camera may see diced to micro-edges of at most a texel and half a pixel where the "
@@ -334,7 +362,6 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         f"{_num(gt.vs_reference.get('coverage', {}).get('extra'))} extra pixels. Errors against the "
         "mesh below that level are the mesh's own tessellation, not the method's.</p>"
     )
-    capped = gt.coarser_than_asked or {}
     if capped:
         detail = "; ".join(
             f"{e(name)}: level {c['level']} where {c['needed_level']} was asked "
@@ -349,39 +376,55 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
             "they measure the mesh's tessellation, not the method. The figures <i>vs exact</i> and "
             "<i>vs Cycles</i> are not limited by it.</p>"
         )
-    if cycles.get("image"):
-        c = cycles
-        gt_c = gt.vs_cycles or {}
-        judged = (
-            f" The ground truth mesh against it: coverage mismatch {_num(gt_c.get('coverage_mismatch_pct'))}%, "
-            f"depth p99 {_num(gt_c.get('depth_p99_pct'))}% of the displacement range, uv p99 "
-            f"{_num(gt_c.get('uv_p99_texels'))} texels."
-            if gt_c
-            else ""
+    return parts
+
+
+def _cycles_html(cycles: dict, gt: GroundTruthResult) -> list[str]:
+    """Truth B, Cycles' own displacement: how it was rendered, the mesh against it, what its render changed
+    on temporary copies; or why it was skipped."""
+    e = html.escape
+    if not cycles.get("image"):
+        return (
+            [f"<p class='note'>Cycles reference: {e(cycles['skipped'])}</p>"] if cycles.get("skipped") else []
         )
+    c = cycles
+    gt_c = gt.vs_cycles or {}
+    judged = (
+        f" The ground truth mesh against it: coverage mismatch {_num(gt_c.get('coverage_mismatch_pct'))}%, "
+        f"depth p99 {_num(gt_c.get('depth_p99_pct'))}% of the displacement range, uv p99 "
+        f"{_num(gt_c.get('uv_p99_texels'))} texels."
+        if gt_c
+        else ""
+    )
+    parts = [
+        f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, micro-polygons of "
+        f"{_num(c.get('adaptive_pixel_size'))} px, {c.get('samples')} samples, {e(c.get('filter', ''))}, "
+        f"{c.get('width')}×{c.get('height')} pixels, {c.get('seconds', 0):.1f} s): a per-pixel judge. "
+        "Its Depth, Normal and UV passes and its alpha are the centre ray's first hit, as each method's "
+        "buffers are, so every method is compared with it pixel by pixel (the <i>vs Cycles</i> columns and "
+        "each sheet's last panel)." + judged + " The picture below uses the material's own shading: "
+        f"compare shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>"
+    ]
+    if c.get("changed_on_copies"):
+        items = "".join(f"<li>{e(x)}</li>" for x in c["changed_on_copies"])
         parts.append(
-            f"<p>B: Cycles' own displacement ({e(c.get('method', ''))}, micro-polygons of "
-            f"{_num(c.get('adaptive_pixel_size'))} px, {c.get('samples')} samples, {e(c.get('filter', ''))}, "
-            f"{c.get('width')}×{c.get('height')} pixels, {c.get('seconds', 0):.1f} s): a per-pixel judge. "
-            "Its Depth, Normal and UV passes and its alpha are the centre ray's first hit, as each method's "
-            "buffers are, so every method is compared with it pixel by pixel (the <i>vs Cycles</i> columns and "
-            "each sheet's last panel)." + judged + " The picture below uses the material's own shading: "
-            f"compare shapes and silhouettes, not colours.</p><p><img src='{e(c['image'])}' alt='Cycles'></p>"
+            f"<p class='note'>Changed for this render, on temporary copies only (the file's "
+            f"objects and materials are untouched):</p><ul class='note'>{items}</ul>"
         )
-        if c.get("changed_on_copies"):
-            items = "".join(f"<li>{e(x)}</li>" for x in c["changed_on_copies"])
-            parts.append(
-                f"<p class='note'>Changed for this render, on temporary copies only (the file's "
-                f"objects and materials are untouched):</p><ul class='note'>{items}</ul>"
-            )
-        if c.get("scene_settings_restored"):
-            parts.append(
-                "<p class='note'>Scene settings set for the render and restored after it: "
-                f"{e(', '.join(c['scene_settings_restored']))}.</p>"
-            )
-    elif cycles.get("skipped"):
-        parts.append(f"<p class='note'>Cycles reference: {e(cycles['skipped'])}</p>")
-    parts.append(
+    if c.get("scene_settings_restored"):
+        parts.append(
+            "<p class='note'>Scene settings set for the render and restored after it: "
+            f"{e(', '.join(c['scene_settings_restored']))}.</p>"
+        )
+    return parts
+
+
+def _results_table_html(results: Results, capped: dict) -> list[str]:
+    """The results table, one row per render (Pareto-front rows green), and the note on its columns."""
+    e = html.escape
+    rows = results.rows
+    with_cycles = any(r.vs_cycles for r in rows)
+    parts = [
         "<h2>Results</h2><table><tr><th>method</th><th>setting</th><th>frame ms</th>"
         "<th>fetches/px</th><th>iter/px</th><th>p99 uv err<br>vs exact (texels)</th>"
         "<th>holes<br>vs exact</th><th>p99 uv err<br>vs mesh</th><th>p99 depth err<br>vs mesh (rel.)</th>"
@@ -390,11 +433,11 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         + (
             "<th>coverage<br>mismatch<br>vs Cycles</th><th>depth err<br>p50 / p95 / p99<br>vs Cycles "
             "(% of range)</th><th>p95 normal err<br>vs Cycles (°)</th><th>p99 uv err<br>vs Cycles (texels)</th>"
-            if any(r.vs_cycles for r in rows)
+            if with_cycles
             else ""
         )
         + "</tr>"
-    )
+    ]
     front = (
         {
             id(rows[i])
@@ -418,7 +461,7 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
             f"<td>{_num(mesh['depth_error_relative']['p99'])}</td><td>{_num(mesh.get('normal_error_deg', {}).get('p50'))}</td>"
             f"<td>{cov['holes'] + cov['extra']}</td><td>{_num(mesh.get('color_psnr'))}</td>"
             f"<td>{'pass' if test.get('passed') else 'fail'} ({_num(test.get('fail_percent'), 2)}%)</td>"
-            + (_cycles_cells(r.vs_cycles) if any(x.vs_cycles for x in rows) else "")
+            + (_cycles_cells(r.vs_cycles) if with_cycles else "")
             + "</tr>"
         )
     parts.append(
@@ -430,7 +473,12 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
         "in % of the pixels Cycles covers; depth is planar (Cycles' Z pass) in % of the displacement range; "
         "normals are turned to face the camera, as Cycles' Normal pass does.</p>"
     )
-    parts.append(
+    return parts
+
+
+def _sheets_html(rows: list[MethodResult]) -> list[str]:
+    e = html.escape
+    parts = [
         "<h2>Sheets</h2><p class='note'>Each sheet: the method | the subdivided mesh | uv error against "
         "the mesh (texels; magenta: coverage differs) | height fetches per pixel"
         + (
@@ -439,17 +487,13 @@ def report_html(results: Results | dict, *, plot_file: str = "speed_error.svg") 
             else ""
         )
         + ".</p>"
-    )
+    ]
     for r in rows:
         parts.append(
             f"<h3>{e(r.method)} · {e(r.setting)}</h3><p><img src='{e(r.files['sheet'])}' "
             f"alt='{e(r.method)}'></p>"
         )
-    for w in results.warnings:
-        parts.append(f"<p class='note'>Warning: {e(w)}</p>")
-    parts.append(_files_html(results, plot_file))
-    parts.append("</body></html>")
-    return "\n".join(parts)
+    return parts
 
 
 def written_files(results: Results | dict, plot_file: str = "speed_error.svg") -> list[tuple[str, str]]:
