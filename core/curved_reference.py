@@ -664,156 +664,195 @@ def first_hits(
     d = d_w @ Minv[:3, :3].T
     thickness = _thickness(mesh, d_lo, d_hi)
     planes = patches.face_planes(mesh, d_lo, d_lo + thickness)
-    pyr = pyramids.build_minmax_pyramid(field)
-    # From under the sheet its first rise through it is the first hit of the mirrored ray (z -> 1 - z) with
-    # the mirrored field (h -> 1 - h): z >= h is z' <= h'.
-    mirrored = dataclasses.replace(field, normalized=(1.0 - np.asarray(field.normalized)).astype(np.float32))
-    best_back = np.zeros(N, dtype=bool)
-
-    best_t = np.full(N, np.inf)
-    best_face = np.full(N, -1, dtype=np.int64)
-    best_uvz = np.full((N, 3), np.nan)
-    best_guess = np.zeros((N, 7))
+    best = _BestHits(N)
     stats = {"pairs": 0, "skipped": 0, "chords": 0, "pieces": 0, "unresolved": 0, "stitched": 0}
-    stitch: list[tuple[np.ndarray, ...]] = []
-    wall_edge = np.full(N, -1, dtype=np.int64)  # the constraint of a seam wall's edge, -1: the sheet
     if mesh.face_count and N:
-        ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
+        ray, face, t0, t1 = _ordered_pairs(mesh, planes, o, d, tmin)
         stats["pairs"] = int(ray.size)
-        # Each ray's pairs in the order it enters their slabs, and all rays' first pairs first: a
-        # pair entered after its ray's best hit so far cannot hold the nearest hit and is skipped
-        # (the far side of a closed mesh, mostly).
-        order = np.lexsort((t0, ray))
-        first_of_ray = np.ones(order.size, dtype=bool)
-        first_of_ray[1:] = ray[order][1:] != ray[order][:-1]
-        rank = np.arange(order.size) - np.maximum.accumulate(np.where(first_of_ray, np.arange(order.size), 0))
-        order = order[np.argsort(rank, kind="stable")]
-        ray, face, t0, t1 = ray[order], face[order], t0[order], t1[order]
-        stats["skipped"] = 0
+        tracer = _PieceTracer(
+            mesh, field, d_lo, thickness, uv_tolerance, z_tolerance, stitch_seams, back_sides
+        )
         for start in range(0, ray.size, PAIR_CHUNK):
             sl = slice(start, start + PAIR_CHUNK)
-            open_ = t0[sl] <= best_t[ray[sl]]
+            open_ = t0[sl] <= best.t[ray[sl]]
             stats["skipped"] += int((~open_).sum())
             r, f, c0, c1 = ray[sl][open_], face[sl][open_], t0[sl][open_], t1[sl][open_]
-            if r.size == 0:
-                continue
-            oo, dd = o[r], d[r]
-            pair, ta, tb, sa, sb, status, unresolved = _chords(
-                mesh, field, pyr, d_lo, thickness, oo, dd, f, c0, c1, uv_tolerance, z_tolerance
+            if r.size:
+                tracer.trace(o, d, r, f, c0, c1, best, stats)
+        if tracer.stitch:
+            _stitch_seam_walls(
+                mesh, field, d_lo, thickness, o, d, (ray, face, t0, t1), tracer.stitch, best, stats
             )
-            stats["chords"] += int(pair.size)
-            stats["unresolved"] += unresolved
-            pair, ta, tb, sa, sb, status, entry = _cut_at_crossings(
-                mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa, sb, status
-            )
-            above = status == ABOVE
-            stats["pieces"] += int(pair.size)
-            if pair.size == 0:
-                continue
-            # The first piece of each pair: does the face's trace begin under the surface?
-            order = np.lexsort((ta, pair))
-            pair, ta, tb, sa, sb = pair[order], ta[order], tb[order], sa[order], sb[order]
-            above, entry = above[order], entry[order]
-            first = np.ones(pair.size, dtype=bool)
-            first[1:] = pair[1:] != pair[:-1]
-            h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
-            starts_under = first & (sa[:, _Z] < 1.0 - Z_TOP_EPS) & (sa[:, _Z] < h0)
-            under_pair = np.zeros(f.size, dtype=bool)
-            under_pair[pair[starts_under]] = True
-            if stitch_seams:
-                # Entered under the surface through an edge (s, t constraints 0-3): a seam's wall,
-                # if a neighbour's sheet there is below the ray (resolved once all pairs are known).
-                seam = np.nonzero(starts_under & (entry >= 0) & (entry <= 3))[0]
-                stitch.append((r[pair[seam]], f[pair[seam]], ta[seam], sa[seam], entry[seam]))
-            # Pieces provably above the surface cannot hit: no need to walk them (from below either: a
-            # rise through the sheet lies in the piece before one that is clear above it).
-            back = under_pair[pair] & ~above
-            live = (~under_pair[pair] & ~above) | (back if back_sides else False)
-            pair, ta, tb, sa, sb, back = pair[live], ta[live], tb[live], sa[live], sb[live], back[live]
-            if pair.size == 0:
-                continue
-            oc = sa[:, _U : _Z + 1]
-            dc = sb[:, _U : _Z + 1] - oc
-            hits = reference.first_hit(field, oc, dc, 1.0)
-            if back.any():
-                flip = np.array([1.0, 1.0, -1.0])
-                from_below = reference.first_hit(
-                    mirrored, oc[back] * flip + np.array([0.0, 0.0, 1.0]), dc[back] * flip, 1.0
-                )
-                hits = _with_back_hits(hits, back, from_below)
-            hit = hits.hit
-            frac = np.where(hit, hits.t, np.inf)
-            tau = np.where(hit, ta + np.clip(frac, 0.0, 1.0) * (tb - ta), np.inf)
-            # Nearest hit per ray among this chunk's pieces, then against earlier chunks.
-            rr = r[pair]
-            sel = np.nonzero(hit)[0]
-            if sel.size == 0:
-                continue
-            sel = sel[np.lexsort((tau[sel], rr[sel]))]
-            keep = np.ones(sel.size, dtype=bool)
-            keep[1:] = rr[sel][1:] != rr[sel][:-1]
-            sel = sel[keep]
-            rays_hit = rr[sel]
-            better = tau[sel] < best_t[rays_hit]
-            sel, rays_hit = sel[better], rays_hit[better]
-            best_t[rays_hit] = tau[sel]
-            best_face[rays_hit] = f[pair[sel]]
-            best_uvz[rays_hit, 0:2] = hits.uv[sel]
-            best_uvz[rays_hit, 2] = hits.z[sel]
-            best_back[rays_hit] = back[sel]
-            w = np.clip(frac[sel], 0.0, 1.0)[:, None]
-            best_guess[rays_hit] = sa[sel] + w * (sb[sel] - sa[sel])
+    return _curved_hits(mesh, field, d_lo, d_hi, thickness, o, d, o_w, d_w, best, stats)
 
-        if stitch:
-            sr, sf, st_tau, st_state, st_edge = (np.concatenate(x) for x in zip(*stitch))
-            walls = _seam_walls(
-                mesh, field, d_lo, thickness, o, d, ray, face, t0, t1, sr, sf, st_tau, st_state
-            )
-            nearer = walls & (st_tau < best_t[sr])
-            # Several candidates of one ray: the nearest.
-            sel = np.nonzero(nearer)[0]
-            sel = sel[np.lexsort((st_tau[sel], sr[sel]))]
-            keep = np.ones(sel.size, dtype=bool)
-            keep[1:] = sr[sel][1:] != sr[sel][:-1]
-            sel = sel[keep]
-            stats["stitched"] = int(sel.size)
-            rays_hit = sr[sel]
-            best_t[rays_hit] = st_tau[sel]
-            best_face[rays_hit] = sf[sel]
-            best_uvz[rays_hit] = st_state[sel][:, _U : _Z + 1]
-            best_guess[rays_hit] = st_state[sel]
-            wall_edge[rays_hit] = st_edge[sel]
-            best_back[rays_hit] = False
 
-    hit = np.isfinite(best_t)
+class _BestHits:
+    """Each ray's nearest hit so far: t, face, texture point (u, v, z), the face state there (Newton's
+    guess for the final inversion), whether it is a back side and the seam wall's edge (-1: the sheet)."""
+
+    def __init__(self, n: int) -> None:
+        self.t = np.full(n, np.inf)
+        self.face = np.full(n, -1, dtype=np.int64)
+        self.uvz = np.full((n, 3), np.nan)
+        self.guess = np.zeros((n, 7))
+        self.back = np.zeros(n, dtype=bool)
+        self.wall_edge = np.full(n, -1, dtype=np.int64)
+
+
+def _nearest_per_ray(rays: np.ndarray, tau: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """Of the candidates `sel` (indices into rays and tau), the nearest one of each ray."""
+    sel = sel[np.lexsort((tau[sel], rays[sel]))]
+    keep = np.ones(sel.size, dtype=bool)
+    keep[1:] = rays[sel][1:] != rays[sel][:-1]
+    return sel[keep]
+
+
+def _ordered_pairs(mesh: PatchMesh, planes, o, d, tmin) -> tuple[np.ndarray, ...]:
+    """(ray, face, t0, t1) of every ray and face slab it crosses, each ray's pairs in the order it enters
+    their slabs, and all rays' first pairs first: a pair entered after its ray's best hit so far cannot
+    hold the nearest hit and is skipped (the far side of a closed mesh, mostly)."""
+    ray, face, t0, t1 = _candidate_pairs(mesh, planes, o, d, tmin)
+    order = np.lexsort((t0, ray))
+    first_of_ray = np.ones(order.size, dtype=bool)
+    first_of_ray[1:] = ray[order][1:] != ray[order][:-1]
+    rank = np.arange(order.size) - np.maximum.accumulate(np.where(first_of_ray, np.arange(order.size), 0))
+    order = order[np.argsort(rank, kind="stable")]
+    return ray[order], face[order], t0[order], t1[order]
+
+
+class _PieceTracer:
+    """Traces chunks of (ray, face) pairs: their chords, cut where they cross the sheet's bounds, each
+    piece searched exactly in texture space, the nearest hits kept in a _BestHits; seams entered under the
+    sheet are collected for the walls (``stitch``)."""
+
+    def __init__(self, mesh, field, d_lo, thickness, uv_tolerance, z_tolerance, stitch_seams, back_sides):
+        self.mesh, self.field, self.d_lo, self.thickness = mesh, field, d_lo, thickness
+        self.uv_tolerance, self.z_tolerance = uv_tolerance, z_tolerance
+        self.stitch_seams, self.back_sides = stitch_seams, back_sides
+        self.pyramid = pyramids.build_minmax_pyramid(field)
+        # From under the sheet its first rise through it is the first hit of the mirrored ray (z -> 1 - z)
+        # with the mirrored field (h -> 1 - h): z >= h is z' <= h'.
+        self.mirrored = dataclasses.replace(
+            field, normalized=(1.0 - np.asarray(field.normalized)).astype(np.float32)
+        )
+        self.stitch: list[tuple[np.ndarray, ...]] = []
+
+    def trace(self, o, d, r, f, c0, c1, best: _BestHits, stats: dict) -> None:
+        mesh, field, d_lo, thickness = self.mesh, self.field, self.d_lo, self.thickness
+        oo, dd = o[r], d[r]
+        pair, ta, tb, sa, sb, status, unresolved = _chords(
+            mesh, field, self.pyramid, d_lo, thickness, oo, dd, f, c0, c1, self.uv_tolerance, self.z_tolerance
+        )
+        stats["chords"] += int(pair.size)
+        stats["unresolved"] += unresolved
+        pair, ta, tb, sa, sb, status, entry = _cut_at_crossings(
+            mesh, d_lo, thickness, oo, dd, f, pair, ta, tb, sa, sb, status
+        )
+        above = status == ABOVE
+        stats["pieces"] += int(pair.size)
+        if pair.size == 0:
+            return
+        # The first piece of each pair: does the face's trace begin under the surface?
+        order = np.lexsort((ta, pair))
+        pair, ta, tb, sa, sb = pair[order], ta[order], tb[order], sa[order], sb[order]
+        above, entry = above[order], entry[order]
+        first = np.ones(pair.size, dtype=bool)
+        first[1:] = pair[1:] != pair[:-1]
+        h0 = sample_bilinear(field, sa[:, _U], sa[:, _V])
+        starts_under = first & (sa[:, _Z] < 1.0 - Z_TOP_EPS) & (sa[:, _Z] < h0)
+        under_pair = np.zeros(f.size, dtype=bool)
+        under_pair[pair[starts_under]] = True
+        if self.stitch_seams:
+            # Entered under the surface through an edge (s, t constraints 0-3): a seam's wall,
+            # if a neighbour's sheet there is below the ray (resolved once all pairs are known).
+            seam = np.nonzero(starts_under & (entry >= 0) & (entry <= 3))[0]
+            self.stitch.append((r[pair[seam]], f[pair[seam]], ta[seam], sa[seam], entry[seam]))
+        # Pieces provably above the surface cannot hit: no need to walk them (from below either: a
+        # rise through the sheet lies in the piece before one that is clear above it).
+        back = under_pair[pair] & ~above
+        live = (~under_pair[pair] & ~above) | (back if self.back_sides else False)
+        pair, ta, tb, sa, sb, back = pair[live], ta[live], tb[live], sa[live], sb[live], back[live]
+        if pair.size == 0:
+            return
+        oc = sa[:, _U : _Z + 1]
+        dc = sb[:, _U : _Z + 1] - oc
+        hits = reference.first_hit(field, oc, dc, 1.0)
+        if back.any():
+            flip = np.array([1.0, 1.0, -1.0])
+            from_below = reference.first_hit(
+                self.mirrored, oc[back] * flip + np.array([0.0, 0.0, 1.0]), dc[back] * flip, 1.0
+            )
+            hits = _with_back_hits(hits, back, from_below)
+        hit = hits.hit
+        frac = np.where(hit, hits.t, np.inf)
+        tau = np.where(hit, ta + np.clip(frac, 0.0, 1.0) * (tb - ta), np.inf)
+        # Nearest hit per ray among this chunk's pieces, then against earlier chunks.
+        rr = r[pair]
+        sel = np.nonzero(hit)[0]
+        if sel.size == 0:
+            return
+        sel = _nearest_per_ray(rr, tau, sel)
+        rays_hit = rr[sel]
+        better = tau[sel] < best.t[rays_hit]
+        sel, rays_hit = sel[better], rays_hit[better]
+        best.t[rays_hit] = tau[sel]
+        best.face[rays_hit] = f[pair[sel]]
+        best.uvz[rays_hit, 0:2] = hits.uv[sel]
+        best.uvz[rays_hit, 2] = hits.z[sel]
+        best.back[rays_hit] = back[sel]
+        w = np.clip(frac[sel], 0.0, 1.0)[:, None]
+        best.guess[rays_hit] = sa[sel] + w * (sb[sel] - sa[sel])
+
+
+def _stitch_seam_walls(mesh, field, d_lo, thickness, o, d, pairs, stitch, best: _BestHits, stats) -> None:
+    """Seam walls nearer than each ray's best hit replace it (the nearest wall of a ray)."""
+    ray, face, t0, t1 = pairs
+    sr, sf, st_tau, st_state, st_edge = (np.concatenate(x) for x in zip(*stitch))
+    walls = _seam_walls(mesh, field, d_lo, thickness, o, d, ray, face, t0, t1, sr, sf, st_tau, st_state)
+    nearer = walls & (st_tau < best.t[sr])
+    sel = _nearest_per_ray(sr, st_tau, np.nonzero(nearer)[0])
+    stats["stitched"] = int(sel.size)
+    rays_hit = sr[sel]
+    best.t[rays_hit] = st_tau[sel]
+    best.face[rays_hit] = sf[sel]
+    best.uvz[rays_hit] = st_state[sel][:, _U : _Z + 1]
+    best.guess[rays_hit] = st_state[sel]
+    best.wall_edge[rays_hit] = st_edge[sel]
+    best.back[rays_hit] = False
+
+
+def _curved_hits(mesh, field, d_lo, d_hi, thickness, o, d, o_w, d_w, best: _BestHits, stats) -> CurvedHits:
+    """The hits' exact face states, normals (back sides and seam walls facing the ray) and positions."""
+    N = o.shape[0]
+    hit = np.isfinite(best.t)
     idx = np.nonzero(hit)[0]
     st = np.full((N, 2), np.nan)
     normal = np.full((N, 3), np.nan)
     position = np.full((N, 3), np.nan)
     if idx.size:
-        x = _point(o[idx], d[idx], best_t[idx])
-        exact = _states(mesh, d_lo, thickness, best_face[idx], x, best_guess[idx])
+        x = _point(o[idx], d[idx], best.t[idx])
+        exact = _states(mesh, d_lo, thickness, best.face[idx], x, best.guess[idx])
         st[idx] = exact[:, _S : _T + 1]
-        normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best_face[idx], exact[:, _S], exact[:, _T])
-        normal[idx[best_back[idx]]] *= -1.0  # the back side, facing the ray
-        wall = wall_edge[idx] >= 0
+        normal[idx] = surface_normal(mesh, field, d_lo, d_hi, best.face[idx], exact[:, _S], exact[:, _T])
+        normal[idx[best.back[idx]]] *= -1.0  # the back side, facing the ray
+        wall = best.wall_edge[idx] >= 0
         if wall.any():
             normal[idx[wall]] = _wall_normal(
                 mesh,
-                best_face[idx[wall]],
+                best.face[idx[wall]],
                 exact[wall, _S],
                 exact[wall, _T],
-                wall_edge[idx[wall]],
+                best.wall_edge[idx[wall]],
                 d_w[idx[wall]],
             )
-        position[idx] = o_w[idx] + best_t[idx, None] * d_w[idx]
+        position[idx] = o_w[idx] + best.t[idx, None] * d_w[idx]
     return CurvedHits(
         hit=hit,
-        t=np.where(hit, best_t, np.nan),
-        face=best_face,
+        t=np.where(hit, best.t, np.nan),
+        face=best.face,
         st=st,
-        uv=np.where(hit[:, None], best_uvz[:, :2], np.nan),
-        z=np.where(hit, best_uvz[:, 2], np.nan),
+        uv=np.where(hit[:, None], best.uvz[:, :2], np.nan),
+        z=np.where(hit, best.uvz[:, 2], np.nan),
         position=position,
         normal=normal,
         stats=stats,

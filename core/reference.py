@@ -95,34 +95,12 @@ def _first_nonneg(A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray) ->
     return best
 
 
-def first_hit(
-    field: HeightField,
-    origin: np.ndarray,
-    direction: np.ndarray,
-    t_max,
-    uv_domain: tuple[float, float, float, float] | None = None,
-    check: Callable[[], None] | None = None,
-) -> RayHits:
-    """Exact first intersection of N rays with the bilinear surface z = h(u, v).
-
-    ``origin``, ``direction``: (N, 3) in texture space (u, v, z); ``direction``
-    need not be normalised (t is in its units).  ``t_max``: (N,) or scalar.
-    The result is the smallest t in [0, t_max] with z(t) <= h(u(t), v(t)); an
-    origin at or below the surface gives t = 0.  With ``uv_domain`` =
-    (u0, v0, u1, v1) a hit outside that closed rectangle is a miss (the search
-    also stops where the ray leaves it).  Horizontal rays (dz == 0) under
-    ``REPEAT`` need a finite ``t_max`` or a ``uv_domain``.  ``check``, when given, is called once per
-    cell step and may raise to abandon the walk (a background profile asked to stop).
-    """
-    h = np.asarray(field.normalized, dtype=np.float64)
-    H, W = h.shape
-    repeat = field.wrap == "REPEAT"
-    o, d, t_max = _as_rays(origin, direction, t_max)
-    n = o.shape[0]
-
-    ox, oy, oz = o[:, 0] * W - 0.5, o[:, 1] * H - 0.5, o[:, 2]
-    dx, dy, dz = d[:, 0] * W, d[:, 1] * H, d[:, 2]
-
+def _ray_span(ox, oy, oz, dx, dy, dz, t_max, texels: tuple[int, int], repeat: bool, o, d, uv_domain):
+    """(t_lo, t_hi, t_ground, grounded) of each ray in cell space: where it may first meet the surface (it
+    enters the slab 0 <= z <= 1), where it must have (it leaves the slab, the domain or t_max), where a
+    descending ray reaches z = 0, and whether it does so before t_hi."""
+    W, H = texels
+    n = ox.shape[0]
     t_lo = np.zeros(n)
     t_hi = np.where(t_max >= 0, t_max, -np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -155,13 +133,12 @@ def first_hit(
                 t_bound = np.where(q != 0, np.maximum(t_bound, np.maximum(ta, tb)), t_bound)
         t_hi = np.where(level, t_bound, t_hi)
 
-    out_t = np.full(n, np.nan)
-    # Origin at or below the surface: t = 0.
-    h0 = bilinear_texels(h, ox, oy, repeat)
-    under = (oz <= h0) & (t_hi >= 0)
-    out_t[under] = 0.0
+    return t_lo, t_hi, t_ground, grounded
 
-    active = np.nonzero(~under & (t_lo <= t_hi))[0]
+
+def _walk_cells(h, repeat: bool, ox, oy, oz, dx, dy, dz, t_lo, t_hi, active, out_t, check) -> None:
+    """Walk the `active` rays cell by cell from t_lo to t_hi, writing each one's first root into out_t."""
+    H, W = h.shape
     ox_a, oy_a, oz_a = ox[active], oy[active], oz[active]
     dx_a, dy_a, dz_a = dx[active], dy[active], dz[active]
     thi_a = t_hi[active]
@@ -216,6 +193,47 @@ def first_hit(
         active, t, ix, iy = active[keep], t[keep], ix[keep], iy[keep]
         ox_a, oy_a, oz_a = ox_a[keep], oy_a[keep], oz_a[keep]
         dx_a, dy_a, dz_a, thi_a = dx_a[keep], dy_a[keep], dz_a[keep], thi_a[keep]
+
+
+def first_hit(
+    field: HeightField,
+    origin: np.ndarray,
+    direction: np.ndarray,
+    t_max,
+    uv_domain: tuple[float, float, float, float] | None = None,
+    check: Callable[[], None] | None = None,
+) -> RayHits:
+    """Exact first intersection of N rays with the bilinear surface z = h(u, v).
+
+    ``origin``, ``direction``: (N, 3) in texture space (u, v, z); ``direction``
+    need not be normalised (t is in its units).  ``t_max``: (N,) or scalar.
+    The result is the smallest t in [0, t_max] with z(t) <= h(u(t), v(t)); an
+    origin at or below the surface gives t = 0.  With ``uv_domain`` =
+    (u0, v0, u1, v1) a hit outside that closed rectangle is a miss (the search
+    also stops where the ray leaves it).  Horizontal rays (dz == 0) under
+    ``REPEAT`` need a finite ``t_max`` or a ``uv_domain``.  ``check``, when given, is called once per
+    cell step and may raise to abandon the walk (a background profile asked to stop).
+    """
+    h = np.asarray(field.normalized, dtype=np.float64)
+    H, W = h.shape
+    repeat = field.wrap == "REPEAT"
+    o, d, t_max = _as_rays(origin, direction, t_max)
+    n = o.shape[0]
+
+    ox, oy, oz = o[:, 0] * W - 0.5, o[:, 1] * H - 0.5, o[:, 2]
+    dx, dy, dz = d[:, 0] * W, d[:, 1] * H, d[:, 2]
+
+    t_lo, t_hi, t_ground, grounded = _ray_span(ox, oy, oz, dx, dy, dz, t_max, (W, H), repeat, o, d, uv_domain)
+
+    out_t = np.full(n, np.nan)
+    # Origin at or below the surface: t = 0.
+    h0 = bilinear_texels(h, ox, oy, repeat)
+    under = (oz <= h0) & (t_hi >= 0)
+    out_t[under] = 0.0
+
+    _walk_cells(
+        h, repeat, ox, oy, oz, dx, dy, dz, t_lo, t_hi, np.nonzero(~under & (t_lo <= t_hi))[0], out_t, check
+    )
 
     late = grounded & np.isnan(out_t) & (t_lo <= t_ground)
     out_t[late] = t_ground[late]
