@@ -108,97 +108,30 @@ def build_shell(
     uv = np.asarray(mesh.loop_uv, dtype=np.float64)
     loop_normal = np.asarray(mesh.loop_normal, dtype=np.float64)
     d_lo, d_hi = float(displacement_range[0]), float(displacement_range[1])
-
-    tri_verts = loop_vertex[tri_loops]  # (T, 3)
-    p = positions[tri_verts]  # (T, 3, 3)
-    t_uv = uv[tri_loops]  # (T, 3, 2)
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    face_cross = np.cross(e1, e2)
-    area2 = np.linalg.norm(face_cross, axis=1)
-    du1, dv1 = t_uv[:, 1, 0] - t_uv[:, 0, 0], t_uv[:, 1, 1] - t_uv[:, 0, 1]
-    du2, dv2 = t_uv[:, 2, 0] - t_uv[:, 0, 0], t_uv[:, 2, 1] - t_uv[:, 0, 1]
-    uv_det = du1 * dv2 - du2 * dv1
     scale_ref = max(float(np.abs(positions).max()) if positions.size else 1.0, 1e-12)
-    keep = (area2 > 1e-12 * scale_ref * scale_ref) & (np.abs(uv_det) > 1e-14) & np.isfinite(uv_det)
-    keep &= np.isfinite(p).all(axis=(1, 2)) & np.isfinite(t_uv).all(axis=(1, 2))
-    src = np.nonzero(keep)[0]
-    dropped = int(tri_loops.shape[0] - src.shape[0])
-    p, t_uv, e1, e2 = p[src], t_uv[src], e1[src], e2[src]
-    du1, dv1, du2, dv2, uv_det = du1[src], dv1[src], du2[src], dv2[src], uv_det[src]
-    n_face = face_cross[src] / area2[src, None]
-
-    # dP/du, dP/dv from [e1 e2] = [a b] [[du1 du2], [dv1 dv2]].
-    inv = 1.0 / uv_det
-    a = (e1 * dv2[:, None] - e2 * dv1[:, None]) * inv[:, None]
-    b = (e2 * du1[:, None] - e1 * du2[:, None]) * inv[:, None]
-
+    tri_verts = loop_vertex[tri_loops]  # (T, 3)
+    kept = _kept_triangles(positions[tri_verts], uv[tri_loops], scale_ref)
+    src, p, t_uv = kept.src, kept.p, kept.t_uv
+    T = src.shape[0]
     if lock_to_object_scale:
-        n_disp = n_face @ M3.T
+        n_disp = kept.n_face @ M3.T
     else:
-        n_world = np.cross(e1 @ M3.T, e2 @ M3.T)
+        n_world = np.cross(kept.e1 @ M3.T, kept.e2 @ M3.T)
         n_disp = n_world / np.linalg.norm(n_world, axis=1, keepdims=True)
     # The z axis of texture space must point to the outside of the surface in world space,
     # whatever the sign of det(M3): n_disp is M3 applied to the outward normal, so it does.
     thickness = max(d_hi - d_lo, min_thickness * max(1.0, scale_ref))
-    T = src.shape[0]
-    A = np.empty((T, 3, 3))
-    A[:, :, 0] = a @ M3.T
-    A[:, :, 1] = b @ M3.T
-    A[:, :, 2] = n_disp * thickness
-    p0_world = p[:, 0] @ M3.T + M[:3, 3]
-    C = p0_world - A[:, :, 0] * t_uv[:, 0, 0:1] - A[:, :, 1] * t_uv[:, 0, 1:2] + n_disp * d_lo
-    world_from_tex = np.concatenate([A, C[:, :, None]], axis=2)
-    A_inv = _inverse3(A)
-    tex_from_world = np.concatenate([A_inv, -(A_inv @ C[:, :, None])], axis=2)
+    world_from_tex, tex_from_world = _texture_maps(kept, M, n_disp, thickness, d_lo)
 
     # Cap corners: base corner pushed along its corner normal to d_hi (object space when locked).
-    corners = tri_loops[src]  # (T, 3)
-    cn = loop_normal[corners]
+    cn = loop_normal[tri_loops[src]]  # (T, 3, 3)
     cn_len = np.linalg.norm(cn, axis=2, keepdims=True)
-    cn = np.where(cn_len > 1e-12, cn / np.maximum(cn_len, 1e-30), n_face[:, None, :])
-    if lock_to_object_scale:
-        cap = (p + cn * d_hi) @ M3.T + M[:3, 3]
-    else:
-        cn_w = cn @ np.linalg.inv(M3)  # normals transform with the inverse transpose
-        cn_w /= np.linalg.norm(cn_w, axis=2, keepdims=True)
-        cap = p @ M3.T + M[:3, 3] + cn_w * d_hi
+    cn = np.where(cn_len > 1e-12, cn / np.maximum(cn_len, 1e-30), kept.n_face[:, None, :])
     flip_winding = np.linalg.det(M3) < 0
-    tri_order = [0, 2, 1] if flip_winding else [0, 1, 2]
-    cap = cap[:, tri_order]
-    # Floor: the same triangles at the lowest displacement, facing the same way.  Rays normally
-    # start on the cap; where the camera (or the near plane) is inside the shell there is no cap in
-    # front of it, and the floor is what starts them (the shader drops floor fragments otherwise).
-    if lock_to_object_scale:
-        floor = (p + cn * d_lo) @ M3.T + M[:3, 3]
-    else:
-        floor = p @ M3.T + M[:3, 3] + cn_w * d_lo
-    floor = floor[:, tri_order]
-
-    # Walls on boundary edges (edges used by a single kept triangle, by vertex index).
-    tv = tri_verts[src]
-    edges = np.stack([tv[:, [0, 1]], tv[:, [1, 2]], tv[:, [2, 0]]], axis=1).reshape(-1, 2)
-    vertex_count = max(int(positions.shape[0]), 1)
-    edge_ids = grouping.value_groups(edges.min(axis=1) * vertex_count + edges.max(axis=1))
-    boundary = np.bincount(edge_ids)[edge_ids] == 1
-    walls = []
-    wall_tri = []
-    if boundary.any():
-        edge_tri = np.repeat(np.arange(T), 3)[boundary]
-        local = np.tile(np.array([[0, 1], [1, 2], [2, 0]]), (T, 1))[boundary]
-        base_world = p @ M3.T + M[:3, 3]  # (T, 3, 3)
-        wn = n_disp
-        pb = base_world[edge_tri, local[:, 0]] + wn[edge_tri] * d_lo
-        qb = base_world[edge_tri, local[:, 1]] + wn[edge_tri] * d_lo
-        top = (p[edge_tri, local[:, 0]] + cn[edge_tri, local[:, 0]] * d_hi) @ M3.T + M[:3, 3]
-        top_q = (p[edge_tri, local[:, 1]] + cn[edge_tri, local[:, 1]] * d_hi) @ M3.T + M[:3, 3]
-        if not lock_to_object_scale:
-            pw, qw = base_world[edge_tri, local[:, 0]], base_world[edge_tri, local[:, 1]]
-            top, top_q = pw + wn[edge_tri] * d_hi, qw + wn[edge_tri] * d_hi
-        quad = np.stack([pb, qb, top_q, pb, top_q, top], axis=1)  # outward for CCW base winding
-        if flip_winding:
-            quad = quad[:, [0, 2, 1, 3, 5, 4]]
-        walls.append(quad.reshape(-1, 2, 3, 3).reshape(-1, 3, 3))
-        wall_tri.append(np.repeat(edge_tri, 2))
+    cap, floor = _cap_and_floor(p, cn, M, (d_lo, d_hi), lock_to_object_scale, flip_winding)
+    boundary, walls, wall_tri = _boundary_walls(
+        p, cn, n_disp, tri_verts[src], positions.shape[0], M, (d_lo, d_hi), lock_to_object_scale, flip_winding
+    )
 
     all_tris = np.concatenate([cap, floor] + walls, axis=0)
     owner = np.concatenate([np.arange(T), np.arange(T)] + wall_tri)
@@ -232,10 +165,125 @@ def build_shell(
         uv_domain=domain,
         bounds=_bounds(position) if position.size else ((0.0,) * 3, (0.0,) * 3),
         has_boundary=bool(boundary.any()),
-        dropped_triangles=dropped,
+        dropped_triangles=int(tri_loops.shape[0] - T),
         id_offset=id_offset,
         vertex_owner=per_vertex_owner.astype(np.int32),
     )
+
+
+@dataclass(frozen=True)
+class _KeptTriangles:
+    """The triangles a shell keeps (area and UV area above rounding, finite) and their object-space
+    geometry: source indices, corners, corner UVs, edges, UV edges and determinant, unit face normal."""
+
+    src: np.ndarray
+    p: np.ndarray
+    t_uv: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    du1: np.ndarray
+    dv1: np.ndarray
+    du2: np.ndarray
+    dv2: np.ndarray
+    uv_det: np.ndarray
+    n_face: np.ndarray
+
+
+def _kept_triangles(p: np.ndarray, t_uv: np.ndarray, scale_ref: float) -> _KeptTriangles:
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    face_cross = np.cross(e1, e2)
+    area2 = np.linalg.norm(face_cross, axis=1)
+    du1, dv1 = t_uv[:, 1, 0] - t_uv[:, 0, 0], t_uv[:, 1, 1] - t_uv[:, 0, 1]
+    du2, dv2 = t_uv[:, 2, 0] - t_uv[:, 0, 0], t_uv[:, 2, 1] - t_uv[:, 0, 1]
+    uv_det = du1 * dv2 - du2 * dv1
+    keep = (area2 > 1e-12 * scale_ref * scale_ref) & (np.abs(uv_det) > 1e-14) & np.isfinite(uv_det)
+    keep &= np.isfinite(p).all(axis=(1, 2)) & np.isfinite(t_uv).all(axis=(1, 2))
+    src = np.nonzero(keep)[0]
+    return _KeptTriangles(
+        src=src,
+        p=p[src],
+        t_uv=t_uv[src],
+        e1=e1[src],
+        e2=e2[src],
+        du1=du1[src],
+        dv1=dv1[src],
+        du2=du2[src],
+        dv2=dv2[src],
+        uv_det=uv_det[src],
+        n_face=face_cross[src] / area2[src, None],
+    )
+
+
+def _texture_maps(kept: _KeptTriangles, M: np.ndarray, n_disp: np.ndarray, thickness: float, d_lo: float):
+    """(world_from_tex, tex_from_world), (T, 3, 4) each: each triangle's affine map between texture space
+    (u, v, z) and world space."""
+    M3 = M[:3, :3]
+    e1, e2, t_uv = kept.e1, kept.e2, kept.t_uv
+    # dP/du, dP/dv from [e1 e2] = [a b] [[du1 du2], [dv1 dv2]].
+    inv = 1.0 / kept.uv_det
+    a = (e1 * kept.dv2[:, None] - e2 * kept.dv1[:, None]) * inv[:, None]
+    b = (e2 * kept.du1[:, None] - e1 * kept.du2[:, None]) * inv[:, None]
+    A = np.empty((kept.src.shape[0], 3, 3))
+    A[:, :, 0] = a @ M3.T
+    A[:, :, 1] = b @ M3.T
+    A[:, :, 2] = n_disp * thickness
+    p0_world = kept.p[:, 0] @ M3.T + M[:3, 3]
+    C = p0_world - A[:, :, 0] * t_uv[:, 0, 0:1] - A[:, :, 1] * t_uv[:, 0, 1:2] + n_disp * d_lo
+    world_from_tex = np.concatenate([A, C[:, :, None]], axis=2)
+    A_inv = _inverse3(A)
+    tex_from_world = np.concatenate([A_inv, -(A_inv @ C[:, :, None])], axis=2)
+    return world_from_tex, tex_from_world
+
+
+def _cap_and_floor(p, cn, M, d_range, lock_to_object_scale: bool, flip_winding: bool):
+    """The cap (corners pushed along their corner normals to d_hi) and the floor (the same at d_lo), both
+    wound to face outwards.  Rays normally start on the cap; where the camera (or the near plane) is inside
+    the shell there is no cap in front of it, and the floor is what starts them (the shader drops floor
+    fragments otherwise)."""
+    M3 = M[:3, :3]
+    d_lo, d_hi = d_range
+    if lock_to_object_scale:
+        cap = (p + cn * d_hi) @ M3.T + M[:3, 3]
+        floor = (p + cn * d_lo) @ M3.T + M[:3, 3]
+    else:
+        cn_w = cn @ np.linalg.inv(M3)  # normals transform with the inverse transpose
+        cn_w /= np.linalg.norm(cn_w, axis=2, keepdims=True)
+        cap = p @ M3.T + M[:3, 3] + cn_w * d_hi
+        floor = p @ M3.T + M[:3, 3] + cn_w * d_lo
+    tri_order = [0, 2, 1] if flip_winding else [0, 1, 2]
+    return cap[:, tri_order], floor[:, tri_order]
+
+
+def _boundary_walls(p, cn, n_disp, tv, vertex_count: int, M, d_range, lock_to_object_scale, flip_winding):
+    """(boundary edge mask, wall triangles, their owning triangles): walls on boundary edges (edges used by
+    a single kept triangle, by vertex index)."""
+    M3 = M[:3, :3]
+    d_lo, d_hi = d_range
+    T = tv.shape[0]
+    edges = np.stack([tv[:, [0, 1]], tv[:, [1, 2]], tv[:, [2, 0]]], axis=1).reshape(-1, 2)
+    vertex_count = max(int(vertex_count), 1)
+    edge_ids = grouping.value_groups(edges.min(axis=1) * vertex_count + edges.max(axis=1))
+    boundary = np.bincount(edge_ids)[edge_ids] == 1
+    walls = []
+    wall_tri = []
+    if boundary.any():
+        edge_tri = np.repeat(np.arange(T), 3)[boundary]
+        local = np.tile(np.array([[0, 1], [1, 2], [2, 0]]), (T, 1))[boundary]
+        base_world = p @ M3.T + M[:3, 3]  # (T, 3, 3)
+        wn = n_disp
+        pb = base_world[edge_tri, local[:, 0]] + wn[edge_tri] * d_lo
+        qb = base_world[edge_tri, local[:, 1]] + wn[edge_tri] * d_lo
+        top = (p[edge_tri, local[:, 0]] + cn[edge_tri, local[:, 0]] * d_hi) @ M3.T + M[:3, 3]
+        top_q = (p[edge_tri, local[:, 1]] + cn[edge_tri, local[:, 1]] * d_hi) @ M3.T + M[:3, 3]
+        if not lock_to_object_scale:
+            pw, qw = base_world[edge_tri, local[:, 0]], base_world[edge_tri, local[:, 1]]
+            top, top_q = pw + wn[edge_tri] * d_hi, qw + wn[edge_tri] * d_hi
+        quad = np.stack([pb, qb, top_q, pb, top_q, top], axis=1)  # outward for CCW base winding
+        if flip_winding:
+            quad = quad[:, [0, 2, 1, 3, 5, 4]]
+        walls.append(quad.reshape(-1, 2, 3, 3).reshape(-1, 3, 3))
+        wall_tri.append(np.repeat(edge_tri, 2))
+    return boundary, walls, wall_tri
 
 
 def moved(
