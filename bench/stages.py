@@ -184,7 +184,7 @@ def game_layers(elevation_deg: float, lo: int, hi: int) -> int:
     return int(round(hi + (lo - hi) * math.sin(math.radians(elevation_deg))))
 
 
-def main(argv: list[str] | None = None) -> int:
+def _arguments(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="3 scenes at 480x270 (a smoke run)")
     parser.add_argument("--repeats", type=int, default=5)
@@ -206,29 +206,33 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="undo one saving of issue 15 (each is measured by undoing it alone)",
     )
-    args = parser.parse_args(argv)
-    _import_package()
-    if args.undo:
-        UNDO[args.undo]()
-    import gpu
-    import numpy as np
-    from gpu_extras.batch import batch_for_shader
-    from pixel_displacement.core import camera, height_maps, heightfield
-    from pixel_displacement.core import shell as shell_mod
-    from pixel_displacement.core.records import MethodSettings, Surface, View
-    from pixel_displacement.core.surfaces import build_surface
-    from pixel_displacement.render import gpu_context, gpu_resources, offscreen, passes
+    return parser.parse_args(argv)
 
-    gpu_context.ensure_gpu_context()
-    if args.small:
-        res, maps, elevations, size = (480, 270), ("smooth_noise", "bricks", "checker"), (30.0,), 512
-    else:
-        res, maps, size = (960, 540), ("smooth_noise", "bricks", "checker"), 512
-        elevations = (60.0, 30.0, 10.0)
-    elevations = tuple(args.elevations) if args.elevations else elevations
-    depth_scale = 0.1  # Displace strength on the 2 x 2 plane: 0.05 uv per unit of (1 - height)
 
-    def make_shader(frag: str, pushes: list[tuple[str, str]]):
+class _Rig:
+    """What every stage draws with: the target size, the floor's and the textbook shaders, the 2 x 2 plane
+    at displacement 0 (z = 0, UV 0..1: two triangles) and a framebuffer draw read back in sync."""
+
+    DEPTH_SCALE = 0.1  # Displace strength on the 2 x 2 plane: 0.05 uv per unit of (1 - height)
+
+    def __init__(self, res: tuple[int, int], size: int) -> None:
+        import numpy as np
+
+        self.res, self.size = res, size
+        self.floor_shader = self._shader(FLOOR_FRAG, [("MAT4", "u_view_proj")])
+        self.textbook_shader = self._shader(
+            TEXTBOOK_FRAG,
+            [("MAT4", "u_view_proj"), ("VEC4", "u_eye"), ("VEC4", "u_layers"), ("FLOAT", "u_depth_scale")],
+        )
+        self.quad = np.array(
+            [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float32
+        )
+        self.quad_uv = (self.quad[:, :2] + 1.0) / 2.0
+
+    @staticmethod
+    def _shader(frag: str, pushes: list[tuple[str, str]]):
+        import gpu
+
         iface = gpu.types.GPUStageInterfaceInfo(f"pd_bench_iface_{len(frag)}")
         iface.smooth("VEC2", "v_uv")
         iface.smooth("VEC3", "v_world")
@@ -244,20 +248,15 @@ def main(argv: list[str] | None = None) -> int:
         info.fragment_source(frag)
         return gpu.shader.create_from_info(info)
 
-    floor_shader = make_shader(FLOOR_FRAG, [("MAT4", "u_view_proj")])
-    textbook_shader = make_shader(
-        TEXTBOOK_FRAG,
-        [("MAT4", "u_view_proj"), ("VEC4", "u_eye"), ("VEC4", "u_layers"), ("FLOAT", "u_depth_scale")],
-    )
+    def surface_of(self, map_name: str):
+        """(the map's Surface on the plane, its height image as a hardware-filtered texture)."""
+        import numpy as np
+        from pixel_displacement.core import height_maps, heightfield
+        from pixel_displacement.core import shell as shell_mod
+        from pixel_displacement.core.surfaces import build_surface
+        from pixel_displacement.render import gpu_resources
 
-    # The 2 x 2 plane at displacement 0 (z = 0), UV 0..1: two triangles.
-    quad = np.array(
-        [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float32
-    )
-    quad_uv = (quad[:, :2] + 1.0) / 2.0
-
-    def surface_of(map_name: str) -> tuple[Surface, "gpu.types.GPUTexture"]:
-        raw = height_maps.make(map_name, size)
+        raw = height_maps.make(map_name, self.size)
         field = heightfield.from_raw(raw, "REPEAT")
         surf, _ = build_surface(
             map_name,
@@ -265,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
             np.eye(4),
             field,
             midlevel=0.5,
-            scale=depth_scale,
+            scale=self.DEPTH_SCALE,
             model="FACETED",
         )
         tex = gpu_resources.float_texture(field.normalized, "R32F")  # hardware filtered (linear, repeat)
@@ -273,16 +272,21 @@ def main(argv: list[str] | None = None) -> int:
         tex.extend_mode("REPEAT")
         return surf, tex
 
-    def frame(draw) -> None:
-        colors, _depth, fb = offscreen._targets(res, 1, offscreen.LEAN_FORMAT)
+    def frame(self, draw) -> None:
+        from pixel_displacement.render import offscreen, passes
+
+        colors, _depth, fb = offscreen._targets(self.res, 1, offscreen.LEAN_FORMAT)
         with fb.bind():
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
             with passes.GPUState():
                 draw()
         offscreen._sync_read(colors[0])
 
-    def base_mesh_draw(shader, view: View, tex, pushes: dict):
-        batch = batch_for_shader(shader, "TRIS", {"pos": quad, "uv": quad_uv})
+    def base_mesh_draw(self, shader, view, tex, pushes: dict):
+        import numpy as np
+        from gpu_extras.batch import batch_for_shader
+
+        batch = batch_for_shader(shader, "TRIS", {"pos": self.quad, "uv": self.quad_uv})
 
         def draw():
             shader.bind()
@@ -295,90 +299,110 @@ def main(argv: list[str] | None = None) -> int:
 
         return draw
 
-    def timed(draws: dict, repeats: int) -> dict[str, float]:
-        for d in draws.values():
-            d()  # warm-up (compiles, uploads, batches)
-        times = {k: [] for k in draws}
-        for _ in range(repeats):
-            for k, d in draws.items():
-                start = time.perf_counter()
-                d()
-                times[k].append(time.perf_counter() - start)
-        return {k: statistics.median(v) * 1e3 for k, v in times.items()}
+    def textbook(self, view, tex, eye4, lo: int, hi: int, relief: bool):
+        return lambda: self.frame(
+            self.base_mesh_draw(
+                self.textbook_shader,
+                view,
+                tex,
+                {
+                    "u_eye": eye4,
+                    "u_layers": (float(lo), float(hi), 1.0 if relief else 0.0, 0.0),
+                    "u_depth_scale": self.DEPTH_SCALE / 2.0,
+                },
+            )
+        )
 
+
+def _stage_draws(rig: _Rig, surf, tex, view, eye, pom_layers: int, relief_layers: int) -> dict:
+    """Every stage of one scene as a draw to time, by name."""
+    from pixel_displacement.core.records import MethodSettings
+    from pixel_displacement.render import offscreen, passes
+
+    eye4 = (*map(float, eye), 1.0)
+
+    def method(settings: MethodSettings):
+        return lambda: offscreen.time_frames([surf], view, settings, repeats=1, warmup=0)
+
+    return {
+        "target+clear": lambda: rig.frame(lambda: None),
+        "floor": lambda: rig.frame(rig.base_mesh_draw(rig.floor_shader, view, tex, {})),
+        "shell raster": lambda: rig.frame(lambda: passes.draw_ids_pass([surf], view, MethodSettings())),
+        "PLAIN": method(MethodSettings(method_id="BUMP", shadow=False)),
+        "pass 1": lambda: offscreen._sync_read(
+            offscreen._run_interval_pass([surf], view, MethodSettings())[0]
+        ),
+        "default": method(MethodSettings()),
+        "interval + cell walk": method(MethodSettings(inner="CELLS")),
+        "MAXMIP": method(MethodSettings(method_id="MAXMIP")),
+        "POM game": method(MethodSettings(method_id="POM", steps=pom_layers)),
+        "textbook POM game": rig.textbook(view, tex, eye4, 8, 30, False),
+        "POM 8": method(MethodSettings(method_id="POM", steps=8)),
+        "POM 32": method(MethodSettings(method_id="POM", steps=32)),
+        "textbook POM 8": rig.textbook(view, tex, eye4, 8, 8, False),
+        "textbook POM 32": rig.textbook(view, tex, eye4, 32, 32, False),
+        "RELIEF game": method(MethodSettings(method_id="RELIEF", steps=relief_layers, refine=5)),
+        "textbook relief game": rig.textbook(view, tex, eye4, 64, 256, True),
+    }
+
+
+def _timed(draws: dict, repeats: int) -> dict[str, float]:
+    """Median milliseconds of each draw, the draws interleaved in every round after one warm-up each."""
+    for d in draws.values():
+        d()  # warm-up (compiles, uploads, batches)
+    times = {k: [] for k in draws}
+    for _ in range(repeats):
+        for k, d in draws.items():
+            start = time.perf_counter()
+            d()
+            times[k].append(time.perf_counter() - start)
+    return {k: statistics.median(v) * 1e3 for k, v in times.items()}
+
+
+def _digests(surf, view, pom_layers: int) -> dict[str, str]:
+    """What each drawn setting computed (hit buffers, full outputs), hashed: undoing a saving must leave
+    these bit-identical (compare the digests of two runs)."""
+    import numpy as np
+    from pixel_displacement.core.records import MethodSettings
+    from pixel_displacement.render import offscreen
+
+    digests = {}
+    for name, settings in (
+        ("PLAIN", MethodSettings(method_id="BUMP", shadow=False)),
+        ("default", MethodSettings()),
+        ("MAXMIP", MethodSettings(method_id="MAXMIP")),
+        ("POM game", MethodSettings(method_id="POM", steps=pom_layers)),
+    ):
+        r = offscreen.render([surf], view, settings)
+        digests[name] = hashlib.sha256(
+            b"".join(np.ascontiguousarray(a).tobytes() for a in (r.mask, r.uv, r.height, r.color, r.normal))
+        ).hexdigest()[:16]
+    return digests
+
+
+def _measure_scenes(rig: _Rig, maps, elevations, repeats: int) -> list[dict]:
+    from pixel_displacement.core import camera
+    from pixel_displacement.core.records import View
+
+    res = rig.res
     scenes = []
-    started = time.perf_counter()
     for map_name in maps:
-        surf, tex = surface_of(map_name)
+        surf, tex = rig.surface_of(map_name)
         for elevation in elevations:
             eye = camera.orbit_eye((0.0, 0.0, 0.0), 2.2, elevation, -80.0)
             projection = camera.perspective(45.0, res[0] / res[1], 0.1, 100.0)
             view = View(camera.look_at(eye, (0.0, 0.0, 0.0)), projection, res[0], res[1])
             pom_layers = game_layers(elevation, 8, 30)
             relief_layers = game_layers(elevation, 64, 256)
-            eye4 = (*map(float, eye), 1.0)
-
-            def method(settings: MethodSettings):
-                return lambda: offscreen.time_frames([surf], view, settings, repeats=1, warmup=0)
-
-            def textbook(lo: int, hi: int, relief: bool):
-                return lambda: frame(
-                    base_mesh_draw(
-                        textbook_shader,
-                        view,
-                        tex,
-                        {
-                            "u_eye": eye4,
-                            "u_layers": (float(lo), float(hi), 1.0 if relief else 0.0, 0.0),
-                            "u_depth_scale": depth_scale / 2.0,
-                        },
-                    )
-                )
-
-            draws = {
-                "target+clear": lambda: frame(lambda: None),
-                "floor": lambda: frame(base_mesh_draw(floor_shader, view, tex, {})),
-                "shell raster": lambda: frame(lambda: passes.draw_ids_pass([surf], view, MethodSettings())),
-                "PLAIN": method(MethodSettings(method_id="BUMP", shadow=False)),
-                "pass 1": lambda: offscreen._sync_read(
-                    offscreen._run_interval_pass([surf], view, MethodSettings())[0]
-                ),
-                "default": method(MethodSettings()),
-                "interval + cell walk": method(MethodSettings(inner="CELLS")),
-                "MAXMIP": method(MethodSettings(method_id="MAXMIP")),
-                "POM game": method(MethodSettings(method_id="POM", steps=pom_layers)),
-                "textbook POM game": textbook(8, 30, False),
-                "POM 8": method(MethodSettings(method_id="POM", steps=8)),
-                "POM 32": method(MethodSettings(method_id="POM", steps=32)),
-                "textbook POM 8": textbook(8, 8, False),
-                "textbook POM 32": textbook(32, 32, False),
-                "RELIEF game": method(MethodSettings(method_id="RELIEF", steps=relief_layers, refine=5)),
-                "textbook relief game": textbook(64, 256, True),
-            }
-            ms = timed(draws, args.repeats)
-            # What each drawn setting computed (hit buffers, full outputs), hashed: undoing a saving must
-            # leave these bit-identical (compare the digests of two runs).
-            digests = {}
-            for name, settings in (
-                ("PLAIN", MethodSettings(method_id="BUMP", shadow=False)),
-                ("default", MethodSettings()),
-                ("MAXMIP", MethodSettings(method_id="MAXMIP")),
-                ("POM game", MethodSettings(method_id="POM", steps=pom_layers)),
-            ):
-                r = offscreen.render([surf], view, settings)
-                digests[name] = hashlib.sha256(
-                    b"".join(
-                        np.ascontiguousarray(a).tobytes() for a in (r.mask, r.uv, r.height, r.color, r.normal)
-                    )
-                ).hexdigest()[:16]
+            ms = _timed(_stage_draws(rig, surf, tex, view, eye, pom_layers, relief_layers), repeats)
             floor_ms = ms["floor"]
             row = {
                 "map": map_name,
-                "map_size": size,
+                "map_size": rig.size,
                 "elevation_deg": elevation,
                 "pom_layers": pom_layers,
                 "relief_layers": relief_layers,
-                "digests": digests,
+                "digests": _digests(surf, view, pom_layers),
                 "ms": ms,
                 "per_floor": {k: v / floor_ms for k, v in ms.items()},
             }
@@ -389,24 +413,14 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+    return scenes
+
+
+def _report(args: argparse.Namespace, doc: dict) -> None:
+    """Write the results, print the table and what moved against the committed results (read before this
+    run's file replaces them) or against a baseline run now at another commit; the README on --readme."""
     from pixel_displacement.bench import regressions
 
-    doc = {
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "commit": regressions.current_commit(),
-        "resolution": list(res),
-        "undo": args.undo,
-        "repeats": args.repeats,
-        "machine": {
-            "backend": gpu.platform.backend_type_get(),
-            "renderer": gpu.platform.renderer_get(),
-            "version": gpu.platform.version_get(),
-        },
-        "scenes": scenes,
-        "seconds": time.perf_counter() - started,
-    }
-    # What moved against the committed results (read before this run's file replaces them), or against a
-    # baseline run now at another commit.
     committed, measured_at = regressions.committed_results(ROOT / "bench" / "results" / "stages.json")
     if args.against:
         measured_at = measured_at if args.against == "committed" else args.against
@@ -431,6 +445,42 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.readme:
         update_readme(ROOT / "README.md", doc, os.path.relpath(args.out, ROOT))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _arguments(argv)
+    _import_package()
+    if args.undo:
+        UNDO[args.undo]()
+    import gpu
+    from pixel_displacement.bench import regressions
+    from pixel_displacement.render import gpu_context
+
+    gpu_context.ensure_gpu_context()
+    if args.small:
+        res, maps, elevations, size = (480, 270), ("smooth_noise", "bricks", "checker"), (30.0,), 512
+    else:
+        res, maps, size = (960, 540), ("smooth_noise", "bricks", "checker"), 512
+        elevations = (60.0, 30.0, 10.0)
+    elevations = tuple(args.elevations) if args.elevations else elevations
+    rig = _Rig(res, size)
+    started = time.perf_counter()
+    scenes = _measure_scenes(rig, maps, elevations, args.repeats)
+    doc = {
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "commit": regressions.current_commit(),
+        "resolution": list(res),
+        "undo": args.undo,
+        "repeats": args.repeats,
+        "machine": {
+            "backend": gpu.platform.backend_type_get(),
+            "renderer": gpu.platform.renderer_get(),
+            "version": gpu.platform.version_get(),
+        },
+        "scenes": scenes,
+        "seconds": time.perf_counter() - started,
+    }
+    _report(args, doc)
     return 0
 
 
