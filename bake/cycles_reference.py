@@ -128,118 +128,15 @@ def render(
     start = time.perf_counter()
     changes: list[str] = []  # what the temporary copies differ in from the user's data
     try:
-        render_settings = scene.render
-        _set(saved, render_settings, "engine", "CYCLES")
-        _set(saved, render_settings, "resolution_x", int(size[0]))
-        _set(saved, render_settings, "resolution_y", int(size[1]))
-        _set(saved, render_settings, "resolution_percentage", 100)
-        _set(saved, render_settings, "film_transparent", True)  # alpha: coverage
-        _set(saved, render_settings, "use_persistent_data", False)
-        _set(saved, scene, "camera", camera)
-        _set(saved, scene.cycles, "samples", int(samples))
-        _set(saved, scene.cycles, "use_denoising", False)
-        _set(saved, scene.cycles, "device", "CPU")
-        _set(saved, scene.cycles, "use_adaptive_sampling", False)
-        _set(saved, scene.cycles, "pixel_filter_type", "BOX")
-        _set(saved, scene.cycles, "filter_width", CENTRE_RAY_FILTER_PX)
-        _set(
-            saved, render_settings, "use_motion_blur", False
-        )  # centre rays: one instant, one point per pixel
-        if camera.type == "CAMERA" and hasattr(camera.data, "dof"):
-            _set(saved, camera.data.dof, "use_dof", False)
-        view_layer = scene.view_layers[0] if view_layer is None else view_layer
-        for name in ("use_pass_z", "use_pass_normal", "use_pass_uv", "use_pass_position"):
-            _set(saved, view_layer, name, True)
-        _set(saved, view_layer, "use", True)
+        view_layer = _set_centre_rays(saved, scene, camera, size, samples, view_layer)
         candidates = objects if objects is not None else [o for o in scene.objects if o.visible_get()]
-        for obj in [o for o in candidates if o.type == "MESH"]:
-            slots = list(scene_reading.enabled_material_slots(obj))
-            if not slots:
-                continue
-            copy = obj.copy()  # shares the mesh: slots are re-linked to the object below
-            copy.name = f"PD_cycles_{obj.name}"
-            temp_objects.append(copy)
-            for index, mat in slots:
-                mat_copy = mat.copy()
-                mat_copy.name = f"PD_cycles_{mat.name}"
-                temp_materials.append(mat_copy)
-                changed = _set_displacement_method(mat_copy)
-                if changed:
-                    changes.append(f"copy of material {mat.name!r}: {changed}")
-                copy.material_slots[index].link = "OBJECT"
-                copy.material_slots[index].material = mat_copy
-            mod = copy.modifiers.new("PD_cycles_subdivision", "SUBSURF")
-            mod.subdivision_type = "SIMPLE"
-            if hasattr(mod, "use_adaptive_subdivision"):  # 5.x: adaptive subdivision on the modifier
-                mod.use_adaptive_subdivision = True
-                mod.adaptive_space = "PIXEL"
-                mod.adaptive_pixel_size = pixel_size
-                _set(saved, scene.cycles, "dicing_rate", 1.0)  # 5.x: a multiplier of the modifier's size
-                adaptive = True
-            elif hasattr(copy, "cycles") and hasattr(copy.cycles, "use_adaptive_subdivision"):
-                _set(saved, scene.cycles, "feature_set", "EXPERIMENTAL")  # 4.5: adaptive is experimental
-                copy.cycles.use_adaptive_subdivision = True
-                _set(saved, scene.cycles, "dicing_rate", pixel_size)  # 4.5: the pixel size itself
-                adaptive = True
-            else:
-                mod.levels = mod.render_levels = 4
-            changes.append(
-                f"copy of object {obj.name!r}: Subdivision Surface (Simple, "
-                f"{'adaptive' if adaptive else 'level 4'}) added; the original hidden from the render"
-            )
-            scene.collection.objects.link(copy)
-            _set(saved, obj, "hide_render", True)
+        adaptive = _link_displaced_copies(
+            saved, scene, candidates, pixel_size, temp_objects, temp_materials, changes
+        )
         if not temp_objects:
             raise CyclesUnavailable("no enabled object to render")
-        # Only the compared surfaces: anything else would cover pixels no method draws.
-        others = [
-            o
-            for o in scene.objects
-            if o not in temp_objects and o.type not in {"CAMERA", "LIGHT"} and not o.hide_render
-        ]
-        for obj in others:
-            _set(saved, obj, "hide_render", True)
-        if others:
-            changes.append(
-                f"{len(others)} other object{'s' if len(others) != 1 else ''} hidden from the render "
-                "(only the compared surfaces are judged)"
-            )
-        with tempfile.TemporaryDirectory(prefix="pd_cycles_") as tmp:
-            _set(saved, render_settings, "filepath", str(Path(tmp) / "frame"))
-            settings = render_settings.image_settings
-            if hasattr(settings, "media_type"):  # 5.x: multi-layer is a media type
-                _set(saved, settings, "media_type", "MULTI_LAYER_IMAGE")
-            _set(saved, settings, "file_format", "OPEN_EXR_MULTILAYER")
-            _set(saved, settings, "color_depth", "32")
-            _set(saved, settings, "exr_codec", "ZIP")
-            # Cycles catches Ctrl-C / Esc itself and returns a partial image as if it had finished;
-            # render_cancel is how it says so.
-            # render_complete is how it says it finished (4.5 and 5.2 both send it).
-            events: list[str] = []
-
-            def on_cancel(*_args) -> None:
-                events.append("cancel")
-
-            def on_complete(*_args) -> None:
-                events.append("complete")
-
-            bpy.app.handlers.render_cancel.append(on_cancel)
-            bpy.app.handlers.render_complete.append(on_complete)
-            restore_sigint = _note_sigint(events)
-            try:
-                bpy.ops.render.render(write_still=True, scene=scene.name)
-            finally:
-                restore_sigint()
-                bpy.app.handlers.render_cancel.remove(on_cancel)
-                bpy.app.handlers.render_complete.remove(on_complete)
-            if "cancel" in events or "sigint" in events:
-                raise CyclesCancelled("the Cycles render was interrupted")
-            if "complete" not in events:
-                raise CyclesUnavailable("Cycles did not finish the render")
-            written = sorted(Path(tmp).glob("*.exr"))
-            if not written:
-                raise CyclesUnavailable("Cycles wrote no image")
-            channels = read_exr_channels(written[0])
+        _hide_others(saved, scene, temp_objects, changes)
+        channels = _render_channels(saved, scene)
         passes = centre_ray_passes(channels)
         combined = exr_pass(channels, "Combined", "RGBA")
         # The beauty over the film's grey: the transparent film was set for coverage only.
@@ -268,6 +165,139 @@ def render(
         "covered_pixels": int(np.count_nonzero(passes.mask)),
     }
     return info, passes
+
+
+def _set_centre_rays(saved: list, scene, camera, size, samples: int, view_layer):
+    """Cycles set for centre rays (one instant, a 0.01 px box filter, no depth of field) at `size`, its
+    passes on and a transparent film for coverage; returns the view layer rendered."""
+    render_settings = scene.render
+    _set(saved, render_settings, "engine", "CYCLES")
+    _set(saved, render_settings, "resolution_x", int(size[0]))
+    _set(saved, render_settings, "resolution_y", int(size[1]))
+    _set(saved, render_settings, "resolution_percentage", 100)
+    _set(saved, render_settings, "film_transparent", True)  # alpha: coverage
+    _set(saved, render_settings, "use_persistent_data", False)
+    _set(saved, scene, "camera", camera)
+    _set(saved, scene.cycles, "samples", int(samples))
+    _set(saved, scene.cycles, "use_denoising", False)
+    _set(saved, scene.cycles, "device", "CPU")
+    _set(saved, scene.cycles, "use_adaptive_sampling", False)
+    _set(saved, scene.cycles, "pixel_filter_type", "BOX")
+    _set(saved, scene.cycles, "filter_width", CENTRE_RAY_FILTER_PX)
+    _set(saved, render_settings, "use_motion_blur", False)  # centre rays: one instant, one point per pixel
+    if camera.type == "CAMERA" and hasattr(camera.data, "dof"):
+        _set(saved, camera.data.dof, "use_dof", False)
+    view_layer = scene.view_layers[0] if view_layer is None else view_layer
+    for name in ("use_pass_z", "use_pass_normal", "use_pass_uv", "use_pass_position"):
+        _set(saved, view_layer, name, True)
+    _set(saved, view_layer, "use", True)
+    return view_layer
+
+
+def _link_displaced_copies(
+    saved: list, scene, candidates, pixel_size: float, temp_objects, temp_materials, changes
+) -> bool:
+    """A temporary copy of each candidate mesh object with enabled materials, its materials copied and set
+    to true displacement, an adaptive Simple subdivision added, the original hidden from the render;
+    returns whether the subdivision is adaptive (it is where this Blender has it)."""
+    adaptive = False
+    for obj in [o for o in candidates if o.type == "MESH"]:
+        slots = list(scene_reading.enabled_material_slots(obj))
+        if not slots:
+            continue
+        copy = obj.copy()  # shares the mesh: slots are re-linked to the object below
+        copy.name = f"PD_cycles_{obj.name}"
+        temp_objects.append(copy)
+        for index, mat in slots:
+            mat_copy = mat.copy()
+            mat_copy.name = f"PD_cycles_{mat.name}"
+            temp_materials.append(mat_copy)
+            changed = _set_displacement_method(mat_copy)
+            if changed:
+                changes.append(f"copy of material {mat.name!r}: {changed}")
+            copy.material_slots[index].link = "OBJECT"
+            copy.material_slots[index].material = mat_copy
+        mod = copy.modifiers.new("PD_cycles_subdivision", "SUBSURF")
+        mod.subdivision_type = "SIMPLE"
+        if hasattr(mod, "use_adaptive_subdivision"):  # 5.x: adaptive subdivision on the modifier
+            mod.use_adaptive_subdivision = True
+            mod.adaptive_space = "PIXEL"
+            mod.adaptive_pixel_size = pixel_size
+            _set(saved, scene.cycles, "dicing_rate", 1.0)  # 5.x: a multiplier of the modifier's size
+            adaptive = True
+        elif hasattr(copy, "cycles") and hasattr(copy.cycles, "use_adaptive_subdivision"):
+            _set(saved, scene.cycles, "feature_set", "EXPERIMENTAL")  # 4.5: adaptive is experimental
+            copy.cycles.use_adaptive_subdivision = True
+            _set(saved, scene.cycles, "dicing_rate", pixel_size)  # 4.5: the pixel size itself
+            adaptive = True
+        else:
+            mod.levels = mod.render_levels = 4
+        changes.append(
+            f"copy of object {obj.name!r}: Subdivision Surface (Simple, "
+            f"{'adaptive' if adaptive else 'level 4'}) added; the original hidden from the render"
+        )
+        scene.collection.objects.link(copy)
+        _set(saved, obj, "hide_render", True)
+    return adaptive
+
+
+def _hide_others(saved: list, scene, temp_objects, changes) -> None:
+    """Only the compared surfaces: anything else would cover pixels no method draws."""
+    others = [
+        o
+        for o in scene.objects
+        if o not in temp_objects and o.type not in {"CAMERA", "LIGHT"} and not o.hide_render
+    ]
+    for obj in others:
+        _set(saved, obj, "hide_render", True)
+    if others:
+        changes.append(
+            f"{len(others)} other object{'s' if len(others) != 1 else ''} hidden from the render "
+            "(only the compared surfaces are judged)"
+        )
+
+
+def _render_channels(saved: list, scene) -> dict:
+    """Render the scene to a multi-layer EXR in a temporary folder and read its channels; raises where the
+    render was interrupted or did not finish."""
+    render_settings = scene.render
+    with tempfile.TemporaryDirectory(prefix="pd_cycles_") as tmp:
+        _set(saved, render_settings, "filepath", str(Path(tmp) / "frame"))
+        settings = render_settings.image_settings
+        if hasattr(settings, "media_type"):  # 5.x: multi-layer is a media type
+            _set(saved, settings, "media_type", "MULTI_LAYER_IMAGE")
+        _set(saved, settings, "file_format", "OPEN_EXR_MULTILAYER")
+        _set(saved, settings, "color_depth", "32")
+        _set(saved, settings, "exr_codec", "ZIP")
+        # Cycles catches Ctrl-C / Esc itself and returns a partial image as if it had finished;
+        # render_cancel is how it says so.
+        # render_complete is how it says it finished (4.5 and 5.2 both send it).
+        events: list[str] = []
+
+        def on_cancel(*_args) -> None:
+            events.append("cancel")
+
+        def on_complete(*_args) -> None:
+            events.append("complete")
+
+        bpy.app.handlers.render_cancel.append(on_cancel)
+        bpy.app.handlers.render_complete.append(on_complete)
+        restore_sigint = _note_sigint(events)
+        try:
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+        finally:
+            restore_sigint()
+            bpy.app.handlers.render_cancel.remove(on_cancel)
+            bpy.app.handlers.render_complete.remove(on_complete)
+        if "cancel" in events or "sigint" in events:
+            raise CyclesCancelled("the Cycles render was interrupted")
+        if "complete" not in events:
+            raise CyclesUnavailable("Cycles did not finish the render")
+        written = sorted(Path(tmp).glob("*.exr"))
+        if not written:
+            raise CyclesUnavailable("Cycles wrote no image")
+        channels = read_exr_channels(written[0])
+    return channels
 
 
 BACKGROUND = 0.05  # linear grey under the beauty image's transparent film

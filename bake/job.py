@@ -382,6 +382,20 @@ class BakeJob:
         )
         yield 1 / total, f"ground truth mesh: {self.gt.describe()}{note}"
 
+        gt_result = yield from self._judge_ground_truth(total)
+        if self.options.cycles:
+            yield from self._cycles_step(total, gt_result)
+        yield from self._method_steps(total, plan)
+        self.results.seconds = time.perf_counter() - start
+        self.results.complete = True
+        self.results.warnings = self.log.texts()
+        self._write_report()
+        report.write_results(self.out_dir, self.results)
+        yield 1.0, f"report written: {self.out_dir / 'report.html'}"
+
+    def _judge_ground_truth(self, total: int) -> Iterator[tuple[float, str]]:
+        """Render the mesh (shaded as the preview shades), the exact references, the mesh against them;
+        returns the mesh's buffers."""
         gt_result = ground_truth.render_ground_truth(self.gt, self.view)
         # The image test compares like with like: the mesh's hits in the preview's own shading.
         gt_result.color = ground_truth.preview_shading(self.gt, gt_result, self.view)
@@ -402,7 +416,20 @@ class BakeJob:
         images.write_exr(
             self.out_dir / "ground_truth_depth.exr", np.where(gt_result.mask, gt_result.view_depth, np.nan)
         )
-        self.results = Results(
+        self.results = self._new_results(gt_ref, gt_times)
+        yield (
+            2 / total,
+            (
+                f"ground truth rendered; against the exact reference: p99 uv error "
+                f"{gt_ref['uv_error_texels']['p99']:.3g} texels"
+            ),
+        )
+
+        return gt_result
+
+    def _new_results(self, gt_ref: dict, gt_times: list[float]) -> Results:
+        """The results as far as the ground truth: the scene, the backend, each surface's model, the mesh."""
+        return Results(
             scene=self.scene.name,
             camera=self.camera.name,
             width=self.view.width,
@@ -440,72 +467,68 @@ class BakeJob:
             cycles={},
             warnings=self.log.texts(),
         )
+
+    def _cycles_step(self, total: int, gt_result) -> Iterator[tuple[float, str]]:
+        """Cycles' own render of the surfaces as a per-pixel judge, and the mesh against it."""
+        from . import cycles_reference
+
+        width, height = self.view.width, self.view.height
+        size = (
+            max(int(width * self.options.cycles_scale), 16),
+            max(int(height * self.options.cycles_scale), 16),
+        )
+        # Said before the render: it blocks, and Esc in the UI is not seen until it ends.
         yield (
             2 / total,
             (
-                f"ground truth rendered; against the exact reference: p99 uv error "
-                f"{gt_ref['uv_error_texels']['p99']:.3g} texels"
+                f"Cycles reference: rendering {size[0]}x{size[1]} at {self.options.cycles_samples} "
+                "samples (Ctrl-C stops it)"
             ),
         )
-
-        if self.options.cycles:
-            from . import cycles_reference
-
-            width, height = self.view.width, self.view.height
-            size = (
-                max(int(width * self.options.cycles_scale), 16),
-                max(int(height * self.options.cycles_scale), 16),
-            )
-            # Said before the render: it blocks, and Esc in the UI is not seen until it ends.
-            yield (
-                2 / total,
-                (
-                    f"Cycles reference: rendering {size[0]}x{size[1]} at {self.options.cycles_samples} "
-                    "samples (Ctrl-C stops it)"
+        try:
+            info, self.cycles_passes = cycles_reference.render(
+                self.scene,
+                self.camera,
+                self.out_dir / "cycles.png",
+                size,
+                self.options.cycles_samples,
+                objects=self.objects,
+                view_layer=self.view_layer,
+                # The surfaces' pixels at Cycles' size bound how finely it may dice.
+                pixel_size=cycles_reference.pixel_size_for(
+                    int(np.count_nonzero(gt_result.mask) * size[0] * size[1] / (width * height))
                 ),
             )
-            try:
-                info, self.cycles_passes = cycles_reference.render(
-                    self.scene,
-                    self.camera,
-                    self.out_dir / "cycles.png",
-                    size,
-                    self.options.cycles_samples,
-                    objects=self.objects,
-                    view_layer=self.view_layer,
-                    # The surfaces' pixels at Cycles' size bound how finely it may dice.
-                    pixel_size=cycles_reference.pixel_size_for(
-                        int(np.count_nonzero(gt_result.mask) * size[0] * size[1] / (width * height))
-                    ),
-                )
-                self.cycles_view = (
-                    self.view
-                    if size == (width, height)
-                    else scene_reading.camera_view(self.depsgraph, self.camera, *size)
-                )
-                gt_cycles = (
-                    gt_result
-                    if self.cycles_view is self.view
-                    else ground_truth.render_ground_truth(self.gt, self.cycles_view)
-                )
-                # Occlusion edges: a depth break larger than the thinnest surface's displacement range.
-                jump = min(surface.thickness for surface in self.infos)
-                self.cycles_edges = cycles_compare.occlusion_edges(
-                    self.cycles_passes.view_depth, self.cycles_passes.mask, jump
-                )
-                self.results.ground_truth.vs_cycles, _ = self._vs_cycles(gt_cycles)
-                self.results.cycles = info
-                message = (
-                    f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}; the ground truth mesh "
-                    f"against it: depth p99 {self.results.ground_truth.vs_cycles['depth_p99_pct']:.3g}% of the "
-                    "displacement range"
-                )
-            except cycles_reference.CyclesUnavailable as error:
-                self.results.cycles = {"skipped": str(error)}
-                self.log.warning(f"Cycles reference skipped: {error}")
-                message = f"Cycles reference skipped: {error}"
-            yield 3 / total, message
+            self.cycles_view = (
+                self.view
+                if size == (width, height)
+                else scene_reading.camera_view(self.depsgraph, self.camera, *size)
+            )
+            gt_cycles = (
+                gt_result
+                if self.cycles_view is self.view
+                else ground_truth.render_ground_truth(self.gt, self.cycles_view)
+            )
+            # Occlusion edges: a depth break larger than the thinnest surface's displacement range.
+            jump = min(surface.thickness for surface in self.infos)
+            self.cycles_edges = cycles_compare.occlusion_edges(
+                self.cycles_passes.view_depth, self.cycles_passes.mask, jump
+            )
+            self.results.ground_truth.vs_cycles, _ = self._vs_cycles(gt_cycles)
+            self.results.cycles = info
+            message = (
+                f"Cycles reference: {info['seconds']:.1f} s at {size[0]}x{size[1]}; the ground truth mesh "
+                f"against it: depth p99 {self.results.ground_truth.vs_cycles['depth_p99_pct']:.3g}% of the "
+                "displacement range"
+            )
+        except cycles_reference.CyclesUnavailable as error:
+            self.results.cycles = {"skipped": str(error)}
+            self.log.warning(f"Cycles reference skipped: {error}")
+            message = f"Cycles reference skipped: {error}"
+        yield 3 / total, message
 
+    def _method_steps(self, total: int, plan) -> Iterator[tuple[float, str]]:
+        """Render and judge every method of the plan, a step each."""
         done = total - len(plan) - 1
         for entry in plan:
             row = self._run_method(entry)
@@ -519,13 +542,6 @@ class BakeJob:
                     f"{row.vs_ground_truth['uv_error_texels']['p99']:.3g} vs mesh"
                 ),
             )
-
-        self.results.seconds = time.perf_counter() - start
-        self.results.complete = True
-        self.results.warnings = self.log.texts()
-        self._write_report()
-        report.write_results(self.out_dir, self.results)
-        yield 1.0, f"report written: {self.out_dir / 'report.html'}"
 
     def _settings(self, entry: PlanEntry) -> MethodSettings:
         if entry.method_id != methods.AUTOMATIC:
