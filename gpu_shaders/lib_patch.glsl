@@ -30,6 +30,25 @@ bool patch_may_hit(vec4 h, vec3 o, vec3 d, float ta, float tb)
   return min(z_ta, fma(reach, d.z, z_ta)) <= max(max(h.x, h.y), max(h.z, h.w)) + PATCH_BOUND_MARGIN;
 }
 
+/* The part [s_in, s_out] of the ray f0 + s a (cell-local coordinates) inside the unit cell, in s; empty
+ * (s_in > s_out) where the line misses it.  Local to the segment's start, s keeps float32's precision
+ * where t cannot: an ulp of t is 1e-3 cell where the ray crosses 680,000 cells per unit of t. */
+vec2 cell_span(vec2 f0, vec2 a)
+{
+  vec2 lo = vec2(-PD_HUGE), hi = vec2(PD_HUGE);
+  for (int i = 0; i < 2; ++i) {
+    if (abs(a[i]) > PD_TINY) {
+      float s0 = -f0[i] / a[i], s1 = (1.0 - f0[i]) / a[i];
+      lo[i] = min(s0, s1);
+      hi[i] = max(s0, s1);
+    }
+    else if (f0[i] < 0.0 || f0[i] > 1.0) {
+      return vec2(PD_HUGE, -PD_HUGE);
+    }
+  }
+  return vec2(max(lo.x, lo.y), min(hi.x, hi.y));
+}
+
 /* Exact first hit of the segment [ta, tb], which must lie in the cell whose lower-left texel is `c`,
  * with the patch whose corner heights are h = height_cell(c, size). */
 bool patch_hit_heights(vec4 h, ivec2 size, ivec2 c, vec3 o, vec3 d, float ta, float tb, out float t_hit)
@@ -51,21 +70,42 @@ bool patch_hit_heights(vec4 h, ivec2 size, ivec2 c, vec3 o, vec3 d, float ta, fl
   vec2 f0 = fma(vec2(ta), a, o_whole - (vec2(c) + 0.5)) + (o_cells - o_whole);
   float z_ta = fma(ta, d.z, o.z);
   float e = h.x - h.y - h.z + h.w;
-  /* The segment's ends come from rounded exit times, so they can lie a rounding (1e-6 cell) outside
-   * the cell.  There the patch would be extrapolated, and over a ridge between texels a range apart
-   * it rises above the edge that both neighbours share: a ray passing just above the ridge would hit
-   * it.  So the start height is taken at the edge, a root counts only inside the cell, and the end's
-   * sign is read at the edge; what lies past the edge is the neighbour's to test. */
-  vec2 f0_in = clamp(f0, 0.0, 1.0);
-  float h0 = mix(mix(h.x, h.y, f0_in.x), mix(h.z, h.w, f0_in.x), f0_in.y);
-  float h1 = (h.y - h.x) * a.x + (h.z - h.x) * a.y + e * (f0.x * a.y + f0.y * a.x);
+  float L = max(tb - ta, 0.0);
+  /* A root inside the cell counts up to PATCH_END_ULPS of t past the segment's end: the end is a cell
+   * exit rounded to float32 t, which, where the ray crosses thousands of cells per unit of t, falls up
+   * to half an ulp of t (4e-4 cell on an 8192^2 map at 3 degrees) short of the edge, and a ray touching
+   * the surface in that last sliver would otherwise be lost to both cells (issue 26). */
+  float L_end = L + PATCH_END_ULPS * 1.2e-7 * abs(tb);
+  /* The segment's ends come from rounded exit times, so they can lie an ulp of t (up to 1e-3 cell on
+   * the longest rays) outside the cell.  There the patch would be extrapolated, and over a ridge between
+   * texels a range apart it rises above the edge that both neighbours share: a ray passing just above
+   * the ridge would hit it.  So the segment is cut to the cell in s, local to ta, where that rounding
+   * does not reach (a ray touching a crest across a cell edge for less than an ulp of t is found: issue
+   * 26, a photograph-like 8192^2 map seen from inside), and the patch is solved from the cut's start.
+   * Where rounding leaves no part of the segment in the cell (at a corner) the start and end heights
+   * are read at the cell's edge; what lies past it is the neighbour's to test. */
+  vec2 span = cell_span(f0, a);
+  /* Roots count from s0 to s_root, the end's sign is read at s_end (the cell's exit, or the segment's
+   * end where the cell goes on past it). */
+  float s0 = max(span.x, 0.0), s_root = min(span.y, L_end), s_end = min(span.y, L);
+  bool inside = s0 <= s_root;
+  if (!inside) {
+    s0 = 0.0;
+    s_root = L_end;
+    s_end = L;
+  }
+  s_end = max(s_end, s0);
+  vec2 fa = f0 + s0 * a;
+  vec2 fa_in = clamp(fa, 0.0, 1.0);
+  float h0 = mix(mix(h.x, h.y, fa_in.x), mix(h.z, h.w, fa_in.x), fa_in.y);
+  float h1 = (h.y - h.x) * a.x + (h.z - h.x) * a.y + e * (fa.x * a.y + fa.y * a.x);
   float h2 = e * a.x * a.y;
-  /* f(s) = z(s) - h(s) = C + B s + A s^2 on s in [0, L]. */
-  float C = z_ta - h0;
+  /* f(s) = z(s) - h(s) = C + B s + A s^2 on s in [0, L] from the cut's start. */
+  float C = fma(s0, d.z, z_ta) - h0;
   float B = d.z - h1;
   float A = -h2;
-  float L = max(tb - ta, 0.0);
-  t_hit = ta;
+  L = s_end - s0;
+  t_hit = ta + s0;
   if (C <= 0.0) {
     return true;
   }
@@ -86,21 +126,18 @@ bool patch_hit_heights(vec4 h, ivec2 size, ivec2 c, vec3 o, vec3 d, float ta, fl
       s = (lo >= 0.0) ? lo : hi;
     }
   }
-  vec2 f_s = f0 + s * a;
-  /* A root inside the cell counts up to PATCH_END_ULPS of t past the segment's end: the end is a cell
-   * exit rounded to float32 t, which, where the ray crosses thousands of cells per unit of t, falls up
-   * to half an ulp of t (4e-4 cell on an 8192^2 map at 3 degrees) short of the edge, and a ray touching
-   * the surface in that last sliver would otherwise be lost to both cells (issue 26). */
-  float L_end = L + PATCH_END_ULPS * 1.2e-7 * abs(tb);
-  if (s >= 0.0 && s <= L_end && all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0)))) {
-    t_hit = ta + s;
+  vec2 f_s = fa + s * a;
+  /* Cut to the cell, a root up to s_root lies in it up to rounding; uncut, it must lie in the cell. */
+  bool in_cell = inside || (all(greaterThanEqual(f_s, vec2(0.0))) && all(lessThanEqual(f_s, vec2(1.0))));
+  if (s >= 0.0 && s <= s_root - s0 && in_cell) {
+    t_hit = ta + (s0 + s);
     return true;
   }
   /* Rounding can lose a root that touches the far end: the sign decides, at the end inside the cell. */
-  vec2 f1 = clamp(f0 + L * a, 0.0, 1.0);
-  float f_end = fma(L, d.z, z_ta) - mix(mix(h.x, h.y, f1.x), mix(h.z, h.w, f1.x), f1.y);
+  vec2 f1 = clamp(fa + L * a, 0.0, 1.0);
+  float f_end = fma(s_end, d.z, z_ta) - mix(mix(h.x, h.y, f1.x), mix(h.z, h.w, f1.x), f1.y);
   if (f_end <= 0.0) {
-    t_hit = tb;
+    t_hit = ta + s_end;
     return true;
   }
   return false;

@@ -399,13 +399,16 @@ def grazing_view(elevation: float, azimuth: float, *, fov: float = 14.0, distanc
     return View(camera.look_at(eye, target), camera.perspective(fov, w / h, 0.05, 100.0), w, h)
 
 
-def inside_view(eye_xy, heading: float, *, z: float = 0.045, pitch: float = -0.03, fov: float = 40.0) -> View:
+def inside_view(
+    eye_xy, heading: float, *, z: float = 0.045, pitch: float = -0.03, fov: float = 40.0, size=None
+) -> View:
     """An eye inside the shell (z between the floor -0.05 and the top 0.05), looking along `heading`
-    degrees, pitched down by `pitch` per unit of travel: the horizon crosses the frame."""
+    degrees, pitched down by `pitch` per unit of travel: the horizon crosses the frame.  `size`: the
+    target's (width, height), PRODUCTION_WIDTH x PRODUCTION_HEIGHT by default."""
     eye = np.array([eye_xy[0], eye_xy[1], z])
     a = np.radians(heading)
     target = eye + np.array([np.cos(a), np.sin(a), pitch])
-    w, h = PRODUCTION_WIDTH, PRODUCTION_HEIGHT
+    w, h = size or (PRODUCTION_WIDTH, PRODUCTION_HEIGHT)
     return View(camera.look_at(eye, target), camera.perspective(fov, w / h, 0.005, 100.0), w, h)
 
 

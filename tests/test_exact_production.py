@@ -16,7 +16,12 @@ gave, at this resolution (llvmpipe): fbm4096_repeat at 2 degrees, cell walk 38 e
 photo8192_repeat from inside, cell walk 7 extra and 83 wrong, max-mip and the interval grid 74 holes, 7
 extra and 1 wrong at the 65,537-iteration budget; at 3 degrees, cell walk 19 extra and 134 wrong, max-mip
 58 holes and 7 wrong.  bricks4096_extend at 1 degree (cliffs, rays ending on the first brick top) was
-already exact; it guards EXTEND at this size.  After: none of these (one hole allowed, below).
+already exact; it guards EXTEND at this size.  After: none of these.  One more was left until the leaf
+test was cut to its cell in a parameter local to the segment (lib_patch.glsl, cell_span): on
+photo8192_repeat from inside at 96x64, max-mip missed one ray of 3,324 that dips 2.4e-5 of the range
+under a crest for 2.1e-9 of t across a cell edge, about one float32 ulp of t there (rays cross 680,000
+cells per unit of t): the cell's start, an ulp of t outside it, had its height read at the edge while
+the patch's slope was taken at the point, which moved the root out of the cell.
 
 Small targets (80x48) keep the CPU reference and llvmpipe fast; the maps are generated in a few seconds
 (tests/hard_scenes.py) and each is built, uploaded and judged once for all its views.
@@ -47,12 +52,6 @@ SAME_RAY_P99_TEXELS = 1e-3
 # (measured p99 2.9e-4 to 4.4e-3).
 CAMERA_RAY_P99_TEXELS = 0.05
 MIN_REFERENCE_HITS = 600  # each view shows enough surface to judge
-# Holes allowed per view: one.  On photo8192_repeat seen from inside at 96x64 (none at 80x48), max-mip
-# (and the interval grid over it) missed one ray of 3324 that touches a crest for 2.1e-9 of t, 1.4e-3
-# cell: one float32 ulp of t there (rays cross 680,000 cells per unit of t), below what the walks'
-# parameter resolves (the cell walk found it).  A parameter local to each segment would resolve it; not
-# built yet (README, Accuracy).
-MAX_HOLES_AT_T_ULP = 1
 
 CASES = [
     (scene.name, view_name, walk)
@@ -184,6 +183,28 @@ def test_exact_walks_at_production_sizes(gpu_info, name, view_name, walk):
     )
     assert m["reference_hits"] >= MIN_REFERENCE_HITS, where
     assert m["budget_ends"] == 0, where
-    assert m["holes"] <= MAX_HOLES_AT_T_ULP and m["extra"] == 0 and m["wrong_hits"] == 0, where
+    assert m["holes"] == 0 and m["extra"] == 0 and m["wrong_hits"] == 0, where
     assert np.percentile(same_ray, 99) <= SAME_RAY_P99_TEXELS, where
     assert np.percentile(camera_ray, 99) <= CAMERA_RAY_P99_TEXELS, where
+
+
+def test_a_crest_touched_across_a_cell_edge_for_an_ulp_of_t_is_found(gpu_info):
+    # Last in the file: the photograph-like 8192^2 map is the one still built.  At 96x64 one ray of this
+    # inside view dips under a crest for 2.1e-9 of t across a cell edge (about one float32 ulp of t): max-mip
+    # and the interval grid over it missed it until the leaf test was cut to its cell in s (cell_span).  The
+    # cell walk alone is not judged here: this view's longest rays take it past its cap (counted misses,
+    # test_a_budget_end_is_a_counted_miss_shown_by_the_error_view).
+    surface = _surface("photo8192_repeat")
+    view = hard_scenes.inside_view((0.9, 0.8), 215.0, size=(96, 64))
+    first = None
+    for walk in ("MAXMIP", "INTERVAL+CELLS_MAXMIP"):
+        ev = accuracy.evaluate_view([surface], view, EXACT_WALKS[walk], first and first.reference)
+        if first is not None and not _same_rays(ev.result, first.result):
+            ev = accuracy.evaluate_view([surface], view, EXACT_WALKS[walk])  # its own rays: traced afresh
+        first = first or ev
+        m = ev.metrics
+        where = (
+            f"{walk}: holes {m['holes']} extra {m['extra']} wrong {m['wrong_hits']} of {m['reference_hits']}"
+        )
+        assert m["reference_hits"] >= MIN_REFERENCE_HITS, where
+        assert m["budget_ends"] == 0 and m["holes"] == 0 and m["extra"] == 0 and m["wrong_hits"] == 0, where
