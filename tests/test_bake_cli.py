@@ -364,8 +364,10 @@ def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_pat
     """A real SIGINT to a real bake (the demo), sent while the Cycles reference renders.
 
     In the bpy wheel the KeyboardInterrupt would land in the Cycles engine's own Python code, which
-    swallows it: the bake went on and reported complete.  24 samples keep Cycles busy for seconds,
-    so a signal sent a second after the render starts arrives inside it.
+    swallows it: the bake went on and reported complete.  8 samples of the demo at 320x180 keep Cycles
+    busy for seconds (its dicing and 8 samples: about 10 s here), so a signal sent a second after the
+    render starts arrives inside it; the small frame and triangle budget keep the bake's steps before it
+    short.
     """
     import os
     import signal
@@ -384,7 +386,11 @@ def test_ctrl_c_stops_a_command_line_bake_and_its_report_says_incomplete(tmp_pat
             "--methods",
             "BUMP",
             "--cycles-samples",
-            "24",
+            "8",
+            "--resolution",
+            "320x180",
+            "--max-triangles",
+            "1000000",
             "--out",
             os.fspath(out),
         ],
