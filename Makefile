@@ -17,14 +17,10 @@ demo: env
 docs: env
 	$(PY52) tools/blender_cli.py bake --demo --out out/docs --docs docs
 
-# The pure tests first, in plain Python (PD_PURE_PYTHON=1: importing bpy or gpu fails), then the rest of the
-# suite on Blender 5.2 LTS, then the tests marked `compat` on Blender 4.5 LTS.
-PURE_TESTS := tests/core tests/test_layering.py
-
+# The pure tests in plain Python (PD_PURE_PYTHON=1: importing bpy or gpu fails), then the rest of the
+# suite on Blender 5.2 LTS; the tests marked `compat` on Blender 4.5 LTS beside them (tools/run_tests.sh).
 test: env lint
-	PD_PURE_PYTHON=1 $(PY52) -m pytest $(PURE_TESTS)
-	$(PY52) -m pytest $(addprefix --ignore=,$(PURE_TESTS))
-	$(PY45) -m pytest -m compat
+	PY52=$(PY52) PY45=$(PY45) bash tools/run_tests.sh
 
 # Formatting and lint (ruff, configured in pyproject.toml); make test runs it first.
 lint: env
