@@ -192,8 +192,9 @@ def test_a_crest_touched_across_a_cell_edge_for_an_ulp_of_t_is_found(gpu_info):
     # Last in the file: the photograph-like 8192^2 map is the one still built.  At 96x64 one ray of this
     # inside view dips under a crest for 2.1e-9 of t across a cell edge (about one float32 ulp of t): max-mip
     # and the interval grid over it missed it until the leaf test was cut to its cell in s (cell_span).  The
-    # cell walk alone is not judged here: this view's longest rays take it past its cap (counted misses,
-    # test_a_budget_end_is_a_counted_miss_shown_by_the_error_view).
+    # cell walk alone is not judged here: on llvmpipe this view's longest rays (35,000-45,000 cells) run it
+    # into the driver's 65,535 loop iterations per 8-pixel invocation (LP_MAX_TGSI_LOOP_ITERATIONS), 72
+    # counted misses (as test_a_budget_end_is_a_counted_miss_shown_by_the_error_view checks: never a hit).
     surface = _surface("photo8192_repeat")
     view = hard_scenes.inside_view((0.9, 0.8), 215.0, size=(96, 64))
     first = None
