@@ -46,6 +46,20 @@ ivec2 cell_past_node(ivec2 cell, ivec2 first, ivec2 last, ivec2 step, vec2 t_sid
   return here;
 }
 
+/* Leave the node [first, last] at t_exit: on past it (t, the cell entered, one level up), or false where
+ * that is the range's end. */
+bool leave_node(float t_exit, float t_hi, ivec2 first, ivec2 last, ivec2 step, vec2 t_side, vec2 co, vec2 cd,
+                vec2 dir_sign, int top, inout float t, inout ivec2 cell, inout int level)
+{
+  if (t_exit >= t_hi) {
+    return false;
+  }
+  t = max(t, t_exit);
+  cell = cell_past_node(cell, first, last, step, t_side, fma(vec2(t), cd, co), dir_sign);
+  level = min(level + 1, top);
+  return true;
+}
+
 float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inout SearchStats st, out bool hit)
 {
   hit = false;
@@ -101,13 +115,10 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
         leaf = true;
         break;
       }
-      if (t_exit >= t_hi) {
+      if (!leave_node(t_exit, t_hi, first, last, step, t_side, co, cd, dir_sign, top, t, cell, level)) {
         hit = bracketed;
         return t_hi;
       }
-      t = max(t, t_exit);
-      cell = cell_past_node(cell, first, last, step, t_side, fma(vec2(t), cd, co), dir_sign);
-      level = min(level + 1, top);
     }
     if (!leaf) {
       break;
@@ -117,13 +128,10 @@ float search_maxmip(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, inou
       hit = true;
       return th;
     }
-    if (t_exit >= t_hi) {
+    if (!leave_node(t_exit, t_hi, first, last, step, t_side, co, cd, dir_sign, top, t, cell, level)) {
       hit = bracketed;
       return t_hi;
     }
-    t = max(t, t_exit);
-    cell = cell_past_node(cell, first, last, step, t_side, fma(vec2(t), cd, co), dir_sign);
-    level = min(level + 1, top);
     ++it;
   }
   st.budget_ends += 1.0;
