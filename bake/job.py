@@ -27,6 +27,7 @@ import gpu
 import numpy as np
 
 from ..core import (
+    bake_plan,
     comparison,
     curved_reference,
     cycles_compare,
@@ -37,7 +38,8 @@ from ..core import (
     methods,
     report,
 )
-from ..core.comparison import Buffers, PlanEntry, SurfaceInfo
+from ..core.bake_plan import PlanEntry
+from ..core.comparison import Buffers, SurfaceInfo
 from ..core.log import WARNING, Entry, Log
 from ..core.records import MethodSettings, View
 from ..core.results import JSON_NAME, GroundTruthResult, MethodResult, Results
@@ -73,7 +75,7 @@ def resolve_out_dir(text: str | Path) -> Path:
 @dataclass
 class BakeOptions:
     out_dir: Path
-    plan: list[PlanEntry] = field(default_factory=comparison.default_plan)
+    plan: list[PlanEntry] = field(default_factory=bake_plan.default_plan)
     resolution: tuple[int, int] | None = None  # None: the scene's render resolution x percentage
     camera: str = ""  # object name; "" for the scene camera
     max_triangles: int = ground_truth.DEFAULT_MAX_TRIANGLES
@@ -109,10 +111,10 @@ class BakeOptions:
             out.append("choose at least one method")
         for entry in self.plan:
             steps = entry.params.get("steps", 1)
-            if not 1 <= steps <= comparison.MAX_STEPS:
+            if not 1 <= steps <= bake_plan.MAX_STEPS:
                 out.append(
-                    f"{entry.family} ({entry.setting}): steps must be 1 to {comparison.MAX_STEPS}; "
-                    f"{comparison.STEP_CAP_REASON}"
+                    f"{entry.family} ({entry.setting}): steps must be 1 to {bake_plan.MAX_STEPS}; "
+                    f"{bake_plan.STEP_CAP_REASON}"
                 )
         return out
 

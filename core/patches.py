@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The displaced surface as Blender renders it, face by face (no Blender needed).
 
-One definition, shared by the GPU tracer (``gpu_shaders/lib_patch_curved.glsl``
+One definition, shared by the GPU tracer (``gpu_shaders/lib_curved.glsl``
 mirrors these formulas), the numpy reference and the subdivided ground truth:
 
     S(s, t) = P(s, t) + n(s, t) * d(s, t),   d = (h(uv(s, t)) - midlevel) * scale

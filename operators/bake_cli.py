@@ -11,7 +11,7 @@ from pathlib import Path
 import bpy
 
 from ..bake import job as bake_job
-from ..core import comparison
+from ..core import bake_plan
 from ..core.results import Results
 from ..render import ground_truth
 from . import sweep_cli
@@ -65,7 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="methods to compare: ID for its default quality settings, or ID:N for N steps "
         "(N x N blocks for INTERVAL, an error target of N texels for AUTO); e.g. AUTO:0.1 INTERVAL POM:16 BUMP. "
         "Default: the Automatic method at 0.05 and 0.5 texel, the interval grid, "
-        f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {comparison.MAX_STEPS} "
+        f"POM, relief, secant, max-mip, parallax and bump at 2-3 settings each. N is 1 to {bake_plan.MAX_STEPS} "
         "(a second per frame past that)",
     )
     parser.add_argument(
@@ -148,7 +148,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Compare the per-pixel methods with true subdivided displacement and write a report."""
     try:
-        plan = comparison.parse_methods(args.methods) if args.methods else comparison.default_plan()
+        plan = bake_plan.parse_methods(args.methods) if args.methods else bake_plan.default_plan()
         if args.blend and not args.plan:
             sweep_cli.open_task_file(args.blend)  # first: a // folder is next to the opened file
         out = bake_job.resolve_out_dir(args.out)

@@ -10,7 +10,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from ..bake import job as bake_job
 from ..bake import result_images
-from ..core import comparison, methods
+from ..core import bake_plan, methods
 from ..properties import title_case
 from ..render import ground_truth
 from . import open_report
@@ -24,7 +24,7 @@ def _method_label(method_id: str) -> str:
 
 _METHOD_ITEMS = [
     (m, _method_label(m), f"Compare {_method_label(m)} at its default quality settings")
-    for m in dict.fromkeys(e.method_id for e in comparison.default_plan())
+    for m in dict.fromkeys(e.method_id for e in bake_plan.default_plan())
 ]
 
 
@@ -96,7 +96,7 @@ class PIXELDISP_OT_bake_comparison(bpy.types.Operator):
         return True
 
     def _options(self) -> bake_job.BakeOptions:
-        plan = [e for e in comparison.default_plan() if e.method_id in self.methods]
+        plan = [e for e in bake_plan.default_plan() if e.method_id in self.methods]
         return bake_job.BakeOptions(
             out_dir=Path(bpy.path.abspath(self.directory)),
             plan=plan,

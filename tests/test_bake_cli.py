@@ -12,7 +12,7 @@ import pytest
 from pixel_displacement import cli
 from pixel_displacement.bake import demo_scenes, result_images
 from pixel_displacement.bake import job as bake_job
-from pixel_displacement.core import comparison, report
+from pixel_displacement.core import bake_plan, report
 
 pytestmark = pytest.mark.compat
 
@@ -59,8 +59,8 @@ def test_a_double_slash_folder_in_an_unsaved_file_is_refused(addon, gpu_info, tm
     [
         (["--texels-per-segment", "0"], "above 0"),
         (["--texels-per-segment", "-1"], "above 0"),
-        (["--methods", "POM:0"], f"1 to {comparison.MAX_STEPS}"),
-        (["--methods", "POM:100000"], f"1 to {comparison.MAX_STEPS}"),
+        (["--methods", "POM:0"], f"1 to {bake_plan.MAX_STEPS}"),
+        (["--methods", "POM:100000"], f"1 to {bake_plan.MAX_STEPS}"),
         (["--methods", "POM:2.5"], "whole number"),
         (["--cycles-samples", "-1"], "0 (skip Cycles) or more"),
         (["--repeats", "0"], "at least 1"),
@@ -75,14 +75,12 @@ def test_bad_arguments_are_refused_saying_what_is_allowed(addon, tmp_path, capsy
 
 def test_the_step_cap_is_stated_and_applies_to_the_operator_too():
     options = bake_job.BakeOptions(
-        out_dir="x", plan=[comparison.PlanEntry("POM", "huge", {"steps": 100000})], texels_per_segment=0.0
+        out_dir="x", plan=[bake_plan.PlanEntry("POM", "huge", {"steps": 100000})], texels_per_segment=0.0
     )
     problems = options.problems()
     assert any("texels per segment" in p for p in problems)
-    assert any(str(comparison.MAX_STEPS) in p and "second" in p for p in problems)
-    assert (
-        comparison.parse_methods([f"POM:{comparison.MAX_STEPS}"])[0].params["steps"] == comparison.MAX_STEPS
-    )
+    assert any(str(bake_plan.MAX_STEPS) in p and "second" in p for p in problems)
+    assert bake_plan.parse_methods([f"POM:{bake_plan.MAX_STEPS}"])[0].params["steps"] == bake_plan.MAX_STEPS
 
 
 def test_a_camera_name_that_is_not_a_camera_says_what_it_is(addon, gpu_info, tmp_path, capsys):
@@ -113,7 +111,7 @@ def test_missing_openimageio_is_found_before_the_ground_truth_is_built(
     job = bake_job.BakeJob(
         scene,
         bake_job.BakeOptions(
-            out_dir=tmp_path / "r", plan=comparison.parse_methods(["BUMP"]), resolution=(48, 32), cycles=False
+            out_dir=tmp_path / "r", plan=bake_plan.parse_methods(["BUMP"]), resolution=(48, 32), cycles=False
         ),
     )
     with pytest.raises(bake_job.BakeError, match="OpenImageIO"):
@@ -147,7 +145,7 @@ def _job(scene, out, **options) -> bake_job.BakeJob:
         scene,
         bake_job.BakeOptions(
             out_dir=out,
-            plan=comparison.parse_methods(["BUMP"]),
+            plan=bake_plan.parse_methods(["BUMP"]),
             resolution=(48, 32),
             cycles=False,
             repeats=1,
@@ -444,4 +442,4 @@ def test_the_automatic_method_is_baked_with_what_it_picked_and_why(addon, gpu_in
         assert f"target {target} texel: <b>{row['chosen_by'].partition(': ')[0]}</b>" in html
         assert f"No fixed row of the table meets {target} texel" in html
     with pytest.raises(ValueError, match="error target"):
-        comparison.parse_methods(["AUTO:0"])
+        bake_plan.parse_methods(["AUTO:0"])

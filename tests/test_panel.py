@@ -264,10 +264,10 @@ def test_quality_shading_and_debug_are_sub_panels_of_the_material_panel(scene):
 
 def test_bake_sheets_and_the_operator_name_methods_as_the_readme_does(scene):
     from pixel_displacement.bake import job as bake_job
-    from pixel_displacement.core import comparison
+    from pixel_displacement.core import bake_plan
     from pixel_displacement.operators import bake_comparison
 
-    titles = [bake_job.sheet_title(e) for e in comparison.parse_methods(["POM:8", "CELLS"])]
+    titles = [bake_job.sheet_title(e) for e in bake_plan.parse_methods(["POM:8", "CELLS"])]
     assert titles == ["Parallax occlusion mapping (8 steps)", "Exact cell walk (exact)"]
     labels = {identifier: label for identifier, label, _ in bake_comparison._METHOD_ITEMS}
     assert labels["POM"] == "Parallax Occlusion Mapping" and labels["CELLS"] == "Exact Cell Walk"
