@@ -14,18 +14,14 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ..core import comparison
+from ..core import comparison, method_choice
 from . import readme_section
 
 SCHEMA = "pixel_displacement.bench/1"
 
-# The accuracy classes of the equal-error comparison (issue 4).  Holes are
-# held to the same bound as wrong hits: a method must not reach a p99 by
-# dropping the pixels it gets wrong (p99 is taken over pixels both hit).
-TARGETS: dict[str, dict[str, float]] = {
-    "loose": {"p99_texels": 0.5, "wrong_hit_rate": 0.01, "hole_rate": 0.01},
-    "strict": {"p99_texels": 0.05, "wrong_hit_rate": 0.001, "hole_rate": 0.001},
-}
+# The accuracy classes of the equal-error comparison (issue 4), declared once with the Automatic method
+# that promises them (core/method_choice.ACCURACY_CLASSES).
+TARGETS: dict[str, dict[str, float]] = method_choice.ACCURACY_CLASSES
 
 # Which family the issues' targets compare the default against: the panel's default, the Automatic
 # method (bench/sweep.py asks it for each target); the exact default it falls back to is its own row.

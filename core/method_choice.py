@@ -58,12 +58,58 @@ PROFILE_RAYS = 768
 # The share of pixels allowed over the target: the target is a p99 (1%); half of it goes to the
 # model's own error (a few hundred rays per rung, float32 on the GPU, curved faces between rungs).
 EXCEED_BUDGET = 0.005
-# Hits more than a texel off (or none): half the benchmark's wrong-hit allowance at strict accuracy
-# (0.1%, targets under half a texel) and at loose accuracy (1%).
+# The accuracy classes an error target promises (the benchmark's equal-error comparison, issue 4): the
+# p99 uv error within the target, and wrong hits (more than a texel off) and holes each under the class's
+# rate.  Holes are held to the same bound as wrong hits: a method must not reach a p99 by dropping the
+# pixels it gets wrong (p99 is taken over pixels both hit).  A target under half a texel is held to the
+# strict rates.  bench/analysis.TARGETS is this table.
+ACCURACY_CLASSES: dict[str, dict[str, float]] = {
+    "loose": {"p99_texels": 0.5, "wrong_hit_rate": 0.01, "hole_rate": 0.01},
+    "strict": {"p99_texels": 0.05, "wrong_hit_rate": 0.001, "hole_rate": 0.001},
+}
+LOOSE_TARGET = ACCURACY_CLASSES["loose"]["p99_texels"]
+# Hits more than a texel off (or none): the pick allows itself half of the class's wrong-hit rate (the
+# model's own error takes the other half).
 WRONG_TEXELS = 1.0
-WRONG_BUDGET_STRICT = 0.0005
-WRONG_BUDGET_LOOSE = 0.005
-LOOSE_TARGET = 0.5
+WRONG_BUDGET_STRICT = ACCURACY_CLASSES["strict"]["wrong_hit_rate"] / 2
+WRONG_BUDGET_LOOSE = ACCURACY_CLASSES["loose"]["wrong_hit_rate"] / 2
+
+
+def promise(target: float) -> dict[str, float]:
+    """What an error target of ``target`` texels promises: its p99 and the rates of its accuracy class
+    (extra pixels, the holes' mirror, held to the hole rate)."""
+    rates = ACCURACY_CLASSES["loose" if target >= LOOSE_TARGET else "strict"]
+    return {
+        "p99_texels": float(target),
+        "wrong_hit_rate": rates["wrong_hit_rate"],
+        "hole_rate": rates["hole_rate"],
+        "extra_rate": rates["hole_rate"],
+    }
+
+
+def promise_kept(metrics: dict, target: float) -> bool:
+    """Whether a render's metrics against the exact reference (core/evaluate.compare's) keep the target's
+    promise: p99 within it, wrong hits, holes and extra pixels under its class's rates (as the benchmark's
+    bench/analysis.meets judges a record)."""
+    bound = promise(target)
+    return (
+        metrics["uv_error_texels"]["p99"] <= bound["p99_texels"]
+        and metrics["wrong_hit_rate"] < bound["wrong_hit_rate"]
+        and metrics["hole_rate"] < bound["hole_rate"]
+        and metrics["extra_rate"] < bound["extra_rate"]
+    )
+
+
+def promise_summary(metrics: dict, target: float) -> str:
+    """One line: kept or missed, and the figures it was judged on."""
+    verdict = "kept" if promise_kept(metrics, target) else "missed"
+    return (
+        f"{target:g} texel {verdict}: p99 {metrics['uv_error_texels']['p99']:.3g} texel, wrong hits "
+        f"{100 * metrics['wrong_hit_rate']:.2g}%, holes {100 * metrics['hole_rate']:.2g}%, extra "
+        f"{100 * metrics['extra_rate']:.2g}% of {metrics['reference_hits']} pixels"
+    )
+
+
 # Cost per height sample relative to one POM layer: each family's frame time beyond the plain draw (the
 # mesh shaded with no search, which every candidate pays alike) per fetch, over POM's, per scene at loose
 # accuracy, the median over the quick sweep's scenes (bench/analysis.sample_costs on

@@ -88,13 +88,16 @@ def reference(
     view: View,
     settings: MethodSettings,
     result: offscreen.RenderResult | None = None,
+    ids: np.ndarray | None = None,
 ) -> evaluate.ReferenceView:
     """Exact hits per pixel, each traced in the map the method used (or the shell face it entered).
 
     Curved surfaces (Surface.curved) are traced by the curved reference (core/curved_reference.py)
     along the camera's float64 rays, face by face as Blender displaces them; per pixel the nearer of the
-    two references' hits is the reference."""
-    ids = offscreen.render_shell_ids(surfaces, view, settings)
+    two references' hits is the reference.  ``ids``: offscreen.render_shell_ids of this view, when the
+    caller rendered them (the GPU part; with it given, the rest is numpy and may run on a worker)."""
+    if ids is None:
+        ids = offscreen.render_shell_ids(surfaces, view, settings)
     traced = None
     if result is not None:
         flat_hit = result.mask & ~on_curved(surfaces, result.map_id)

@@ -26,7 +26,7 @@ import gpu
 import numpy as np
 from gpu_extras.batch import batch_for_shader
 
-from ..core import evaluate
+from ..core import evaluate, method_choice
 from ..core.records import MethodSettings, Surface, View
 from ..gpu_shaders.interface import DEBUG_MODES
 from . import accuracy, offscreen, passes, shaders
@@ -157,12 +157,15 @@ def legend(
     uv = (metrics or {}).get("uv_error_texels", {})
     holes = (metrics or {}).get("holes", 0)
     gave_up = (metrics or {}).get("budget_ends", 0)
-    return (
+    line = (
         f"Error vs exact: uv error blue 0 -> red {ERROR_SCALE:g} texel; magenta: no exact hit; "
         f"white: search ran out of steps (a miss); "
         f"p99 {uv.get('p99', 0.0):.3f}, max {uv.get('max', 0.0):.3f} texels, {holes} holes, "
         f"{gave_up} out of steps"
     )
+    if settings.automatic and metrics:  # the pick's promise, judged on this view's every pixel
+        line += f"; Automatic's target {method_choice.promise_summary(metrics, settings.error_target)}"
+    return line
 
 
 def draw(

@@ -35,6 +35,7 @@ from . import (
     debug_views,
     gpu_resources,
     passes,
+    promise_check,
     scene_cache,
     shaders,
 )
@@ -166,13 +167,14 @@ def draw_view(
     clip_planes=(),
     pick_interval: float = 0.0,
     build_in_background: bool = False,
+    check_promise: bool = False,
 ) -> int:
     """Draw every visible enabled surface for one view; returns the number of surfaces drawn.
 
     ``target`` is a GPUOffScreen or GPUFrameBuffer to bind, or None for the
     framebuffer bound now (the viewport's, with its depth buffer, in POST_VIEW).
-    ``clip_planes`` as region_view takes them; ``pick_interval`` and ``build_in_background`` as
-    draw_region_view's (the draw callback's: NAVIGATION_PICK_INTERVAL, True).
+    ``clip_planes`` as region_view takes them; ``pick_interval``, ``build_in_background`` and
+    ``check_promise`` as draw_region_view's (the draw callback's: NAVIGATION_PICK_INTERVAL, True, True).
     """
     view = region_view(region_size, view_matrix, projection_matrix, clip_planes)
     if view is None:
@@ -185,6 +187,7 @@ def draw_view(
         region_key=region_key,
         pick_interval=pick_interval,
         build_in_background=build_in_background,
+        check_promise=check_promise,
     )
 
 
@@ -236,7 +239,7 @@ def _automatic_pick(
         cost_calibration.apply_saved()  # this GPU's calibrated weights, read once per session
         profile = choice_profiles.ready(members[0].surface)
         if profile is None:  # no pick kept: the next frame asks again
-            return settings.with_(chosen_by=f"{PROFILING}: {PROFILING_REASON}")
+            return settings.with_(chosen_by=PROFILING_CHOSEN_BY)
         surfaces = [e.surface for e in members]
         picked = method_choice.settings_for_view(settings, surfaces, view, [profile] * len(surfaces))
     except Exception as error:  # keep the exact fallback, say why once
@@ -267,6 +270,7 @@ def _redraw_views():
 
 PROFILING = "exact interval grid"
 PROFILING_REASON = "the height map is being profiled (a few seconds, once per map)"
+PROFILING_CHOSEN_BY = f"{PROFILING}: {PROFILING_REASON}"  # what the exact fallback says while it is drawn
 
 
 def draw_region_view(
@@ -278,11 +282,14 @@ def draw_region_view(
     region_key="offscreen",
     pick_interval: float = 0.0,
     build_in_background: bool = False,
+    check_promise: bool = False,
 ) -> int:
     """draw_view for a View made by region_view (``space``: the SpaceView3D whose local view applies;
     ``pick_interval``: while the view moves, the Automatic method re-picks at most this often, seconds;
     ``build_in_background``: big meshes' shells are built on a worker thread while the surface built last
-    is drawn, scene_cache.INLINE_BUILD_TRIANGLES; otherwise, as offscreen draws want, built here)."""
+    is drawn, scene_cache.INLINE_BUILD_TRIANGLES; otherwise, as offscreen draws want, built here;
+    ``check_promise``: each Automatic pick drawn shaded is checked against the exact reference once the
+    view has been still a moment, render/promise_check.py; the draw callback asks, offscreen draws do not)."""
     _state.frames += 1
     planes = [np.asarray(p, dtype=np.float64) for p in view.clip_planes]
     entries = visible_entries(
@@ -308,6 +315,16 @@ def draw_region_view(
         settings = _automatic_pick(group, members, view, region_key, pick_interval)
         for entry in members:
             entry.chosen = settings
+        # The debug views judge their own pixels (ERROR); the exact fallback drawn while the map is
+        # profiled is no pick to check.
+        if check_promise and group[2] == "SHADED" and settings.chosen_by != PROFILING_CHOSEN_BY:
+            promise_check.request(
+                (region_key, group),
+                [e.surface for e in members],
+                view,
+                settings,
+                [(e.obj_name, e.mat_name) for e in members],
+            )
         groups.setdefault((settings.with_(chosen_by=""), group[2]), (settings, []))[1].extend(members)
     drawn = 0
     legends: list[str] = []
@@ -387,6 +404,7 @@ def _draw_callback() -> None:
                 space=context.space_data,
                 region_key=region.as_pointer(),
                 pick_interval=NAVIGATION_PICK_INTERVAL,
+                check_promise=True,
                 build_in_background=True,
             )
     except Exception as error:  # the handler must never raise into Blender's draw loop
@@ -411,6 +429,7 @@ def register() -> None:
     if _load_pre_handler not in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.append(_load_pre_handler)
     choice_profiles.register()
+    promise_check.register()
 
 
 def unregister() -> None:
@@ -422,6 +441,7 @@ def unregister() -> None:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
     scene_cache.unregister()
     choice_profiles.unregister()
+    promise_check.unregister()
     cost_calibration.forget()
     free_all()
     gpu_resources.free_all()

@@ -13,7 +13,7 @@ import textwrap
 import bpy
 
 from ..core import methods
-from ..render import cost_calibration, panel_messages, scene_cache
+from ..render import cost_calibration, panel_messages, promise_check, scene_cache
 
 # Blender names an operator's class from its bl_idname: pixel_displacement.x -> PIXEL_DISPLACEMENT_OT_x.
 _COMPARISON = "PIXEL_DISPLACEMENT_OT_bake_comparison"
@@ -32,6 +32,20 @@ def _draw_chosen(layout, context, mat) -> None:
     box.label(text=f"Drawn With: {label}", icon="CHECKMARK")
     for line in textwrap.wrap(reason, 56):
         box.label(text=line)
+    for text, icon in check_lines(obj.name, mat.name, chosen):
+        box.label(text=text, icon=icon)
+
+
+def check_lines(obj_name: str, mat_name: str, chosen) -> list[tuple[str, str]]:
+    """(text, icon) lines of the promise checked on the view's pixels once it was still
+    (render/promise_check.py), for the pick ``chosen`` drawn last."""
+    check = promise_check.result(obj_name, mat_name)
+    if check is None or check.drawn_with != chosen.with_(chosen_by="").label():
+        return [("Checked against the exact surface when the view stops", "TIME")]
+    verdict = "Target Kept" if check.kept else "Target Missed"
+    lines = [(f"Checked: {verdict}", "CHECKMARK" if check.kept else "ERROR")]
+    detail = f"{check.summary} ({check.width}x{check.height} of the view)"
+    return lines + [(line, "NONE") for line in textwrap.wrap(detail, 56)]
 
 
 class PIXELDISP_PT_material(bpy.types.Panel):
