@@ -11,6 +11,12 @@ again) and applied to core/method_choice at once; ``apply_saved`` applies a kept
 bake ask once per session).  Without a calibration the built-in llvmpipe weights stay, and the panel says
 which weights are in use.
 
+At first use (``calibrate_at_first_use``: the viewport's first Automatic pick of a session on a GPU with
+nothing kept) the same calibration runs by itself, one step per timer tick (a case's counting frame or one
+timed round), so Blender stays responsive; the built-in weights are used meanwhile, the Quality panel says
+how far it is, and once it is kept the views' picks are made again with it (``on_new_weights``).  It runs
+once per session: a failure is said in the panel and the built-in weights stay.
+
 ``PIXEL_DISPLACEMENT_COSTS=built-in`` keeps the built-in weights whatever is saved (the tests set it, so
 their picks do not depend on the machine); ``PIXEL_DISPLACEMENT_CONFIG`` names another folder for the file.
 """
@@ -20,7 +26,7 @@ from __future__ import annotations
 import os
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import bpy
@@ -28,7 +34,7 @@ import gpu
 
 from ..core import cost_calibration, method_choice
 from ..core.records import MethodSettings
-from . import offscreen, synthetic
+from . import background, offscreen, synthetic
 
 FILE_NAME = "sample_costs.json"
 COSTS_ENV = "PIXEL_DISPLACEMENT_COSTS"  # "built-in": never apply a calibration
@@ -100,21 +106,29 @@ def calibrate(progress: Callable[[int, int, str], None] | None = None) -> dict:
     the median of ROUNDS lean frames, one per round, the rounds going through every case in turn so
     that a load on the machine falls on all of them alike.  Raises RuntimeError when a weight cannot be
     measured."""
-    cases = _cases()
-    total = step_count()
-
-    def say(done: int, label: str) -> None:
+    steps = calibration_steps()
+    while True:
+        try:
+            done, total, label = next(steps)
+        except StopIteration as end:
+            return end.value
         if progress is not None:
             progress(done, total, label)
 
+
+def calibration_steps() -> Iterator[tuple[int, int, str]]:
+    """calibrate's work as steps: yields (done, total, label) before each, returns the record kept (the
+    generator's value) once the last is done."""
+    cases = _cases()
+    total = step_count()
     fetches = []
     for done, (scene, family, surfaces, view, settings) in enumerate(cases):
-        say(done, f"counting {family} on {scene}")
+        yield done, total, f"counting {family} on {scene}"
         fetches.append(offscreen.render(surfaces, view, settings).fetches_per_pixel())
         offscreen.time_frames(surfaces, view, settings, repeats=1)  # compiled and warm before the rounds
     times: list[list[float]] = [[] for _ in cases]
     for round_ in range(ROUNDS):
-        say(len(cases) + round_, f"timing, round {round_ + 1} of {ROUNDS}")
+        yield len(cases) + round_, total, f"timing, round {round_ + 1} of {ROUNDS}"
         for seconds, (_scene, _family, surfaces, view, settings) in zip(times, cases):
             seconds.extend(offscreen.time_frames(surfaces, view, settings, repeats=1, warmup=0))
     measurements = [
@@ -130,9 +144,72 @@ def calibrate(progress: Callable[[int, int, str], None] | None = None) -> dict:
     return entry
 
 
+# ---- At first use ---------------------------------------------------------------------------------------
+
+FIRST_USE_INTERVAL = 0.05  # seconds between steps: the views redraw and the artist works between them
+# Called with no arguments whenever weights are applied (the viewport forgets the picks made with others).
+on_new_weights: list[Callable[[], None]] = []
+
+
+class _FirstUse:
+    def __init__(self) -> None:
+        self.steps: Iterator[tuple[int, int, str]] | None = None
+        self.state = ""  # "" not asked this session, "kept" (nothing to do), "running", "done", "failed"
+        self.done = 0
+        self.total = 0
+        self.message = ""
+
+
+_first_use = _FirstUse()
+
+
+def calibrate_at_first_use() -> None:
+    """Start the calibration on its timer if this session has not asked yet and nothing is kept for this
+    GPU (never with PIXEL_DISPLACEMENT_COSTS=built-in).  Returns at once; never raises."""
+    if _first_use.state or os.environ.get(COSTS_ENV, "").lower() == "built-in":
+        return
+    try:
+        kept = cost_calibration.read(config_file(), gpu_key(), method_choice.SAMPLE_COST)
+    except Exception:  # no GPU context yet: asked again at the next pick
+        return
+    if kept is not None:
+        _first_use.state = "kept"
+        return
+    _first_use.steps, _first_use.state = calibration_steps(), "running"
+    _first_use.done, _first_use.total = 0, step_count()
+    bpy.app.timers.register(first_use_step, first_interval=FIRST_USE_INTERVAL)
+
+
+def first_use_step():
+    """Timer: one step of the first-use calibration; at its end the new weights are in use."""
+    try:
+        _first_use.done, _first_use.total, _label = next(_first_use.steps)
+        return FIRST_USE_INTERVAL
+    except StopIteration:
+        _first_use.state = "done"
+    except (
+        Exception
+    ) as error:  # a shader that does not compile, an unwritable config folder: said, not retried
+        _first_use.state, _first_use.message = "failed", f"{type(error).__name__}: {error}"
+    _first_use.steps = None
+    background.redraw_views()
+    return None
+
+
+def first_use_status() -> str:
+    """What the Quality panel says of the first-use calibration ("" when there is nothing to say)."""
+    if _first_use.state == "running":
+        return f"calibrating this GPU: step {_first_use.done + 1} of {_first_use.total}"
+    if _first_use.state == "failed":
+        return f"first-use calibration failed: {_first_use.message}"
+    return ""
+
+
 def _use(entry: dict) -> None:
     method_choice.use_sample_costs(entry["costs"], cost_calibration.describe(entry))
     _applied[0] = True
+    for hook in on_new_weights:
+        hook()
 
 
 def apply_saved(force: bool = False) -> str:
@@ -156,6 +233,10 @@ def apply_saved(force: bool = False) -> str:
 
 
 def forget() -> None:
-    """Back to the built-in weights; the next apply_saved reads the file again (unregister, tests)."""
+    """Back to the built-in weights; the next apply_saved reads the file again and a first-use calibration
+    may run again (unregister, tests); one running is stopped."""
     method_choice.use_sample_costs(None)
     _applied[0] = False
+    if bpy.app.timers.is_registered(first_use_step):
+        bpy.app.timers.unregister(first_use_step)
+    _first_use.__init__()

@@ -237,6 +237,7 @@ def _automatic_pick(
     start = time.perf_counter()
     try:
         cost_calibration.apply_saved()  # this GPU's calibrated weights, read once per session
+        cost_calibration.calibrate_at_first_use()  # none kept: measured on a timer, a step per tick
         profile = choice_profiles.ready(members[0].surface)
         if profile is None:  # no pick kept: the next frame asks again
             return settings.with_(chosen_by=PROFILING_CHOSEN_BY)
@@ -254,6 +255,11 @@ def _automatic_pick(
         _state.picks.pop(next(iter(_state.picks)))
     _state.picks[key] = _Pick(shells, view_key, picked, now)
     return picked
+
+
+def _forget_picks() -> None:
+    """New per-sample weights are in use (a calibration): every view picks again with them."""
+    _state.picks.clear()
 
 
 def _repick_later(seconds: float) -> None:
@@ -430,6 +436,8 @@ def register() -> None:
         bpy.app.handlers.load_pre.append(_load_pre_handler)
     choice_profiles.register()
     promise_check.register()
+    if _forget_picks not in cost_calibration.on_new_weights:
+        cost_calibration.on_new_weights.append(_forget_picks)
 
 
 def unregister() -> None:
@@ -442,6 +450,8 @@ def unregister() -> None:
     scene_cache.unregister()
     choice_profiles.unregister()
     promise_check.unregister()
+    while _forget_picks in cost_calibration.on_new_weights:
+        cost_calibration.on_new_weights.remove(_forget_picks)
     cost_calibration.forget()
     free_all()
     gpu_resources.free_all()

@@ -74,3 +74,57 @@ def test_the_built_in_switch_and_the_subcommand(calibration, monkeypatch, capsys
     monkeypatch.setenv(cost_calibration.COSTS_ENV, "built-in")
     assert cost_calibration.apply_saved(force=True) == method_choice.BUILT_IN_COSTS
     assert method_choice.sample_costs() == method_choice.SAMPLE_COST
+
+
+def _run_first_use() -> int:
+    """Drive the first-use calibration's timer as Blender's event loop would (the wheel runs no timers)."""
+    if bpy.app.timers.is_registered(cost_calibration.first_use_step):
+        bpy.app.timers.unregister(cost_calibration.first_use_step)
+    ticks = 1
+    while cost_calibration.first_use_step() is not None:
+        ticks += 1
+        assert ticks <= cost_calibration.step_count() + 1
+    return ticks
+
+
+def test_a_gpu_with_nothing_kept_is_calibrated_at_first_use_a_step_per_tick(calibration):
+    from pixel_displacement.render import viewport
+
+    assert not calibration.exists()
+    viewport._state.picks[("region", "group")] = None  # a pick made with the built-in weights
+    cost_calibration.calibrate_at_first_use()
+    assert bpy.app.timers.is_registered(cost_calibration.first_use_step)
+    total = cost_calibration.step_count()
+    assert cost_calibration.first_use_status() == f"calibrating this GPU: step 1 of {total}"
+    assert method_choice.sample_costs_source() == method_choice.BUILT_IN_COSTS  # meanwhile
+    # One tick per counting frame and per timed round, and one to finish: Blender draws between them.
+    assert _run_first_use() == total + 1
+    assert method_choice.sample_costs_source().startswith("calibrated on ") and calibration.exists()
+    _check(method_choice.sample_costs())
+    assert cost_calibration.first_use_status() == ""
+    assert not viewport._state.picks  # the views pick again with the new weights
+    cost_calibration.calibrate_at_first_use()  # once per session
+    assert not bpy.app.timers.is_registered(cost_calibration.first_use_step)
+    cost_calibration.forget()  # a new session: this GPU's weights are kept, nothing runs
+    cost_calibration.calibrate_at_first_use()
+    assert not bpy.app.timers.is_registered(cost_calibration.first_use_step)
+
+
+def test_first_use_never_runs_with_the_built_in_switch_and_says_a_failure(calibration, monkeypatch):
+    monkeypatch.setenv(cost_calibration.COSTS_ENV, "built-in")
+    cost_calibration.calibrate_at_first_use()
+    assert not bpy.app.timers.is_registered(cost_calibration.first_use_step)
+    monkeypatch.delenv(cost_calibration.COSTS_ENV)
+
+    def no_scenes():
+        raise RuntimeError("a shader that does not compile here")
+
+    monkeypatch.setattr(cost_calibration, "_cases", no_scenes)
+    cost_calibration.calibrate_at_first_use()
+    assert _run_first_use() == 1
+    assert cost_calibration.first_use_status() == (
+        "first-use calibration failed: RuntimeError: a shader that does not compile here"
+    )
+    assert method_choice.sample_costs_source() == method_choice.BUILT_IN_COSTS and not calibration.exists()
+    cost_calibration.calibrate_at_first_use()  # not retried this session
+    assert not bpy.app.timers.is_registered(cost_calibration.first_use_step)

@@ -164,6 +164,9 @@ class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
             costs = col.column(align=True)
             # apply_saved: this GPU's kept calibration, read once per session (here before any pick, too).
             costs.label(text=f"Costs: {cost_calibration.apply_saved()}", icon="TIME")
+            first_use = cost_calibration.first_use_status()
+            if first_use:
+                costs.label(text=first_use.capitalize(), icon="SORTTIME")
             costs.operator("pixel_displacement.calibrate_costs", icon="PREFERENCES")
             return
         col.prop(s, "quality_mode")
