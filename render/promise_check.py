@@ -91,7 +91,7 @@ def _render(surfaces: list[Surface], view: View, settings: MethodSettings) -> tu
 @dataclass
 class _Request:
     view: View
-    view_key: tuple
+    view_key: tuple  # the view and the surfaces' content keys: an edit, a move or another map checks again
     surfaces: list[Surface]
     settings: MethodSettings
     owners: tuple[tuple[str, str], ...]  # (object, material) of every surface of the group
@@ -110,21 +110,23 @@ _state = _State()
 _worker = background.Worker("pixel_displacement_promise")
 
 
-def _view_key(view: View) -> tuple:
+def _view_key(view: View, surfaces: list[Surface]) -> tuple:
     return (
         np.asarray(view.view_matrix).tobytes(),
         np.asarray(view.projection).tobytes(),
         view.width,
         view.height,
+        tuple((s.shell_key, s.curved_key, s.height_key) for s in surfaces),
     )
 
 
 def request(group_key: tuple, surfaces: list[Surface], view: View, settings: MethodSettings, owners) -> None:
     """Ask for a check of a group drawn with an Automatic pick (``settings``) in ``view``; nothing happens
-    until the view has been still for CHECK_IDLE_SECONDS, and nothing for a view and pick checked already."""
+    until the view has been still for CHECK_IDLE_SECONDS, and nothing for a view, pick and surfaces checked
+    already (an edit or a move of one of them checks again)."""
     if not settings.automatic or not settings.chosen_by or not surfaces:
         return
-    key = _view_key(view)
+    key = _view_key(view, surfaces)
     if _state.checked.get(group_key) == (key, settings):
         return
     asked = _state.requests.get(group_key)

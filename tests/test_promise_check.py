@@ -137,8 +137,14 @@ def test_the_viewport_checks_its_pick_once_the_view_is_still_and_the_panel_says_
     lines = material_panel.check_lines(obj.name, mat.name, chosen)
     assert lines[0] == ("Checked: Target Kept", "CHECKMARK") and "kept" in " ".join(t for t, _ in lines)
     runs = promise_check.stats()["runs"]
-    draw()  # the view and pick checked already: not asked again
+    draw()  # the view, pick and surface checked already: not asked again
     assert promise_check.pending() == 0 and promise_check.stats()["runs"] == runs
+    obj.location.x += 0.05  # the surface moves (an edit would do the same): checked again
+    bpy.context.view_layer.update()
+    draw()
+    assert promise_check.pending() == 1
+    promise_check.wait(timeout=120)
+    assert promise_check.stats()["runs"] == runs + 1 and promise_check.result(obj.name, mat.name).kept
     # A new view asks again; offscreen draws (the bake, benchmarks) never ask.
     moved = camera.look_at(camera.orbit_eye((0.0, 0.0, 0.0), 3.0, 25.0, -60.0), (0.0, 0.0, 0.0))
     draw(moved, check_promise=False)
