@@ -187,9 +187,7 @@ def first_use_step():
         return FIRST_USE_INTERVAL
     except StopIteration:
         _first_use.state = "done"
-    except (
-        Exception
-    ) as error:  # a shader that does not compile, an unwritable config folder: said, not retried
+    except Exception as error:  # a shader that does not compile, an unwritable folder: said, not retried
         _first_use.state, _first_use.message = "failed", f"{type(error).__name__}: {error}"
     _first_use.steps = None
     background.redraw_views()
