@@ -29,6 +29,7 @@ edit that keeps the faces rebuilds only those whose corners changed (updated_cur
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import hashlib
 import threading
@@ -116,6 +117,33 @@ class CurvedShell:
         }
 
 
+class BuildStopped(Exception):
+    """Raised inside a curved build asked to stop (``stoppable``): nothing of it is kept."""
+
+
+_stop_check = threading.local()  # the stop check of the build running on this thread, if any
+
+
+@contextlib.contextmanager
+def stoppable(should_stop):
+    """Within it, a curved build on this thread raises BuildStopped at its next step once ``should_stop()``
+    is true: between blocks of faces of its chord constants (about half of a build, 512 faces a block) and
+    between its phases.  The viewport's worker builds so, and a build superseded by a newer edit leaves in
+    milliseconds instead of finishing for nothing."""
+    previous = getattr(_stop_check, "should_stop", None)
+    _stop_check.should_stop = should_stop
+    try:
+        yield
+    finally:
+        _stop_check.should_stop = previous
+
+
+def _check_stop() -> None:
+    should_stop = getattr(_stop_check, "should_stop", None)
+    if should_stop is not None and should_stop():
+        raise BuildStopped
+
+
 def chord_constants(
     mesh: PatchMesh,
     planes: np.ndarray,
@@ -156,6 +184,7 @@ def _worst_chords(
         for kind in (patches.TRIANGLE, QUAD):
             rows_of_kind = np.nonzero(kinds == kind)[0]
             for start in range(0, rows_of_kind.size, CHORD_BLOCK_FACES):
+                _check_stop()
                 rows = rows_of_kind[start : start + CHORD_BLOCK_FACES]
                 f = faces[rows]
                 corners = tuple(
@@ -583,12 +612,14 @@ def build_curved_shell(
     still enters it through their shared edge (a UV seam's step).  ``affine``: patches.affine_faces(mesh)
     when the caller has it."""
     F = mesh.face_count
+    _check_stop()
     d_lo, d_hi = _shell_range(mesh, d_lo, d_hi)
     rows = _face_rows(F)
     planes, affine, hull, chord = _face_parts(mesh, d_lo, d_hi, texels, field, affine)
     data = np.zeros((rows * FACES_PER_ROW, FACE_TEXELS, 4), dtype=np.float64)
     _write_faces(data, slice(0, F), mesh, chord, planes)
     _write_edge_bits(data, mesh)
+    _check_stop()
     data[:F, 15] = edge_neighbours(mesh)
     face_data = data.reshape(rows, FACES_PER_ROW * FACE_TEXELS, 4).astype(np.float32)
     position, face_id, bounds, corners = _placed(hull, mesh.kind, mesh.to_world)
@@ -661,7 +692,9 @@ def _face_parts(
     planes = patches.face_planes(mesh, d_lo, top)
     affine = patches.affine_faces(mesh) if affine is None else affine
     hull = hull_corners(planes, mesh.kind)  # displacement space
+    _check_stop()
     chord = chord_constants(mesh, planes, d_lo, d_hi, texels, affine, hull)
+    _check_stop()
     return planes, affine, hull, chord
 
 
@@ -1132,6 +1165,7 @@ def _floor_triangles(shell: CurvedShell) -> np.ndarray:
 
 
 __all__ = [
+    "BuildStopped",
     "CurvedShell",
     "CurvedShellCache",
     "FACE_TEXELS",
@@ -1147,5 +1181,6 @@ __all__ = [
     "mesh_key",
     "moved",
     "needs_curved_model",
+    "stoppable",
     "updated_curved_shell",
 ]

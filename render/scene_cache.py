@@ -164,7 +164,7 @@ class _State:
 
 
 _state = _State()
-_builds = background.Worker("pixel_displacement_shell")
+_builds = background.Worker("pixel_displacement_shell", cancelled=(curved_shell.BuildStopped,))
 
 # Called with each new error of a surface (its where: "object / material"): the status bar's report
 # (ui/viewport_feedback.py) listens here, since render/ never imports ui/.
@@ -378,8 +378,9 @@ def _start_build(entry: _Entry, settings_pg) -> None:
 
     build = _surface_builder(entry, settings_pg, on_faceted)
 
-    def work(_should_stop):
-        surface, problems = build()
+    def work(should_stop):
+        with curved_shell.stoppable(should_stop):  # a newer edit stops it between its steps
+            surface, problems = build()
         if surface is not None and surface.curved is not None:
             curved_shell.floor_triangles(surface.curved)  # kept with the shell: the draw would pay it
         return surface, problems

@@ -190,6 +190,37 @@ def test_the_latest_edit_wins(scene, monkeypatch):
     target.free()
 
 
+def test_a_superseded_build_stops_at_its_next_step(scene, monkeypatch):
+    """An edit during a build stops it at its next step (curved_shell.stoppable: between blocks of faces
+    and phases; tests/core/test_curved_shell_build.py stops one midway), so it gives the worker up to the
+    newest mesh's build at once; before, it ran to its end and was dropped."""
+    sphere, mat = big_sphere(segments=128)  # 16k triangles: a build of about half a second here
+    view, depsgraph = view_for(make_camera())
+    target = offscreen_target()
+    with _Gate(monkeypatch) as gate:
+        assert _draw(view, depsgraph, target) == 0
+        first = _entry().building
+        assert gate.entered.wait(60)  # held at its curved shell
+        for v in sphere.data.vertices[40:44]:
+            v.co = (v.co[0] * 1.05, v.co[1] * 1.05, v.co[2] * 1.05)
+        sphere.data.update()
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        depsgraph.update()
+        _draw(view, depsgraph, target)
+        second = _entry().building
+        assert second is not first and first.job.stop.is_set()
+        opened = time.perf_counter()
+    assert first.job.done.wait(300) and second.job.done.wait(300)
+    assert first.job.outcome == "cancelled" and second.job.outcome == "stored", first.job.failure
+    # It left at its first step, far sooner than a whole build (the second's) takes.
+    assert first.job.finished - opened < DRAW_SHARE * (second.job.finished - second.job.started)
+    target.free()
+    target = offscreen_target()
+    assert _draw(view, depsgraph, target) == 1
+    _assert_drawn_as_built_in_place(target, view, depsgraph, mat)
+    target.free()
+
+
 def test_the_faceted_model_stands_in_while_the_curved_shell_builds(scene, monkeypatch):
     sphere, mat = big_sphere()
     view, depsgraph = view_for(make_camera())
@@ -217,7 +248,8 @@ def test_a_file_load_and_unregister_drop_a_running_build(scene, addon, monkeypat
         assert gate.entered.wait(60)
         bpy.ops.wm.read_factory_settings(use_empty=True)  # load_pre: every cache dropped
         assert job.stop.is_set() and scene_cache.pending_builds() == 0
-    assert job.done.wait(300) and job.outcome == "dropped"
+    # Stopped at its next step once the gate opens (curved_shell.stoppable), never installed.
+    assert job.done.wait(300) and job.outcome == "cancelled"
     assert not scene_cache._state.entries
 
     big_sphere()
@@ -234,7 +266,7 @@ def test_a_file_load_and_unregister_drop_a_running_build(scene, addon, monkeypat
         finally:
             gate.open.set()
             addon.register()
-    assert job.done.wait(300) and job.outcome == "dropped"
+    assert job.done.wait(300) and job.outcome == "cancelled"
     assert isinstance(job, background.Job)
     target.free()
 

@@ -439,3 +439,31 @@ def test_an_update_that_grows_the_mesh_matches_every_edge_again():
     full = curved_shell.build_curved_shell(pm, D_LO, D_HI, TEXELS)
     got = update.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:]
     np.testing.assert_array_equal(got, full.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:])
+
+
+def test_a_build_asked_to_stop_stops_at_its_next_step_and_keeps_nothing():
+    mesh = meshes.uv_sphere(64, 32)  # 2048 faces: four blocks of chord constants
+    field = heightfield.from_raw(height_maps.make("rock_noise", 64))
+    d_range = field.displacement_range(0.5, 0.1)
+    texels = (field.width, field.height)
+    checks = []
+
+    def after(n):
+        def should_stop():
+            checks.append(n)
+            return len(checks) > n
+
+        return should_stop
+
+    cache = curved_shell.CurvedShellCache()
+    with curved_shell.stoppable(after(2)), pytest.raises(curved_shell.BuildStopped):
+        cache.shell_for(mesh, MATRIX, d_range, texels, field=field)
+    assert len(checks) == 3 and cache.builds == 0  # stopped at its third step, nothing kept
+    # Outside `stoppable` (or never asked) a build runs to its end, as it does in place.
+    checks.clear()
+    with curved_shell.stoppable(after(10**6)):
+        built = cache.shell_for(mesh, MATRIX, d_range, texels, field=field)
+    steps = len(checks)
+    alone = curved_shell.curved_shell_for(mesh, MATRIX, d_range, texels, field=field)
+    np.testing.assert_array_equal(built.face_data, alone.face_data)
+    assert cache.builds == 1 and steps >= 5 and len(checks) == steps  # no check outside the block
