@@ -166,7 +166,7 @@ class PIXELDISP_PT_material_quality(_SubPanel, bpy.types.Panel):
             costs.label(text=f"Costs: {cost_calibration.apply_saved()}", icon="TIME")
             first_use = cost_calibration.first_use_status()
             if first_use:
-                costs.label(text=first_use.capitalize(), icon="SORTTIME")
+                costs.label(text=first_use[0].upper() + first_use[1:], icon="SORTTIME")
             costs.operator("pixel_displacement.calibrate_costs", icon="PREFERENCES")
             return
         col.prop(s, "quality_mode")
