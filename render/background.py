@@ -29,6 +29,12 @@ from dataclasses import dataclass, field
 import bpy
 
 WATCH_SECONDS = 0.25  # how often the timer looks for finished jobs
+# At interpreter exit a worker is waited for until it leaves its step (a few ms; up to the pyramid build,
+# about 0.6 s on a 2048^2 map, which has no step inside), so it returns before Python finalizes rather than
+# being frozen inside numpy as a daemon thread (once, on Blender 4.5 / Python 3.11 under load, with a 0.2 s
+# wait, the process hung after Blender's exit; the cause was not found, a worker still running at
+# finalization is the likely one).  The bound only matters if it never returns.
+EXIT_WAIT_SECONDS = 2.0
 _STOP_WORKER = None  # queued to end a worker thread
 _REDRAWN_AREAS = ("VIEW_3D", "PROPERTIES")  # the preview, and the material panel that says what is pending
 
@@ -153,7 +159,7 @@ class Worker:
                 job.stop.set()
         return stopped
 
-    def stop(self, wait_seconds: float = 0.0, exit_wait_seconds: float = 2.0) -> None:
+    def stop(self, wait_seconds: float = 0.0, exit_wait_seconds: float = EXIT_WAIT_SECONDS) -> None:
         """Cancel everything and end the thread, waiting at most ``wait_seconds`` for it; the timer goes."""
         self.cancel_all()
         with self.lock:
@@ -169,6 +175,19 @@ class Worker:
                 atexit.register(thread.join, exit_wait_seconds)
         if bpy.app.timers.is_registered(self.watch):
             bpy.app.timers.unregister(self.watch)
+
+    def stop_at_exit(self) -> None:
+        """An interpreter exit without unregister stops this worker first (its owner's register())."""
+        atexit.unregister(self._stop_for_exit)
+        atexit.register(self._stop_for_exit)
+
+    def close(self) -> None:
+        """Unregister: the exit hook goes, every job is stopped and the thread ends (returns at once)."""
+        atexit.unregister(self._stop_for_exit)
+        self.stop()
+
+    def _stop_for_exit(self) -> None:
+        self.stop(EXIT_WAIT_SECONDS)
 
     def _watch(self):
         """Timer: once a job is done, redraw the views (they collect it); stop when none is left."""

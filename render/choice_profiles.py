@@ -18,20 +18,11 @@ daemon thread, so the interpreter never waits for it at exit.
 
 from __future__ import annotations
 
-import atexit
-
 import bpy
 
 from ..core import method_choice
 from ..core.method_choice import MapProfile, ProfileCancelled, ProfileFailed
 from .background import Job, Worker
-
-# At interpreter exit the worker is waited for until it leaves its step (a few ms; up to the pyramid build,
-# about 0.6 s on a 2048^2 map, which has no step inside), so it returns before Python finalizes rather than
-# being frozen inside numpy as a daemon thread (once, on Blender 4.5 / Python 3.11 under load, with a 0.2 s
-# wait, the process hung after Blender's exit; the cause was not found, a worker still running at
-# finalization is the likely one).  The bound only matters if it never returns.
-EXIT_WAIT_SECONDS = 2.0
 
 _worker = Worker("pixel_displacement_profile", cancelled=(ProfileCancelled,))
 _watch = _worker.watch  # the redraw timer (tests look for it)
@@ -103,22 +94,15 @@ def _load_pre_handler(*_args) -> None:
     method_choice.forget_profiles(failures_only=True)  # the new file may retry a map that failed
 
 
-def _at_exit() -> None:
-    """Interpreter exit without unregister: stop the worker before Python finalizes."""
-    _worker.stop(EXIT_WAIT_SECONDS)
-
-
 def register() -> None:
     if _load_pre_handler not in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.append(_load_pre_handler)
-    atexit.unregister(_at_exit)
-    atexit.register(_at_exit)
+    _worker.stop_at_exit()
 
 
 def unregister() -> None:
     """Returns at once: the running profile is stopped and dropped, the stored ones forgotten."""
     while _load_pre_handler in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
-    atexit.unregister(_at_exit)
-    _worker.stop(exit_wait_seconds=EXIT_WAIT_SECONDS)
+    _worker.close()
     method_choice.forget_profiles()

@@ -15,7 +15,6 @@ drops them all.  ``run`` does the whole check at once (tests, scripts).
 
 from __future__ import annotations
 
-import atexit
 import math
 import time
 from dataclasses import dataclass
@@ -155,7 +154,10 @@ def _on_idle():
 
 def _start(group_key: tuple, asked: _Request) -> None:
     """The GPU part here (main thread), the reference and the verdict on the worker."""
+    _state.checked.pop(group_key, None)
     _state.checked[group_key] = (asked.view_key, asked.settings)
+    while len(_state.checked) > _RESULTS_KEPT:  # regions and groups come and go
+        _state.checked.pop(next(iter(_state.checked)))
     _state.runs += 1
     started = time.perf_counter()
     small = check_view(asked.view)
@@ -215,24 +217,14 @@ def _load_pre_handler(*_args) -> None:
     free_all()
 
 
-EXIT_WAIT_SECONDS = 2.0  # as the profile worker's (render/choice_profiles.py): numpy never meets finalization
-
-
-def _at_exit() -> None:
-    """Interpreter exit without unregister: stop the worker before Python finalizes."""
-    _worker.stop(EXIT_WAIT_SECONDS)
-
-
 def register() -> None:
     if _load_pre_handler not in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.append(_load_pre_handler)
-    atexit.unregister(_at_exit)
-    atexit.register(_at_exit)
+    _worker.stop_at_exit()
 
 
 def unregister() -> None:
     while _load_pre_handler in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_load_pre_handler)
-    atexit.unregister(_at_exit)
     free_all()
-    _worker.stop(exit_wait_seconds=EXIT_WAIT_SECONDS)
+    _worker.close()

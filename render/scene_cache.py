@@ -21,7 +21,6 @@ still draw.  This module draws nothing: render/viewport.py does.
 
 from __future__ import annotations
 
-import atexit
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -565,25 +564,14 @@ def _depsgraph_handler(scene, depsgraph) -> None:
         print(f"Pixel Displacement: depsgraph update: {error}", file=sys.stderr)
 
 
-def _at_exit() -> None:
-    """Interpreter exit without unregister: the worker leaves before Python finalizes (a build has no
-    steps to stop at: at most EXIT_WAIT_SECONDS)."""
-    _builds.stop(EXIT_WAIT_SECONDS)
-
-
-EXIT_WAIT_SECONDS = 2.0
-
-
 def register() -> None:
     if _depsgraph_handler not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(_depsgraph_handler)
-    atexit.unregister(_at_exit)
-    atexit.register(_at_exit)
+    _builds.stop_at_exit()
 
 
 def unregister() -> None:
     while _depsgraph_handler in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.remove(_depsgraph_handler)
-    atexit.unregister(_at_exit)
-    _builds.stop(exit_wait_seconds=EXIT_WAIT_SECONDS)
+    _builds.close()
     free_all()
