@@ -10,14 +10,15 @@ drawing pixels that are not there either), so the tests hold them to the hole al
 from __future__ import annotations
 
 from pixel_displacement.bench.analysis import TARGETS
+from pixel_displacement.core import method_choice
 
 STRICT = TARGETS["strict"]["p99_texels"]
 LOOSE = TARGETS["loose"]["p99_texels"]
 
 
 def for_target(p99_texels: float) -> dict[str, float]:
-    """The class whose p99 is ``p99_texels``, with ``extra_rate`` added (the hole allowance)."""
-    for bound in TARGETS.values():
-        if bound["p99_texels"] == p99_texels:
-            return {**bound, "extra_rate": bound["hole_rate"]}
-    raise KeyError(f"no accuracy class of bench/analysis.TARGETS has p99 {p99_texels}")
+    """The class whose p99 is ``p99_texels``, with ``extra_rate`` added (the hole allowance): what the
+    Automatic method promises for that target (core/method_choice.promise)."""
+    if not any(bound["p99_texels"] == p99_texels for bound in TARGETS.values()):
+        raise KeyError(f"no accuracy class of bench/analysis.TARGETS has p99 {p99_texels}")
+    return method_choice.promise(p99_texels)
