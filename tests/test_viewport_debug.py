@@ -69,9 +69,11 @@ def test_debug_view_colours_the_buffer_where_the_surface_is(scene, mode):  # noq
     assert "debug_view" in shaders.compiled_keys()  # compiled through the one shader cache
 
     read = scene_reading.read_surfaces(depsgraph)
-    settings = scene_cache.settings_from_material(mat, read.surfaces[0])
-    result = offscreen.render(read.surfaces, view, settings)
     entry = next(iter(scene_cache._state.entries.values()))
+    # What the viewport drew with: the Automatic method's pick once the map's profile is ready (a worker
+    # thread: ready or not by the second frame, depending on what ran before), else its exact fallback.
+    settings = entry.chosen or scene_cache.settings_from_material(mat, read.surfaces[0])
+    result = offscreen.render(read.surfaces, view, settings)
     expected = _expected(mode, result, view, entry.corners[None], settings.block, read.surfaces, settings)
     both = mask & result.mask
     np.testing.assert_allclose(got[both, :3], expected[both], atol=2e-3)
