@@ -16,46 +16,21 @@ import numpy as np
 
 from ..core import height_maps
 from ..core.shell import grid_mesh
+from . import height_materials
 
 PREFIX = "PD_demo_"
 
 
 def height_image(name: str, kind: str, size: int) -> bpy.types.Image:
-    h = height_maps.make(kind, size)
-    image = bpy.data.images.new(f"{PREFIX}{name}", size, size, float_buffer=True, alpha=False)
-    # Colour space first: changing it later regenerates a generated image's pixels.
-    image.colorspace_settings.name = "Non-Color"
-    pixels = np.ones((size, size, 4), dtype=np.float32)
-    pixels[..., :3] = h[..., None]
-    image.pixels.foreach_set(pixels.reshape(-1))
-    image.update()
-    image.pack()
-    return image
+    """The demo's packed height image of ``core.height_maps`` kind ``kind``."""
+    return height_materials.height_image(f"{PREFIX}{name}", height_maps.make(kind, size))
 
 
 def displacement_material(
     name: str, image: bpy.types.Image, scale: float, color=(0.8, 0.8, 0.8, 1.0)
 ) -> bpy.types.Material:
-    mat = bpy.data.materials.new(f"{PREFIX}{name}")
-    if mat.node_tree is None:  # 5.x materials always have a tree; 4.5 needs use_nodes
-        mat.use_nodes = True
-    tree = mat.node_tree
-    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
-    bsdf.inputs["Base Color"].default_value = color
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    tex.interpolation = "Linear"
-    tex.extension = "REPEAT"
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.inputs["Midlevel"].default_value = 0.5
-    disp.inputs["Scale"].default_value = scale
-    disp.space = "OBJECT"
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
-    mat.pixel_displacement.enabled = True
-    mat.displacement_method = "DISPLACEMENT"  # relief in the render too: the preview draws it
-    return mat
+    """The demo's displacement material (see ``height_materials.displacement_material``)."""
+    return height_materials.displacement_material(f"{PREFIX}{name}", image, scale, color=color)
 
 
 def _grid_object(name: str, nu: int, nv: int, size, uv_scale, height_fn=None) -> bpy.types.Object:

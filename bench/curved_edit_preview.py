@@ -49,6 +49,7 @@ import bpy  # noqa: E402
 import gpu  # noqa: E402
 import numpy as np  # noqa: E402
 import pixel_displacement  # noqa: E402
+from pixel_displacement.bake import height_materials  # noqa: E402
 from pixel_displacement.core import camera, curved_shell, height_maps, shell  # noqa: E402
 from pixel_displacement.render import gpu_context, gpu_resources, scene_cache, scene_reading, viewport  # noqa: E402
 
@@ -57,25 +58,8 @@ SIZE = 8
 
 def build_scene(segments: int, copies: int):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    image = bpy.data.images.new("height", 256, 256, float_buffer=True)
-    image.colorspace_settings.name = "Non-Color"
-    raw = height_maps.make("rock_noise", 256).astype(np.float32)
-    pixels = np.repeat(raw[..., None], 4, axis=2)
-    pixels[..., 3] = 1.0
-    image.pixels.foreach_set(pixels.reshape(-1))
-    mat = bpy.data.materials.new("mat")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    tree = mat.node_tree
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.inputs["Scale"].default_value = 0.1
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
-    mat.pixel_displacement.enabled = True
-    mat.displacement_method = "DISPLACEMENT"  # relief, not a bump draw
+    image = height_materials.height_image("height", height_maps.make("rock_noise", 256), pack=False)
+    mat = height_materials.displacement_material("mat", image, 0.1)  # Displacement Only: relief, no bump
     bpy.ops.mesh.primitive_uv_sphere_add(segments=segments, ring_count=segments // 2, radius=1.0)
     sphere = bpy.context.object
     bpy.ops.object.shade_smooth()

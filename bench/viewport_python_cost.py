@@ -65,6 +65,7 @@ def _setup():
     import gpu
     import numpy as np
     import pixel_displacement
+    from pixel_displacement.bake import height_materials
     from pixel_displacement.core import camera, height_maps
     from pixel_displacement.render import choice_profiles, gpu_context, gpu_resources, scene_cache, viewport
 
@@ -75,6 +76,7 @@ def _setup():
         "addon": pixel_displacement,
         "camera": camera,
         "height_maps": height_maps,
+        "height_materials": height_materials,
         "choice_profiles": choice_profiles,
         "gpu_context": gpu_context,
         "gpu_resources": gpu_resources,
@@ -84,23 +86,12 @@ def _setup():
 
 
 def _material(m):
-    bpy, np = m["bpy"], m["np"]
-    image = bpy.data.images.new("height", MAP_SIZE, MAP_SIZE, float_buffer=True)
-    raw = m["height_maps"].make("rock_noise", MAP_SIZE).astype(np.float32)
-    image.pixels.foreach_set(np.repeat(raw[..., None], 4, axis=2).reshape(-1))
-    mat = bpy.data.materials.new("mat")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    tree = mat.node_tree
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.inputs["Scale"].default_value = 0.05
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
-    mat.displacement_method = "DISPLACEMENT"  # relief in the render, so the preview draws it
-    mat.pixel_displacement.enabled = True
+    image = m["height_materials"].height_image(
+        "height", m["height_maps"].make("rock_noise", MAP_SIZE), pack=False
+    )
+    mat = m["height_materials"].displacement_material(
+        "mat", image, 0.05
+    )  # Displacement Only: relief, no bump
     assert mat.pixel_displacement.method == "AUTO", "the panel's default method is Automatic"
     return mat
 

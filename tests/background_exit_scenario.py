@@ -35,6 +35,7 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="pixel_d
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 import pixel_displacement  # noqa: E402
+from pixel_displacement.bake import height_materials  # noqa: E402
 from pixel_displacement.core import camera, height_maps  # noqa: E402
 from pixel_displacement.render import (  # noqa: E402
     choice_profiles,
@@ -59,24 +60,9 @@ def make_scene(size: int):
         uv.data[loop.index].uv = coord
     obj = bpy.data.objects.new("Plane", mesh)
     bpy.context.scene.collection.objects.link(obj)
-    image = bpy.data.images.new("Height", size, size, float_buffer=True)
-    image.colorspace_settings.name = "Non-Color"
-    pixels = np.repeat(height_maps.make("rock_noise", size).astype(np.float32)[..., None], 4, axis=2)
-    pixels[..., 3] = 1.0
-    image.pixels.foreach_set(pixels.reshape(-1))
-    mat = bpy.data.materials.new("Relief")
-    mat.use_nodes = True
-    tree = mat.node_tree
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.inputs["Scale"].default_value = 0.2
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
+    image = height_materials.height_image("Height", height_maps.make("rock_noise", size), pack=False)
+    mat = height_materials.displacement_material("Relief", image, 0.2)
     mesh.materials.append(mat)
-    mat.pixel_displacement.enabled = True
-    mat.displacement_method = "DISPLACEMENT"
     cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
     bpy.context.scene.collection.objects.link(cam)
     eye = camera.orbit_eye((0, 0, 0), 3.0, 40, -70)

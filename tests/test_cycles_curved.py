@@ -32,7 +32,7 @@ import bpy
 import numpy as np
 import pytest
 from mathutils import Vector
-from pixel_displacement.bake import cycles_reference
+from pixel_displacement.bake import cycles_reference, height_materials
 from pixel_displacement.core import cycles_compare, height_maps, meshes, method_choice
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.core.shell import MeshArrays
@@ -99,33 +99,11 @@ CURVED_PREVIEW_SCENES: list[str] = list(SCENES)
 
 
 def _height_image() -> bpy.types.Image:
-    h = height_maps.smooth_noise(IMAGE_SIZE, seed=3)
-    img = bpy.data.images.new("pd_height", IMAGE_SIZE, IMAGE_SIZE, float_buffer=True, alpha=False)
-    img.colorspace_settings.name = "Non-Color"
-    px = np.ones((IMAGE_SIZE, IMAGE_SIZE, 4), np.float32)
-    px[..., :3] = h[..., None]
-    img.pixels.foreach_set(px.ravel())
-    img.update()
-    img.pack()  # Cycles reads packed pixels exactly as they are
-    return img
+    return height_materials.height_image("pd_height", height_maps.smooth_noise(IMAGE_SIZE, seed=3))
 
 
 def _material(image: bpy.types.Image, scale: float) -> bpy.types.Material:
-    mat = bpy.data.materials.new("pd_displaced")
-    mat.use_nodes = True
-    mat.displacement_method = "DISPLACEMENT"
-    tree = mat.node_tree
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image, tex.interpolation, tex.extension = image, "Linear", "REPEAT"
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.space = "OBJECT"
-    disp.inputs["Midlevel"].default_value = MIDLEVEL
-    disp.inputs["Scale"].default_value = scale
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
-    mat.pixel_displacement.enabled = True
-    return mat
+    return height_materials.displacement_material("pd_displaced", image, scale, midlevel=MIDLEVEL)
 
 
 def _object(mesh: MeshArrays, smooth: bool, scale, mat) -> bpy.types.Object:

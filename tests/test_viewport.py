@@ -9,6 +9,7 @@ import gpu
 import numpy as np
 import pytest
 from conftest import reset_factory_settings
+from pixel_displacement.bake import height_materials
 from pixel_displacement.core import camera, height_maps
 from pixel_displacement.render import (
     choice_profiles,
@@ -36,28 +37,11 @@ def make_scene(name: str = "Plane", *, image_size: int = 64, location=(0.0, 0.0,
     obj = bpy.data.objects.new(name, mesh)
     obj.location = location
     bpy.context.scene.collection.objects.link(obj)
-    image = bpy.data.images.new(f"{name}_height", image_size, image_size, float_buffer=True)
-    image.colorspace_settings.name = "Non-Color"
-    raw = height_maps.make("rock_noise", image_size).astype(np.float32)
-    pixels = np.repeat(raw[..., None], 4, axis=2)
-    pixels[..., 3] = 1.0
-    image.pixels.foreach_set(pixels.reshape(-1))
-    mat = bpy.data.materials.new(f"{name}_mat")
-    tree = mat.node_tree if mat.node_tree is not None else None
-    if tree is None:
-        mat.use_nodes = True
-        tree = mat.node_tree
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.inputs["Scale"].default_value = 0.2
-    disp.inputs["Midlevel"].default_value = 0.5
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
+    image = height_materials.height_image(
+        f"{name}_height", height_maps.make("rock_noise", image_size), pack=False
+    )
+    mat = height_materials.displacement_material(f"{name}_mat", image, 0.2)
     mesh.materials.append(mat)
-    mat.pixel_displacement.enabled = True
-    mat.displacement_method = "DISPLACEMENT"  # relief in the render too: the preview draws it
     return obj, mat, image
 
 
