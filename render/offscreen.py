@@ -11,7 +11,7 @@ passes (render/passes.py) into its own targets.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import gpu
 import numpy as np
@@ -62,6 +62,16 @@ class RenderResult:
     block_fetches: np.ndarray | None = None  # (h, w) pass 1 fetches per block
     settings: MethodSettings | None = None
     info: dict = field(default_factory=dict)
+
+    def float_buffers(self) -> dict[str, np.ndarray]:
+        """Every float buffer this render has, by field name (the masks and ids left out): what a check
+        for NaN or infinity walks."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray) and np.issubdtype(value.dtype, np.floating):
+                out[f.name] = value
+        return out
 
     def fetches_per_pixel(self) -> float:
         """Mean height fetches per displaced pixel, pass 1 amortised over its block's pixels."""

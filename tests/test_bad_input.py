@@ -307,26 +307,10 @@ def offscreen_target() -> gpu.types.GPUOffScreen:
 
 
 def assert_finite(result: offscreen.RenderResult, where: str) -> None:
-    for name in (
-        "color",
-        "uv",
-        "height",
-        "t",
-        "position",
-        "view_depth",
-        "normal",
-        "fetches",
-        "iterations",
-        "t_lo",
-        "t_hi",
-        "ray_origin",
-        "ray_dir",
-        "ray_end",
-    ):
-        buf = getattr(result, name)
+    buffers = result.float_buffers()
+    assert {"color", "uv", "t", "view_depth", "ray_origin"} <= set(buffers), f"{where}: buffers missing"
+    for name, buf in buffers.items():
         assert np.isfinite(buf).all(), f"{where}: NaN/Inf in {name}"
-    if result.intervals is not None:
-        assert np.isfinite(result.intervals).all(), f"{where}: NaN/Inf in intervals"
 
 
 # ---- images ---------------------------------------------------------------------------------------------

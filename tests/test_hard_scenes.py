@@ -102,28 +102,6 @@ def _reference(name: str):
     return accuracy.reference(sc.surfaces, sc.view, MethodSettings(flip_u=sc.flip_u, flip_v=sc.flip_v))
 
 
-def _buffers(result) -> dict[str, np.ndarray]:
-    names = (
-        "color",
-        "uv",
-        "height",
-        "t",
-        "position",
-        "view_depth",
-        "normal",
-        "fetches",
-        "iterations",
-        "t_lo",
-        "t_hi",
-        "ray_origin",
-        "ray_dir",
-        "ray_end",
-        "intervals",
-        "block_fetches",
-    )
-    return {n: getattr(result, n) for n in names if getattr(result, n) is not None}
-
-
 def interval_violation(result, ref, block: int) -> float:
     """Largest distance (in z) of a reference hit outside its block's [z_far, z_near]; -inf if none checked."""
     ys, xs = np.nonzero(result.used_interval & ref.mask)
@@ -151,7 +129,7 @@ def check_method_on_scene(scene_name: str, variant: str, record=None) -> dict:
     if record is not None:
         record("metrics", _describe(m))
     where = f"{scene_name} / {variant}: {_describe(m)}"
-    for name, buf in _buffers(ev.result).items():
+    for name, buf in ev.result.float_buffers().items():
         bad = int((~np.isfinite(buf)).sum())
         assert bad == 0, f"{where}: {bad} NaN/Inf values in the {name} buffer"
     assert m["finite"], where
