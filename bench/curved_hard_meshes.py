@@ -75,9 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "curved_hard_meshes.json")
     args = parser.parse_args(argv)
     _import_package()
-    from pixel_displacement.core import camera, curved_reference, height_maps, heightfield, meshes
+    from pixel_displacement.core import camera, height_maps, heightfield, meshes
     from pixel_displacement.core.records import MethodSettings, View
-    from pixel_displacement.render import gpu_context, ground_truth, offscreen, synthetic
+    from pixel_displacement.render import accuracy, gpu_context, ground_truth, offscreen, synthetic
 
     info = gpu_context.ensure_gpu_context()
     field = heightfield.from_raw(height_maps.make("smooth_noise", 128), "REPEAT", scale=0.1)
@@ -100,13 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, (mesh, v) in cases.items():
         surface = synthetic.surface(mesh, field, scale=0.1, model="AUTO")
         d_lo, d_hi = surface.curved.d_range
-        reference = curved_reference.reference_view(
-            curved_reference.CurvedSurface(surface.curved.patches, field, d_lo, d_hi),
-            v.view_matrix,
-            v.projection,
-            v.width,
-            v.height,
-        )
+        reference = accuracy.curved_view([surface], v)[0]
         gpu = offscreen.render([surface], v, MethodSettings(method_id="CELLS"))
         sources = ground_truth.ground_truth_sources([surface])
         truth = ground_truth.render_ground_truth(

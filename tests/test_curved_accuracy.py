@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pixel_displacement.core import curved_reference, height_maps, heightfield, meshes, metrics
+from pixel_displacement.core import height_maps, heightfield, meshes, metrics
 from pixel_displacement.core.records import MethodSettings
-from pixel_displacement.render import offscreen, synthetic
+from pixel_displacement.render import accuracy, offscreen, synthetic
 
 pytestmark = pytest.mark.usefixtures("gpu_info")
 
@@ -30,13 +30,7 @@ def test_exact_methods_match_the_curved_reference(mesh_name, method):
     surface = synthetic.surface(mesh, field, scale=SCALE, model="AUTO")
     view = synthetic.orbit_view(30.0, width=160, height=90, distance=3.6)
     result = offscreen.render([surface], view, MethodSettings(method_id=method))
-    ref = curved_reference.reference_view(
-        curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
-        view.view_matrix,
-        view.projection,
-        view.width,
-        view.height,
-    )
+    ref = accuracy.curved_view([surface], view)[0]
     both = result.mask & ref.mask
     only_gpu = int((result.mask & ~ref.mask).sum())
     only_ref = int((ref.mask & ~result.mask).sum())
@@ -63,7 +57,6 @@ def test_exact_methods_match_the_curved_reference(mesh_name, method):
 def test_the_shared_evaluation_judges_curved_surfaces_against_the_curved_reference():
     """render/accuracy (the tests', the benchmark's and the debug view's judge) takes the curved reference for
     curved surfaces and the flat one for flat surfaces in the same view: a sphere resting on a plane."""
-    from pixel_displacement.render import accuracy
 
     field = heightfield.from_raw(height_maps.make("smooth_noise", 64), "REPEAT", scale=SCALE)
     sphere = synthetic.surface(

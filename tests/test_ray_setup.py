@@ -157,7 +157,7 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near, automati
     asked for 0.05 texel is held to what it promises, not to the exact walks' tolerance: p99 <= 0.05 and
     the benchmark's strict allowances for wrong hits and for pixels one side only (measured 0.019 texel,
     no pixel one side only, none wrong, at both clip starts, where it picks the exact grid)."""
-    from pixel_displacement.core import curved_reference, height_maps, heightfield, meshes, metrics
+    from pixel_displacement.core import height_maps, heightfield, meshes, metrics
 
     field = heightfield.from_raw(height_maps.make("bricks", 128), "REPEAT", scale=0.1)
     surface = synthetic.surface(meshes.uv_sphere(32, 16), field, scale=0.1, model="AUTO")
@@ -169,13 +169,7 @@ def test_the_curved_march_holds_at_blenders_clip_ranges(gpu_info, near, automati
         settings = method_choice.automatic_settings([surface], view, {"error_target": allowances.STRICT})
         bound = allowances.for_target(allowances.STRICT)
     result = offscreen.render([surface], view, settings)
-    ref = curved_reference.reference_view(
-        curved_reference.CurvedSurface(surface.curved.patches, field, *surface.curved.d_range),
-        view.view_matrix,
-        view.projection,
-        view.width,
-        view.height,
-    )
+    ref = accuracy.curved_view([surface], view)[0]
     both = result.mask & ref.mask
     one_side = int((result.mask ^ ref.mask).sum())
     err = metrics.uv_error_texels(result.uv[both], ref.uv[both], (field.width, field.height), field.wrap)
