@@ -163,31 +163,45 @@ class _Blocks:
 _blocks = _Blocks()
 
 
+def view_params(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> dict:
+    """The block's parameters that the view and the settings set (the same for every surface drawn)."""
+    light = np.asarray(settings.light_dir, dtype=np.float64)
+    return {
+        "view_proj": frame.view_proj,
+        "inv_view_proj": frame.inv_view_proj,
+        "view": frame.view,
+        "target": frame.target,
+        "light_dir": (*(light / np.linalg.norm(light)), 0.0),
+        "ndc_scale": ndc_scale,
+        "step_density": float(settings.step_density),
+        "steps": max(int(settings.steps), 1),
+        "refine": max(int(settings.refine), 0),
+        "shadow_steps": max(int(settings.shadow_steps), 1),
+        "block": max(int(settings.block), 1),
+        "max_slabs": max(int(settings.max_slabs), 1),
+        "clip_planes": frame.clip_planes or None,
+        "clip_count": len(frame.clip_planes),
+        "fade_distance": max(float(settings.fade_distance), 0.0),
+    }
+
+
+def surface_params(settings: MethodSettings, surface: Surface, albedo: bool, map_params) -> dict:
+    """The block's parameters of one surface that no view changes (its rows of the ray set-up aside)."""
+    return {
+        "uv_domain": surface.shell.uv_domain,
+        "base_z": float(surface.base_z),
+        "map_params": map_params,
+        "flags": _flags(settings, surface, albedo),
+        "wrap": WRAP_CODES[surface.field.wrap],
+    }
+
+
 def _common_words(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> np.ndarray:
     """The block's view- and settings-level words (the per-surface ones zero), as int32."""
     key = (settings, ndc_scale)
     words = _blocks.common.get(key)
     if words is None:
-        light = np.asarray(settings.light_dir, dtype=np.float64)
-        data = shaders.pack_params(
-            {
-                "view_proj": frame.view_proj,
-                "inv_view_proj": frame.inv_view_proj,
-                "view": frame.view,
-                "target": frame.target,
-                "light_dir": (*(light / np.linalg.norm(light)), 0.0),
-                "ndc_scale": ndc_scale,
-                "step_density": float(settings.step_density),
-                "steps": max(int(settings.steps), 1),
-                "refine": max(int(settings.refine), 0),
-                "shadow_steps": max(int(settings.shadow_steps), 1),
-                "block": max(int(settings.block), 1),
-                "max_slabs": max(int(settings.max_slabs), 1),
-                "clip_planes": frame.clip_planes or None,
-                "clip_count": len(frame.clip_planes),
-                "fade_distance": max(float(settings.fade_distance), 0.0),
-            }
-        )
+        data = shaders.pack_params(view_params(frame, settings, ndc_scale))
         words = _blocks.common[key] = np.frombuffer(data, dtype=np.int32)
     return words
 
@@ -222,16 +236,11 @@ def _surface_words(settings: MethodSettings, surface: Surface, albedo: bool, map
 
     def make():
         scratch = np.zeros(size, dtype=np.int32)
-        _put(scratch, "uv_domain", surface.shell.uv_domain)
-        _put(scratch, "base_z", float(surface.base_z))
-        _put(scratch, "map_params", map_params)
-        _put(scratch, "flags", _flags(settings, surface, albedo))
-        _put(scratch, "wrap", WRAP_CODES[surface.field.wrap])
+        params = surface_params(settings, surface, albedo, map_params)
+        for name, values in params.items():
+            _put(scratch, name, values)
         where = np.concatenate(
-            [
-                np.arange(_OFFSETS[name][0], _OFFSETS[name][0] + _OFFSETS[name][1])
-                for name in ("uv_domain", "base_z", "map_params", "flags", "wrap")
-            ]
+            [np.arange(_OFFSETS[name][0], _OFFSETS[name][0] + _OFFSETS[name][1]) for name in params]
         )
         return where, scratch[where]
 

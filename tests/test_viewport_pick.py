@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from conftest import reset_factory_settings
 from pixel_displacement.core import camera, method_choice
-from pixel_displacement.gpu_shaders.interface import WRAP_CODES
 from pixel_displacement.render import (
     choice_profiles,
     gpu_resources,
@@ -126,29 +125,10 @@ def test_each_draws_uniform_block_is_what_pack_params_makes_of_all_its_parameter
             (False, (1.0, 1.0), (0.0, 0.0, 0.0, 0.0)),
             (True, (0.9, 0.8), (1, 2, 3, 4)),
         ):
-            light = np.asarray(settings.light_dir, dtype=np.float64)
             expected = shaders.pack_params(
                 {
-                    "view_proj": frame.view_proj,
-                    "inv_view_proj": frame.inv_view_proj,
-                    "view": frame.view,
-                    "target": frame.target,
-                    "uv_domain": surface.shell.uv_domain,
-                    "light_dir": (*(light / np.linalg.norm(light)), 0.0),
-                    "ndc_scale": ndc_scale,
-                    "step_density": float(settings.step_density),
-                    "base_z": float(surface.base_z),
-                    "map_params": map_params,
-                    "flags": passes._flags(settings, surface, albedo),
-                    "wrap": WRAP_CODES[surface.field.wrap],
-                    "steps": max(int(settings.steps), 1),
-                    "refine": max(int(settings.refine), 0),
-                    "shadow_steps": max(int(settings.shadow_steps), 1),
-                    "block": max(int(settings.block), 1),
-                    "max_slabs": max(int(settings.max_slabs), 1),
-                    "clip_planes": frame.clip_planes or None,
-                    "clip_count": len(frame.clip_planes),
-                    "fade_distance": max(float(settings.fade_distance), 0.0),
+                    **passes.view_params(frame, settings, ndc_scale),
+                    **passes.surface_params(settings, surface, albedo, map_params),
                     "ray": passes.surface_ray_rows(frame, surface),
                 }
             )
