@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..core import method_choice
+from ..core import hooks, method_choice
 from ..core.method_choice import MapProfile, ProfileCancelled, ProfileFailed
 from .background import Job, Worker
 
@@ -95,14 +95,12 @@ def _load_pre_handler(*_args) -> None:
 
 
 def register() -> None:
-    if _load_pre_handler not in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.append(_load_pre_handler)
+    hooks.add_once(bpy.app.handlers.load_pre, _load_pre_handler)
     _worker.stop_at_exit()
 
 
 def unregister() -> None:
     """Returns at once: the running profile is stopped and dropped, the stored ones forgotten."""
-    while _load_pre_handler in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.remove(_load_pre_handler)
+    hooks.remove_all(bpy.app.handlers.load_pre, _load_pre_handler)
     _worker.close()
     method_choice.forget_profiles()

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core import evaluate, method_choice
+from ..core import evaluate, hooks, method_choice
 from ..core.records import MethodSettings, Surface, View
 from . import accuracy, background, offscreen
 
@@ -218,13 +218,11 @@ def _load_pre_handler(*_args) -> None:
 
 
 def register() -> None:
-    if _load_pre_handler not in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.append(_load_pre_handler)
+    hooks.add_once(bpy.app.handlers.load_pre, _load_pre_handler)
     _worker.stop_at_exit()
 
 
 def unregister() -> None:
-    while _load_pre_handler in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.remove(_load_pre_handler)
+    hooks.remove_all(bpy.app.handlers.load_pre, _load_pre_handler)
     free_all()
     _worker.close()

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..core import curved_shell, method_choice, records, step_policy
+from ..core import curved_shell, hooks, method_choice, records, step_policy
 from ..core.curved_shell import CurvedShellCache
 from ..core.heightfield import HeightField
 from ..core.log import ERROR, Entry, Log
@@ -565,13 +565,11 @@ def _depsgraph_handler(scene, depsgraph) -> None:
 
 
 def register() -> None:
-    if _depsgraph_handler not in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.append(_depsgraph_handler)
+    hooks.add_once(bpy.app.handlers.depsgraph_update_post, _depsgraph_handler)
     _builds.stop_at_exit()
 
 
 def unregister() -> None:
-    while _depsgraph_handler in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.remove(_depsgraph_handler)
+    hooks.remove_all(bpy.app.handlers.depsgraph_update_post, _depsgraph_handler)
     _builds.close()
     free_all()

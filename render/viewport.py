@@ -26,7 +26,7 @@ import bpy
 import gpu
 import numpy as np
 
-from ..core import method_choice
+from ..core import hooks, method_choice
 from ..core.records import MethodSettings, Surface, View
 from . import (
     background,
@@ -432,12 +432,10 @@ def register() -> None:
     if _handle is None:
         _handle = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), "WINDOW", "POST_VIEW")
     scene_cache.register()
-    if _load_pre_handler not in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.append(_load_pre_handler)
+    hooks.add_once(bpy.app.handlers.load_pre, _load_pre_handler)
     choice_profiles.register()
     promise_check.register()
-    if _forget_picks not in cost_calibration.on_new_weights:
-        cost_calibration.on_new_weights.append(_forget_picks)
+    hooks.add_once(cost_calibration.on_new_weights, _forget_picks)
 
 
 def unregister() -> None:
@@ -445,13 +443,11 @@ def unregister() -> None:
     if _handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
         _handle = None
-    while _load_pre_handler in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.remove(_load_pre_handler)
+    hooks.remove_all(bpy.app.handlers.load_pre, _load_pre_handler)
     scene_cache.unregister()
     choice_profiles.unregister()
     promise_check.unregister()
-    while _forget_picks in cost_calibration.on_new_weights:
-        cost_calibration.on_new_weights.remove(_forget_picks)
+    hooks.remove_all(cost_calibration.on_new_weights, _forget_picks)
     cost_calibration.forget()
     free_all()
     gpu_resources.free_all()

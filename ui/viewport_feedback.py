@@ -14,6 +14,7 @@ import sys
 
 import bpy
 
+from ..core import hooks
 from ..core.log import Entry, Log
 from ..render import scene_cache, viewport
 
@@ -93,8 +94,7 @@ def register() -> None:
     global _legend_handle
     if _legend_handle is None:
         _legend_handle = bpy.types.SpaceView3D.draw_handler_add(_legend_callback, (), "WINDOW", "POST_PIXEL")
-    if _queue not in scene_cache.error_listeners:
-        scene_cache.error_listeners.append(_queue)
+    hooks.add_once(scene_cache.error_listeners, _queue)
 
 
 def unregister() -> None:
@@ -102,8 +102,7 @@ def unregister() -> None:
     if _legend_handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_legend_handle, "WINDOW")
         _legend_handle = None
-    while _queue in scene_cache.error_listeners:
-        scene_cache.error_listeners.remove(_queue)
+    hooks.remove_all(scene_cache.error_listeners, _queue)
     if bpy.app.timers.is_registered(flush_reports):
         bpy.app.timers.unregister(flush_reports)
     clear()
