@@ -23,6 +23,7 @@ from __future__ import annotations
 import allowances
 import hard_scenes
 import pytest
+from pixel_displacement.bench import replay_fetches
 from pixel_displacement.core import method_choice
 from pixel_displacement.core.records import MethodSettings
 from pixel_displacement.render import accuracy, synthetic
@@ -103,44 +104,9 @@ def test_the_choice_is_not_degenerate(picks):
         assert _approximate(settings) or "the cheapest search predicted to meet" in settings.chosen_by, name
 
 
-COST_SCENES = (
-    "plane_rock_60deg",
-    "plane_rock_30deg",
-    "plane_rock_10deg",
-    "plane_bricks_tiled_x2",
-    "plane_steps_clamped",
-    "curved_smooth_noise",
-    "hard:grazing_5deg",
-    "hard:single_texel_spikes",
-    "hard:sphere",
-    "hard:orthographic_grazing",
-    "hard:distant_minification",
-)
-
-
-def _predicted(surface, view) -> dict[str, float]:
-    travel, weight, level = method_choice.surface_travels(surface, view)
-    interval, maxmip, cells = method_choice.exact_walk_samples(
-        method_choice.profile_for(surface), travel, weight / weight.sum(), level
-    )
-    return {"interval": interval, "maxmip": maxmip, "interval_cells": cells}
-
-
 @pytest.fixture(scope="module")
 def costs(gpu_info):
-    out = {}
-    for name in COST_SCENES:
-        surfaces, view, _, _ = SCENES[name]
-        measured = {
-            key: accuracy.evaluate_view(surfaces, view, settings).metrics["fetches_per_pixel"]
-            for key, settings in (
-                ("interval", MethodSettings()),
-                ("maxmip", MethodSettings(method_id="MAXMIP")),
-                ("interval_cells", MethodSettings(inner="CELLS")),
-            )
-        }
-        out[name] = (_predicted(surfaces[0], view), measured)
-    return out
+    return {row["scene"]: (row["predicted"], row["measured"]) for row in replay_fetches.ratios(SCENES)}
 
 
 def test_the_exact_walks_cost_model_tracks_the_shaders_counters(costs):
