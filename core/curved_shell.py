@@ -1005,31 +1005,9 @@ class CurvedShellCache:
                 self._mesh_keys.popitem(last=False)
         return key
 
-    def shell_for(
-        self,
-        mesh,
-        matrix_world: np.ndarray,
-        displacement_range: tuple[float, float],
-        texels: tuple[int, int],
-        *,
-        field: HeightField | None = None,
-        field_key: str | None = None,
-        lock_to_object_scale: bool = True,
-        model: str = "AUTO",
-        previous=None,
-    ) -> CurvedShell | None:
-        """curved_shell_for(...) of ``mesh``, built once per key (see the class)."""
-        return self.keyed_shell_for(
-            mesh,
-            matrix_world,
-            displacement_range,
-            texels,
-            field=field,
-            field_key=field_key,
-            lock_to_object_scale=lock_to_object_scale,
-            model=model,
-            previous=previous,
-        )[0]
+    def shell_for(self, *args, **kwargs) -> CurvedShell | None:
+        """keyed_shell_for(...)'s shell alone: curved_shell_for(...) of the mesh, built once per key."""
+        return self.keyed_shell_for(*args, **kwargs)[0]
 
     def keyed_shell_for(
         self,

@@ -113,6 +113,13 @@ MAP_LIBRARIES = {
 }
 
 
+# Libraries each preprocessed map brings after lib_search.glsl (they call its searches), in order.
+MAP_SEARCH_LIBRARIES = {
+    method_catalogue.MAP_CONE: ("lib_safe_steps.glsl",),
+    method_catalogue.MAP_DISTANCE: ("lib_safe_steps.glsl",),
+}
+
+
 # Methods whose search calls another method's: that file comes first.
 METHOD_DEPENDENCIES = {"CELLS_MAXMIP": ("MAXMIP",)}
 
@@ -180,6 +187,8 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
     for map_name in spec.maps:
         files.extend(f for f in MAP_LIBRARIES[map_name] if f not in files)
     files.append("lib_search.glsl")
+    for map_name in spec.maps:
+        files.extend(f for f in MAP_SEARCH_LIBRARIES.get(map_name, ()) if f not in files)
     if spec.pass_name == PASS_INTERVAL:
         if spec.bounds == "NONE":
             files.append(method_file("SECANT"))
