@@ -92,12 +92,13 @@ def validate(doc: dict) -> list[str]:
 
 
 def meets(record: dict, target: str) -> bool:
-    """The record's accuracy reaches the named class of TARGETS."""
-    bound = TARGETS[target]
-    return (
-        record["uv_error_p99"] <= bound["p99_texels"]
-        and record["wrong_hit_rate"] < bound["wrong_hit_rate"]
-        and record["hole_rate"] < bound["hole_rate"]
+    """The record's accuracy reaches the named class of TARGETS (method_choice.within, the one rule)."""
+    return method_choice.within(
+        TARGETS[target],
+        record["uv_error_p99"],
+        record["wrong_hit_rate"],
+        record["hole_rate"],
+        record["extra_rate"],
     )
 
 

@@ -140,21 +140,19 @@ def compare(
         errors[sel] = uv_error_texels(method_uv[sel], ref.uv[sel], s.field)
     uv_err = errors[both]
     z_err = np.abs(method_z - ref.z)[both]
-    n_ref = int(ref.mask.sum())
-    holes = int((ref.mask & ~method_mask).sum())
-    extra = int((method_mask & ~ref.mask).sum())
+    cov = metrics.coverage(method_mask, ref.mask)
     wrong = int((uv_err > WRONG_HIT_TEXELS).sum())
     finite = bool(np.isfinite(method_uv[method_mask]).all() and np.isfinite(method_z[method_mask]).all())
     return {
         "uv_error_texels": _summary(uv_err),
         "height_error": _summary(z_err),
-        "reference_hits": n_ref,
-        "common_hits": int(both.sum()),
-        "holes": holes,
-        "extra": extra,
-        "hole_rate": holes / max(n_ref, 1),
-        "extra_rate": extra / max(n_ref, 1),
+        "reference_hits": cov["ref_hits"],
+        "common_hits": cov["common"],
+        "holes": cov["holes"],
+        "extra": cov["extra"],
+        "hole_rate": cov["hole_rate"],
+        "extra_rate": cov["extra_rate"],
         "wrong_hits": wrong,
-        "wrong_hit_rate": wrong / max(int(both.sum()), 1),
+        "wrong_hit_rate": wrong / max(cov["common"], 1),
         "finite": finite,
     }

@@ -87,16 +87,27 @@ def promise(target: float) -> dict[str, float]:
     }
 
 
+def within(bound: dict, p99: float, wrong_hit_rate: float, hole_rate: float, extra_rate: float) -> bool:
+    """The one accuracy rule (the Automatic method's promise, the benchmark's classes, the bake report's
+    verdicts): p99 within the bound's, wrong hits, holes and extra pixels each under its rate (extra
+    pixels, the holes' mirror, held to the hole rate where the bound names no rate of their own)."""
+    return (
+        p99 <= bound["p99_texels"]
+        and wrong_hit_rate < bound["wrong_hit_rate"]
+        and hole_rate < bound["hole_rate"]
+        and extra_rate < bound.get("extra_rate", bound["hole_rate"])
+    )
+
+
 def promise_kept(metrics: dict, target: float) -> bool:
     """Whether a render's metrics against the exact reference (core/evaluate.compare's) keep the target's
-    promise: p99 within it, wrong hits, holes and extra pixels under its class's rates (as the benchmark's
-    bench/analysis.meets judges a record)."""
-    bound = promise(target)
-    return (
-        metrics["uv_error_texels"]["p99"] <= bound["p99_texels"]
-        and metrics["wrong_hit_rate"] < bound["wrong_hit_rate"]
-        and metrics["hole_rate"] < bound["hole_rate"]
-        and metrics["extra_rate"] < bound["extra_rate"]
+    promise (``within``)."""
+    return within(
+        promise(target),
+        metrics["uv_error_texels"]["p99"],
+        metrics["wrong_hit_rate"],
+        metrics["hole_rate"],
+        metrics["extra_rate"],
     )
 
 

@@ -51,15 +51,15 @@ def coverage(mask_method: np.ndarray, mask_ref: np.ndarray) -> dict:
     holes = int(np.count_nonzero(r & ~m))
     extra = int(np.count_nonzero(m & ~r))
     ref_hits = int(np.count_nonzero(r))
-    ref_misses = int(r.size - ref_hits)
     return {
         "holes": holes,
         "extra": extra,
         "common": int(np.count_nonzero(m & r)),
         "ref_hits": ref_hits,
-        # Rates relative to the population each error can occur in.
-        "hole_rate": holes / ref_hits if ref_hits else 0.0,
-        "extra_rate": extra / ref_misses if ref_misses else 0.0,
+        # Both per pixel the reference covers (core/evaluate.compare's meaning, which the accuracy rule
+        # core/method_choice.within holds to its rates); with no reference hit, one extra pixel is 1.
+        "hole_rate": holes / max(ref_hits, 1),
+        "extra_rate": extra / max(ref_hits, 1),
         # Pixels covered by one side only, over the pixels the reference covers (the Cycles judge's figure).
         "mismatch_rate": (holes + extra) / ref_hits if ref_hits else 0.0,
     }

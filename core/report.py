@@ -15,6 +15,7 @@ import json
 import math
 from pathlib import Path
 
+from . import method_choice
 from .comparison import pareto_front
 from .results import CSV_NAME, JSON_NAME, GroundTruthResult, MethodResult, Results, as_results
 
@@ -209,21 +210,24 @@ def _num(value, digits: int = 3) -> str:
     return html.escape(str(value))
 
 
-def recommend(
-    rows: list[MethodResult], *, max_error: float = 0.5, max_holes: float = 0.001
-) -> MethodResult | None:
-    """The fastest render whose p99 uv error (vs the exact reference) and hole rate are within the bounds."""
-    ok = [
-        r
-        for r in rows
-        if r.p99_vs_reference <= max_error and r.vs_reference["coverage"]["hole_rate"] <= max_holes
-    ]
+def meets(row: MethodResult, target: float) -> bool:
+    """Whether the row keeps ``target``'s promise against the exact reference (method_choice.within: p99,
+    wrong hits, holes and extra pixels; a row written before a rate was recorded is judged without it)."""
+    ref = row.vs_reference
+    coverage = ref.get("coverage", {})
+    return method_choice.within(
+        method_choice.promise(target),
+        row.p99_vs_reference,
+        ref.get("wrong_hit_rate", 0.0),
+        coverage.get("hole_rate", 0.0),
+        coverage.get("extra_rate", 0.0),
+    )
+
+
+def recommend(rows: list[MethodResult], *, target: float = 0.5) -> MethodResult | None:
+    """The fastest render that keeps ``target``'s promise (``meets``)."""
+    ok = [r for r in rows if meets(r, target)]
     return min(ok, key=lambda r: r.time_ms) if ok else None
-
-
-def meets(row: MethodResult, target: float, max_holes: float = 0.001) -> bool:
-    """Whether the row's p99 uv error against the exact reference and its hole rate are within bounds."""
-    return row.p99_vs_reference <= target and row.vs_reference["coverage"]["hole_rate"] <= max_holes
 
 
 def _automatic_item(auto: MethodResult, rows: list[MethodResult]) -> str:
@@ -315,7 +319,8 @@ def _pick_html(results: Results, plot_file: str) -> list[str]:
     automatic = [r for r in rows if r.chosen_by]
     if automatic:
         parts.append(
-            "<p>Per error target (p99 uv error against the exact reference, with at most 0.1% holes): what the "
+            "<p>Per error target (p99 uv error against the exact reference; wrong hits, holes and extra pixels "
+            "each under 0.1% of the pixels for a target under half a texel, 1% from half a texel): what the "
             "<b>Automatic</b> method (the panel's default) picked for this camera's view and why, and the fastest "
             "render in the table below meeting the same target.</p><ul>"
             + "".join(_automatic_item(r, rows) for r in automatic)
@@ -324,7 +329,8 @@ def _pick_html(results: Results, plot_file: str) -> list[str]:
     if pick is not None:
         parts.append(
             f"<p>Without a target: <b>{e(pick.method)} ({e(pick.setting)})</b> is the fastest render here whose "
-            f"99th-percentile error stays under half a height texel with (almost) no holes: "
+            f"99th-percentile error stays under half a height texel (wrong hits, holes and extra pixels "
+            f"under 1%): "
             f"{pick.time_ms:.3g} ms per frame, p99 error {pick.p99_vs_reference:.3g}"
             " texels.</p>"
         )

@@ -18,7 +18,7 @@ from pixel_displacement.bench import analysis, sweep
 MACHINE = {"backend": "OPENGL", "renderer": "llvmpipe (LLVM 15.0.6, 256 bits)", "version": "4.5 Mesa"}
 
 
-def rec(scene, family, setting, ms, p99, fetches=10.0, wrong=0.0, holes=0.0, plain_ms=10.0):
+def rec(scene, family, setting, ms, p99, fetches=10.0, wrong=0.0, holes=0.0, plain_ms=10.0, extra=0.0):
     return {
         "scene": scene,
         "family": family,
@@ -31,6 +31,7 @@ def rec(scene, family, setting, ms, p99, fetches=10.0, wrong=0.0, holes=0.0, pla
         "uv_error_mean": p99 / 3,
         "uv_error_p99": p99,
         "hole_rate": holes,
+        "extra_rate": extra,
         "wrong_hit_rate": wrong,
         "backend": MACHINE["backend"],
         "renderer": MACHINE["renderer"],
@@ -57,6 +58,9 @@ def test_meets_needs_every_bound():
     assert not analysis.meets(rec("s", "POM", "a", 1, 0.01, wrong=0.002), "strict")
     assert not analysis.meets(rec("s", "POM", "a", 1, 0.01, holes=0.002), "strict")
     assert analysis.meets(rec("s", "POM", "a", 1, 0.01, holes=0.002), "loose")
+    # Extra pixels (the holes' mirror) are held to the hole rate, as the Automatic method's promise holds them.
+    assert not analysis.meets(rec("s", "POM", "a", 1, 0.01, extra=0.002), "strict")
+    assert analysis.meets(rec("s", "POM", "a", 1, 0.01, extra=0.002), "loose")
 
 
 def test_cheapest_is_the_fastest_setting_reaching_the_accuracy():
@@ -185,9 +189,9 @@ def test_ladders_go_from_cheap_to_expensive_and_timing_candidates():
             cost = [(s.steps if not s.auto_steps else s.step_density, s.refine) for _, s in ladder]
             assert cost == sorted(cost), family
             assert len({label for label, _ in ladder}) == len(ladder)
-    good = {"uv_error_p99": 0.01, "wrong_hit_rate": 0.0, "hole_rate": 0.0}
-    loose = {"uv_error_p99": 0.2, "wrong_hit_rate": 0.0, "hole_rate": 0.0}
-    bad = {"uv_error_p99": 3.0, "wrong_hit_rate": 0.5, "hole_rate": 0.0}
+    good = {"uv_error_p99": 0.01, "wrong_hit_rate": 0.0, "hole_rate": 0.0, "extra_rate": 0.0}
+    loose = {"uv_error_p99": 0.2, "wrong_hit_rate": 0.0, "hole_rate": 0.0, "extra_rate": 0.0}
+    bad = {"uv_error_p99": 3.0, "wrong_hit_rate": 0.5, "hole_rate": 0.0, "extra_rate": 0.0}
     # Rung indices 10..14: loose first reached at 12, strict at 14.
     assert sweep._candidates([10, 11, 12, 13, 14], [bad, bad, loose, loose, good]) == [12, 14]
     assert sweep._candidates([5, 6], [bad, bad]) == [6]  # never reached: the last rung

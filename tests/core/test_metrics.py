@@ -33,11 +33,12 @@ def test_summarize():
 
 
 def test_coverage_and_wrong_hits():
-    ref = np.array([1, 1, 1, 1, 0, 0, 0, 0], dtype=bool)
-    met = np.array([1, 1, 0, 0, 1, 0, 0, 0], dtype=bool)
+    ref = np.array([1, 1, 1, 1, 1, 1, 0, 0], dtype=bool)
+    met = np.array([1, 1, 1, 0, 0, 0, 1, 0], dtype=bool)
     c = metrics.coverage(met, ref)
-    assert (c["holes"], c["extra"], c["common"], c["ref_hits"]) == (2, 1, 2, 4)
-    assert c["hole_rate"] == 0.5 and c["extra_rate"] == 0.25
+    assert (c["holes"], c["extra"], c["common"], c["ref_hits"]) == (3, 1, 3, 6)
+    # Both rates per reference hit (core/evaluate's meaning): 1 extra of 6 hits, not 1 of 2 misses.
+    assert c["hole_rate"] == 0.5 and c["extra_rate"] == 1 / 6
     assert metrics.wrong_hits(np.array([0.5, 1.5, np.nan, 2.0, 1.0])) == 0.5
     assert metrics.wrong_hits(np.array([0.5, 1.5]), threshold_texels=2.0) == 0.0
     assert metrics.coverage(np.zeros(3, bool), np.zeros(3, bool))["hole_rate"] == 0.0
