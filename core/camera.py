@@ -102,18 +102,38 @@ class RaySetup:
         )
 
 
-def ray_setup(
-    view_matrix: np.ndarray, projection: np.ndarray, width: int, height: int, start_depth: float | None = None
-) -> RaySetup:
-    """The view's pixel rays (see RaySetup), starting on the near plane or, with `start_depth`, at that view
-    depth if it is further (a draw moves them up to just in front of its surface: a nearby origin)."""
-    p = np.asarray(projection, dtype=np.float64)
-    view = np.asarray(view_matrix, dtype=np.float64)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors, the same float64 products as np.cross (which costs ~60 us a call on numpy 2
+    for one pair: three of them were most of a frame's ray set-up)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+@dataclass(frozen=True)
+class _ProjectionRays:
+    """The view-space part of a RaySetup: the projection and the target size alone set it."""
+
+    directions: tuple[np.ndarray, np.ndarray, np.ndarray]
+    base: tuple[np.ndarray, np.ndarray, np.ndarray]
+    base_depth: float
+    near_depth: float
+    perspective: bool
+
+
+_projection_rays_kept: dict = {}
+
+
+def _projection_rays(p: np.ndarray, width: int, height: int) -> _ProjectionRays:
+    key = (p.tobytes(), width, height)
+    kept = _projection_rays_kept.get(key)
+    if kept is not None:
+        return kept
     r0, r1, r2, r3 = p
     # The pixel's line is where clip.x = ndc.x * clip.w and clip.y = ndc.y * clip.w: the intersection of
     # two planes, so its direction is (r0 - x r3) x (r1 - y r3) = r0 x r1 + x (r1 x r3) + y (r3 x r0),
     # affine in the NDC (x, y) because r3 x r3 = 0.
-    a, bx, by = np.cross(r0[:3], r1[:3]), np.cross(r1[:3], r3[:3]), np.cross(r3[:3], r0[:3])
+    a, bx, by = _cross(r0[:3], r1[:3]), _cross(r1[:3], r3[:3]), _cross(r3[:3], r0[:3])
     scale = -1.0 / a[2]  # unit view depth, pointing down -z (the view's forward)
     ndc_per_px = np.array([2.0 / width, 2.0 / height])
     dirs_v = (a * scale, bx * scale * ndc_per_px[0], by * scale * ndc_per_px[1])
@@ -133,9 +153,25 @@ def ray_setup(
         centre = m @ np.array([-r0[3], -r1[3], -1.0 - r2[3]])
         base = (centre, m[:, 0] * ndc_per_px[0], m[:, 1] * ndc_per_px[1])
         base_depth = near_depth = float(-centre[2])
+    kept = _ProjectionRays(dirs_v, base, base_depth, near_depth, perspective)
+    if len(_projection_rays_kept) > 64:  # a few viewports and cameras; resizing makes new ones
+        _projection_rays_kept.clear()
+    _projection_rays_kept[key] = kept
+    return kept
+
+
+def ray_setup(
+    view_matrix: np.ndarray, projection: np.ndarray, width: int, height: int, start_depth: float | None = None
+) -> RaySetup:
+    """The view's pixel rays (see RaySetup), starting on the near plane or, with `start_depth`, at that view
+    depth if it is further (a draw moves them up to just in front of its surface: a nearby origin)."""
+    pr = _projection_rays(np.asarray(projection, dtype=np.float64), int(width), int(height))
+    view = np.asarray(view_matrix, dtype=np.float64)
+    dirs_v, base = pr.directions, pr.base
+    near_depth = pr.near_depth
     depth = near_depth if start_depth is None else max(near_depth, float(start_depth))
     # Along a unit-depth direction the view depth grows by 1 per unit of t.
-    t = depth - base_depth
+    t = depth - pr.base_depth
     origin_v = [base[i] + t * dirs_v[i] for i in range(3)]
     inv = np.linalg.inv(view)
     lin = inv[:3, :3]
@@ -146,7 +182,7 @@ def ray_setup(
         direction0=lin @ dirs_v[0],
         direction_dx=lin @ dirs_v[1],
         direction_dy=lin @ dirs_v[2],
-        perspective=perspective,
+        perspective=pr.perspective,
         near_depth=near_depth,
         start_depth=depth,
     )
