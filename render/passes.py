@@ -30,10 +30,12 @@ class _FrameUniforms:
     inv_view_proj: np.ndarray
     view: np.ndarray
     target: tuple[float, float, float, float]
-    near_box: tuple[np.ndarray, np.ndarray]  # see near_plane_box
+    near_box: tuple  # see near_plane_box; as two tuples of floats once frame_uniforms made it
     rays: camera.RaySetup  # the view's pixel rays from the near plane, in float64
     clip_planes: tuple = ()
-    ray_rows: np.ndarray | None = None  # rays.rows(), once per view (every surface's block starts from it)
+    # rays.rows() as six lists of three floats, once per view (every surface's block starts from them)
+    ray_values: list = field(default_factory=list)
+    view_axis: tuple = ()  # view[2] as four floats: view depth is -(axis . x + view[2, 3])
 
 
 # The last view's frame uniforms: every group and pass of a frame (and a redraw of an unchanged view)
@@ -52,7 +54,9 @@ def frame_uniforms(view: View) -> _FrameUniforms:
     if _last_frame[0] == key:
         return _last_frame[1]
     frame = _frame_uniforms(view)
-    frame.ray_rows = frame.rays.rows()
+    frame.ray_values = frame.rays.rows().tolist()
+    frame.view_axis = tuple(frame.view[2].tolist())
+    frame.near_box = _float_box(frame.near_box)
     _last_frame[:] = [key, frame]
     return frame
 
@@ -76,23 +80,35 @@ def _frame_uniforms(view: View) -> _FrameUniforms:
 RAY_START_MARGIN = 0.01
 
 
-def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
+def surface_ray_values(frame: _FrameUniforms, surface: Surface) -> list[float]:
     """The draw's ray set-up (camera_ray): the view's rays moved from the near plane to just in front of the
-    surface's shell box, in float64.  Nothing the draw shows lies before that depth, and an origin near the
-    surface keeps its float32 texture-space coordinates small, whatever the clip range or camera distance."""
+    surface's shell box, in float64, as the 24 values of the block's u_ray rows (6 rows of 4, row-major).
+    Nothing the draw shows lies before that depth, and an origin near the surface keeps its float32
+    texture-space coordinates small, whatever the clip range or camera distance.  In Python floats (the
+    same float64 products as numpy's, a dozen small numpy calls cost more per object and view)."""
     rays = frame.rays
     (cx, cy, cz), (hx, hy, hz), diagonal = _box(surface)
     # The box's nearest view depth: its centre's depth less the half extents along the view axis (view
-    # depth is -(axis . x + view[2, 3])); in Python floats: a handful of numpy calls cost more per object.
-    ax, ay, az, aw = frame.view[2].tolist()
+    # depth is -(axis . x + view[2, 3])).
+    ax, ay, az, aw = frame.view_axis
     nearest = -(ax * cx + ay * cy + az * cz + aw) - (abs(ax) * hx + abs(ay) * hy + abs(az) * hz)
     start = nearest - RAY_START_MARGIN * diagonal
-    rows = np.zeros((6, 4))
-    rows[:, :3] = rays.rows() if frame.ray_rows is None else frame.ray_rows
+    rows = frame.ray_values  # origin0, origin_dx, origin_dy, direction0, direction_dx, direction_dy
     if start > rays.start_depth:
-        rows[:3, :3] += (start - rays.start_depth) * rows[3:, :3]  # unit view depth: t is the depth travelled
-        rows[0, 3] = start - rays.near_depth  # the shaders still start rays on the near plane (near_point)
-    return rows
+        k = start - rays.start_depth  # unit view depth: t is the depth travelled
+        moved = [[o + k * d for o, d in zip(rows[i], rows[i + 3])] for i in range(3)]
+        # The shaders still start rays on the near plane (near_point): row 0's w is how far they moved.
+        out = [*moved[0], start - rays.near_depth, *moved[1], 0.0, *moved[2], 0.0]
+    else:
+        out = [*rows[0], 0.0, *rows[1], 0.0, *rows[2], 0.0]
+    for row in rows[3:]:
+        out += [*row, 0.0]
+    return out
+
+
+def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
+    """surface_ray_values as a (6, 4) float64 array."""
+    return np.array(surface_ray_values(frame, surface)).reshape(6, 4)
 
 
 # What a surface's draws need that no view changes, kept by the surface's keys (views come and go, the
@@ -100,6 +116,9 @@ def surface_ray_rows(frame: _FrameUniforms, surface: Surface) -> np.ndarray:
 _STATIC_KEPT = 4096
 _boxes: collections.OrderedDict = collections.OrderedDict()
 _static_words: collections.OrderedDict = collections.OrderedDict()
+_draw_constants: collections.OrderedDict = collections.OrderedDict()
+_march_specs: collections.OrderedDict = collections.OrderedDict()
+_bounds: collections.OrderedDict = collections.OrderedDict()
 
 
 def _kept(table: collections.OrderedDict, key, make):
@@ -145,9 +164,42 @@ SPECIALISE_CONSTANTS = True
 
 
 def _constants(settings: MethodSettings, surface: Surface, albedo: bool) -> dict[str, int]:
+    """The draw's compile-time flags and wrap mode (kept per settings and surface: asked for every draw)."""
     if not SPECIALISE_CONSTANTS:
         return {}
-    return {"flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap]}
+    key = (settings, albedo, surface.wrap_domain, surface.field.wrap)
+    return _kept(
+        _draw_constants,
+        key,
+        lambda: {"flags": _flags(settings, surface, albedo), "wrap": WRAP_CODES[surface.field.wrap]},
+    )
+
+
+def _march_spec(
+    settings: MethodSettings,
+    surface: Surface,
+    *,
+    interval: bool,
+    full_outputs: bool,
+    albedo: bool,
+    clip: bool,
+) -> ShaderSpec:
+    """The flat march's permutation for a surface (kept: a frozen spec built and hashed per draw was a
+    tenth of a still frame's Python on ten objects)."""
+    key = (settings, surface.wrap_domain, surface.field.wrap, interval, full_outputs, albedo, clip)
+    return _kept(
+        _march_specs,
+        key,
+        lambda: ShaderSpec(
+            PASS_MARCH,
+            method_id=settings.search_method,
+            interval=interval,
+            full_outputs=full_outputs,
+            albedo=albedo,
+            clip=clip,
+            **_constants(settings, surface, albedo),
+        ),
+    )
 
 
 class _Blocks:
@@ -227,7 +279,7 @@ def block_words(
     words = _common_words(frame, settings, tuple(ndc_scale)).copy()
     where, values = _surface_words(settings, surface, albedo, tuple(map_params), words.size)
     words[where] = values
-    _put(words, "ray", surface_ray_rows(frame, surface))
+    _put(words, "ray", surface_ray_values(frame, surface))
     return words
 
 
@@ -348,12 +400,25 @@ def near_plane_box(view: View, inv_view_proj: np.ndarray | None = None) -> tuple
     return points.min(axis=0), points.max(axis=0)
 
 
+def _boxes_overlap(box, near_box) -> bool:
+    """Whether two axis-aligned boxes ((lo, hi) of 3 floats each) overlap, in Python floats (two 3-element
+    numpy comparisons and an all() cost ~7 us a draw)."""
+    (lo, hi), (near_lo, near_hi) = box, near_box
+    return all(a >= b for a, b in zip(near_hi, lo)) and all(a <= b for a, b in zip(near_lo, hi))
+
+
+def _float_box(bounds) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return tuple(np.asarray(bounds[0], dtype=np.float64).tolist()), tuple(
+        np.asarray(bounds[1], dtype=np.float64).tolist()
+    )
+
+
 def near_plane_reaches(surface: Surface, near_box: tuple[np.ndarray, np.ndarray]) -> bool:
     """Whether the view's near plane may lie inside the surface's shell.  Then rays can start inside
     the shell, where the cap is seen from behind, so its back faces must be drawn too; elsewhere they
     are culled (a closed mesh's far side)."""
-    lo, hi = surface.shell.bounds
-    return bool(((near_box[1] >= lo) & (near_box[0] <= hi)).all())
+    box = _kept(_bounds, ("shell", surface.shell_key), lambda: _float_box(surface.shell.bounds))
+    return _boxes_overlap(box, _float_box(near_box) if isinstance(near_box[0], np.ndarray) else near_box)
 
 
 def _set_culling(surface: Surface, frame: "_FrameUniforms") -> bool:
@@ -421,14 +486,13 @@ def draw_march_pass(
                 )
                 continue
             albedo = surface.albedo is not None
-            spec = ShaderSpec(
-                PASS_MARCH,
-                method_id=settings.search_method,
+            spec = _march_spec(
+                settings,
+                surface,
                 interval=intervals is not None,
                 full_outputs=full_outputs,
                 albedo=albedo,
                 clip=bool(clip),
-                **_constants(settings, surface, albedo),
             )
             shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo, binding=binding)  # noqa: F841 (ubo: kept alive)
             floor = _set_culling(surface, frame)
@@ -458,8 +522,8 @@ def _draw_curved(
     ``count_fragments``: the counting permutation (ShaderSpec.count_fragments) into a lean target."""
     curved = surface.curved
     albedo = surface.albedo is not None
-    lo, hi = curved.bounds
-    near_inside = bool(((frame.near_box[1] >= lo) & (frame.near_box[0] <= hi)).all())
+    box = _kept(_bounds, ("curved", surface.curved_key), lambda: _float_box(curved.bounds))
+    near_inside = _boxes_overlap(box, frame.near_box)
     # Seen from outside its shell, a closed mesh is met from outside first: its sheets' back sides and its
     # polytopes' floors (entered only by rays under every sheet, curved_shell.floor_triangles: about a
     # quarter of the fragments) can be left out.  Open meshes, and any mesh from inside its shell, show
