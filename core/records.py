@@ -109,7 +109,18 @@ class MethodSettings:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state.pop("_hash", None)  # string hashes differ between processes: a copy computes its own
+        state.pop("_unlabelled", None)
         return state
+
+    def unlabelled(self) -> "MethodSettings":
+        """These settings with no ``chosen_by``: what groups draws (kept once made: asked every frame)."""
+        if not self.chosen_by:
+            return self
+        known = self.__dict__.get("_unlabelled")
+        if known is None:
+            known = replace(self, chosen_by="")
+            object.__setattr__(self, "_unlabelled", known)
+        return known
 
     @property
     def uses_interval(self) -> bool:

@@ -119,6 +119,8 @@ _static_words: collections.OrderedDict = collections.OrderedDict()
 _draw_constants: collections.OrderedDict = collections.OrderedDict()
 _march_specs: collections.OrderedDict = collections.OrderedDict()
 _bounds: collections.OrderedDict = collections.OrderedDict()
+_curved_specs: collections.OrderedDict = collections.OrderedDict()
+_curved_statics: collections.OrderedDict = collections.OrderedDict()
 
 
 def _kept(table: collections.OrderedDict, key, make):
@@ -524,34 +526,54 @@ def _draw_curved(
     albedo = surface.albedo is not None
     box = _kept(_bounds, ("curved", surface.curved_key), lambda: _float_box(curved.bounds))
     near_inside = _boxes_overlap(box, frame.near_box)
+    static = _kept(
+        _curved_statics, (surface.curved_key, surface.shell.id_offset), lambda: _curved_static(surface)
+    )
     # Seen from outside its shell, a closed mesh is met from outside first: its sheets' back sides and its
     # polytopes' floors (entered only by rays under every sheet, curved_shell.floor_triangles: about a
     # quarter of the fragments) can be left out.  Open meshes, and any mesh from inside its shell, show
     # their back sides as Cycles does.
     back_sides = near_inside or not curved_shell.is_closed(curved)
-    spec = ShaderSpec(
-        PASS_CURVED,
-        method_id=settings.search_method,
-        full_outputs=full_outputs and not count_fragments,
-        albedo=albedo,
-        clip=clip,
-        near_inside=near_inside,
-        count_fragments=count_fragments,
-        back_sides=back_sides,
-        **_constants(settings, surface, albedo),
+    key = (settings, surface.wrap_domain, surface.field.wrap, full_outputs, albedo, clip, near_inside)
+    spec = _kept(
+        _curved_specs,
+        (key, count_fragments, back_sides),
+        lambda: ShaderSpec(
+            PASS_CURVED,
+            method_id=settings.search_method,
+            full_outputs=full_outputs and not count_fragments,
+            albedo=albedo,
+            clip=clip,
+            near_inside=near_inside,
+            count_fragments=count_fragments,
+            back_sides=back_sides,
+            **_constants(settings, surface, albedo),
+        ),
     )
     shader, ubo = _bound_shader(spec, frame, settings, surface, albedo=albedo, binding=binding)  # noqa: F841 (ubo: kept alive)
-    shader.uniform_float(
-        "u_disp_from_world", np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist()
-    )
-    shader.uniform_float(
-        "u_curved", (curved.d_range[0], curved.d_range[1], float(surface.shell.id_offset), 0.0)
-    )
+    shader.uniform_float("u_disp_from_world", static.disp_from_world)
+    shader.uniform_float("u_curved", static.curved)
     shader.uniform_sampler("u_faces", gpu_resources.image_texture(surface.curved_key, curved.face_data))
     if albedo:
         shader.uniform_sampler("u_albedo", gpu_resources.image_texture(surface.albedo_key, surface.albedo))
     gpu.state.face_culling_set("NONE" if near_inside else "BACK")
     gpu_resources.curved_batch(curved, surface.curved_key, shader, spec.key, floors=back_sides).draw(shader)
+
+
+@dataclass(frozen=True)
+class _CurvedStatic:
+    """What a curved surface's draws set that no view changes (kept by its curved key and id offset)."""
+
+    disp_from_world: list  # u_disp_from_world, column-major float32 values
+    curved: tuple  # u_curved: the displacement range and the surface's id offset
+
+
+def _curved_static(surface: Surface) -> _CurvedStatic:
+    curved = surface.curved
+    return _CurvedStatic(
+        disp_from_world=np.asarray(curved.disp_from_world, dtype=np.float32).T.reshape(-1).tolist(),
+        curved=(curved.d_range[0], curved.d_range[1], float(surface.shell.id_offset), 0.0),
+    )
 
 
 def draw_curved_fragment_counts(surfaces: list[Surface], view: View, settings: MethodSettings) -> None:

@@ -57,6 +57,7 @@ class _State:
         self.picks: dict[tuple, _Pick] = {}  # (region key, pick group) -> the Automatic method's last pick
         self.pick_seconds = 0.0  # spent in the Automatic method's pick (the benchmark reads it)
         self.picks_made = 0  # picks computed (a redraw of an unchanged view computes none)
+        self.last_cull: tuple | None = None  # (view key, corner arrays, inside): visible_entries' last test
 
 
 _state = _State()
@@ -126,9 +127,22 @@ def visible_entries(
     kept = scene_cache.current_entries(depsgraph, space=space, build_in_background=build_in_background)
     if not kept:
         return []
-    # One batched frustum test: (N, 8, 4) corners against the view-projection and the clipping planes.
-    corners = np.stack([e.corners for e in kept])
-    inside = ~_outside_many(corners, view.view_projection, clip_planes)
+    # A still view of unchanged entries keeps its test: the key holds the corner arrays themselves (an
+    # entry's corners are replaced, never changed in place, when it moves or is rebuilt).
+    corners_list = [e.corners for e in kept]
+    key = (view.view_matrix.tobytes(), view.projection.tobytes(), view.clip_planes, len(clip_planes))
+    last = _state.last_cull
+    if (
+        last is not None
+        and last[0] == key
+        and len(last[1]) == len(corners_list)
+        and all(a is b for a, b in zip(last[1], corners_list))
+    ):
+        inside = last[2]
+    else:
+        # One batched frustum test: (N, 8, 4) corners against the view-projection and the clipping planes.
+        inside = ~_outside_many(np.stack(corners_list), view.view_projection, clip_planes)
+        _state.last_cull = (key, corners_list, inside)
     return [e for e, keep in zip(kept, inside) if keep]
 
 
@@ -314,9 +328,7 @@ def draw_region_view(
         if entry.settings.automatic:
             to_pick.setdefault((entry.settings, entry.surface.height_key, mode), []).append(entry)
         else:
-            groups.setdefault((entry.settings.with_(chosen_by=""), mode), (entry.settings, []))[1].append(
-                entry
-            )
+            groups.setdefault((entry.settings.unlabelled(), mode), (entry.settings, []))[1].append(entry)
     for group, members in to_pick.items():
         settings = _automatic_pick(group, members, view, region_key, pick_interval)
         for entry in members:
@@ -331,7 +343,7 @@ def draw_region_view(
                 settings,
                 [(e.obj_name, e.mat_name) for e in members],
             )
-        groups.setdefault((settings.with_(chosen_by=""), group[2]), (settings, []))[1].extend(members)
+        groups.setdefault((settings.unlabelled(), group[2]), (settings, []))[1].extend(members)
     drawn = 0
     legends: list[str] = []
 
