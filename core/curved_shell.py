@@ -103,6 +103,7 @@ class CurvedShell:
     corners: np.ndarray | None = None  # (n,) int32: the hull corner (face * 8 + corner) each vertex is
     # floor_triangles' answer, kept once asked (a replace() of the shell starts without it).
     _floors: np.ndarray | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
+    _closed: bool | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     @property
     def face_count(self) -> int:
@@ -1105,9 +1106,13 @@ _NOT_CURVED = object()  # an update found the AUTO model needs no curved shell a
 
 
 def is_closed(shell: CurvedShell) -> bool:
-    """Whether every face edge has a neighbour (no open edge bits in the face data)."""
-    F = shell.face_count
-    return bool(F) and not shell.face_data.reshape(-1, FACE_TEXELS, 4)[:F, 8, 2].any()
+    """Whether every face edge has a neighbour (no open edge bits in the face data); computed once per shell
+    (every draw asks)."""
+    if shell._closed is None:
+        F = shell.face_count
+        closed = bool(F) and not shell.face_data.reshape(-1, FACE_TEXELS, 4)[:F, 8, 2].any()
+        object.__setattr__(shell, "_closed", closed)
+    return shell._closed
 
 
 def floor_triangles(shell: CurvedShell) -> np.ndarray:

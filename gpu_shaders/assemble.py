@@ -12,7 +12,7 @@ pyramid is read, the interval sampler only in the interval grid's pass 2.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 from ..core import curved_shell
@@ -52,8 +52,9 @@ class ShaderSpec:
     flags: int = -1
     wrap: int = -1
 
-    @property
+    @cached_property
     def key(self) -> str:
+        """The permutation's name (every draw asks: made once per spec)."""
         parts = [self.pass_name]
         if self.pass_name in (PASS_MARCH, PASS_CURVED):
             parts.append(self.method_id)

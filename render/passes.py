@@ -388,6 +388,10 @@ def _bind_maps(shader, spec: ShaderSpec, surface: Surface):
     return res
 
 
+# The near plane's corners in normalised device coordinates (homogeneous).
+_NEAR_PLANE_NDC = np.array([[x, y, -1.0, 1.0] for x in (-1, 1) for y in (-1, 1)])
+
+
 def near_plane_box(view: View, inv_view_proj: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World-space bounding box of where the view's rays start: the near plane's corners (and, in
     perspective, the eye: rays from the eye's side of the near plane are not drawn, but the box
@@ -395,7 +399,7 @@ def near_plane_box(view: View, inv_view_proj: np.ndarray | None = None) -> tuple
     vm = np.asarray(view.view_matrix, dtype=np.float64)
     proj = np.asarray(view.projection, dtype=np.float64)
     inv = np.linalg.inv(proj @ vm) if inv_view_proj is None else inv_view_proj
-    corners = np.array([[x, y, -1.0, 1.0] for x in (-1, 1) for y in (-1, 1)]) @ inv.T
+    corners = _NEAR_PLANE_NDC @ inv.T
     points = corners[:, :3] / corners[:, 3:]
     if proj[3, 3] == 0.0:
         points = np.vstack([points, np.linalg.inv(vm)[:3, 3]])
