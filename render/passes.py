@@ -217,6 +217,23 @@ class _Blocks:
 _blocks = _Blocks()
 
 
+def free_all() -> None:
+    """Drop the uniform buffers of the last view and every kept per-draw value (unregister, file load): a
+    buffer left to the interpreter's exit would be freed after the GPU module is gone."""
+    _blocks.__init__()
+    _last_frame[:] = [None, None]
+    for table in (
+        _boxes,
+        _static_words,
+        _draw_constants,
+        _march_specs,
+        _bounds,
+        _curved_specs,
+        _curved_statics,
+    ):
+        table.clear()
+
+
 def view_params(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> dict:
     """The block's parameters that the view and the settings set (the same for every surface drawn)."""
     light = np.asarray(settings.light_dir, dtype=np.float64)
