@@ -17,24 +17,17 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
-import tomllib
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 import bpy
+
+from .core.version import addon_version
 
 PROG = "blender -b -c pixel_displacement"
 CLI_ID = "pixel_displacement"
 
 AddArguments = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
-
-
-def addon_version() -> str:
-    """The version in the manifest that ships with the add-on."""
-    manifest = Path(__file__).with_name("blender_manifest.toml")
-    with manifest.open("rb") as file:
-        return str(tomllib.load(file)["version"])
 
 
 def _add_info_arguments(parser: argparse.ArgumentParser) -> None:

@@ -65,7 +65,7 @@ _applied = [False]  # apply_saved asked this session
 
 def gpu_key() -> str:
     """This GPU, driver and software: a calibration is kept per key (vendor | renderer | version | ...)."""
-    from ..cli import addon_version
+    from ..core.version import addon_version
 
     platform = gpu.platform
     return " | ".join(
