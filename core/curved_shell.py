@@ -104,6 +104,7 @@ class CurvedShell:
     # floor_triangles' answer, kept once asked (a replace() of the shell starts without it).
     _floors: np.ndarray | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
     _closed: bool | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
+    _without_floors: tuple | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     @property
     def face_count(self) -> int:
@@ -1115,6 +1116,18 @@ def is_closed(shell: CurvedShell) -> bool:
     return shell._closed
 
 
+def drawn_triangles(shell: CurvedShell, floors: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(vertex positions, face ids) of the polytope triangles drawn: all of them, or without ``floors`` those
+    of floor_triangles left out (a closed mesh seen from outside); the second kept once made (~0.1 s at 32k
+    faces: the viewport's worker makes it after a build, so the draw that uploads it does not)."""
+    if floors:
+        return shell.position, shell.face_id
+    if shell._without_floors is None:
+        keep = np.repeat(~floor_triangles(shell), 3)
+        object.__setattr__(shell, "_without_floors", (shell.position[keep], shell.face_id[keep]))
+    return shell._without_floors
+
+
 def floor_triangles(shell: CurvedShell) -> np.ndarray:
     """(triangles,) bool: which of the drawn polytope triangles (``shell.position``) lie on their polytope's
     floor (hull corners 4-7, not also its top corners 0-3 as on a polytope of no height).  Only a ray from
@@ -1136,6 +1149,24 @@ def _floor_triangles(shell: CurvedShell) -> np.ndarray:
     lo, hi = (np.asarray(b, dtype=np.float64) for b in shell.bounds)
     tol = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)  # float32 positions: ~1e-7 of the extent
     tol2 = np.float32(tol * tol)
+
+    if shell.corners is not None and shell.corners.shape[0] == tri.shape[0] * 3:
+        # Each vertex is an exact copy of its hull corner (shell.corners), so "within tol of some corner" is
+        # "its own corner is within tol of one": per face, the 16 top-bottom corner pairs (a corner is
+        # within tol of itself when finite; |a - b| is |b - a| to the bit) instead of 8 corners per vertex,
+        # the same float32 products and so the same answers.
+        finite = np.isfinite(world).all(axis=-1)  # (F, 8)
+        # Per hull corner: near some bottom corner (a bottom one: itself), near some top corner.
+        near_bottom, near_top = np.zeros_like(finite), np.zeros_like(finite)
+        near_bottom[:, 4:8], near_top[:, 0:4] = finite[:, 4:8], finite[:, 0:4]
+        for top in range(4):
+            for bottom in range(4, 8):
+                d = world[:, top] - world[:, bottom]
+                close = np.einsum("fk,fk->f", d, d) <= tol2  # NaN corners compare False
+                near_bottom[:, top] |= close
+                near_top[:, bottom] |= close
+        corner = shell.corners.reshape(-1, 3)
+        return near_bottom.reshape(-1)[corner].all(axis=1) & ~near_top.reshape(-1)[corner].all(axis=1)
 
     def on(corners: np.ndarray) -> np.ndarray:
         near = np.zeros(tri.shape[:2], dtype=bool)  # (T, 3): each vertex within tol of some corner

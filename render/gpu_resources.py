@@ -171,8 +171,8 @@ def curved_batch(
     key = (key_, shader_key, active, floors)
     batch = _batches.get(key)
     if batch is None:
-        keep = np.repeat(~curved_shell.floor_triangles(curved), 3) if not floors else slice(None)
-        attributes = {"pos": curved.position[keep], "face_id": curved.face_id[keep]}
+        position, face_id = curved_shell.drawn_triangles(curved, floors)
+        attributes = {"pos": position, "face_id": face_id}
         batch = batch_for_shader(shader, "TRIS", {k: v for k, v in attributes.items() if k in active})
         _batches[key] = batch
     _used.add(("batch", key))

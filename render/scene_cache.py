@@ -339,7 +339,17 @@ def _surface_builder(entry: _Entry, settings_pg, on_faceted=None):
         shell_cache=_state.shells,
         on_faceted=on_faceted,
     )
-    return lambda: build_surface(**arguments)
+
+    def build():
+        built = build_surface(**arguments)
+        curved = built[0].curved if built[0] is not None else None
+        if curved is not None and curved_shell.is_closed(curved):
+            # A closed mesh is first drawn from outside, without its polytopes' floors: those triangles are
+            # picked out here (on the worker, for big meshes), not in the draw that uploads them.
+            curved_shell.drawn_triangles(curved, floors=False)
+        return built
+
+    return build
 
 
 def _install(entry: _Entry, mat: bpy.types.Material, built: tuple, arrays: MeshArrays | None) -> None:
