@@ -49,3 +49,29 @@ def test_triangles_have_no_fourth_neighbour_and_floors_are_one_or_two_triangles_
     face = np.rint(shell.face_id.reshape(-1, 3)[:, 0]).astype(np.int64)
     per_face = np.bincount(face[floors], minlength=pm.face_count)
     np.testing.assert_array_equal(per_face, np.where(tri, 1, 2))
+
+
+def _floors_measured(shell) -> np.ndarray:
+    """floor_triangles from the drawn positions alone (each vertex measured against its face's corners)."""
+    import dataclasses
+
+    return curved_shell._floor_triangles(dataclasses.replace(shell, corners=None))
+
+
+def test_floors_read_from_the_corner_indices_are_the_floors_measured_from_the_positions():
+    """floor_triangles reads each vertex's hull corner (shell.corners); measured from the positions alone it
+    must give the same triangles: closed and open meshes, a thick shell and one so thin that polytopes'
+    tops and floors meet (a triangle on both is no floor), and the cached drawn arrays are those triangles."""
+    for mesh in (meshes.uv_sphere(16, 8), meshes.torus(12, 6), meshes.open_tube(segments=8, rings=3)):
+        pm = _faces_of(mesh)
+        for d_lo, d_hi in ((-0.05, 0.05), (0.0, 1e-7)):
+            shell = curved_shell.build_curved_shell(pm, d_lo, d_hi, (64, 64))
+            floors = curved_shell.floor_triangles(shell)
+            assert floors.any() or d_hi - d_lo < 1e-3  # a thick shell's polytopes have floors
+            np.testing.assert_array_equal(floors, _floors_measured(shell))
+            position, face_id = curved_shell.drawn_triangles(shell, floors=False)
+            keep = np.repeat(~floors, 3)
+            np.testing.assert_array_equal(position, shell.position[keep])
+            np.testing.assert_array_equal(face_id, shell.face_id[keep])
+            assert curved_shell.drawn_triangles(shell, floors=False)[0] is position  # kept
+            assert curved_shell.drawn_triangles(shell)[0] is shell.position
