@@ -134,11 +134,17 @@ def _image_node_source(node, src: HeightSource, what: str) -> bpy.types.Image | 
     return node.image
 
 
+def _uses_nodes(material: bpy.types.Material) -> bool:
+    """Whether the material's node tree is what renders: always from Blender 5.0 (where Material.use_nodes
+    is deprecated, reading it warns, and it is to go in 6.0); Use Nodes on 4.5."""
+    return bpy.app.version >= (5, 0, 0) or material.use_nodes
+
+
 def read_height_source(material: bpy.types.Material) -> HeightSource:
     """Read the height source of a material per its Pixel Displacement settings."""
     settings = material.pixel_displacement
     src = HeightSource()
-    tree = material.node_tree if material.use_nodes else None
+    tree = material.node_tree if _uses_nodes(material) else None
     if tree is not None:
         src.albedo_image = _albedo_image(tree)
     if settings.height_source == "IMAGE":
