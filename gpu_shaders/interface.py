@@ -177,6 +177,7 @@ def _layout(params: tuple[Param, ...]) -> tuple[list[tuple[str, str, int]], list
 
 
 _MEMBERS, _SLOTS, PARAMS_WORDS = _layout(PASS_PARAMS)
+_SLOT_BY_NAME = {s.param.name: s for s in _SLOTS}
 
 
 def params_typedef(struct: str = "PassParams") -> str:
@@ -190,28 +191,40 @@ def params_defines(block: str = "pd") -> dict[str, str]:
     return {f"u_{s.param.name}": f"{block}.{s.member}{s.swizzle}" for s in _SLOTS}
 
 
+def _slot_values(slot, value) -> np.ndarray:
+    """A parameter's value as the words its slot holds (matrices column-major, as GLSL reads them)."""
+    if slot.param.type == "mat4":
+        data = np.asarray(value, dtype=np.float32).reshape(4, 4).T.reshape(-1)
+    elif slot.kind == "int":
+        data = np.atleast_1d(np.asarray(value, dtype=np.int64)).astype(np.int32)
+    else:
+        data = np.atleast_1d(np.asarray(value, dtype=np.float32)).reshape(-1)
+    if data.size > slot.components:
+        raise ValueError(f"u_{slot.param.name}: {data.size} values, the block holds {slot.components}")
+    return data
+
+
 def pack_params(values: Mapping[str, object]) -> bytes:
     """The block as bytes, std140 (matrices column-major, as GLSL reads them).  ``values`` by parameter
     name (without ``u_``); a parameter left out is zero, an array given fewer rows is zero-padded."""
-    unknown = set(values) - {s.param.name for s in _SLOTS}
+    unknown = set(values) - set(_SLOT_BY_NAME)
     if unknown:
         raise KeyError(f"not in the uniform block: {sorted(unknown)}")
-    floats = np.zeros(PARAMS_WORDS, dtype=np.float32)
-    ints = floats.view(np.int32)
+    words = np.zeros(PARAMS_WORDS, dtype=np.int32)
     for s in _SLOTS:
         value = values.get(s.param.name)
-        if value is None:
-            continue
-        if s.param.type == "mat4":
-            data = np.asarray(value, dtype=np.float32).reshape(4, 4).T.reshape(-1)
-        elif s.kind == "int":
-            data = np.atleast_1d(np.asarray(value, dtype=np.int64)).astype(np.int32)
-        else:
-            data = np.atleast_1d(np.asarray(value, dtype=np.float32)).reshape(-1)
-        if data.size > s.components:
-            raise ValueError(f"u_{s.param.name}: {data.size} values, the block holds {s.components}")
-        (ints if s.kind == "int" else floats)[s.offset : s.offset + data.size] = data
-    return floats.tobytes()
+        if value is not None:
+            write_param(words, s.param.name, value)
+    return words.tobytes()
+
+
+def write_param(words: np.ndarray, name: str, value) -> None:
+    """Write one parameter into a packed block's int32 words, as pack_params packs it (the words past the
+    value's end are left as they are: write into a copy of a block that lacks the parameter)."""
+    slot = _SLOT_BY_NAME[name]
+    data = _slot_values(slot, value)
+    target = words if slot.kind == "int" else words.view(np.float32)
+    target[slot.offset : slot.offset + data.size] = data
 
 
 def param_offsets() -> dict[str, tuple[int, int, str]]:
@@ -246,6 +259,7 @@ __all__ = [
     "WRAP_CODES",
     "glsl_defines",
     "pack_params",
+    "write_param",
     "param_offsets",
     "params_defines",
     "params_typedef",

@@ -20,7 +20,7 @@ from ..core import camera, curved_shell
 from ..core import methods as method_catalogue
 from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
-from ..gpu_shaders.interface import FLAG, WRAP_CODES, param_offsets
+from ..gpu_shaders.interface import FLAG, WRAP_CODES, param_offsets, write_param
 from . import gpu_resources, shaders
 
 
@@ -118,6 +118,7 @@ _boxes: collections.OrderedDict = collections.OrderedDict()
 _static_words: collections.OrderedDict = collections.OrderedDict()
 _draw_constants: collections.OrderedDict = collections.OrderedDict()
 _march_specs: collections.OrderedDict = collections.OrderedDict()
+_settings_words: collections.OrderedDict = collections.OrderedDict()
 _bounds: collections.OrderedDict = collections.OrderedDict()
 _curved_specs: collections.OrderedDict = collections.OrderedDict()
 _curved_statics: collections.OrderedDict = collections.OrderedDict()
@@ -234,14 +235,22 @@ def free_all() -> None:
         table.clear()
 
 
-def view_params(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> dict:
-    """The block's parameters that the view and the settings set (the same for every surface drawn)."""
-    light = np.asarray(settings.light_dir, dtype=np.float64)
+def frame_params(frame: _FrameUniforms) -> dict:
+    """The block's parameters that the view sets."""
     return {
         "view_proj": frame.view_proj,
         "inv_view_proj": frame.inv_view_proj,
         "view": frame.view,
         "target": frame.target,
+        "clip_planes": frame.clip_planes or None,
+        "clip_count": len(frame.clip_planes),
+    }
+
+
+def settings_params(settings: MethodSettings, ndc_scale) -> dict:
+    """The block's parameters that the settings (and the pass's NDC scale) set."""
+    light = np.asarray(settings.light_dir, dtype=np.float64)
+    return {
         "light_dir": (*(light / np.linalg.norm(light)), 0.0),
         "ndc_scale": ndc_scale,
         "step_density": float(settings.step_density),
@@ -250,10 +259,13 @@ def view_params(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> d
         "shadow_steps": max(int(settings.shadow_steps), 1),
         "block": max(int(settings.block), 1),
         "max_slabs": max(int(settings.max_slabs), 1),
-        "clip_planes": frame.clip_planes or None,
-        "clip_count": len(frame.clip_planes),
         "fade_distance": max(float(settings.fade_distance), 0.0),
     }
+
+
+def view_params(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> dict:
+    """The block's parameters that the view and the settings set (the same for every surface drawn)."""
+    return {**frame_params(frame), **settings_params(settings, ndc_scale)}
 
 
 def surface_params(settings: MethodSettings, surface: Surface, albedo: bool, map_params) -> dict:
@@ -268,27 +280,27 @@ def surface_params(settings: MethodSettings, surface: Surface, albedo: bool, map
 
 
 def _common_words(frame: _FrameUniforms, settings: MethodSettings, ndc_scale) -> np.ndarray:
-    """The block's view- and settings-level words (the per-surface ones zero), as int32."""
+    """The block's view- and settings-level words (the per-surface ones zero), as int32: the settings'
+    words packed once per settings (kept across views), the view's written into a copy of them per view."""
     key = (settings, ndc_scale)
     words = _blocks.common.get(key)
     if words is None:
-        data = shaders.pack_params(view_params(frame, settings, ndc_scale))
-        words = _blocks.common[key] = np.frombuffer(data, dtype=np.int32)
+        template = _kept(
+            _settings_words,
+            key,
+            lambda: np.frombuffer(shaders.pack_params(settings_params(settings, ndc_scale)), dtype=np.int32),
+        )
+        words = template.copy()
+        for name, value in frame_params(frame).items():
+            if value is not None:
+                write_param(words, name, value)
+        _blocks.common[key] = words
     return words
 
 
 # Where the per-surface parameters sit in the block: each surface's block is the view's words with these
 # written in (a few slice assignments, not a full pack_params per draw).
 _OFFSETS = param_offsets()
-
-
-def _put(words: np.ndarray, name: str, values) -> None:
-    offset, count, kind = _OFFSETS[name]
-    data = np.asarray(values, dtype=np.int32 if kind == "int" else np.float32).reshape(-1)
-    if data.size > count:
-        raise ValueError(f"u_{name}: {data.size} values, the block holds {count}")
-    target = words if kind == "int" else words.view(np.float32)
-    target[offset : offset + data.size] = data
 
 
 def block_words(
@@ -298,7 +310,7 @@ def block_words(
     words = _common_words(frame, settings, tuple(ndc_scale)).copy()
     where, values = _surface_words(settings, surface, albedo, tuple(map_params), words.size)
     words[where] = values
-    _put(words, "ray", surface_ray_values(frame, surface))
+    write_param(words, "ray", surface_ray_values(frame, surface))
     return words
 
 
@@ -309,7 +321,7 @@ def _surface_words(settings: MethodSettings, surface: Surface, albedo: bool, map
         scratch = np.zeros(size, dtype=np.int32)
         params = surface_params(settings, surface, albedo, map_params)
         for name, values in params.items():
-            _put(scratch, name, values)
+            write_param(scratch, name, values)
         where = np.concatenate(
             [np.arange(_OFFSETS[name][0], _OFFSETS[name][0] + _OFFSETS[name][1]) for name in params]
         )
