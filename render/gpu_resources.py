@@ -208,8 +208,15 @@ def trim() -> None:
     _used.clear()
 
 
+# Modules that keep GPU objects of their own (render/passes.py: the last view's uniform buffers) add their
+# free function here, so that this one call frees them all.
+on_free_all: list = []
+
+
 def free_all() -> None:
-    """Free every GPU resource of the add-on (unregister, file load)."""
+    """Free every GPU resource of the add-on (unregister, file load, interpreter exit while registered)."""
+    for free in list(on_free_all):
+        free()
     _heights.clear()
     _batches.clear()
     _textures.clear()

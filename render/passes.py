@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import gpu
 import numpy as np
 
-from ..core import camera, curved_shell
+from ..core import camera, curved_shell, hooks
 from ..core import methods as method_catalogue
 from ..core.records import MethodSettings, Surface, View  # noqa: F401 (re-exported: the records' old home)
 from ..gpu_shaders.assemble import PASS_CURVED, PASS_IDS, PASS_INTERVAL, PASS_MARCH, ShaderSpec
@@ -219,8 +219,9 @@ _blocks = _Blocks()
 
 
 def free_all() -> None:
-    """Drop the uniform buffers of the last view and every kept per-draw value (unregister, file load): a
-    buffer left to the interpreter's exit would be freed after the GPU module is gone."""
+    """Drop the uniform buffers of the last view and every kept per-draw value (gpu_resources.free_all calls
+    it: unregister, file load): a buffer left to the interpreter's exit would be freed after the GPU module
+    is gone."""
     _blocks.__init__()
     _last_frame[:] = [None, None]
     for table in (
@@ -233,6 +234,9 @@ def free_all() -> None:
         _curved_statics,
     ):
         table.clear()
+
+
+hooks.add_once(gpu_resources.on_free_all, free_all)
 
 
 def frame_params(frame: _FrameUniforms) -> dict:

@@ -433,7 +433,6 @@ def _draw_callback() -> None:
 def _load_pre_handler(*_args) -> None:
     free_all()
     gpu_resources.free_all()
-    passes.free_all()
 
 
 def handler_installed() -> bool:
@@ -464,7 +463,6 @@ def unregister() -> None:
     cost_calibration.forget()
     free_all()
     gpu_resources.free_all()
-    passes.free_all()
 
 
 __all__ = [
