@@ -913,7 +913,9 @@ def curved_shell_for(
     """
     if model == "FACETED":
         return None
+    _check_stop()
     mesh_patches = patches.patch_mesh(mesh, matrix_world, lock_to_object_scale=lock_to_object_scale)
+    _check_stop()
     # Faces with no area or no UV area are not displaced, as on the flat shell (which counts them).
     mesh_patches = patches.subset(mesh_patches, patches.nondegenerate_faces(mesh_patches))
     affine = patches.affine_faces(mesh_patches)
@@ -1028,6 +1030,7 @@ class CurvedShellCache:
         what the GPU caches its arrays under, without hashing them."""
         if model == "FACETED":
             return None, ""
+        _check_stop()  # before the hashing: a superseded build leaves at once
         M = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
         if field is not None and field_key is None:
             field_key = hashlib.blake2b(

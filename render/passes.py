@@ -229,6 +229,7 @@ def free_all() -> None:
         _static_words,
         _draw_constants,
         _march_specs,
+        _settings_words,
         _bounds,
         _curved_specs,
         _curved_statics,
