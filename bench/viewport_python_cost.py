@@ -25,8 +25,9 @@ issuing the passes.  Per case:
 
 ``--readme`` rewrites README.md between <!-- viewport:begin --> and <!-- viewport:end --> from the
 results file (``--readme-only`` does so without measuring).  The README's table is joined from cases run
-one at a time, each just after the same case on the code before issue 20 (this file run in a copy of
-that tree), so both see the same load on the shared cores:
+one at a time, each just after the same case on the code before issue 20 (this file and
+bake/height_materials.py, which builds its scenes, copied into a worktree of that commit), so both see the
+same load on the shared cores:
 
     --readme-only --join after_*.json edit.json --join-before before_*.json --before-label "..."
 """
