@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The README's generated sections: text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``.
 
-Every benchmark that writes a README table (``bench``, ``stages``, ``accuracy``, ``curved_cost``,
+Every benchmark that writes a README table (``bench``, ``stages``, ``accuracy``, ``curved_cost``, ``replay_fetches``,
 ``viewport``, ``map_size_cost``) replaces its own section through here and nothing else of the file.
 Pure.
 """

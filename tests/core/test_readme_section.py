@@ -30,6 +30,6 @@ def test_every_generated_section_of_the_readme_has_its_pair():
     from pathlib import Path
 
     readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
-    for name in ("bench", "stages", "accuracy", "curved_cost", "viewport", "map_size_cost"):
+    for name in ("bench", "stages", "accuracy", "curved_cost", "viewport", "map_size_cost", "replay_fetches"):
         begin, end = readme_section.markers(name)
         assert readme.count(begin) == 1 and readme.count(end) == 1, name
