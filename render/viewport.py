@@ -130,7 +130,8 @@ def visible_entries(
     # A still view of unchanged entries keeps its test: the key holds the corner arrays themselves (an
     # entry's corners are replaced, never changed in place, when it moves or is rebuilt).
     corners_list = [e.corners for e in kept]
-    key = (view.view_matrix.tobytes(), view.projection.tobytes(), view.clip_planes, len(clip_planes))
+    planes = tuple(tuple(np.asarray(p, dtype=np.float64).tolist()) for p in clip_planes)
+    key = (view.view_matrix.tobytes(), view.projection.tobytes(), planes)
     last = _state.last_cull
     if (
         last is not None
