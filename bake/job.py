@@ -278,8 +278,13 @@ class BakeJob:
                 f"would give micro-edges of at most {self.options.texels_per_segment:g} texel and "
                 f"{displaced_mesh.MAX_PIXELS_PER_SEGMENT:g} px ({c['needed_triangles']:,} triangles against the "
                 f"budget of {c['max_triangles']:,}: raise --max-triangles); its micro-edges are up to "
-                f"{c['texels_per_segment']:.3g} texels and {c['pixels_per_segment']:.3g} px, so errors 'vs mesh' "
-                f"below about {c['texels_per_segment']:.3g} texels are the mesh's, not the method's",
+                f"{c['texels_per_segment']:.3g} texels and {c['pixels_per_segment']:.3g} px, "
+                + (
+                    "on the texel lattice (the bilinear surface but for the saddles at the cells' corners)"
+                    if self.gt.is_aligned(name)
+                    else f"so errors 'vs mesh' below about {c['texels_per_segment']:.3g} texels are the mesh's, "
+                    "not the method's"
+                ),
                 where=name,
             )
 
@@ -461,6 +466,7 @@ class BakeJob:
                 texels_per_segment=self.options.texels_per_segment,
                 needed_levels=self.gt.needed_levels,
                 coarser_than_asked=self.gt.coarser_than_asked(),
+                texel_lattice=[name for name in self.gt.levels if self.gt.is_aligned(name)],
                 vs_reference=gt_ref,
                 image="ground_truth.png",
                 depth="ground_truth_depth.exr",

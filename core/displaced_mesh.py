@@ -34,7 +34,9 @@ methods use.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
@@ -166,6 +168,76 @@ def choose_level(
     return level + (level % 2) if even else level
 
 
+# UV corners within this many texels of a lattice value count as on it: float32 UVs of a face spanning a few
+# thousand texels carry ~1e-4 texel of rounding, and a micro-vertex that far off a texel centre moves the diced
+# surface by far less than any comparison resolves.
+ALIGN_TOLERANCE_TEXELS = 1e-3
+# Faces whose texel spans or corner offsets are not multiples of 1/16 texel are not aligned to the texels (a
+# finer lattice would take more micro-triangles than the texel and pixel criteria ask).
+MAX_ALIGN_DENOMINATOR = 16
+# A texel-aligned level above this is no use (the budget would coarsen it anyway).
+MAX_ALIGNED_STEP = 1 << 16
+
+
+def texel_aligned_step(pm: patches.PatchMesh, field_: HeightField, faces: np.ndarray) -> int | None:
+    """The smallest level whose every multiple dices each given patch so that every micro-triangle lies inside
+    one bilinear cell of the height map (the square between four texel centres); None where no level does.
+
+    The exact surface the methods search is bilinear between texel centres, with a kink along every line
+    through them (a brick's wall is one texel-wide ramp). A micro-mesh whose vertices fall elsewhere cuts
+    across those kinks and moves the walls by a fraction of a texel, which a grazing ray turns into errors of
+    several texels; a mesh whose micro-triangles each sit inside one cell is the bilinear surface up to its
+    saddle term (zero along a wall). That needs the patch's UV map to be affine and its micro-edges to be
+    axis-aligned steps of one lattice spacing in texels (planes, grids, boxes unwrapped to the texel grid);
+    curved unwraps never are. n-gons' parts are not considered (None).
+    """
+    sel = np.asarray(faces, dtype=np.int64)
+    if sel.size == 0 or ngon_parts(pm)[sel].any():
+        return None
+    x = pm.uv[sel] * np.array([field_.width, field_.height]) - 0.5  # texel centres at integers
+    tri = pm.kind[sel] == patches.TRIANGLE
+    if (~tri).any() and (
+        np.abs(x[~tri, 0] + x[~tri, 2] - x[~tri, 1] - x[~tri, 3]) > ALIGN_TOLERANCE_TEXELS
+    ).any():
+        return None  # a quad whose UVs are no parallelogram: its UV map is not affine
+    # Micro-edge directions (times the level): a triangle's e1, e2, e2 - e1; a quad's e1, e2 and its split diagonal.
+    e1 = x[:, 1] - x[:, 0]
+    e2 = np.where(tri[:, None], x[:, 2] - x[:, 0], x[:, 3] - x[:, 0])
+    e3 = np.where(tri[:, None], e2 - e1, e1 + e2)
+    edges = np.abs(np.stack([e1, e2, e3], axis=1))  # (F, 3, 2)
+    span = edges.max(axis=1)  # (F, 2): the one non-zero step per axis, in texels times the level
+    if (span <= ALIGN_TOLERANCE_TEXELS).any():
+        return None
+    step_or_zero = (edges <= ALIGN_TOLERANCE_TEXELS) | (
+        np.abs(edges - span[:, None, :]) <= ALIGN_TOLERANCE_TEXELS
+    )
+    if not step_or_zero.all():
+        return None
+    offset = x[:, 0] - np.floor(x[:, 0])  # the first corner's place in its cell
+    step = 1
+    rows = np.unique(np.round(np.concatenate([span, offset], axis=1), 6), axis=0)
+    for row in rows:
+        for axis in range(2):
+            a = Fraction(float(row[axis])).limit_denominator(MAX_ALIGN_DENOMINATOR)
+            f = Fraction(float(row[2 + axis])).limit_denominator(MAX_ALIGN_DENOMINATOR)
+            if (
+                abs(float(a) - row[axis]) > ALIGN_TOLERANCE_TEXELS
+                or abs(float(f) - row[2 + axis]) > ALIGN_TOLERANCE_TEXELS
+            ):
+                return None
+            # level n = m * a with m micro-edges per texel; m must be an integer with m * f an integer too
+            p, q, s = a.numerator, a.denominator, f.denominator
+            step = math.lcm(step, p * s // math.gcd(q, s))
+            if step > MAX_ALIGNED_STEP:
+                return None
+    return step
+
+
+def round_up_to(level: int, step: int | None) -> int:
+    """The smallest multiple of ``step`` at or above ``level`` (``level`` itself without a step)."""
+    return level if not step else -(-int(level) // step) * step
+
+
 # Cycles' adaptive subdivision dices to micro-edges of at most this many pixels on screen (its default,
 # Subdivision Surface > Adaptive > Pixel Size); the ground truth asks the same, and at most a texel.
 MAX_PIXELS_PER_SEGMENT = 0.5
@@ -207,19 +279,30 @@ def pixel_edge_lengths(
 
 
 def budget_levels(
-    texel_levels: list[int], pixel_levels: list[int], count, max_triangles: int, *, even: list[bool]
+    texel_levels: list[int],
+    pixel_levels: list[int],
+    count,
+    max_triangles: int,
+    *,
+    even: list[bool],
+    steps: list[int | None] | None = None,
 ) -> list[int]:
     """One level per surface within ``max_triangles`` (``count(i, level)``: surface i's triangles at a level).
 
     The texel criterion first: when every surface's texel level fits, the pixel criterion is met as far as
     the rest of the budget allows (each surface's level between its texel level and its pixel level, all
     scaled by one factor); when even the texel levels do not fit, they are scaled down by one factor.
+    A surface with a texel-aligned step (``steps[i]``, texel_aligned_step) takes only multiples of it, as far
+    as its first multiple fits (the levels given are expected rounded up to it).
     """
+    steps = steps or [None] * len(texel_levels)
 
     def scaled(levels: list[int], floor: list[int], f: float) -> list[int]:
         out = []
         for i, (lvl, lo) in enumerate(zip(levels, floor)):
             v = max(int(lvl * f), lo, 1)
+            if steps[i] and v >= steps[i]:
+                v = max(v // steps[i] * steps[i], lo)
             out.append(v + (v % 2) if even[i] else v)
         return out
 
@@ -240,6 +323,39 @@ def budget_levels(
         else:
             hi = mid
     return scaled(target, floor, lo)
+
+
+def budget_alignment(
+    texel_levels: list[int],
+    pixel_levels: list[int],
+    steps: list[int | None],
+    count,
+    max_triangles: int,
+    *,
+    even: list[bool],
+) -> list[int | None]:
+    """Which surfaces to dice on their texel lattice (the step of each, None for the others).
+
+    Aligned, a surface is the exact bilinear surface but for its saddle terms (none along a brick's wall), so
+    it is worth more triangles than the two criteria ask. Each surface that can be (``steps[i]``,
+    texel_aligned_step) is, in order of the triangles its first multiple at or above its texel level takes
+    against those its level without alignment would (the cheapest first), as long as every surface's texel
+    level (an aligned one's rounded up to its step) still fits ``max_triangles``; the first that does not
+    fit ends the list (the rest cost more for the same gain).
+    """
+    wanted = [max(t, p) for t, p in zip(texel_levels, pixel_levels)]
+    candidates = [i for i, step in enumerate(steps) if step]
+    candidates.sort(
+        key=lambda i: count(i, round_up_to(texel_levels[i], steps[i])) / max(count(i, wanted[i]), 1)
+    )
+    chosen: list[int | None] = [None] * len(steps)
+    for i in candidates:
+        trial = list(chosen)
+        trial[i] = steps[i]
+        if sum(count(k, round_up_to(t, trial[k])) for k, t in enumerate(texel_levels)) > max_triangles:
+            break
+        chosen = trial
+    return chosen
 
 
 def triangle_count(pm: patches.PatchMesh, faces: np.ndarray, level: int) -> int:

@@ -357,11 +357,17 @@ def _ground_truth_html(gt: GroundTruthResult, capped: dict) -> list[str]:
     the triangle budget diced it coarser than asked."""
     e = html.escape
     parts = ["<h2>Ground truth</h2>"]
+    lattice = (
+        "; on the height texels' lattice, each micro-triangle inside one bilinear cell so that the mesh is the "
+        f"bilinear surface but for the saddles at the cells' corners: {e(', '.join(gt.texel_lattice))}"
+        if gt.texel_lattice
+        else ""
+    )
     parts.append(
         f"<p>A: the surfaces subdivided and displaced as Cycles' Subdivision (Simple) and true displacement do, "
         "every face the camera may see diced to micro-edges of at most a texel and half a pixel where the "
-        f"triangle budget allows, {gt.triangles:,} triangles (levels {e(json.dumps(gt.levels))}), built in "
-        f"{gt.build_seconds:.2f} s, one frame {gt.time_ms:.3g} ms, rasterised "
+        f"triangle budget allows, {gt.triangles:,} triangles (levels {e(json.dumps(gt.levels))}{lattice}), "
+        f"built in {gt.build_seconds:.2f} s, one frame {gt.time_ms:.3g} ms, rasterised "
         "with the same shading into the same buffers. Its own distance from the exact per-pixel reference: p99 "
         f"{_num(gt.vs_reference.get('uv_error_texels', {}).get('p99'))} texels, coverage mismatch "
         f"{_num(gt.vs_reference.get('coverage', {}).get('holes'))} holes / "

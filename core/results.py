@@ -91,6 +91,8 @@ class GroundTruthResult:
     texels_per_segment: float = 1.0
     needed_levels: dict = field(default_factory=dict)
     coarser_than_asked: dict = field(default_factory=dict)
+    # Surfaces diced on the height texels' lattice (every micro-triangle inside one bilinear cell).
+    texel_lattice: list = field(default_factory=list)
     vs_reference: dict = field(default_factory=dict)
     vs_cycles: dict = field(default_factory=dict)
     image: str = ""

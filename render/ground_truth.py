@@ -2,7 +2,7 @@
 """Ground truth A: the subdivided, displaced mesh rasterised into the march pass's buffers.
 
     sources = ground_truth_sources(scene_read.surfaces)          # or GroundTruthSource(...) by hand
-    gt = build_ground_truth(sources, view, max_triangles=6_000_000)
+    gt = build_ground_truth(sources, view, max_triangles=8_000_000)
     result = render_ground_truth(gt, view)                        # offscreen.RenderResult
 
 The geometry is built in numpy: every face diced as its patch, Cycles' own
@@ -30,7 +30,9 @@ from ..core.shell import MeshArrays
 from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
 from . import gpu_resources, offscreen, passes, shaders
 
-DEFAULT_MAX_TRIANGLES = 6_000_000  # ~250 MiB of vertex data: fits a software rasteriser's memory comfortably
+# ~320 MiB of vertex data (displaced_mesh.BYTES_PER_TRIANGLE): fits a software rasteriser's memory comfortably,
+# and holds the demo's brick floor on its texel lattice (4.7 M) beside its other surfaces at a texel.
+DEFAULT_MAX_TRIANGLES = 8_000_000
 # Micro-triangles built between two cancel checks: about 0.2 s of numpy on one core, so Esc and
 # Ctrl-C answer quickly without the per-chunk overhead showing.
 CHUNK_TRIANGLES = 500_000
@@ -74,6 +76,9 @@ class GroundTruth:
     pixel_edges: dict[str, float] = field(default_factory=dict)
     needed_triangles: dict[str, int] = field(default_factory=dict)
     max_triangles: int = DEFAULT_MAX_TRIANGLES
+    # Per surface diced on the height texels' lattice (displaced_mesh.texel_aligned_step): its step, whose
+    # multiples put every micro-triangle inside one bilinear cell.
+    aligned_steps: dict[str, int] = field(default_factory=dict)
     # Per surface: the patches it was diced from and its displacement range (the preview's shading needs both).
     patch_meshes: dict[str, patches.PatchMesh] = field(default_factory=dict)
     displacement_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -95,8 +100,16 @@ class GroundTruth:
             if self.needed_levels.get(name, lvl) > lvl
         }
 
+    def is_aligned(self, name: str) -> bool:
+        """Whether the surface was diced on the texel lattice (its level a multiple of its aligned step)."""
+        step = self.aligned_steps.get(name)
+        return bool(step) and self.levels.get(name, 0) % step == 0
+
     def describe(self) -> str:
-        levels = ", ".join(f"{name}: level {lvl}" for name, lvl in self.levels.items())
+        levels = ", ".join(
+            f"{name}: level {lvl}{', on the texel lattice' if self.is_aligned(name) else ''}"
+            for name, lvl in self.levels.items()
+        )
         return f"{self.triangles:,} triangles built in {self.build_seconds:.2f} s ({levels})"
 
 
@@ -188,6 +201,7 @@ def build_ground_truth_steps(
                 "kept": kept,
                 "vis": vis,
                 "even": even,
+                "step": displaced_mesh.texel_aligned_step(pm, src.surface.field, vis),
                 "texel_level": texel_level,
                 "pixel_level": pixel_level,
                 "texel_edge": float(edges.max()) if edges.size else 0.0,
@@ -201,12 +215,26 @@ def build_ground_truth_steps(
     if level is not None:
         levels = [level] * len(plan)
     else:
+        even = [p["even"] for p in plan]
+        steps = displaced_mesh.budget_alignment(
+            [p["texel_level"] for p in plan],
+            [p["pixel_level"] for p in plan],
+            [p["step"] for p in plan],
+            count,
+            max_triangles,
+            even=even,
+        )
+        for p, step in zip(plan, steps):  # an aligned surface asks the multiples of its step only
+            p["step"] = step
+            p["texel_level"] = displaced_mesh.round_up_to(p["texel_level"], step)
+            p["pixel_level"] = displaced_mesh.round_up_to(p["pixel_level"], step)
         levels = displaced_mesh.budget_levels(
             [p["texel_level"] for p in plan],
             [p["pixel_level"] for p in plan],
             count,
             max_triangles,
-            even=[p["even"] for p in plan],
+            even=even,
+            steps=steps,
         )
     total = sum(count(i, lvl) for i, lvl in enumerate(levels))
     displaced_mesh.check_budget(total, max_triangles)  # even the coarsest dicing does not fit
@@ -243,6 +271,8 @@ def build_ground_truth_steps(
         name = src.surface.name
         meshes.append((src.surface, _concatenate(parts)))
         gt.levels[name] = lvl
+        if p["step"]:
+            gt.aligned_steps[name] = p["step"]
         forced = level is not None
         gt.needed_levels[name] = lvl if forced else max(p["texel_level"], p["pixel_level"])
         gt.texel_edges[name] = p["texel_edge"]

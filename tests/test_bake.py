@@ -117,8 +117,10 @@ def test_fine_subdivision_agrees_with_the_exact_reference(gpu_info):
     surf, src = _plane(field_)
     gt = ground_truth.build_ground_truth([src], VIEW, texels_per_segment=0.25)
     # ceil(64 * sqrt(2) / 0.25) = 363 for the texels; half a pixel asks 400 (the diagonal, clipped to the
-    # screen's 200 px): the finer wins, within the budget.
-    assert gt.levels["plane"] == gt.needed_levels["plane"] == 400
+    # screen's 200 px): the finer wins, within the budget, rounded up to the texel lattice's step (UV 0-1 over
+    # 64 texels: 128, micro-edges of half a texel through the texel centres).
+    assert gt.aligned_steps["plane"] == 128 and gt.is_aligned("plane")
+    assert gt.levels["plane"] == gt.needed_levels["plane"] == 512
     result = ground_truth.render_ground_truth(gt, VIEW)
     ref = accuracy.reference([surf], VIEW, MethodSettings())
     both = result.mask & ref.mask
@@ -484,14 +486,12 @@ def test_cycles_judges_every_method_pixel_by_pixel(addon, gpu_info, tmp_path, ca
     assert exact["coverage_mismatch_pct"] <= CYCLES_MAX_MISMATCH_PCT, exact
     assert exact["depth_p99_pct"] <= CYCLES_MAX_DEPTH_P99_PCT, exact
     assert rows["BUMP"]["vs_cycles"]["depth_p99_pct"] > 5 * CYCLES_MAX_DEPTH_P99_PCT, rows["BUMP"]
-    # The mesh diced for the view (half a pixel here, within the budget) is a truth the exact walk meets to the
-    # issue's 0.1 texel (measured 0.089 flat, 0.0046 curved); on the curved scene Blender's image test passes
-    # too (0.03% failing), on the flat bricks it fails at 2.3% (the walls' texel kinks: see the image test
-    # below, which passes against a quarter-texel mesh).
+    # The mesh diced for the view (half a pixel here, within the budget; the flat plane on the texel lattice) is
+    # a truth the exact walk meets to the issue's 0.1 texel, and Blender's image test passes it and fails bump.
+    print(kind, "vs mesh", rows["CELLS"]["vs_ground_truth"]["uv_error_texels"], rows["CELLS"]["image_test"])
     assert rows["CELLS"]["vs_ground_truth"]["uv_error_texels"]["p99"] <= 0.1, rows["CELLS"]["vs_ground_truth"]
     assert not results["ground_truth"]["coarser_than_asked"]
-    if kind == "curved":
-        assert rows["CELLS"]["image_test"]["passed"] and not rows["BUMP"]["image_test"]["passed"]
+    assert rows["CELLS"]["image_test"]["passed"] and not rows["BUMP"]["image_test"]["passed"]
     html = (out / "report.html").read_text()
     assert "vs Cycles" in html and "depth error against Cycles" in html
 
@@ -499,7 +499,8 @@ def test_cycles_judges_every_method_pixel_by_pixel(addon, gpu_info, tmp_path, ca
 def test_the_image_test_passes_an_exact_method_and_fails_a_wrong_one(addon, gpu_info, tmp_path, capsys):
     """Blender's image test (0.016 per pixel, 1% of pixels) against the mesh shaded with the preview's own
     model: the exact cell walk passes; bump mapping (no relief) and plain parallax (one fetch) fail.
-    The mesh is diced at a quarter texel so its own tessellation stays under the test's threshold."""
+    The mesh is diced as every bake dices it: the plane on the texel lattice (each micro-triangle inside one
+    bilinear cell), so its own tessellation leaves the walls where the exact surface has them."""
     import json
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -512,12 +513,12 @@ def test_the_image_test_passes_an_exact_method_and_fails_a_wrong_one(addon, gpu_
     out = tmp_path / "report"
     code = cli.main(
         ["bake", "--out", str(out), "--methods", "CELLS", "PARALLAX", "BUMP", "--resolution", "128x96"]
-        + ["--no-cycles", "--repeats", "1", "--texels-per-segment", "0.25"]
+        + ["--no-cycles", "--repeats", "1"]
     )
     assert code == 0, capsys.readouterr().err
-    rows = {
-        r["method_id"]: r["image_test"] for r in json.loads((out / "results.json").read_text())["methods"]
-    }
+    results = json.loads((out / "results.json").read_text())
+    assert results["ground_truth"]["texel_lattice"] == ["PD_demo_tiny_plane / PD_demo_tiny"]
+    rows = {r["method_id"]: r["image_test"] for r in results["methods"]}
     for method, test in rows.items():
         print(method, test)
     assert rows["CELLS"]["passed"], rows["CELLS"]

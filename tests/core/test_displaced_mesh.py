@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pixel_displacement.core import displaced_mesh, height_maps, heightfield, meshes, patches
+from pixel_displacement.core import displaced_mesh, height_maps, heightfield, meshes, patches, shell
 from pixel_displacement.core.heightfield import sample_bilinear
 
 FIELD = heightfield.from_raw(height_maps.smooth_noise(64, seed=5), "REPEAT")
@@ -129,3 +129,137 @@ def test_mirrored_matrix_keeps_contiguous_indices_and_outward_faces():
     p = dm.position[dm.indices].astype(np.float64)
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     assert (np.sum(n * p.mean(axis=1), axis=1) > 0).mean() > 0.99  # winding faces out of the sphere
+
+
+def _quad_grid(nu: int, nv: int, uv_of) -> "meshes.MeshArrays":
+    """An nu x nv grid of quads in the XY plane whose corner (i, j) has UV ``uv_of(i, j)``."""
+    positions = [(i, j, 0.0) for j in range(nv + 1) for i in range(nu + 1)]
+    faces, uvs = [], []
+    for j in range(nv):
+        for i in range(nu):
+            corners = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
+            faces.append([c[1] * (nu + 1) + c[0] for c in corners])
+            uvs.append([uv_of(*c) for c in corners])
+    return meshes._assemble(np.array(positions, dtype=np.float64), faces, uvs, smooth=True)
+
+
+def _cells_crossed(dm: displaced_mesh.DisplacedMesh, field_) -> int:
+    """Micro-triangles with a line through texel centres strictly inside them (in u or in v)."""
+    x = dm.uvz[:, :2].astype(np.float64)[dm.indices] * np.array([field_.width, field_.height]) - 0.5
+    lo, hi = x.min(axis=1) + 1e-4, x.max(axis=1) - 1e-4
+    return int((np.floor(hi) > lo).any(axis=1).sum())
+
+
+BRICKS = heightfield.from_raw(height_maps.make("bricks", 32), "REPEAT")
+
+
+@pytest.mark.parametrize(
+    "name, mesh, step",
+    [
+        # UV 0 is a texel corner, half a texel from the centres: micro-edges of half a texel are the coarsest
+        # lattice through them (32 texels per edge -> 64).
+        ("one plane, UV 0-1", shell.grid_mesh(1, 1), 64),
+        ("a plane over 3 tiles", shell.grid_mesh(1, 1, uv_scale=(3.0, 3.0)), 192),
+        # 8 x 16 texels per cell, corners at texel corners: 16 puts the centres on the lattice along u only.
+        ("4 x 2 triangle grid", shell.grid_mesh(4, 2), 32),
+        # Corners on texel centres: one micro-edge per texel already lies on the lattice.
+        (
+            "quads on texel centres",
+            _quad_grid(4, 4, lambda i, j: ((8 * i + 0.5) / 32, (8 * j + 0.5) / 32)),
+            8,
+        ),
+        ("quads, 2:1 texels", _quad_grid(2, 2, lambda i, j: (16 * i / 32, 8 * j / 32)), 32),
+    ],
+)
+def test_a_texel_aligned_step_puts_every_micro_triangle_inside_one_bilinear_cell(name, mesh, step):
+    """Diced at any multiple of the step, no micro-triangle has a texel-centre line inside it (the bilinear
+    surface's kinks all lie on micro-edges); at levels that are not multiples, some do (the check can fail)."""
+    pm = patches.patch_mesh(mesh, np.eye(4))
+    assert displaced_mesh.texel_aligned_step(pm, BRICKS, np.arange(pm.face_count)) == step, name
+    for level in (step, 2 * step):
+        dm = displaced_mesh.build(mesh, np.eye(4), BRICKS, RANGE, level)
+        assert _cells_crossed(dm, BRICKS) == 0, (name, level)
+    assert _cells_crossed(displaced_mesh.build(mesh, np.eye(4), BRICKS, RANGE, step + 1), BRICKS) > 0, name
+
+
+@pytest.mark.parametrize(
+    "name, mesh",
+    [
+        ("UV sphere", meshes.uv_sphere(8, 4)),
+        (
+            "UVs turned by 30 degrees",
+            _quad_grid(2, 2, lambda i, j: (0.3 * (i * 0.866 - j * 0.5), 0.3 * (i * 0.5 + j * 0.866))),
+        ),
+        ("a quad whose UVs are no parallelogram", _quad_grid(1, 1, lambda i, j: (i * (1 + 0.5 * j), j))),
+        # 0.03 texel from the centres: no lattice of up to 16 micro-edges per texel within the tolerance.
+        ("corners 0.03 texel off", _quad_grid(2, 2, lambda i, j: ((8 * i + 0.53) / 32, (8 * j + 0.5) / 32))),
+        ("an n-gon", meshes.capped_cylinder(6)),
+    ],
+)
+def test_no_texel_aligned_step_where_the_uvs_do_not_follow_the_texels(name, mesh):
+    pm = patches.patch_mesh(mesh, np.eye(4))
+    assert displaced_mesh.texel_aligned_step(pm, BRICKS, np.arange(pm.face_count)) is None, name
+
+
+def test_an_aligned_mesh_is_the_bilinear_surface_where_the_map_has_walls():
+    """Bricks (walls along u and v, flat tops): on the texel lattice the micro-mesh's linear interpolation is
+    the bilinear surface to rounding except in the cells at the bricks' corners (a saddle); off the lattice
+    it cuts the walls (errors of a large part of a wall's height)."""
+    mesh = shell.grid_mesh(1, 1)
+    pm = patches.patch_mesh(mesh, np.eye(4))
+    step = displaced_mesh.texel_aligned_step(pm, BRICKS, np.arange(pm.face_count))
+    rng = np.random.default_rng(3)
+
+    h = BRICKS.normalized.astype(np.float64)
+    saddle = (
+        np.abs(h + np.roll(h, (-1, -1), (0, 1)) - np.roll(h, -1, 0) - np.roll(h, -1, 1)) > 1e-6
+    )  # [row, col]
+
+    def errors(level: int) -> np.ndarray:
+        """|mesh - bilinear| at random points of the micro-triangles, in cells without a saddle."""
+        dm = displaced_mesh.build(mesh, np.eye(4), BRICKS, RANGE, level)
+        tri = rng.integers(0, dm.indices.shape[0], 20_000)
+        w = rng.dirichlet((1.0, 1.0, 1.0), tri.size)
+        corners = dm.uvz[dm.indices[tri]].astype(np.float64)  # (N, 3, 3): u, v, z
+        uvz = np.einsum("nk,nkc->nc", w, corners)
+        col = np.floor(uvz[:, 0] * BRICKS.width - 0.5).astype(int) % BRICKS.width
+        row = np.floor(uvz[:, 1] * BRICKS.height - 0.5).astype(int) % BRICKS.height
+        err = np.abs(uvz[:, 2] - sample_bilinear(BRICKS, uvz[:, 0], uvz[:, 1]))
+        return err[~saddle[row, col]]
+
+    assert 0.01 < saddle.mean() < 0.1  # the bricks' corners: a few cells
+    aligned, off = errors(step), errors(step - 1)
+    assert aligned.max() < 1e-5 and off.max() > 0.1, (aligned.max(), off.max())
+
+
+def test_the_budget_aligns_the_surfaces_that_fit_cheapest_first():
+    """Alignment is taken in order of its cost against the level each surface asks, while every texel level
+    still fits; the first that does not fit ends it."""
+    per_level2 = [2, 1, 1]
+
+    def count(i, level):
+        return per_level2[i] * level * level
+
+    texel, pixel, steps = [30, 10, 10], [40, 20, 12], [64, 16, 100]
+    # Costs against the levels asked: 2*64^2 / 2*40^2 = 2.6, 16^2 / 20^2 = 0.64, 100^2 / 12^2 = 69.
+    assert displaced_mesh.budget_alignment(texel, pixel, steps, count, 20_000, even=[False] * 3) == [
+        64,
+        16,
+        100,
+    ]
+    # 100 no longer fits beside the others' texel levels (8192 + 256 + 10000 > 15000): the list ends there.
+    assert displaced_mesh.budget_alignment(texel, pixel, steps, count, 15_000, even=[False] * 3) == [
+        64,
+        16,
+        None,
+    ]
+    # 64 no longer fits beside the others' texel levels (8192 + 256 + 100 > 8000): the list ends there.
+    assert displaced_mesh.budget_alignment(texel, pixel, steps, count, 8000, even=[False] * 3) == [
+        None,
+        16,
+        None,
+    ]
+    levels = displaced_mesh.budget_levels(
+        [64, 16, 10], [64, 32, 12], count, 9000, even=[False] * 3, steps=[64, 16, None]
+    )
+    assert levels[0] == 64 and levels[1] % 16 == 0 and sum(count(i, v) for i, v in enumerate(levels)) <= 9000
