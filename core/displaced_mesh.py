@@ -325,6 +325,11 @@ def budget_levels(
     return scaled(target, floor, lo)
 
 
+# A surface whose lattice takes more than this many times the triangles its criteria ask is diced as asked
+# instead (its micro-edges are then within the texel and pixel criteria; the budget serves the others).
+MAX_ALIGNMENT_COST = 2.0
+
+
 def budget_alignment(
     texel_levels: list[int],
     pixel_levels: list[int],
@@ -339,20 +344,22 @@ def budget_alignment(
     Aligned, a surface is the exact bilinear surface but for its saddle terms (none along a brick's wall), so
     it is worth more triangles than the two criteria ask. Each surface that can be (``steps[i]``,
     texel_aligned_step) is, in order of the triangles its first multiple at or above its texel level takes
-    against those its level without alignment would (the cheapest first), as long as every surface's texel
-    level (an aligned one's rounded up to its step) still fits ``max_triangles``; the first that does not
-    fit ends the list (the rest cost more for the same gain).
+    against those both criteria ask (the cheapest first), as long as every surface's texel level (an aligned
+    one's rounded up to its step) still fits ``max_triangles``; the first that does not fit ends the list
+    (the rest cost more for the same gain), and so does the first whose lattice costs more than
+    MAX_ALIGNMENT_COST times what is asked.
     """
     wanted = [max(t, p) for t, p in zip(texel_levels, pixel_levels)]
-    candidates = [i for i, step in enumerate(steps) if step]
-    candidates.sort(
-        key=lambda i: count(i, round_up_to(texel_levels[i], steps[i])) / max(count(i, wanted[i]), 1)
-    )
+
+    def cost(i: int) -> float:
+        return count(i, round_up_to(texel_levels[i], steps[i])) / max(count(i, wanted[i]), 1)
+
     chosen: list[int | None] = [None] * len(steps)
-    for i in candidates:
+    for i in sorted((i for i, step in enumerate(steps) if step), key=cost):
         trial = list(chosen)
         trial[i] = steps[i]
-        if sum(count(k, round_up_to(t, trial[k])) for k, t in enumerate(texel_levels)) > max_triangles:
+        fits = sum(count(k, round_up_to(t, trial[k])) for k, t in enumerate(texel_levels)) <= max_triangles
+        if cost(i) > MAX_ALIGNMENT_COST or not fits:
             break
         chosen = trial
     return chosen

@@ -2,7 +2,7 @@
 """Ground truth A: the subdivided, displaced mesh rasterised into the march pass's buffers.
 
     sources = ground_truth_sources(scene_read.surfaces)          # or GroundTruthSource(...) by hand
-    gt = build_ground_truth(sources, view, max_triangles=8_000_000)
+    gt = build_ground_truth(sources, view, max_triangles=10_000_000)
     result = render_ground_truth(gt, view)                        # offscreen.RenderResult
 
 The geometry is built in numpy: every face diced as its patch, Cycles' own
@@ -30,9 +30,10 @@ from ..core.shell import MeshArrays
 from ..gpu_shaders.assemble import PASS_RASTER, ShaderSpec
 from . import gpu_resources, offscreen, passes, shaders
 
-# ~320 MiB of vertex data (displaced_mesh.BYTES_PER_TRIANGLE): fits a software rasteriser's memory comfortably,
-# and holds the demo's brick floor on its texel lattice (4.7 M) beside its other surfaces at a texel.
-DEFAULT_MAX_TRIANGLES = 8_000_000
+# ~380 MiB of vertex data and build temporaries (displaced_mesh.BYTES_PER_TRIANGLE): fits a software
+# rasteriser's memory comfortably, and holds every surface of the demo as asked (9.3 M: its brick floor on
+# the texel lattice takes 4.7 M).
+DEFAULT_MAX_TRIANGLES = 10_000_000
 # Micro-triangles built between two cancel checks: about 0.2 s of numpy on one core, so Esc and
 # Ctrl-C answer quickly without the per-chunk overhead showing.
 CHUNK_TRIANGLES = 500_000

@@ -234,31 +234,23 @@ def test_an_aligned_mesh_is_the_bilinear_surface_where_the_map_has_walls():
 
 def test_the_budget_aligns_the_surfaces_that_fit_cheapest_first():
     """Alignment is taken in order of its cost against the level each surface asks, while every texel level
-    still fits; the first that does not fit ends it."""
+    still fits; the first that does not fit, or costs more than MAX_ALIGNMENT_COST, ends it."""
     per_level2 = [2, 1, 1]
 
     def count(i, level):
         return per_level2[i] * level * level
 
-    texel, pixel, steps = [30, 10, 10], [40, 20, 12], [64, 16, 100]
-    # Costs against the levels asked: 2*64^2 / 2*40^2 = 2.6, 16^2 / 20^2 = 0.64, 100^2 / 12^2 = 69.
-    assert displaced_mesh.budget_alignment(texel, pixel, steps, count, 20_000, even=[False] * 3) == [
-        64,
-        16,
-        100,
-    ]
-    # 100 no longer fits beside the others' texel levels (8192 + 256 + 10000 > 15000): the list ends there.
-    assert displaced_mesh.budget_alignment(texel, pixel, steps, count, 15_000, even=[False] * 3) == [
-        64,
-        16,
-        None,
-    ]
-    # 64 no longer fits beside the others' texel levels (8192 + 256 + 100 > 8000): the list ends there.
-    assert displaced_mesh.budget_alignment(texel, pixel, steps, count, 8000, even=[False] * 3) == [
-        None,
-        16,
-        None,
-    ]
+    def aligned(steps, budget):
+        return displaced_mesh.budget_alignment(
+            [30, 10, 10], [40, 20, 12], steps, count, budget, even=[False] * 3
+        )
+
+    # Costs against the levels asked: 2*48^2 / 2*40^2 = 1.44, 16^2 / 20^2 = 0.64, 14^2 / 12^2 = 1.36.
+    assert aligned([48, 16, 14], 20_000) == [48, 16, 14]
+    # 48 no longer fits beside the others' texel levels (4608 + 256 + 196 > 5000): the list ends there.
+    assert aligned([48, 16, 14], 5000) == [None, 16, 14]
+    # A lattice dearer than MAX_ALIGNMENT_COST times what is asked (100^2 / 12^2) is not taken, whatever the budget.
+    assert aligned([48, 16, 100], 10**9) == [48, 16, None]
     levels = displaced_mesh.budget_levels(
         [64, 16, 10], [64, 32, 12], count, 9000, even=[False] * 3, steps=[64, 16, None]
     )
