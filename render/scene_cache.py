@@ -11,7 +11,8 @@ Change detection: ``depsgraph_update_post`` reports geometry, transform and
 shading updates of objects, materials, node trees and images.  Setting a
 Python property from a script reports nothing, so each frame also compares a
 small signature of each enabled material's settings and of its image (size,
-source, file, dirty flag): a few attribute reads per material, not per object.
+source, file, dirty flag, data or colour): a few attribute reads per material,
+not per object.
 
 Never raises per frame: a failing object is skipped, its error kept in
 ``errors`` (the panel shows it), printed once and passed to the error
@@ -101,7 +102,9 @@ def _image_signature(image) -> tuple:
             image.filepath,
             image.is_dirty,
             image.packed_file is not None,
-            image.colorspace_settings.name,
+            # Not the colour space's name: reading it builds Blender's colour-space list (~27 us, most of a
+            # still frame's Python); a change of it is reported by the depsgraph (an Image update).
+            image.colorspace_settings.is_data,
         )
     except ReferenceError:
         return ("removed",)

@@ -204,6 +204,15 @@ def test_resources_reused_rebuilt_and_freed(scene):
     assert entry.surface.height_key != height_key
     assert gpu_resources.stats()["heights"] == heights + 1
 
+    # A colour-space change re-reads the image: from data to colour (the per-frame signature) and between
+    # two colour spaces (the depsgraph's Image update).
+    for space in ("Linear Rec.709", "sRGB"):
+        rebuilds = viewport.stats()["rebuilds"]
+        image.colorspace_settings.name = space
+        bpy.context.view_layer.update()
+        frame()
+        assert viewport.stats()["rebuilds"] > rebuilds, space
+
     # The Automatic method (the default) picks per frame; the panel reads what it drew with.  A map not
     # profiled yet is profiled by a worker while the exact fallback draws; the next frame takes the pick.
     assert entry.settings.automatic and entry.chosen is not None and entry.chosen.chosen_by
