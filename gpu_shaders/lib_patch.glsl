@@ -33,20 +33,22 @@ bool patch_may_hit(vec4 h, vec3 o, vec3 d, float ta, float tb)
 /* The part [s_in, s_out] of the ray f0 + s a (cell-local coordinates) inside the unit cell, in s; empty
  * (s_in > s_out) where the line misses it.  Local to the segment's start, s keeps float32's precision
  * where t cannot: an ulp of t is 1e-3 cell where the ray crosses 680,000 cells per unit of t. */
+/* One axis of cell_span: the s range where f0 + s a is in [0, 1] (all s where a = 0 and f0 is inside). */
+vec2 cell_span_axis(float f0, float a)
+{
+  if (abs(a) > PD_TINY) {
+    float s0 = -f0 / a, s1 = (1.0 - f0) / a;
+    return vec2(min(s0, s1), max(s0, s1));
+  }
+  return (f0 < 0.0 || f0 > 1.0) ? vec2(PD_HUGE, -PD_HUGE) : vec2(-PD_HUGE, PD_HUGE);
+}
+
+/* No loop here: llvmpipe stops every loop of an invocation once it has run 65,535 iterations in all, and a
+ * loop over the two axes cut so would leave the segment uncut, solving the patch past its cell. */
 vec2 cell_span(vec2 f0, vec2 a)
 {
-  vec2 lo = vec2(-PD_HUGE), hi = vec2(PD_HUGE);
-  for (int i = 0; i < 2; ++i) {
-    if (abs(a[i]) > PD_TINY) {
-      float s0 = -f0[i] / a[i], s1 = (1.0 - f0[i]) / a[i];
-      lo[i] = min(s0, s1);
-      hi[i] = max(s0, s1);
-    }
-    else if (f0[i] < 0.0 || f0[i] > 1.0) {
-      return vec2(PD_HUGE, -PD_HUGE);
-    }
-  }
-  return vec2(max(lo.x, lo.y), min(hi.x, hi.y));
+  vec2 x = cell_span_axis(f0.x, a.x), y = cell_span_axis(f0.y, a.y);
+  return vec2(max(x.x, y.x), min(x.y, y.y));
 }
 
 /* Exact first hit of the segment [ta, tb], which must lie in the cell whose lower-left texel is `c`,

@@ -8,7 +8,9 @@
  * number of cells the range crosses (the walk visits at most that many), up
  * to the shader's cap; a range longer than the cap is a budget end: a miss,
  * counted, never a hit. */
-#define CELLS_MAX_BUDGET 65536
+/* Below llvmpipe's 65,535 loop iterations per invocation (all loops together, LP_MAX_TGSI_LOOP_ITERATIONS),
+ * so that there too a walk too long for the cap ends by its own count, the same in every permutation. */
+#define CELLS_MAX_BUDGET 49152
 
 /* The walk from above (the surface's front) or from below (its back side, `from_below`). */
 float search_cells_side(vec3 o, vec3 d, float t_lo, float t_hi, bool bracketed, bool from_below, inout SearchStats st,
