@@ -336,8 +336,6 @@ def budget_alignment(
     steps: list[int | None],
     count,
     max_triangles: int,
-    *,
-    even: list[bool],
 ) -> list[int | None]:
     """Which surfaces to dice on their texel lattice (the step of each, None for the others).
 

@@ -223,7 +223,6 @@ def build_ground_truth_steps(
             [p["step"] for p in plan],
             count,
             max_triangles,
-            even=even,
         )
         for p, step in zip(plan, steps):  # an aligned surface asks the multiples of its step only
             p["step"] = step

@@ -241,9 +241,7 @@ def test_the_budget_aligns_the_surfaces_that_fit_cheapest_first():
         return per_level2[i] * level * level
 
     def aligned(steps, budget):
-        return displaced_mesh.budget_alignment(
-            [30, 10, 10], [40, 20, 12], steps, count, budget, even=[False] * 3
-        )
+        return displaced_mesh.budget_alignment([30, 10, 10], [40, 20, 12], steps, count, budget)
 
     # Costs against the levels asked: 2*48^2 / 2*40^2 = 1.44, 16^2 / 20^2 = 0.64, 14^2 / 12^2 = 1.36.
     assert aligned([48, 16, 14], 20_000) == [48, 16, 14]
