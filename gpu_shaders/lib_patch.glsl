@@ -30,9 +30,6 @@ bool patch_may_hit(vec4 h, vec3 o, vec3 d, float ta, float tb)
   return min(z_ta, fma(reach, d.z, z_ta)) <= max(max(h.x, h.y), max(h.z, h.w)) + PATCH_BOUND_MARGIN;
 }
 
-/* The part [s_in, s_out] of the ray f0 + s a (cell-local coordinates) inside the unit cell, in s; empty
- * (s_in > s_out) where the line misses it.  Local to the segment's start, s keeps float32's precision
- * where t cannot: an ulp of t is 1e-3 cell where the ray crosses 680,000 cells per unit of t. */
 /* One axis of cell_span: the s range where f0 + s a is in [0, 1] (all s where a = 0 and f0 is inside). */
 vec2 cell_span_axis(float f0, float a)
 {
@@ -43,8 +40,11 @@ vec2 cell_span_axis(float f0, float a)
   return (f0 < 0.0 || f0 > 1.0) ? vec2(PD_HUGE, -PD_HUGE) : vec2(-PD_HUGE, PD_HUGE);
 }
 
-/* No loop here: llvmpipe stops every loop of an invocation once it has run 65,535 iterations in all, and a
- * loop over the two axes cut so would leave the segment uncut, solving the patch past its cell. */
+/* The part [s_in, s_out] of the ray f0 + s a (cell-local coordinates) inside the unit cell, in s; empty
+ * (s_in > s_out) where the line misses it.  Local to the segment's start, s keeps float32's precision
+ * where t cannot: an ulp of t is 1e-3 cell where the ray crosses 680,000 cells per unit of t.  No loop
+ * here: llvmpipe stops every loop of an invocation once it has run 65,535 iterations in all, and a loop
+ * over the two axes cut so would leave the segment uncut, solving the patch past its cell. */
 vec2 cell_span(vec2 f0, vec2 a)
 {
   vec2 x = cell_span_axis(f0.x, a.x), y = cell_span_axis(f0.y, a.y);

@@ -103,7 +103,7 @@ def _image_signature(image) -> tuple:
             image.is_dirty,
             image.packed_file is not None,
             # Not the colour space's name: reading it builds Blender's colour-space list (~27 us, most of a
-            # still frame's Python); a change of it is reported by the depsgraph (an Image update).
+            # still frame's Python); a change of it is reported by the depsgraph (the image's and its users' updates).
             image.colorspace_settings.is_data,
         )
     except ReferenceError:
