@@ -370,21 +370,65 @@ def edge_neighbours(mesh: PatchMesh) -> np.ndarray:
     """(F, 4) for each face edge k (corner k to k + 1) the face that shares the whole edge by position (to
     1e-9 of the mesh size), -1 where none does or several do (and on a triangle's unused fourth edge).
     The curved march reads it at UV seams to tell a seam's step from a ray under both sheets."""
-    F = mesh.face_count
-    out = np.full((F, 4), -1, dtype=np.int64)
-    if F == 0:
-        return out
-    n = np.where(mesh.kind == QUAD, 4, 3)
-    step = 1e-9 * max(float(np.abs(mesh.position).max()), 1e-30)
-    face, k = np.nonzero(np.arange(4)[None, :] < n[:, None])  # every real edge, face-major
+    out = np.full((mesh.face_count, 4), -1, dtype=np.int64)
+    if mesh.face_count:
+        key, face, k = _neighbour_keys(mesh, np.arange(mesh.face_count), _neighbour_step(mesh))
+        _pair_neighbours(key, face, k, out)
+    return out
+
+
+def edge_neighbours_updated(
+    previous: np.ndarray, old: PatchMesh, mesh: PatchMesh, changed: np.ndarray
+) -> np.ndarray:
+    """edge_neighbours(mesh) from ``previous`` (old's) where only the faces ``changed`` moved: a face's
+    neighbours can change only where one of its edges' keys is one a changed face had or has, or where its
+    neighbour was a changed face, so only those faces are matched again (against every edge with one of
+    their keys); the rest keep theirs.  When the mesh's size (the matching step) changed, all are."""
+    step = _neighbour_step(mesh)
+    if step != _neighbour_step(old) or previous.shape != (mesh.face_count, 4):
+        return edge_neighbours(mesh)
+    key, face, k = _neighbour_keys(mesh, np.arange(mesh.face_count), step)
+    mix = grouping.row_mix(key)
+    moved_keys = np.concatenate(
+        [mix[_members(face, changed)], grouping.row_mix(_neighbour_keys(old, changed, step)[0])]
+    )
+    beside = previous[changed].reshape(-1)
+    affected = np.union1d(np.union1d(changed, beside[beside >= 0]), face[_members(mix, moved_keys)])
+    # Every edge with a key of an affected face's edge, so that each such key's group is whole.
+    relevant = _members(mix, mix[_members(face, affected)])
+    out = previous.copy()
+    out[affected] = -1
+    paired = np.full_like(out, -1)
+    _pair_neighbours(key[relevant], face[relevant], k[relevant], paired)
+    out[affected] = paired[affected]
+    return out
+
+
+def _neighbour_step(mesh: PatchMesh) -> float:
+    return 1e-9 * max(float(np.abs(mesh.position).max()), 1e-30) if mesh.face_count else 1.0
+
+
+def _neighbour_keys(mesh: PatchMesh, faces: np.ndarray, step: float) -> tuple:
+    """(key (E, 6), face (E,), k (E,)) of the given faces' real edges: each edge's two ends quantised to
+    ``step``, the lesser first, so an edge has the same key from both faces."""
+    n = np.where(mesh.kind[faces] == QUAD, 4, 3)
+    row, k = np.nonzero(np.arange(4)[None, :] < n[:, None])  # every real edge, face-major
+    face = np.asarray(faces, dtype=np.int64)[row]
     qa = np.rint(mesh.position[face, k] / step).astype(np.int64)
-    qb = np.rint(mesh.position[face, (k + 1) % n[face]] / step).astype(np.int64)
+    qb = np.rint(mesh.position[face, (k + 1) % n[row]] / step).astype(np.int64)
     less = np.zeros(face.size, dtype=bool)
     equal = np.ones(face.size, dtype=bool)
     for c in range(3):  # row-wise lexicographic qa < qb: each edge keyed the same from both sides
         less |= equal & (qa[:, c] < qb[:, c])
         equal &= qa[:, c] == qb[:, c]
     key = np.concatenate([np.where(less[:, None], qa, qb), np.where(less[:, None], qb, qa)], axis=1)
+    return key, face, k
+
+
+def _pair_neighbours(key: np.ndarray, face: np.ndarray, k: np.ndarray, out: np.ndarray) -> None:
+    """Write into ``out`` (F, 4) the face across each edge whose key exactly two of these edges have."""
+    if face.size == 0:
+        return
     order = np.lexsort(key.T[::-1])
     key, face, k = key[order], face[order], k[order]
     new_group = np.ones(face.size, dtype=bool)
@@ -394,7 +438,6 @@ def edge_neighbours(mesh: PatchMesh) -> np.ndarray:
     pair = start[size == 2]  # edges exactly two faces share
     out[face[pair], k[pair]] = face[pair + 1]
     out[face[pair + 1], k[pair + 1]] = face[pair]
-    return out
 
 
 def _all_edge_bits(mesh: PatchMesh) -> np.ndarray:
@@ -765,7 +808,8 @@ def updated_curved_shell(
         by_position, by_uv = _edge_bits_both(mesh)
     data[:F, 8, 2] = by_position ^ everything
     data[:F, 8, 3] = by_position & ~by_uv
-    data[:F, 15] = edge_neighbours(mesh)  # matched by position, which moved
+    # Matched by position, which moved: again where a changed face's edges were or are.
+    data[:F, 15] = edge_neighbours_updated(data[:F, 15].astype(np.int64), old, mesh, changed)
     affine, chord, hull = previous.affine.copy(), previous.chord_constant.copy(), previous.hull.copy()
     affine[changed], chord[changed], hull[changed] = affine_sub, chord_sub, hull_sub
     position, face_id, bounds, corners = (
@@ -1193,6 +1237,7 @@ __all__ = [
     "chord_constants",
     "curved_shell_for",
     "edge_neighbours",
+    "edge_neighbours_updated",
     "floor_triangles",
     "is_closed",
     "mesh_key",

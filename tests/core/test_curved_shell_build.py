@@ -380,7 +380,8 @@ def test_the_cache_updates_from_the_previous_mesh():
 
 def test_an_update_opens_and_closes_edges_as_a_full_build_does():
     """Faces with their own vertices (edges shared by position only): moving one face's corner opens its
-    edges there, moving it back closes them; the update's edge bits follow, as a full build's do."""
+    edges there, moving it back closes them; the update's edge bits and the faces across its edges follow,
+    as a full build's do."""
     mesh = meshes.torus(12, 6)
     split = dataclasses.replace(
         mesh,
@@ -398,8 +399,10 @@ def test_an_update_opens_and_closes_edges_as_a_full_build_does():
         start = start or curved_shell.build_curved_shell(_patches(opened), D_LO, D_HI, texels)
         update = curved_shell.updated_curved_shell(start, pm, D_LO, D_HI, texels)
         full = curved_shell.build_curved_shell(pm, D_LO, D_HI, texels)
-        got = update.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:]
-        np.testing.assert_array_equal(got, full.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)[:, 8, 2:])
+        got = update.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)
+        want = full.face_data.reshape(-1, curved_shell.FACE_TEXELS, 4)
+        np.testing.assert_array_equal(got[:, 8, 2:], want[:, 8, 2:])
+        np.testing.assert_array_equal(got[:, 15], want[:, 15])  # the faces across the edges, matched again
     opened_bits = curved_shell.open_edges(_patches(opened))
     assert (opened_bits != 0).sum() == 3, "the moved corner's two edges and the neighbour's facing edge"
 
