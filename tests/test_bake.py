@@ -161,6 +161,27 @@ def test_the_ground_truth_is_diced_to_half_a_pixel_where_the_budget_allows():
     assert gt.pixel_edges[name] / gt.levels[name] <= displaced_mesh.MAX_PIXELS_PER_SEGMENT
 
 
+@pytest.mark.parametrize(
+    "primitive, size, step",
+    [("cube", 256, 128), ("cube", 100, 50), ("uv_sphere", 256, None), ("cylinder", 256, None)],
+)
+def test_blenders_primitives_on_the_texel_lattice(primitive, size, step):
+    """Blender's default cube is unwrapped to a grid of quarter squares (corners at multiples of 1/8): its
+    faces follow the texels, so the ground truth dices it on their lattice (at 256^2: 64 texels a face,
+    corners on texel corners, half a texel per micro-edge; at 100^2 corners on centres in u, not in v).  A UV
+    sphere's and a cylinder's unwraps (curved, n-gon caps) do not."""
+    from pixel_displacement.core import patches
+    from pixel_displacement.render import scene_reading
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    getattr(bpy.ops.mesh, f"primitive_{primitive}_add")()
+    arrays, problem = scene_reading.mesh_arrays(bpy.context.object.data, "UVMap", None)
+    assert arrays is not None, problem
+    pm = patches.patch_mesh(arrays, np.eye(4))
+    field_ = heightfield.from_raw(np.zeros((size, size), np.float32), "REPEAT")
+    assert displaced_mesh.texel_aligned_step(pm, field_, np.arange(pm.face_count)) == step
+
+
 def _snapshot() -> dict:
     """Names and content hashes of the datablocks a bake could touch."""
 
