@@ -40,7 +40,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from . import patches
+from . import grouping, patches
 from .heightfield import HeightField, sample_bilinear
 from .shell import MeshArrays
 
@@ -72,18 +72,23 @@ def _grid_pattern(level: int):
     """(s, t) of a regular triangle grid and its micro-triangles (shared by every triangle patch).
 
     Barycentric weights are (1 - s - t, s, t) on corners 0, 1, 2; micro-triangles keep the corners' winding.
+    Vertices row by row (t = j / n, then s = i / n for i + j <= n); triangles in the same order, each grid
+    position's upward triangle followed by its downward one where there is one.
     """
     n = level
-    ij = [(i, j) for j in range(n + 1) for i in range(n + 1 - j)]
-    index = {p: k for k, p in enumerate(ij)}
-    st = np.array(ij, dtype=np.float64) / n
-    tris = []
-    for j in range(n):
-        for i in range(n - j):
-            tris.append((index[(i, j)], index[(i + 1, j)], index[(i, j + 1)]))
-            if i + j < n - 1:
-                tris.append((index[(i + 1, j)], index[(i + 1, j + 1)], index[(i, j + 1)]))
-    return st, np.array(tris, dtype=np.int64)
+    j = np.repeat(np.arange(n + 1), n + 1 - np.arange(n + 1))
+    row_start = j * (n + 1) - j * (j - 1) // 2  # vertices in the rows below row j
+    i = np.arange(j.size) - row_start
+    st = np.stack([i, j], axis=1).astype(np.float64) / n
+    # Grid positions (i, j) with i + j < n, in the vertices' order; index(i, j) = row_start(j) + i.
+    pos = i + j < n
+    i, j, below = i[pos], j[pos], row_start[pos]
+    above = below + (n + 1 - j)  # row j + 1's start
+    up = np.stack([below + i, below + i + 1, above + i], axis=1)
+    down = np.stack([below + i + 1, above + i + 1, above + i], axis=1)
+    tris = np.stack([up, down], axis=1)  # (P, 2, 3): up, then down
+    keep = np.stack([np.ones(i.size, dtype=bool), i + j < n - 1], axis=1)
+    return st, tris[keep].astype(np.int64)
 
 
 def _quad_pattern(level: int):
@@ -535,8 +540,7 @@ def _smooth_normals(world: np.ndarray, faces: np.ndarray) -> np.ndarray:
     # 1e-6 of the mesh size joins them without joining distinct vertices.
     extent = max(float(np.ptp(world, axis=0).max()) if world.size else 1.0, 1e-12)
     quant = np.rint(world / (extent * 1e-6)).astype(np.int64)
-    _, weld = np.unique(quant, axis=0, return_inverse=True)
-    weld = weld.reshape(-1)
+    weld = grouping.row_groups(quant)  # one sort of a 64-bit mix per row (np.unique sorts by every column)
     count = int(weld.max()) + 1 if weld.size else 0
     acc = np.zeros((count, 3))
     for corner in range(3):  # bincount: np.add.at is ~20x slower on millions of faces
