@@ -68,10 +68,11 @@ def _long_ray_scene() -> tuple[Surface, View]:
     """Rays too long for the cell walk's cap (CELLS_MAX_BUDGET, 49,152 cells): an eye inside the shell of a
     plane whose UVs run over 164 tiles, level with the middle of the shell over a flat floor (one texel at 1
     in the image's middle gives the shell its height; the image is extended past its edges, so that bump
-    stands once, at the plane's centre), looking almost level along the diagonal.  The steeper rays reach the floor
-    within the cap, the others cross up to 80,000 cells before the floor or the plane's edge.  With one bump
-    on their way at most, the eight rays of an llvmpipe invocation step nearly in lockstep, so the walk's own
-    cap, not the driver's 65,535 loop iterations per invocation, ends them: the same pixels in every render."""
+    stands once, at the plane's centre), looking almost level along the diagonal.  The steeper rays reach
+    the floor within the cap, the others cross up to 80,000 cells before the floor or the plane's edge.
+    With one bump on their way at most, the eight rays of an llvmpipe invocation step nearly in lockstep,
+    so the walk's own cap, not the driver's 65,535 loop iterations per invocation, ends them: the same
+    pixels in every render."""
     raw = np.zeros((256, 256), dtype=np.float32)
     raw[128, 128] = 1.0
     field = heightfield.from_raw(raw, "EXTEND")

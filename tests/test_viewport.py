@@ -204,8 +204,8 @@ def test_resources_reused_rebuilt_and_freed(scene):
     assert entry.surface.height_key != height_key
     assert gpu_resources.stats()["heights"] == heights + 1
 
-    # A colour-space change re-reads the image: from data to colour (the per-frame signature) and between
-    # two colour spaces (the depsgraph's Image update).
+    # A colour-space change re-reads the image: from data to colour (the per-frame signature too) and
+    # between two colour spaces (the depsgraph's updates of the image and its users alone).
     for space in ("Linear Rec.709", "sRGB"):
         rebuilds = viewport.stats()["rebuilds"]
         image.colorspace_settings.name = space
