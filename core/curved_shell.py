@@ -388,14 +388,14 @@ def edge_neighbours_updated(
     if step != _neighbour_step(old) or previous.shape != (mesh.face_count, 4):
         return edge_neighbours(mesh)
     key, face, k = _neighbour_keys(mesh, np.arange(mesh.face_count), step)
-    mix = grouping.row_mix(key)
-    moved_keys = np.concatenate(
-        [mix[_members(face, changed)], grouping.row_mix(_neighbour_keys(old, changed, step)[0])]
-    )
     beside = previous[changed].reshape(-1)
-    affected = np.union1d(np.union1d(changed, beside[beside >= 0]), face[_members(mix, moved_keys)])
-    # Every edge with a key of an affected face's edge, so that each such key's group is whole.
-    relevant = _members(mix, mix[_members(face, affected)])
+    affected, _, relevant = _edges_to_match_again(
+        grouping.row_mix(key)[None, :],
+        face,
+        changed,
+        grouping.row_mix(_neighbour_keys(old, changed, step)[0]),
+        beside[beside >= 0],
+    )
     out = previous.copy()
     out[affected] = -1
     paired = np.full_like(out, -1)
@@ -557,6 +557,24 @@ def _members(values: np.ndarray, of: np.ndarray) -> np.ndarray:
     return keys[at] == values
 
 
+def _edges_to_match_again(
+    mixes: np.ndarray, owner: np.ndarray, changed: np.ndarray, old_mixes: np.ndarray, beside=()
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What an update must match again where only the faces ``changed`` moved, from each edge's key mixes
+    (mixes (M, E), owner (E,); old_mixes: the changed faces' edges' mixes before the move): the affected
+    faces (the changed ones, ``beside``, and every face with an edge key a changed face had or has), their
+    edges, and every edge with a key of theirs (each such key's group whole), as (affected faces,
+    affected edges, relevant edges)."""
+    moved = np.concatenate(
+        [mixes[:, _members(owner, changed)].reshape(-1), np.asarray(old_mixes).reshape(-1)]
+    )
+    beside = np.asarray(beside, dtype=np.int64)
+    affected = np.union1d(np.union1d(changed, beside), owner[_members(mixes, moved).any(axis=0)])
+    affected_edges = _members(owner, affected)
+    relevant = _members(mixes, mixes[:, affected_edges].reshape(-1)).any(axis=0) | affected_edges
+    return affected, affected_edges, relevant
+
+
 def _edge_bits_updated(
     old: PatchMesh, mesh: PatchMesh, changed: np.ndarray, old_bits: np.ndarray, *, with_uv: bool
 ) -> np.ndarray:
@@ -568,16 +586,10 @@ def _edge_bits_updated(
     if not np.array_equal(step, _edge_step(old, with_uv)):
         return _edge_bits(mesh, with_uv=with_uv)
     a, b, mid, owner, bit = _edge_points(mesh, with_uv, step)
-    mixes = _key_mixes(a, b, mid)  # (3, E)
     before = _edge_points(patches.subset(old, changed), with_uv, step)
-    moved_keys = np.concatenate(
-        [mixes[:, _members(owner, changed)].reshape(-1), _key_mixes(*before[:3]).reshape(-1)]
+    affected, affected_edges, relevant = _edges_to_match_again(
+        _key_mixes(a, b, mid), owner, changed, _key_mixes(*before[:3])
     )
-    touched = _members(mixes, moved_keys).any(axis=0)
-    affected = np.union1d(changed, owner[touched])
-    # Every edge with a key of an affected face's edge: all the owners those keys have.
-    affected_edges = _members(owner, affected)
-    relevant = _members(mixes, mixes[:, affected_edges].reshape(-1)).any(axis=0) | affected_edges
     shared = np.zeros(owner.shape[0], dtype=bool)
     shared[relevant] = _shared_edges(a[relevant], b[relevant], mid[relevant], owner[relevant])
     out = old_bits.astype(np.int64).copy()
