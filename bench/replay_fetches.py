@@ -38,7 +38,11 @@ COST_SCENES = (
     "hard:orthographic_grazing",
     "hard:distant_minification",
 )
-WALKS = ("interval", "maxmip", "interval_cells")
+WALKS = ("interval", "maxmip", "interval_cells", "cells")
+
+
+# Each column's key in core.method_choice.EXACT_WALKS.
+WALK_KEYS = {"interval": "EXACT", "maxmip": "MAXMIP", "interval_cells": "EXACT_CELLS", "cells": "CELLS"}
 
 
 def _walk_settings():
@@ -48,6 +52,7 @@ def _walk_settings():
         "interval": MethodSettings(),
         "maxmip": MethodSettings(method_id="MAXMIP"),
         "interval_cells": MethodSettings(inner="CELLS"),
+        "cells": MethodSettings(method_id="CELLS"),
     }
 
 
@@ -56,10 +61,10 @@ def predicted(surface, view) -> dict[str, float]:
     from pixel_displacement.core import method_choice
 
     travel, weight, level = method_choice.surface_travels(surface, view)
-    interval, maxmip, cells = method_choice.exact_walk_samples(
+    samples = method_choice.exact_walk_samples(
         method_choice.profile_for(surface), travel, weight / weight.sum(), level
     )
-    return {"interval": interval, "maxmip": maxmip, "interval_cells": cells}
+    return {key: samples[walk] for key, walk in WALK_KEYS.items()}
 
 
 def measured(surfaces, view) -> dict[str, float]:
@@ -101,8 +106,8 @@ def table(doc: dict) -> str:
         f"Replayed samples / measured fetches per pixel, {len(doc['rows'])} scenes: "
         f"{s['ratio_min']:.2f} to {s['ratio_max']:.2f} (median {s['ratio_median']:.2f}).",
         "",
-        "| scene | interval grid | max-mip | interval grid over the cell walk |",
-        "|---|---:|---:|---:|",
+        "| scene | interval grid | max-mip | interval grid over the cell walk | cell walk |",
+        "|---|---:|---:|---:|---:|",
     ]
     for r in doc["rows"]:
         cells = " | ".join(

@@ -138,6 +138,7 @@ SAMPLE_COST = {
     "EXACT": 2.96,
     "EXACT_CELLS": 2.26,
     "MAXMIP": 2.05,
+    "CELLS": 1.09,
 }  # keys: Candidate.method_id
 BUILT_IN_COSTS = "built in (llvmpipe, bench/results/quick.json)"
 # The weights choose() uses: SAMPLE_COST, or what render/cost_calibration.py measured on this GPU and
@@ -185,7 +186,8 @@ MAX_SUBDIVISIONS = 2
 EXACT = "EXACT"  # the interval grid with its default exact inner search
 EXACT_CELLS = "EXACT_CELLS"  # the interval grid with the cell walk alone inside each interval
 EXACT_MAXMIP = "MAXMIP"  # max-mip alone
-EXACT_WALKS = (EXACT, EXACT_CELLS, EXACT_MAXMIP)
+EXACT_CELL_WALK = "CELLS"  # the cell walk alone, every cell from the shell's top (no pass 1, no pyramid)
+EXACT_WALKS = (EXACT, EXACT_CELLS, EXACT_MAXMIP, EXACT_CELL_WALK)
 
 
 @dataclass(frozen=True)
@@ -206,6 +208,8 @@ class Candidate:
             return "exact interval grid over the cell walk"
         if self.method_id == EXACT_MAXMIP:
             return "exact max-mip traversal"
+        if self.method_id == EXACT_CELL_WALK:
+            return "exact cell walk"
         name = methods.method(self.method_id).label
         steps = f"{self.steps} steps" if self.steps else f"{self.density:g} steps per texel"
         return f"{name}, {steps}" + (f", {self.refine} refinements" if self.refine else "")
@@ -231,6 +235,7 @@ class MapProfile:
     exact_samples: np.ndarray  # (J, K) the exact default's samples per ray, per block beam level
     maxmip_samples: np.ndarray  # (K,) max-mip alone: node visits and leaf tests, replayed per ray
     cells_samples: np.ndarray  # (J, K) the interval grid over the cell walk alone: pass 1, cells to the hit
+    walk_samples: np.ndarray  # (K,) the cell walk alone: every cell from the shell's top to the hit
 
     def exceed(self, threshold: float) -> np.ndarray:
         """(C, K) share of rays whose error is over ``threshold`` (kept per threshold: asked every frame)."""
@@ -481,6 +486,15 @@ def _first_touch(pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, level: in
     return np.minimum(t, 1.0), steps
 
 
+def _cells_to_hit(texels: tuple[int, int], d: np.ndarray, ref, t_start) -> np.ndarray:
+    """Per ray, the cells the exact cell walk visits from ``t_start`` to the hit (the range's end for a miss):
+    one fetch per cell (``walk_cells`` in lib_cells.glsl steps one axis per crossing)."""
+    width, height = texels
+    per_t = np.abs(d[:, 0]) * width + np.abs(d[:, 1]) * height  # cells crossed per unit t
+    t_hit = np.where(ref.hit, ref.t, 1.0)
+    return per_t * np.maximum(t_hit - t_start, 0.0) + 1.0
+
+
 def _interval_samples(
     pyramid: MinMaxPyramid, o: np.ndarray, d: np.ndarray, ref, block_level: int, check=None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -493,8 +507,7 @@ def _interval_samples(
     t0, pass1_steps = _first_touch(pyramid, o, d, block_level, check)
     pass1 = 1.0 + 4.0 * pass1_steps / BLOCK_PIXELS
     per_t = np.abs(d[:, 0]) * width + np.abs(d[:, 1]) * height  # cells crossed per unit t
-    t_hit = np.where(ref.hit, ref.t, 1.0)
-    to_hit = per_t * np.maximum(t_hit - t0, 0.0) + 1.0
+    to_hit = _cells_to_hit(pyramid.texels, d, ref, t0)
     span = np.maximum(np.abs(d[:, :2] * [width, height]).max(axis=1) * (1.0 - t0), 1.0)
     level = np.ceil(np.log2(span))
     walk = level + 2.0
@@ -553,6 +566,7 @@ def map_profile(
     exact = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
     cells = np.zeros((len(BLOCK_LEVELS), len(TRAVELS)))
     maxmip = np.zeros(len(TRAVELS))
+    walk = np.zeros(len(TRAVELS))
     check()
     pyramid = build_minmax_pyramid(field)
     for k, travel in enumerate(TRAVELS):
@@ -563,6 +577,7 @@ def map_profile(
             default, cells_only = _interval_samples(pyramid, o, d, ref, j, check)
             exact[j, k], cells[j, k] = float(default.mean()), float(cells_only.mean())
         maxmip[k] = float(_maxmip_samples(pyramid, o, d, ref, check=check).mean())
+        walk[k] = float(_cells_to_hit(pyramid.texels, d, ref, 0.0).mean())
         stages = [(density, 0, _linear_steps(field, d, density)) for density in DENSITIES]
         stages += [(0.0, n, np.full(rays, n, dtype=np.int64)) for n in FIXED_STEPS]
         for density, fixed, n in stages:
@@ -578,7 +593,15 @@ def map_profile(
                 errors[c, k] = np.sort(_uv_error(field, o, d, t, ref))
                 samples[c, k] = float(used.mean())
     return MapProfile(
-        (field.width, field.height), np.array(TRAVELS), CANDIDATES, errors, samples, exact, maxmip, cells
+        (field.width, field.height),
+        np.array(TRAVELS),
+        CANDIDATES,
+        errors,
+        samples,
+        exact,
+        maxmip,
+        cells,
+        walk,
     )
 
 
@@ -772,17 +795,20 @@ def _level_rung_weights(
 
 def exact_walk_samples(
     profile: MapProfile, travel: np.ndarray, share: np.ndarray, block_level: np.ndarray, weights=None
-) -> tuple[float, float, float]:
+) -> dict[str, float]:
     """The exact walks' samples summed over pixels weighted by ``share`` (Σ share = the part's share of
-    the view): the interval grid (its default inner walk), max-mip alone and the interval grid over the
-    cell walk alone; the profile's replays, each pixel at its travel and block beam level (``weights``:
-    _level_rung_weights of these pixels where the caller has them)."""
+    the view), by EXACT_WALKS key: the interval grid (its default inner walk), max-mip alone, the interval
+    grid over the cell walk alone and the cell walk alone; the profile's replays, each pixel at its travel
+    and block beam level (``weights``: _level_rung_weights of these pixels where the caller has them)."""
     if weights is None:
         weights = _level_rung_weights(profile, share, block_level, _rungs(profile, travel))
-    interval = float(np.sum(profile.exact_samples * weights))
-    maxmip = float(profile.maxmip_samples @ weights.sum(axis=0))
-    cells = float(np.sum(profile.cells_samples * weights))
-    return interval, maxmip, cells
+    per_rung = weights.sum(axis=0)
+    return {
+        EXACT: float(np.sum(profile.exact_samples * weights)),
+        EXACT_MAXMIP: float(profile.maxmip_samples @ per_rung),
+        EXACT_CELLS: float(np.sum(profile.cells_samples * weights)),
+        EXACT_CELL_WALK: float(profile.walk_samples @ per_rung),
+    }
 
 
 def choose(parts: list[tuple], target: float) -> Choice:
@@ -802,17 +828,16 @@ def choose(parts: list[tuple], target: float) -> Choice:
     seen = share_all > 0.0  # pieces out of sight weigh nothing: the percentiles sort only the others
     p50, p99 = _weighted_percentiles(travel[seen], share_all[seen], (0.5, 0.99))
     rung_weights = []  # per part: (K,) each rung's share of the pixels, split by the interpolation
-    beyond_share = interval_samples = maxmip_samples = cells_samples = 0.0
+    beyond_share = 0.0
+    walk_samples = dict.fromkeys(EXACT_WALKS, 0.0)
     for profile, t, w, block_level in parts:
         rungs = _rungs(profile, t)
         share = w / total
         weights = _level_rung_weights(profile, share, block_level, rungs)
         rung_weights.append(weights.sum(axis=0))
         beyond_share += float(share[rungs[2]].sum())
-        interval, maxmip, cells = exact_walk_samples(profile, t, share, block_level, weights)
-        interval_samples += interval
-        maxmip_samples += maxmip
-        cells_samples += cells
+        for walk, samples in exact_walk_samples(profile, t, share, block_level, weights).items():
+            walk_samples[walk] += samples
 
     def mean_over_pixels(table_of) -> np.ndarray:
         """Σ over parts of rung weights · table: tables (C, K) -> (C,)."""
@@ -820,11 +845,13 @@ def choose(parts: list[tuple], target: float) -> Choice:
 
     # The exact walks, the cheapest by the replays: the interval grid; max-mip alone (grazing views and
     # minified maps, where pass 1's beams are loose); the interval grid over the cell walk alone (short
-    # intervals: no max-mip set-up; only where every pixel's travel is on the ladder, since past its top
-    # the cell walk's cost grows with the travel and the top rung's figures would understate it).
-    walks = [(EXACT, interval_samples), (EXACT_MAXMIP, maxmip_samples)]
+    # intervals: no max-mip set-up) and the cell walk alone (steep views of texel-sharp maps, whose rays
+    # hit within a few cells of the top: no pass 1 either), both only where every pixel's travel is on
+    # the ladder, since past its top the cell walk's cost grows with the travel and the top rung's
+    # figures would understate it.
+    walks = [(EXACT, walk_samples[EXACT]), (EXACT_MAXMIP, walk_samples[EXACT_MAXMIP])]
     if beyond_share == 0.0:
-        walks.append((EXACT_CELLS, cells_samples))
+        walks += [(EXACT_CELLS, walk_samples[EXACT_CELLS]), (EXACT_CELL_WALK, walk_samples[EXACT_CELL_WALK])]
     costs = _sample_costs[0]  # one read: a calibration applied meanwhile changes the next choice
     method_id, exact_samples = min(walks, key=lambda walk: walk[1] * costs[walk[0]])
     exact_candidate = Candidate(method_id)
@@ -1031,6 +1058,8 @@ def settings_for_view(
         return settings.with_(method_id="MAXMIP", chosen_by=chosen_by)
     if candidate.method_id == EXACT_CELLS:
         return settings.with_(method_id="INTERVAL", inner="CELLS", chosen_by=chosen_by)
+    if candidate.method_id == EXACT_CELL_WALK:
+        return settings.with_(method_id="CELLS", chosen_by=chosen_by)
     size, travel_uv = map_extent(surfaces)
     if candidate.steps:  # fixed steps over the height, as the panel's Fixed Steps quality draws them
         fields = {

@@ -58,6 +58,7 @@ SEARCHES = {
     "EXACT": MethodSettings(),
     "EXACT_CELLS": MethodSettings(inner="CELLS"),
     "MAXMIP": MethodSettings(method_id="MAXMIP"),
+    "CELLS": MethodSettings(method_id="CELLS"),
 }
 
 _applied = [False]  # apply_saved asked this session

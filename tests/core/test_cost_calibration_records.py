@@ -21,6 +21,7 @@ def _measurements(scale: float = 1.0) -> list[Measurement]:
         rows.append(Measurement(scene, "MAXMIP", 0.010 * scale * 2.0 * 0.25, 5.0))
         rows.append(Measurement(scene, "EXACT", 0.004 * scale, 4.0))
         rows.append(Measurement(scene, "EXACT_CELLS", 0.003 * scale, 6.0))
+        rows.append(Measurement(scene, "CELLS", 0.010 * scale * 1.1 * 0.5, 10.0))
     return rows
 
 
@@ -29,6 +30,7 @@ def test_weights_are_time_per_fetch_over_poms_median_over_scenes():
     assert costs["POM"] == pytest.approx(1.0)
     assert costs["SECANT"] == pytest.approx(0.9)  # the median of 0.8 and 1.0
     assert costs["MAXMIP"] == pytest.approx(2.0)
+    assert costs["CELLS"] == pytest.approx(1.1)
     assert costs["EXACT"] == pytest.approx((0.004 / 4.0) / (0.010 / 20.0))
     # A uniformly faster GPU has the same weights: only the balance between searches counts.
     assert cost_calibration.costs_from(_measurements(0.01), KEYS) == pytest.approx(costs)
@@ -61,6 +63,10 @@ def test_the_file_keeps_one_record_per_gpu_and_refuses_what_it_cannot_use(tmp_pa
     doc["gpus"]["vendor | GPU A | 1.0"]["costs"]["SECANT"] = -1.0
     path.write_text(json.dumps(doc))
     assert cost_calibration.read(path, "vendor | GPU A | 1.0", KEYS) is None  # a weight that cannot be used
+    older = {key: value for key, value in costs.items() if key != "CELLS"}  # kept before a new candidate
+    doc["gpus"]["vendor | GPU A | 1.0"]["costs"] = older
+    path.write_text(json.dumps(doc))
+    assert cost_calibration.read(path, "vendor | GPU A | 1.0", KEYS) is None  # a weight missing: recalibrate
     path.write_text("{not json")
     assert cost_calibration.read(path, "vendor | GPU B | 2.0", KEYS) is None
     cost_calibration.write(path, a)  # a broken file is replaced, not merged

@@ -112,7 +112,9 @@ def test_a_looser_target_never_costs_more(smooth_profile):
 def test_smooth_and_steep_takes_a_cheap_search_spikes_at_grazing_take_the_exact_grid(smooth_profile):
     steep = method_choice.choose([_uniform(smooth_profile, 2.0)], 0.05)
     assert steep.candidate.method_id in {"POM", "SECANT"}
-    assert steep.predicted_samples < steep.exact_samples
+    costs = method_choice.SAMPLE_COST  # chosen for costing less than the cheapest exact walk, weighed
+    exact_cost = steep.exact_samples * costs[steep.exact_candidate.method_id]
+    assert steep.predicted_samples * costs[steep.candidate.method_id] < exact_cost
     spikes = method_choice.map_profile(_field("spikes"), rays=256)
     grazing = method_choice.choose([_uniform(spikes, 256.0)], 0.05)
     assert grazing.candidate.exact
@@ -196,3 +198,24 @@ def test_the_choice_follows_the_weights_in_use(smooth_profile):
     finally:
         method_choice.use_sample_costs(None)
     assert method_choice.choose(view, 0.05).candidate.method_id in {"POM", "SECANT"}
+
+
+def test_the_cell_walk_alone_is_a_candidate_where_its_rays_hit_near_the_top(smooth_profile):
+    """Issue 22: texel-sharp bricks seen steeply hit within a cell or two of the shell's top, so the cell
+    walk alone (no pass 1) is the cheapest exact walk; its cost is the replayed cells to the hit, which
+    grows with the travel, so at a grazing view of a smooth map a walk with pass 1 (or an approximate
+    search) costs less."""
+    bricks = method_choice.map_profile(_field("bricks"), rays=256)
+    steep = method_choice.choose([_uniform(bricks, 1.0)], 0.05)
+    assert steep.candidate == method_choice.Candidate(method_choice.EXACT_CELL_WALK)
+    k = int(np.flatnonzero(bricks.travels == 1.0)[0])
+    assert steep.exact_samples == pytest.approx(bricks.walk_samples[k])
+    assert 1.0 <= bricks.walk_samples[k] <= 4.0  # about one cell per texel of travel, from z = 1 to the hit
+    # The walk alone crosses every cell on the way: its samples grow about linearly with the travel.
+    assert bricks.walk_samples[-1] > 100 * bricks.walk_samples[0]
+    grazing = method_choice.choose([_uniform(smooth_profile, 256.0)], 0.05)
+    assert grazing.candidate.method_id != method_choice.EXACT_CELL_WALK
+    assert grazing.exact_candidate.method_id != method_choice.EXACT_CELL_WALK
+    # Not where travels lie past the ladder: the top rung would understate the walk there.
+    beyond = method_choice.choose([_uniform(bricks, 4.0 * bricks.travels[-1])], 0.05)
+    assert beyond.candidate.method_id != method_choice.EXACT_CELL_WALK
