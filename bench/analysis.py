@@ -199,6 +199,59 @@ def _median(values: list[float]) -> float | None:
     return statistics.median(values) if values else None
 
 
+def _speedups(by: dict, scenes: list[str], target: str, others: Sequence[str], measure: str = "frame_ms"):
+    """Per scene, (the best of ``others``) / (the default's) in ``measure``, and the scenes where the default
+    or every other family has no figure (``by``: equal_error rows by (scene, target, family))."""
+    values, default_missing, other_missing = [], [], []
+    for scene in scenes:
+        d = by.get((scene, target, DEFAULT_FAMILY))
+        cands = [by[(scene, target, f)] for f in others if (scene, target, f) in by]
+        if d is None:
+            default_missing.append(scene)
+            continue
+        if not cands:
+            other_missing.append(scene)
+            continue
+        known = [c[measure] for c in cands if c.get(measure) is not None]
+        if not known or d.get(measure) is None:
+            other_missing.append(scene)
+            continue
+        values.append(min(known) / max(d[measure], 1e-9))
+    return values, default_missing, other_missing
+
+
+def _check(
+    rows: list[dict],
+    name: str,
+    target: str,
+    others: Sequence[str],
+    stat: str,
+    bound: float,
+    measure: str = "frame_ms",
+) -> dict:
+    """One target over the scenes of ``rows`` (equal_error rows): met when its statistic of the per-scene
+    speed-ups is at least ``bound`` and the default reached the accuracy on every scene."""
+    by = {(r["scene"], r["target"], r["family"]): r for r in rows}
+    values, dmiss, omiss = _speedups(by, sorted({r["scene"] for r in rows}), target, others, measure)
+    med = _median(values)
+    worst = min(values) if values else None
+    figure = med if stat == "median" else worst
+    return {
+        "name": name,
+        "target": target,
+        "against": list(others),
+        "statistic": stat,
+        "bound": bound,
+        "value": figure,
+        "median": med,
+        "min": worst,
+        "scenes": len(values),
+        "default_missing": dmiss,
+        "other_missing": omiss,
+        "met": bool(figure is not None and figure >= bound and not dmiss),
+    }
+
+
 def target_checks(rows: list[dict]) -> list[dict]:
     """The issue's targets, each with the figures it was judged on and whether it is met.
 
@@ -206,52 +259,12 @@ def target_checks(rows: list[dict]) -> list[dict]:
     where the default does not reach the accuracy counts against it (missed),
     one where the other side does not reach it is left out and counted.
     """
-    by = {(r["scene"], r["target"], r["family"]): r for r in rows}
-    scenes = sorted({r["scene"] for r in rows})
     checks = []
-
-    def speedups(target: str, others: Sequence[str], measure: str = "frame_ms"):
-        values, default_missing, other_missing = [], [], []
-        for scene in scenes:
-            d = by.get((scene, target, DEFAULT_FAMILY))
-            cands = [by[(scene, target, f)] for f in others if (scene, target, f) in by]
-            if d is None:
-                default_missing.append(scene)
-                continue
-            if not cands:
-                other_missing.append(scene)
-                continue
-            known = [c[measure] for c in cands if c.get(measure) is not None]
-            if not known or d.get(measure) is None:
-                other_missing.append(scene)
-                continue
-            values.append(min(known) / max(d[measure], 1e-9))
-        return values, default_missing, other_missing
 
     def add(
         name: str, target: str, others: Sequence[str], stat: str, bound: float, measure: str = "frame_ms"
     ):
-        values, dmiss, omiss = speedups(target, others, measure)
-        med = _median(values)
-        worst = min(values) if values else None
-        figure = med if stat == "median" else worst
-        met = figure is not None and figure >= bound and not dmiss
-        checks.append(
-            {
-                "name": name,
-                "target": target,
-                "against": list(others),
-                "statistic": stat,
-                "bound": bound,
-                "value": figure,
-                "median": med,
-                "min": worst,
-                "scenes": len(values),
-                "default_missing": dmiss,
-                "other_missing": omiss,
-                "met": bool(met),
-            }
-        )
+        checks.append(_check(rows, name, target, others, stat, bound, measure))
 
     add(
         "strict: default >= 5x faster than the best no-preprocessing method (median)",
@@ -306,6 +319,24 @@ def target_checks(rows: list[dict]) -> list[dict]:
     )
     add("loose: default's time within 10% of POM's (every scene)", "loose", (POM_FAMILY,), "min", 1 / 1.1)
     add("loose: default faster than POM (median)", "loose", (POM_FAMILY,), "median", 1.0)
+    return checks
+
+
+# Issue 22: the Automatic method's frame time within this factor of the oracle's, the cheapest timed setting
+# of any family of the project that meets the target on that scene.
+ORACLE_SLACK = 1.1
+
+
+def oracle_target_checks(rows: list[dict]) -> list[dict]:
+    """Issue 22 over every scene of ``rows`` (equal_error rows): per target, the oracle's frame time (the
+    cheapest setting of any other family meeting the target) over the Automatic method's, its median and
+    its worst scene against 1 / ORACLE_SLACK."""
+    others = sorted({r["family"] for r in rows} - {DEFAULT_FAMILY, PLAIN_FAMILY})
+    checks = []
+    for target in TARGETS:
+        for stat, where in (("median", "median"), ("min", "every scene")):
+            name = f"{target}: Automatic within {ORACLE_SLACK:g}x the cheapest setting meeting it ({where})"
+            checks.append(_check(rows, name, target, others, stat, 1.0 / ORACLE_SLACK))
     return checks
 
 

@@ -565,6 +565,7 @@ def run(cfg: Config, families: list[str] | None = None) -> dict:
         "equal_error": rows,
         "judged_untimed": judged_only,
         "targets": analysis.target_checks([r for r in rows if r["scene"] in issue4])
+        + analysis.oracle_target_checks(rows)
         + analysis.automatic_target_checks(records + judged_only, AUTOMATIC_FAMILY),
         "preprocessing": preprocessing(cfg),
         "scaling": scale,

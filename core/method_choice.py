@@ -134,11 +134,11 @@ def promise_summary(metrics: dict, target: float) -> str:
 # render/cost_calibration.py measures the same on the user's GPU.
 SAMPLE_COST = {
     "POM": 1.0,
-    "SECANT": 1.14,
-    "EXACT": 2.96,
-    "EXACT_CELLS": 2.26,
-    "MAXMIP": 2.05,
-    "CELLS": 1.09,
+    "SECANT": 0.97,
+    "EXACT": 2.28,
+    "EXACT_CELLS": 1.49,
+    "MAXMIP": 1.81,
+    "CELLS": 0.88,
 }  # keys: Candidate.method_id
 BUILT_IN_COSTS = "built in (llvmpipe, bench/results/quick.json)"
 # The weights choose() uses: SAMPLE_COST, or what render/cost_calibration.py measured on this GPU and

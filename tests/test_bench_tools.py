@@ -124,6 +124,22 @@ def test_target_checks_met_and_missed():
     assert checks["strict: default no slower than max-mip alone (every scene)"]["met"]
 
 
+def test_the_oracle_check_weighs_the_automatic_method_against_every_familys_cheapest():
+    """Issue 22's target: per scene, the cheapest setting of any family meeting the target over the
+    Automatic method's time; met at ORACLE_SLACK (1.1x)."""
+    # Scene a: MAXMIP's 12 ms is the cheapest setting meeting either target (POM steps=8: 20 ms); scene c:
+    # POM steps=8 at 6 ms at loose, SECANT at 9.6 ms at strict. The default takes 10 ms everywhere.
+    records = scene_records("a", 10.0, 40.0) + scene_records("c", 10.0, 12.0)
+    checks = {c["name"]: c for c in analysis.oracle_target_checks(analysis.equal_error_rows(records))}
+    loose = checks["loose: Automatic within 1.1x the cheapest setting meeting it (every scene)"]
+    assert loose["min"] == pytest.approx(6.0 / 10.0) and not loose["met"]
+    assert "PLAIN" not in loose["against"] and analysis.DEFAULT_FAMILY not in loose["against"]
+    strict = checks["strict: Automatic within 1.1x the cheapest setting meeting it (every scene)"]
+    assert strict["min"] == pytest.approx(9.6 / 10.0) and strict["met"]  # c's SECANT: 0.8 x 12 ms
+    median = checks["loose: Automatic within 1.1x the cheapest setting meeting it (median)"]
+    assert median["median"] == pytest.approx((12.0 / 10.0 + 6.0 / 10.0) / 2) and not median["met"]  # 0.9
+
+
 def test_target_missed_where_the_default_does_not_reach_the_accuracy():
     records = [r for r in scene_records("a", 10.0, 40.0) if r["family"] != analysis.DEFAULT_FAMILY]
     records += scene_records("b", 10.0, 80.0)
