@@ -110,7 +110,8 @@ def test_a_looser_target_never_costs_more(smooth_profile):
 
 
 def test_smooth_and_steep_takes_a_cheap_search_spikes_at_grazing_take_the_exact_grid(smooth_profile):
-    steep = method_choice.choose([_uniform(smooth_profile, 2.0)], 0.05)
+    # 4 texels of travel per height: at 2 the cell walk alone (two cells to the hit) costs what POM does.
+    steep = method_choice.choose([_uniform(smooth_profile, 4.0)], 0.05)
     assert steep.candidate.method_id in {"POM", "SECANT"}
     costs = method_choice.SAMPLE_COST  # chosen for costing less than the cheapest exact walk, weighed
     exact_cost = steep.exact_samples * costs[steep.exact_candidate.method_id]
@@ -189,7 +190,7 @@ def test_many_surfaces_are_judged_as_one_set_of_pieces_that_stands_for_all_of_th
 
 def test_the_choice_follows_the_weights_in_use(smooth_profile):
     """A calibration that finds the approximate searches dear (or the exact walks cheap) moves the pick."""
-    view = [_uniform(smooth_profile, 2.0)]
+    view = [_uniform(smooth_profile, 4.0)]
     assert method_choice.choose(view, 0.05).candidate.method_id in {"POM", "SECANT"}
     try:
         dear = {**method_choice.SAMPLE_COST, "POM": 1000.0, "SECANT": 1000.0}
