@@ -138,6 +138,12 @@ def search_function(method_id: str) -> str:
     return f"search_{method_catalogue.method(method_id).glsl}"
 
 
+def face_texel_inputs() -> tuple[str, ...]:
+    """The curved march's flat inputs carrying its face's texels (curved_shell.FACE_TEXELS of them), in
+    texel order: render/shaders.py declares them, the defines below read and write them."""
+    return tuple(f"v_face_texel{k}" for k in range(curved_shell.FACE_TEXELS))
+
+
 def defines(spec: ShaderSpec) -> dict[str, str]:
     out: dict[str, str] = {}
     if spec.pass_name == PASS_DEBUG_VIEW:
@@ -159,6 +165,12 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
         out["CURVED_FACE_TEXELS"] = str(curved_shell.FACE_TEXELS)
         out["CURVED_FACES_PER_ROW"] = str(curved_shell.FACES_PER_ROW)
         out["CURVED_MAX_CHORDS"] = str(curved_shell.MAX_CHORDS)
+        # The face's texels: fetched per vertex into the flat inputs, and those as one array per fragment.
+        inputs = face_texel_inputs()
+        out["CURVED_WRITE_FACE_TEXELS(base)"] = " ".join(
+            f"{name} = texelFetch(u_faces, (base) + ivec2({k}, 0), 0);" for k, name in enumerate(inputs)
+        )
+        out["CURVED_FACE_INPUTS"] = f"vec4[CURVED_FACE_TEXELS]({', '.join(inputs)})"
         if spec.method_id == "BUMP":
             out["PD_BUMP_ONLY"] = ""
         if spec.count_fragments:
@@ -203,7 +215,13 @@ def fragment_files(spec: ShaderSpec) -> list[str]:
         for method_id in ("CELLS", *METHOD_DEPENDENCIES.get(spec.method_id, ()), spec.method_id):
             if method_file(method_id) not in files:
                 files.append(method_file(method_id))
-        return files + ["lib_shading.glsl", "lib_clip.glsl", "lib_curved.glsl", "curved_frag.glsl"]
+        return files + [
+            "lib_shading.glsl",
+            "lib_clip.glsl",
+            "lib_face_texels.glsl",
+            "lib_curved.glsl",
+            "curved_frag.glsl",
+        ]
     # The exact walk for rays that do not descend; bump for the fade.
     for method_id in ("CELLS", "BUMP", *METHOD_DEPENDENCIES.get(spec.method_id, ()), spec.method_id):
         if method_file(method_id) not in files:
@@ -228,5 +246,7 @@ def vertex_source(spec: ShaderSpec) -> str:
     name = vertex_file(spec)
     if name in ("raster_vert.glsl", "debug_view_vert.glsl"):
         return read(name)
-    # The shells' vertex stages share the clipping region's distances (lib_clip_vert.glsl).
-    return "\n".join(f"/* ---- {n} ---- */\n{read(n)}" for n in ("lib_clip_vert.glsl", name))
+    # The shells' vertex stages share the clipping region's distances (lib_clip_vert.glsl); the curved
+    # march's reads its face's texels (lib_face_texels.glsl).
+    files = ["lib_clip_vert.glsl", *(["lib_face_texels.glsl"] if spec.pass_name == PASS_CURVED else []), name]
+    return "\n".join(f"/* ---- {n} ---- */\n{read(n)}" for n in files)

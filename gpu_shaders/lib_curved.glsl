@@ -29,27 +29,39 @@ struct FacePatch {
   vec4 neighbours;      /* the face across edge k (-1: none) */
 };
 
-FacePatch load_face(int face)
+/* A face from its CURVED_FACE_TEXELS texels, in core/curved_shell.py's layout. */
+FacePatch unpack_face(vec4 texels[CURVED_FACE_TEXELS])
 {
   FacePatch f;
-  ivec2 base = ivec2((face % CURVED_FACES_PER_ROW) * CURVED_FACE_TEXELS, face / CURVED_FACES_PER_ROW);
   for (int k = 0; k < 4; ++k) {
-    vec4 a = texelFetch(u_faces, base + ivec2(k, 0), 0);
-    vec4 b = texelFetch(u_faces, base + ivec2(4 + k, 0), 0);
+    vec4 a = texels[k];
+    vec4 b = texels[4 + k];
     f.p[k] = a.xyz;
     f.n[k] = b.xyz;
     f.uv[k] = vec2(a.w, b.w);
   }
-  vec4 info = texelFetch(u_faces, base + ivec2(8, 0), 0);
+  vec4 info = texels[8];
   f.kind = int(info.x + 0.5);
   f.chord_constant = info.y;
   f.open_edges = int(info.z + 0.5);
   f.seam_edges = int(info.w + 0.5);
   for (int j = 0; j < 6; ++j) {
-    f.planes[j] = texelFetch(u_faces, base + ivec2(9 + j, 0), 0);
+    f.planes[j] = texels[9 + j];
   }
-  f.neighbours = texelFetch(u_faces, base + ivec2(15, 0), 0);
+  f.neighbours = texels[15];
   return f;
+}
+
+/* Any face, read from the face texture (a neighbour's; the fragment's own face comes from its flat
+ * inputs, read once per vertex by curved_vert.glsl). */
+FacePatch load_face(int face)
+{
+  ivec2 base = face_texel_origin(face);
+  vec4 texels[CURVED_FACE_TEXELS];
+  for (int k = 0; k < CURVED_FACE_TEXELS; ++k) {
+    texels[k] = texelFetch(u_faces, base + ivec2(k, 0), 0);
+  }
+  return unpack_face(texels);
 }
 
 void patch_weights(int kind, vec2 st, out vec4 w, out vec4 ws, out vec4 wt)

@@ -116,6 +116,8 @@ def _create_info(spec: ShaderSpec) -> gpu.types.GPUShaderCreateInfo:
         info.vertex_in(0, "VEC3", "pos")
         info.vertex_in(1, "FLOAT", "face_id")
         iface.flat("FLOAT", "v_face")
+        for name in assemble.face_texel_inputs():
+            iface.flat("VEC4", name)
         # Per surface: world -> displacement space, and (d at z = 0, d at z = 1, first id, 0).
         info.push_constant("MAT4", "u_disp_from_world")
         info.push_constant("VEC4", "u_curved")
