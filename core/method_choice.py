@@ -9,7 +9,8 @@ Pure numpy (no bpy).  Two halves:
   ``linear_bracket``, one interpolation, ``refine_secant``) at a ladder of
   step densities and fixed step counts.  Per (setting, angle) it keeps the
   rays' sorted uv errors against the exact hit and their mean height
-  samples; the two exact walks (the interval grid, max-mip alone) have
+  samples; the exact walks (the interval grid over its default inner walk
+  and over the cell walk alone, max-mip alone, the cell walk alone) have
   their cost replayed on the same rays.  The angle is the ray's *travel*:
   texels of uv footprint per unit of texture-space height (0 head-on, large
   at grazing; a map's slopes and feature sizes enter through the errors,
@@ -19,7 +20,7 @@ Pure numpy (no bpy).  Two halves:
   weighted by their projected area) mixes the profile's rows into a
   predicted share of pixels over the target and of wrong hits per setting,
   and a predicted cost; the cheapest setting inside both budgets wins, else
-  the cheaper exact walk (error zero by construction).
+  the cheapest exact walk (error zero by construction).
 
 The prediction is checked, not trusted: ``tests/test_auto_method.py``
 renders the chosen setting on the GPU and judges it against the exact
