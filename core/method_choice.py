@@ -131,15 +131,17 @@ def promise_summary(metrics: dict, target: float) -> str:
 # candidate pays, counted in both sides of each ratio, pulled them all towards 1 and understated what an
 # exact walk's sample costs; with the plain draw taken off (1.1, 2.46, 1.62, 1.86 from the sweep of then)
 # the quick sweep drew 5% (loose) and 6.5% (strict) faster, every target still met (same hour, llvmpipe).
-# Taken off, the medians move more between sweeps (the cell walk's by 40% from that sweep to this one).
+# Taken off, the medians move more between sweeps (the cell walk's by 40% from that sweep to this one), so
+# the weights are the mean of two sweeps of the same code run the same hour (2026-12-25: 0.97 and 1.08,
+# 2.28 and 2.72, 1.49 and 1.79, 1.81 and 2.01, 0.88 and 1.04), and the committed sweep was drawn with them.
 # render/cost_calibration.py measures the same on the user's GPU.
 SAMPLE_COST = {
     "POM": 1.0,
-    "SECANT": 0.97,
-    "EXACT": 2.28,
-    "EXACT_CELLS": 1.49,
-    "MAXMIP": 1.81,
-    "CELLS": 0.88,
+    "SECANT": 1.02,
+    "EXACT": 2.5,
+    "EXACT_CELLS": 1.64,
+    "MAXMIP": 1.91,
+    "CELLS": 0.96,
 }  # keys: Candidate.method_id
 BUILT_IN_COSTS = "built in (llvmpipe, bench/results/quick.json)"
 # The weights choose() uses: SAMPLE_COST, or what render/cost_calibration.py measured on this GPU and

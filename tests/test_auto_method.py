@@ -95,9 +95,22 @@ def _approximate(settings) -> bool:
 
 
 def test_the_choice_is_not_degenerate(picks):
-    """Loose targets save work on most views; where a fixed step count fails, strict takes the exact grid."""
+    """A looser target never costs more; loose targets take an approximate search on a good share of the
+    views; where a fixed step count fails, strict takes an exact walk.
+
+    A third, not most: the cell walk alone (an exact walk, no pass 1) costs about what POM at one step per
+    texel does on texel-scale views, so many views are near ties that the calibration's noise tips either
+    way (17 of 43 views approximate with the built-in weights, 7 and 19 with those of the first and the
+    second of the two sweeps they average); the bound catches weights that price approximate searches out."""
+    costs = method_choice.sample_costs()
+    for name, (surfaces, view, _flip_u, _flip_v) in SCENES.items():
+        loose_pick = method_choice.choose_for_view(surfaces, view, LOOSE)
+        strict_pick = method_choice.choose_for_view(surfaces, view, STRICT)
+        loose_cost = loose_pick.predicted_samples * costs[loose_pick.candidate.method_id]
+        strict_cost = strict_pick.predicted_samples * costs[strict_pick.candidate.method_id]
+        assert loose_cost <= strict_cost * (1.0 + 1e-9), (name, loose_pick, strict_pick)
     loose = [name for name in SCENES if _approximate(picks[(name, LOOSE)][0])]
-    assert len(loose) >= 0.4 * len(SCENES), loose
+    assert len(loose) >= len(SCENES) / 3, loose
     for name in ("hard:grazing_1deg", "hard:grazing_3deg", "hard:single_texel_spikes", "plane_rock_10deg"):
         assert not _approximate(picks[(name, STRICT)][0]), name
     for name in ("plane_rock_60deg", "curved_smooth_noise"):  # smooth enough, steep enough

@@ -36,11 +36,14 @@ def _expected(mode: str, result, view, corners, block: int, surfaces, settings) 
     rows, cols = np.mgrid[0:H, 0:W]
     if mode == "STEPS":
         fetches = result.fetches.copy()
-        valid = result.intervals[..., 3] > 0.5
-        per_block = np.where(valid, result.block_fetches, 0.0) / (block * block)
-        fetches += per_block[rows // block, cols // block]
+        if result.intervals is not None:  # pass 1's fetches, amortised over each block's pixels
+            valid = result.intervals[..., 3] > 0.5
+            per_block = np.where(valid, result.block_fetches, 0.0) / (block * block)
+            fetches += per_block[rows // block, cols // block]
         return debug_views.ramp(fetches / debug_views.STEPS_SCALE)
     if mode == "INTERVALS":
+        if result.intervals is None:  # a method without pass 1 (the cell walk alone, max-mip): grey
+            return np.full((H, W, 3), 0.5)
         cell = result.intervals[rows // block, cols // block]
         rgb = debug_views.ramp((cell[..., 0] - cell[..., 1]) / debug_views.INTERVAL_SCALE)
         rgb = np.where((cell[..., 3] > 0.5)[..., None], rgb, debug_views.FLAGGED)
