@@ -139,9 +139,11 @@ def search_function(method_id: str) -> str:
 
 
 def face_texel_inputs() -> tuple[str, ...]:
-    """The curved march's flat inputs carrying its face's texels (curved_shell.FACE_TEXELS of them), in
-    texel order: render/shaders.py declares them, the defines below read and write them."""
-    return tuple(f"v_face_texel{k}" for k in range(curved_shell.FACE_TEXELS))
+    """The curved march's flat inputs carrying its face's texels, in texel order: render/shaders.py declares
+    them, the defines below read and write them.  All but the last (the faces across the edges, read only
+    across a UV seam), which the fragment fetches itself: 15 vec4 and the face id stay within the 64
+    vertex output components OpenGL 4.5 guarantees."""
+    return tuple(f"v_face_texel{k}" for k in range(curved_shell.FACE_TEXELS - 1))
 
 
 def defines(spec: ShaderSpec) -> dict[str, str]:
@@ -165,12 +167,14 @@ def defines(spec: ShaderSpec) -> dict[str, str]:
         out["CURVED_FACE_TEXELS"] = str(curved_shell.FACE_TEXELS)
         out["CURVED_FACES_PER_ROW"] = str(curved_shell.FACES_PER_ROW)
         out["CURVED_MAX_CHORDS"] = str(curved_shell.MAX_CHORDS)
-        # The face's texels: fetched per vertex into the flat inputs, and those as one array per fragment.
+        # The face's texels: fetched per vertex into the flat inputs, and those (with the last texel,
+        # fetched here) as one array per fragment.
         inputs = face_texel_inputs()
         out["CURVED_WRITE_FACE_TEXELS(base)"] = " ".join(
             f"{name} = texelFetch(u_faces, (base) + ivec2({k}, 0), 0);" for k, name in enumerate(inputs)
         )
-        out["CURVED_FACE_INPUTS"] = f"vec4[CURVED_FACE_TEXELS]({', '.join(inputs)})"
+        last = f"texelFetch(u_faces, face_texel_origin(face) + ivec2({len(inputs)}, 0), 0)"
+        out["CURVED_FACE_INPUTS(face)"] = f"vec4[CURVED_FACE_TEXELS]({', '.join(inputs)}, {last})"
         if spec.method_id == "BUMP":
             out["PD_BUMP_ONLY"] = ""
         if spec.count_fragments:

@@ -168,7 +168,7 @@ void main()
   vec3 o = (u_disp_from_world * vec4(ow, 1.0)).xyz;
   vec3 d = mat3(u_disp_from_world) * dw;
   int face = int(v_face + 0.5);
-  FacePatch f = unpack_face(CURVED_FACE_INPUTS);
+  FacePatch f = unpack_face(CURVED_FACE_INPUTS(face));
   float t_in, t_out;
   if (!face_interval(f, o, d, t_in, t_out) || t_out <= 0.0) {
     END_FRAGMENT(false, false, 0);
