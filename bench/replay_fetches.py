@@ -46,14 +46,10 @@ WALK_KEYS = {"interval": "EXACT", "maxmip": "MAXMIP", "interval_cells": "EXACT_C
 
 
 def _walk_settings():
+    from pixel_displacement.core import method_choice
     from pixel_displacement.core.records import MethodSettings
 
-    return {
-        "interval": MethodSettings(),
-        "maxmip": MethodSettings(method_id="MAXMIP"),
-        "interval_cells": MethodSettings(inner="CELLS"),
-        "cells": MethodSettings(method_id="CELLS"),
-    }
+    return {key: MethodSettings(**method_choice.EXACT_WALK_FIELDS[walk]) for key, walk in WALK_KEYS.items()}
 
 
 def predicted(surface, view) -> dict[str, float]:

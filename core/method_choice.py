@@ -191,6 +191,14 @@ EXACT_CELLS = "EXACT_CELLS"  # the interval grid with the cell walk alone inside
 EXACT_MAXMIP = "MAXMIP"  # max-mip alone
 EXACT_CELL_WALK = "CELLS"  # the cell walk alone, every cell from the shell's top (no pass 1, no pyramid)
 EXACT_WALKS = (EXACT, EXACT_CELLS, EXACT_MAXMIP, EXACT_CELL_WALK)
+# The MethodSettings fields that draw each exact walk (over the material's settings): what a pick draws,
+# what the calibration times and what the replay benchmark measures.
+EXACT_WALK_FIELDS = {
+    EXACT: {},
+    EXACT_CELLS: {"method_id": "INTERVAL", "inner": "CELLS"},
+    EXACT_MAXMIP: {"method_id": "MAXMIP"},
+    EXACT_CELL_WALK: {"method_id": "CELLS"},
+}
 
 
 @dataclass(frozen=True)
@@ -1055,14 +1063,8 @@ def settings_for_view(
     choice = choose_for_view(surfaces, view, settings.error_target, profiles)
     candidate = choice.candidate
     chosen_by = f"{candidate.label()}: {choice.reason}"
-    if candidate.method_id == EXACT:
-        return settings.with_(chosen_by=chosen_by)
-    if candidate.method_id == EXACT_MAXMIP:
-        return settings.with_(method_id="MAXMIP", chosen_by=chosen_by)
-    if candidate.method_id == EXACT_CELLS:
-        return settings.with_(method_id="INTERVAL", inner="CELLS", chosen_by=chosen_by)
-    if candidate.method_id == EXACT_CELL_WALK:
-        return settings.with_(method_id="CELLS", chosen_by=chosen_by)
+    if candidate.exact:
+        return settings.with_(chosen_by=chosen_by, **EXACT_WALK_FIELDS[candidate.method_id])
     size, travel_uv = map_extent(surfaces)
     if candidate.steps:  # fixed steps over the height, as the panel's Fixed Steps quality draws them
         fields = {

@@ -55,10 +55,7 @@ SEARCHES = {
     cost_calibration.FLOOR: MethodSettings(method_id="BUMP", shadow=False),
     "POM": MethodSettings(method_id="POM", steps=16, refine=0),
     "SECANT": MethodSettings(method_id="SECANT", steps=16, refine=4),
-    "EXACT": MethodSettings(),
-    "EXACT_CELLS": MethodSettings(inner="CELLS"),
-    "MAXMIP": MethodSettings(method_id="MAXMIP"),
-    "CELLS": MethodSettings(method_id="CELLS"),
+    **{walk: MethodSettings(**fields) for walk, fields in method_choice.EXACT_WALK_FIELDS.items()},
 }
 
 _applied = [False]  # apply_saved asked this session
